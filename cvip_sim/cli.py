@@ -1,0 +1,48 @@
+"""The ``cvip-sim`` command line.
+
+Each subcommand lives in its own module under ``cvip_sim.commands`` and exposes
+``register(subparsers)``, which adds its parser and sets ``func`` to a callable taking the
+parsed arguments and returning an exit code. Modules are imported lazily by name so that
+``cvip-sim --help`` stays fast and one broken subcommand cannot hide the others.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+#: Subcommand modules, in the order ``--help`` lists them.
+COMMAND_MODULES: tuple[str, ...] = ("cvip_sim.commands.modes",)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Return the top-level parser with every subcommand registered."""
+    from cvip_sim import __version__
+
+    parser = argparse.ArgumentParser(
+        prog="cvip-sim",
+        description="CVIP 2 on a shaker table: simulation, identification and control.",
+    )
+    parser.add_argument("--version", action="version", version=f"cvip-sim {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name in COMMAND_MODULES:
+        importlib.import_module(name).register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the console script; returns the process exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (ValueError, FileNotFoundError, KeyError) as exc:
+        # Input errors are the user's to fix: a one-line message, no traceback.
+        print(f"cvip-sim {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

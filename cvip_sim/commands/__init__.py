@@ -1,0 +1,1 @@
+"""Subcommands of the ``cvip-sim`` command line, one module each."""

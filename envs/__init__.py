@@ -1,0 +1,1 @@
+"""Gymnasium environments on the cvip_sim plant (registered on import)."""
