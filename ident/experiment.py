@@ -23,7 +23,9 @@ def _as_2d(name: str, value: object, *, allow_empty: bool = False) -> np.ndarray
         raise ValueError(f"{name} must have at least one channel, got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
         bad = np.argwhere(~np.isfinite(arr))[0]
-        raise ValueError(f"{name} contains NaN or inf (first at sample {bad[0]}, channel {bad[1]})")
+        raise ValueError(
+            f"{name} contains NaN or inf (first at sample {bad[0]}, channel {bad[1]})"
+        )
     arr.setflags(write=False)
     return arr
 
