@@ -409,7 +409,9 @@ class AcquisitionStage:
     ``g <- g + sigma e`` with ``sigma = density sqrt(f_conv / 2)`` (white noise of
     one-sided density ``density`` sampled at ``f_conv``); ``g <- clip(g, +-full_scale)``;
     ``g <- lsb round(g / lsb)``; anti-alias FIR; keep every ``R``-th sample, the one at the
-    start of each control period (``y_k = f[k R]``).
+    start of each control period (``y_k = f[k R]``). The stage counts converter samples
+    across calls, so blocks of any length may be fed: the closed loop feeds ``a[0]`` alone
+    and then ``a[k R + 1 .. (k + 1) R]`` per control sample, the open loop long chunks.
     """
 
     def __init__(
@@ -473,10 +475,16 @@ class AcquisitionStage:
         zi = signal.lfilter_zi(self.taps, [1.0]) if self.taps.size > 1 else np.zeros(0)
         self._aa_zi = zi[:, None] * scaled[None, :]
         self.clipped = np.zeros(self.width, dtype=np.int64)
+        self.samples = 0
 
     def process(self, x: np.ndarray) -> np.ndarray:
-        """Turn ``(n R, p)`` converter-rate physical samples into ``(n, p)`` readings."""
-        x = _as_block("x", x, self.width, self.config.decimation)
+        """Turn ``(n, p)`` converter-rate physical samples into control-rate readings.
+
+        Returns the filtered samples whose converter index (counted from the last
+        :meth:`reset`) is a multiple of ``R``: ``ceil(n / R)`` rows for the first block,
+        in general however many such indices the block holds.
+        """
+        x = _as_block("x", x, self.width, 1)
         g = x * self.gain
         for k, (j, (b, a)) in enumerate(zip(self.hp_index, self.hp_coefficients, strict=True)):
             g[:, j], self._hp_zi[k] = signal.lfilter(b, a, g[:, j], zi=self._hp_zi[k])
@@ -493,4 +501,7 @@ class AcquisitionStage:
             g, self._aa_zi = signal.lfilter(self.taps, [1.0], g, axis=0, zi=self._aa_zi)
         else:
             g = g * self.taps[0]
-        return g[:: self.config.decimation]
+        r = self.config.decimation
+        first = (-self.samples) % r
+        self.samples += x.shape[0]
+        return g[first::r]

@@ -102,6 +102,11 @@ def test_acquisition_noise_is_seeded_and_independent_of_chunking():
     stage = _stage(SignalChainConfig(), seed=7)
     parts = np.vstack([stage.process(x[k : k + 10]) for k in range(0, 400, 10)])
     np.testing.assert_allclose(parts, one, rtol=1e-12, atol=1e-15)
+    # The closed-loop pattern: the sample at t_0 alone, then blocks ending on t_k.
+    stage = _stage(SignalChainConfig(), seed=7)
+    blocks = [stage.process(x[:1])] + [stage.process(x[k - 9 : k + 1]) for k in range(10, 400, 10)]
+    assert all(b.shape == (1, 2) for b in blocks)
+    np.testing.assert_allclose(np.vstack(blocks), one, rtol=1e-12, atol=1e-15)
     other = _stage(SignalChainConfig(), seed=8).process(x)
     assert not np.array_equal(one, other)
 
@@ -165,8 +170,6 @@ def test_charge_amplifier_blocks_dc_with_its_corner():
 
 def test_acquisition_rejects_bad_blocks_and_rng():
     stage = _stage(SignalChainConfig())
-    with pytest.raises(ValueError, match="multiple of 10"):
-        stage.process(np.zeros((15, 2)))
     with pytest.raises(ValueError, match=r"\(n, 2\)"):
         stage.process(np.zeros((10, 3)))
     with pytest.raises(TypeError, match="rng"):
