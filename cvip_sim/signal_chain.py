@@ -80,6 +80,11 @@ class SignalChainConfig:
         Clip each channel at its full scale (the count of clipped samples is reported).
     quantisation : bool
         Round each channel to its ADC step.
+    adc_bits : int
+        ADC resolution (16 bits: assumption, the thesis does not state it).
+    adc_volts : float
+        ADC input range +-``adc_volts`` (10 V: assumption, the usual range of a lab
+        converter and the charge amplifier's output swing).
 
     Raises
     ------
@@ -101,9 +106,13 @@ class SignalChainConfig:
     noise: bool = True
     adc_range: bool = True
     quantisation: bool = True
+    adc_bits: int = 16
+    adc_volts: float = 10.0
 
     def __post_init__(self) -> None:
-        for name in ("control_rate", "converter_rate", "passband", "stopband"):
+        if not (isinstance(self.adc_bits, int) and 1 <= self.adc_bits <= 32):
+            raise ValueError(f"adc_bits must be an int in 1..32, got {self.adc_bits!r}")
+        for name in ("control_rate", "converter_rate", "passband", "stopband", "adc_volts"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
@@ -133,6 +142,11 @@ class SignalChainConfig:
         ):
             if not isinstance(getattr(self, name), bool):
                 raise TypeError(f"{name} must be a bool, got {getattr(self, name)!r}")
+
+    @property
+    def adc_lsb_volts(self) -> float:
+        """ADC step in volts, ``2 adc_volts / 2**adc_bits``."""
+        return 2.0 * self.adc_volts / 2**self.adc_bits
 
     @property
     def decimation(self) -> int:
@@ -204,9 +218,9 @@ class ChannelSpec:
         One-sided white noise density of the reading, unit/sqrt(Hz).
     full_scale : float
         ADC range: readings are clipped to ``[-full_scale, full_scale]``.
-    bits : int or None
-        ADC resolution over the full range (step ``2 full_scale / 2**bits``); None for
-        no quantisation.
+    lsb : float
+        Quantisation step of the reading (0 for none); for an ADC of ``b`` bits over
+        ``+-V_fs`` volts and a sensitivity ``s`` V per unit, ``lsb = 2 V_fs / 2**b / s``.
     """
 
     name: str
@@ -215,7 +229,7 @@ class ChannelSpec:
     highpass: float | None = None
     noise_density: float = 0.0
     full_scale: float = math.inf
-    bits: int | None = None
+    lsb: float = 0.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.gain) and self.gain != 0):
@@ -226,16 +240,8 @@ class ChannelSpec:
             raise ValueError(f"channel {self.name}: noise_density must be finite and >= 0")
         if not self.full_scale > 0:
             raise ValueError(f"channel {self.name}: full_scale must be > 0")
-        if self.bits is not None:
-            if not (isinstance(self.bits, int) and 1 <= self.bits <= 32):
-                raise ValueError(f"channel {self.name}: bits must be an int in 1..32")
-            if not math.isfinite(self.full_scale):
-                raise ValueError(f"channel {self.name}: quantisation needs a finite full_scale")
-
-    @property
-    def lsb(self) -> float:
-        """Quantisation step (least significant bit), or 0 without quantisation."""
-        return 0.0 if self.bits is None else 2.0 * self.full_scale / 2**self.bits
+        if not (math.isfinite(self.lsb) and self.lsb >= 0):
+            raise ValueError(f"channel {self.name}: lsb must be finite and >= 0")
 
 
 def fir_lowpass(taps: int, passband: float, stopband: float, rate: float) -> np.ndarray:

@@ -20,9 +20,9 @@ from cvip_sim.signal_chain import (
     quantise,
 )
 
-ACC = ChannelSpec("acc_1_z", "m/s^2", noise_density=1e-3, full_scale=50.0, bits=16)
+ACC = ChannelSpec("acc_1_z", "m/s^2", noise_density=1e-3, full_scale=50.0, lsb=100.0 / 2**16)
 PIEZO = ChannelSpec("piezo_1", "V", gain=2e-3, highpass=0.5, noise_density=1e-4,
-                    full_scale=10.0, bits=16)  # fmt: skip
+                    full_scale=10.0, lsb=20.0 / 2**16)  # fmt: skip
 
 
 def _stage(config: SignalChainConfig, initial=(9.81, 300.0), seed: int = 0) -> AcquisitionStage:
@@ -60,11 +60,13 @@ def test_config_switch_must_be_bool_and_known():
 
 
 def test_channel_spec_validation():
-    with pytest.raises(ValueError, match="bits"):
-        ChannelSpec("a", "V", bits=0, full_scale=1.0)
+    with pytest.raises(ValueError, match="lsb"):
+        ChannelSpec("a", "V", lsb=-1.0)
     with pytest.raises(ValueError, match="full_scale"):
-        ChannelSpec("a", "V", bits=12)
-    assert ChannelSpec("a", "V", full_scale=1.0, bits=4).lsb == pytest.approx(2 / 16)
+        ChannelSpec("a", "V", full_scale=0.0)
+    with pytest.raises(ValueError, match="adc_bits"):
+        SignalChainConfig(adc_bits=0)
+    assert SignalChainConfig().adc_lsb_volts == pytest.approx(20 / 2**16)
 
 
 def test_fir_unit_dc_gain_linear_phase_and_attenuation():
