@@ -1,0 +1,146 @@
+"""Single-experiment PO-MOESP (ident.po_moesp): exact recovery, output-only, bad input."""
+
+import numpy as np
+import pytest
+from scipy.linalg import solve_discrete_are
+
+from ident import CompressionWarning, po_moesp
+
+
+def random_stable(n, m, l, rng, radius=(0.5, 0.95)):
+    """Random real (A, B, C, D), eigenvalues in the annulus ``radius``, seeded by rng."""
+    blocks = []
+    k = 0
+    while k < n:
+        r = rng.uniform(*radius)
+        if n - k >= 2 and rng.random() < 0.7:
+            th = rng.uniform(0.1, 3.0)
+            blocks.append(r * np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]]))
+            k += 2
+        else:
+            blocks.append(np.array([[r * rng.choice([-1, 1])]]))
+            k += 1
+    a0 = np.zeros((n, n))
+    i = 0
+    for b in blocks:
+        a0[i : i + len(b), i : i + len(b)] = b
+        i += len(b)
+    t = rng.standard_normal((n, n)) + 3 * np.eye(n)
+    a = np.linalg.solve(t, a0 @ t)
+    return a, rng.standard_normal((n, m)), rng.standard_normal((l, n)), rng.standard_normal((l, m))
+
+
+def simulate(a, b, c, d, u, x0=None):
+    x = np.zeros(a.shape[0]) if x0 is None else np.array(x0, dtype=float)
+    y = np.empty((u.shape[0], c.shape[0]))
+    for k in range(u.shape[0]):
+        y[k] = c @ x + d @ u[k]
+        x = a @ x + b @ u[k]
+    return y
+
+
+def markov(a, b, c, d, count=8):
+    out = [d]
+    ak_b = b
+    for _ in range(count):
+        out.append(c @ ak_b)
+        ak_b = a @ ak_b
+    return np.stack(out)
+
+
+@pytest.mark.parametrize("bd", ["compressed", "regression"])
+@pytest.mark.parametrize(("n", "m", "l"), [(3, 1, 2), (5, 2, 3)])
+def test_noise_free_recovery(n, m, l, bd):
+    rng = np.random.default_rng(10 * n + m)
+    a, b, c, d = random_stable(n, m, l, rng)
+    u = rng.standard_normal((1500, m))
+    y = simulate(a, b, c, d, u)
+    with pytest.warns(CompressionWarning):  # noise-free Gramian is singular: RQ fallback
+        res = po_moesp(u, y, s=6, order=n, bd=bd)
+    A, B, C, D, sv = res
+    np.testing.assert_allclose(
+        np.sort_complex(np.linalg.eigvals(A)), np.sort_complex(np.linalg.eigvals(a)), atol=1e-8
+    )
+    ref = markov(a, b, c, d)
+    np.testing.assert_allclose(markov(A, B, C, D), ref, atol=1e-8 * np.abs(ref).max())
+    assert sv[n] < 1e-10 * sv[0] < sv[n - 1]
+
+
+def test_unactuated_input_gets_zero_columns():
+    rng = np.random.default_rng(1)
+    a, b, c, d = random_stable(3, 2, 2, rng)
+    u = rng.standard_normal((1200, 3))
+    u[:, 1] = 0.0
+    y = simulate(a, np.insert(b, 1, 0.0, axis=1), c, np.insert(d, 1, 0.0, axis=1), u)
+    with pytest.warns(CompressionWarning):
+        A, B, C, D, _ = po_moesp(u, y, s=5, order=3)
+    assert B.shape == (3, 3) and D.shape == (2, 3)
+    assert np.all(B[:, 1] == 0) and np.all(D[:, 1] == 0)
+    ref = markov(a, b, c, d)
+    got = markov(A, B[:, [0, 2]], C, D[:, [0, 2]])
+    np.testing.assert_allclose(got, ref, atol=1e-8 * np.abs(ref).max())
+
+
+def test_output_only_kalman_gain():
+    rng = np.random.default_rng(7)
+    n, l, N = 4, 2, 40000
+    a, _, c, _ = random_stable(n, 0, l, rng, radius=(0.6, 0.9))
+    # Steady-state Kalman gain of process noise I, measurement noise 0.2 I: A - KC stable.
+    p = solve_discrete_are(a.T, c.T, np.eye(n), 0.2 * np.eye(l))
+    re = c @ p @ c.T + 0.2 * np.eye(l)
+    k = a @ p @ c.T @ np.linalg.inv(re)
+    assert np.max(np.abs(np.linalg.eigvals(a - k @ c))) < 1
+    e = rng.standard_normal((N, l)) @ np.linalg.cholesky(re).T
+    x = np.zeros(n)
+    y = np.empty((N, l))
+    for t in range(N):
+        y[t] = c @ x + e[t]
+        x = a @ x + k @ e[t]
+    res = po_moesp(np.zeros((N, 0)), y, s=15, order=n)
+    assert res.B.shape == (n, 0) and res.D.shape == (l, 0)
+    np.testing.assert_allclose(
+        np.sort_complex(np.linalg.eigvals(res.A)),
+        np.sort_complex(np.linalg.eigvals(a)),
+        atol=0.06,  # statistical error at N = 40000 (it shrinks like 1/sqrt(N))
+    )
+    np.testing.assert_allclose(res.innovation_cov, re, rtol=0.05, atol=0.05 * np.abs(re).max())
+    # The identified innovation model is a near-optimal one-step predictor on fresh data:
+    # its prediction error covariance is close to the true innovation covariance.
+    e = rng.standard_normal((N, l)) @ np.linalg.cholesky(re).T
+    x = np.zeros(n)
+    xh = np.zeros(n)
+    err = np.empty((N, l))
+    for t in range(N):
+        yt = c @ x + e[t]
+        x = a @ x + k @ e[t]
+        err[t] = yt - res.C @ xh
+        xh = res.A @ xh + res.K @ err[t]
+    cov = np.cov(err[1000:].T)
+    assert np.trace(cov) < 1.03 * np.trace(re)
+    # The same predictor with the gain halved is measurably worse (K matters).
+    xh = np.zeros(n)
+    worse = np.empty((N, l))
+    e2 = rng.standard_normal((N, l)) @ np.linalg.cholesky(re).T
+    x = np.zeros(n)
+    for t in range(N):
+        yt = c @ x + e2[t]
+        x = a @ x + k @ e2[t]
+        worse[t] = yt - res.C @ xh
+        xh = res.A @ xh + 0.5 * res.K @ worse[t]
+    assert np.trace(np.cov(worse[1000:].T)) > 1.03 * np.trace(re)
+
+
+def test_bad_input():
+    rng = np.random.default_rng(0)
+    u = rng.standard_normal((500, 1))
+    y = rng.standard_normal((500, 2))
+    with pytest.raises(ValueError, match="NaN"):
+        po_moesp(u, np.where(np.arange(500)[:, None] == 3, np.nan, y), s=5, order=2)
+    with pytest.raises(ValueError, match="samples"):
+        po_moesp(u[:400], y, s=5, order=2)
+    with pytest.raises(ValueError, match="too short"):
+        po_moesp(u, y, s=80, order=2)
+    with pytest.raises(ValueError, match="order"):
+        po_moesp(u, y, s=5, order=11)
+    with pytest.raises(ValueError, match="bd"):
+        po_moesp(u, y, s=5, order=2, bd="fast")
