@@ -32,7 +32,8 @@ path                                         kind       content
 ``/meta/geometry/rotations``                 (K, 3, 3)  mount -> reference-frame rotations
 ``/meta/geometry``                           attrs      ``frame`` (str, the reference frame)
 ``/experiments/<phase>/posNN``               attrs      ``position`` (int), ``phase`` (str),
-                                                        ``start_time`` (s), ``complete``
+                                                        ``start_time`` (s), ``sample_rate``
+                                                        (Hz, equal to /meta's), ``complete``
                                                         (bool: set after all data, truth
                                                         included, is written and flushed)
 ``/experiments/<phase>/posNN/u``             (N, m)     inputs
@@ -540,6 +541,11 @@ def _check_experiment(
     if r.attr(path, "phase", str) != phase:
         raise r.error(path, f"attribute 'phase' is not {phase!r}")
     start = r.attr(path, "start_time", float)
+    rate = r.attr(path, "sample_rate", float)
+    if rate != meta.sample_rate:
+        raise r.error(
+            path, f"sample_rate {rate} differs from /meta sample_rate {meta.sample_rate}"
+        )
     if not r.attr(path, "complete", bool):
         raise r.error(path, "experiment is incomplete (interrupted write)")
     shapes = {}
@@ -849,7 +855,14 @@ class CampaignWriter:
             raise FileExistsError(f"{self.path} exists (pass overwrite=True to replace it)")
         self._finalized = False
         if self.partial_path.exists():
-            self._file = _open(self.partial_path, "r+")
+            try:
+                self._file = _open(self.partial_path, "r+")
+            except DatasetError as exc:
+                raise DatasetError(
+                    self.partial_path,
+                    "/",
+                    f"cannot resume ({exc}); delete the partial file to start over",
+                ) from None
             try:
                 stored = _read_meta(_Reader(self._file, self.partial_path))
                 diffs = _meta_differences(stored, meta)
@@ -995,6 +1008,7 @@ class CampaignWriter:
         g.attrs["position"] = np.int64(e.position)
         g.attrs["phase"] = e.phase
         g.attrs["start_time"] = float(start_time)
+        g.attrs["sample_rate"] = e.sample_rate
         g.attrs["complete"] = False
         c = self.compression
         _write_array(g, "u", np.asarray(e.u), c, e.input_names, e.input_units)

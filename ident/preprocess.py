@@ -203,7 +203,9 @@ def highpass(
         shift, so the input-output delay seen by the identification is unchanged, and
         ``|H|^2`` of the design (twice the attenuation in dB; -6 dB at ``cutoff``); needs
         the whole record. ``False``: causal :func:`scipy.signal.sosfilt` as a real-time
-        filter would act, with the design's phase lag and a start-up transient.
+        filter would act, with the design's phase lag; it starts in the steady state
+        for the first sample (:func:`scipy.signal.sosfilt_zi`), so a constant offset
+        causes no start-up transient.
     signals : {"all", "outputs"}
         Channels filtered (see the module notes).
 
@@ -251,9 +253,13 @@ def highpass(
             def fn(x: np.ndarray, sos: np.ndarray = sos) -> np.ndarray:
                 return signal.sosfiltfilt(sos, x, axis=0)
         else:
+            zi0 = signal.sosfilt_zi(sos)
 
-            def fn(x: np.ndarray, sos: np.ndarray = sos) -> np.ndarray:
-                return signal.sosfilt(sos, x, axis=0)
+            def fn(x: np.ndarray, sos: np.ndarray = sos, zi0: np.ndarray = zi0) -> np.ndarray:
+                # Start in the steady state for the first sample, as a filter that has
+                # been running: no step transient from an offset at t = 0.
+                zi = zi0[:, :, None] * x[0][None, None, :]
+                return signal.sosfilt(sos, x, axis=0, zi=zi)[0]
 
         out.append(_map_signals(e, signals, fn))
     record = StepRecord(

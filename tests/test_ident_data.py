@@ -401,3 +401,30 @@ def test_truncated_and_non_hdf5_files(good_file, tmp_path):
         pass
     with pytest.raises(DatasetError, match="attribute 'format' is missing"):
         load_campaign(tmp_path / "empty.h5")
+
+
+def test_output_only_experiments_round_trip(tmp_path):
+    rng = np.random.default_rng(5)
+    meta = _meta(has_truth=False, positions=(2,), phases=("ambient",))
+    e = RovingExperiment(
+        np.zeros((N, 0)), rng.standard_normal((N, 3)), rng.standard_normal((N, 3)),
+        position=2, phase="ambient", sample_rate=1000.0,
+    )  # fmt: skip
+    c = load_campaign(write_campaign(tmp_path / "oo.h5", meta, [e]))
+    (back,) = c.experiments()
+    assert back.m == 0 and back.input_names == ()
+    np.testing.assert_array_equal(back.y_rov, e.y_rov)
+
+
+def test_experiment_sample_rate_must_match_meta(good_file):
+    err = _tamper_and_load(
+        good_file, lambda f: f["experiments/all/pos08"].attrs.__setitem__("sample_rate", 500.0)
+    )
+    assert err.where == "/experiments/all/pos08" and "500.0" in str(err)
+
+
+def test_corrupt_partial_file_cannot_be_resumed(tmp_path):
+    path = tmp_path / "c.h5"
+    (tmp_path / ("c.h5" + PARTIAL_SUFFIX)).write_bytes(b"\x89HDF\r\n\x1a\n" + b"\0" * 100)
+    with pytest.raises(DatasetError, match="delete the partial file"):
+        CampaignWriter(path, _meta())

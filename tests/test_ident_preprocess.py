@@ -56,6 +56,14 @@ def test_highpass_removes_drift_and_keeps_20hz(zero_phase):
     assert rec.params == want
 
 
+def test_causal_highpass_starts_in_steady_state():
+    t = np.arange(3000) / FS
+    e = _exp(np.full((3000, 1), 5.0), np.column_stack([np.full(3000, 9.81), np.sin(40 * t)]))
+    (out,), _ = highpass([e], zero_phase=False)
+    assert np.max(np.abs(out.u)) < 1e-9  # a constant offset gives no start-up transient
+    assert np.max(np.abs(out.y_ref[:, 0])) < 1e-9
+
+
 def test_highpass_outputs_only_leaves_inputs():
     rng = np.random.default_rng(0)
     e = _exp(rng.standard_normal((2000, 2)), rng.standard_normal((2000, 3)))
