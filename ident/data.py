@@ -213,19 +213,15 @@ class CampaignMeta:
             raise TypeError(f"geometry must be a MountFrames, got {type(self.geometry).__name__}")
         if self.seed is not None and (isinstance(self.seed, bool) or int(self.seed) != self.seed):
             raise ValueError(f"seed must be an int or None, got {self.seed!r}")
-        history = self.history
-        if isinstance(history, str):
-            parsed = json.loads(history) if history else None
-        else:
-            parsed = history
-        if not isinstance(parsed, list):
-            raise ValueError("history must be a JSON list of preprocessing steps")
+        history = _json_text("history", self.history)
+        if not isinstance(json.loads(history), list):
+            raise ValueError(f"history must be a JSON list of preprocessing steps, got {history}")
         object.__setattr__(self, "sample_rate", float(self.sample_rate))
         object.__setattr__(self, "positions", positions)
         object.__setattr__(self, "phases", phases)
         object.__setattr__(self, "spec", _json_text("spec", self.spec))
         object.__setattr__(self, "parameters", _json_text("parameters", self.parameters))
-        object.__setattr__(self, "history", _json_text("history", self.history))
+        object.__setattr__(self, "history", history)
         object.__setattr__(self, "seed", None if self.seed is None else int(self.seed))
         object.__setattr__(self, "has_truth", bool(self.has_truth))
 
@@ -580,6 +576,8 @@ def _check_experiment(
             ds = r.dataset(f"{tpath}/{name}", 2)
             if ds.shape != (n, 6):
                 raise r.error(ds.name, f"expected shape ({n}, 6), got {ds.shape}")
+            if r.names(ds.name, "names", 6) != DOF_NAMES:
+                raise r.error(ds.name, f"columns must be {DOF_NAMES}")
     return ExperimentRecord(position, phase, start, n), here
 
 
@@ -696,7 +694,12 @@ class Campaign:
 
     def _read(self, f: h5py.File, phase: str, position: int) -> RovingExperiment:
         g = f[_exp_path(phase, position)]
+        try:
+            return self._build(g, phase, position)
+        except ValueError as exc:
+            raise DatasetError(self.path, g.name, str(exc)) from None
 
+    def _build(self, g: h5py.Group, phase: str, position: int) -> RovingExperiment:
         def labels(name: str, attr: str) -> tuple[str, ...]:
             return tuple(v.decode() if isinstance(v, bytes) else v for v in g[name].attrs[attr])
 

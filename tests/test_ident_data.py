@@ -428,3 +428,12 @@ def test_corrupt_partial_file_cannot_be_resumed(tmp_path):
     (tmp_path / ("c.h5" + PARTIAL_SUFFIX)).write_bytes(b"\x89HDF\r\n\x1a\n" + b"\0" * 100)
     with pytest.raises(DatasetError, match="delete the partial file"):
         CampaignWriter(path, _meta())
+
+
+def test_nan_in_stored_data_is_named_when_read(good_file):
+    with h5py.File(good_file, "r+") as f:
+        f["experiments/all/pos03/y_ref"][5, 1] = np.nan
+    c = load_campaign(good_file)  # metadata is fine; the bulk data is checked on reading
+    with pytest.raises(DatasetError, match=r"/experiments/all/pos03: y_ref contains NaN"):
+        c.experiments("all", [3])
+    assert len(c.experiments("all", [2])) == 1
