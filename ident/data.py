@@ -1110,7 +1110,8 @@ def write_campaign(
     """Write a whole campaign in one go (e.g. preprocessed data); atomic like the writer.
 
     ``experiments`` must cover every planned ``(position, phase)`` of ``meta``;
-    ``start_times`` and ``truths`` are parallel to it. Returns the final path.
+    ``start_times`` and ``truths`` are parallel to it. Returns the final path. On any
+    error the partial file is removed and nothing appears under ``path``.
     """
     n = len(experiments)
     for name, seq in (("start_times", start_times), ("truths", truths)):
@@ -1119,16 +1120,22 @@ def write_campaign(
     partial = Path(str(path) + PARTIAL_SUFFIX)
     if partial.exists():
         raise FileExistsError(f"{partial} exists: resume it with CampaignWriter or delete it")
-    with CampaignWriter(path, meta, compression=compression, overwrite=overwrite) as w:
+    writer = CampaignWriter(path, meta, compression=compression, overwrite=overwrite)
+    try:
         for k, e in enumerate(experiments):
-            w.write_experiment(
+            writer.write_experiment(
                 e,
                 start_time=0.0 if start_times is None else float(start_times[k]),
                 truth=None if truths is None else truths[k],
             )
         for pos, model in (models or {}).items():
-            w.write_true_model(pos, model)
-        return w.finalize()
+            writer.write_true_model(pos, model)
+        return writer.finalize()
+    except BaseException:
+        # A one-shot write has nothing to resume: leave no partial file behind.
+        writer.close()
+        partial.unlink(missing_ok=True)
+        raise
 
 
 def iter_tree(path: str | os.PathLike[str]) -> Iterator[tuple[str, Any]]:

@@ -437,3 +437,12 @@ def test_nan_in_stored_data_is_named_when_read(good_file):
     with pytest.raises(DatasetError, match=r"/experiments/all/pos03: y_ref contains NaN"):
         c.experiments("all", [3])
     assert len(c.experiments("all", [2])) == 1
+
+
+def test_failed_one_shot_write_leaves_no_file(tmp_path):
+    rng = np.random.default_rng(6)
+    meta = _meta(has_truth=False)
+    exps = [_experiment(p, "all", rng) for p in POSITIONS]  # the 'piezo' phase is missing
+    with pytest.raises(ValueError, match="missing experiment position 2, phase 'piezo'"):
+        write_campaign(tmp_path / "c.h5", meta, exps)
+    assert list(tmp_path.iterdir()) == []
