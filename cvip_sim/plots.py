@@ -1,0 +1,531 @@
+"""Static figures of identification and control results, in the thesis' style.
+
+Every function takes arrays and names (or ``control.StateSpace`` objects for Bode plots)
+and returns a :class:`matplotlib.figure.Figure` drawn on an Agg canvas. ``pyplot`` is
+never imported, so no figure is registered globally, none leaks between calls and no GUI
+backend is touched; save with :func:`save` (atomic) or ``fig.savefig``.
+
+Figures
+-------
+``plot_singular_values``   thesis Fig. 2-2: singular values, log scale, order marked
+``plot_psd``               thesis Fig. 2-3: PSD of data vs models per channel
+``plot_vaf_heatmap``       thesis Tables 2-1 .. 2-10: VAF per output and roving position
+``plot_bode``              magnitude of identified vs true model per I/O pair
+``plot_transmissibility``  open- vs closed-loop transmissibility per path
+"""
+
+from __future__ import annotations
+
+import os
+import uuid
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import control
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+__all__ = [
+    "plot_bode",
+    "plot_psd",
+    "plot_singular_values",
+    "plot_transmissibility",
+    "plot_vaf_heatmap",
+    "save",
+]
+
+_KEPT = "tab:blue"
+_DISCARDED = "0.6"
+_MODEL_STYLES = ("-", ":", "--", "-.")
+
+
+def _figure(width: float, height: float) -> Figure:
+    fig = Figure(figsize=(width, height), layout="constrained")
+    FigureCanvasAgg(fig)  # a private Agg canvas: no pyplot, no global figure manager
+    return fig
+
+
+def _vector(name: str, value: object, *, positive: bool = False) -> np.ndarray:
+    v = np.array(value, dtype=float, copy=True)
+    if v.ndim != 1 or v.size < 2:
+        raise ValueError(f"{name} must be a 1-D array of at least 2 values, got shape {v.shape}")
+    if not np.all(np.isfinite(v)):
+        raise ValueError(f"{name} contains NaN or inf")
+    if positive and np.any(v <= 0):
+        raise ValueError(f"{name} must be > 0 (plotted on a log axis)")
+    return v
+
+
+def _freqs(name: str, value: object) -> np.ndarray:
+    f = _vector(name, value)
+    if np.any(np.diff(f) <= 0):
+        raise ValueError(f"{name} must be strictly increasing")
+    if f[0] < 0:
+        raise ValueError(f"{name} must be >= 0 Hz")
+    return f
+
+
+def _columns(name: str, value: object, rows: int, *, dtype: type = float) -> np.ndarray:
+    v = np.array(value, dtype=dtype, copy=True)
+    if v.ndim == 1:
+        v = v[:, None]
+    if v.ndim != 2 or v.shape[0] != rows or v.shape[1] == 0:
+        raise ValueError(f"{name} must have shape ({rows}, channels) or ({rows},), got {v.shape}")
+    if not np.all(np.isfinite(v)):
+        raise ValueError(f"{name} contains NaN or inf")
+    return v
+
+
+def _names(name: str, value: Sequence[str], count: int) -> tuple[str, ...]:
+    if isinstance(value, str):
+        raise TypeError(f"{name} must be a sequence of str, not a single str")
+    out = tuple(value)
+    if len(out) != count or not all(isinstance(s, str) for s in out):
+        raise ValueError(f"{name} must hold {count} strings, got {out!r}")
+    return out
+
+
+def save(fig: Figure, path: str | os.PathLike[str], *, dpi: float = 150) -> Path:
+    """Write ``fig`` to ``path`` atomically; the format follows the file suffix.
+
+    Parameters
+    ----------
+    fig : Figure
+    path : str or Path
+        Target file, e.g. ``"sv.png"`` or ``"sv.pdf"``; its directory must exist.
+    dpi : float
+        Resolution of raster formats.
+
+    Returns
+    -------
+    Path
+        ``path``.
+
+    Raises
+    ------
+    ValueError
+        If the suffix is not a format matplotlib writes.
+    FileNotFoundError
+        If the directory does not exist.
+
+    Notes
+    -----
+    The figure is rendered to a temporary file in the same directory and moved over
+    ``path`` with ``os.replace``, so a failed render never leaves a partial file.
+    """
+    if not isinstance(fig, Figure):
+        raise TypeError(f"fig must be a matplotlib Figure, got {type(fig).__name__}")
+    final = Path(path)
+    fmt = final.suffix.lstrip(".").lower()
+    canvas = fig.canvas if isinstance(fig.canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
+    supported = canvas.get_supported_filetypes()
+    if fmt not in supported:
+        raise ValueError(f"path suffix must be one of {sorted(supported)}, got {final.name!r}")
+    if not final.parent.is_dir():
+        raise FileNotFoundError(f"directory of path does not exist: {final.parent}")
+    tmp = final.with_name(f".{final.name}.{uuid.uuid4().hex[:12]}.tmp")
+    try:
+        fig.savefig(tmp, format=fmt, dpi=dpi)
+        os.replace(tmp, final)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return final
+
+
+def plot_singular_values(
+    sv: np.ndarray,
+    order: int | None = None,
+    *,
+    title: str | None = None,
+) -> Figure:
+    """Plot singular values on a log scale with the chosen order marked (thesis Fig. 2-2).
+
+    Parameters
+    ----------
+    sv : array_like, shape (s,)
+        Singular values (e.g. of ``R_32`` in PO-MOESP), > 0 and non-increasing.
+    order : int, optional
+        Chosen model order ``n``: values ``1..n`` are drawn in colour, the rest grey,
+        with a dashed line between ``n`` and ``n + 1``.
+    title : str, optional
+        Default ``"First s singular values"``.
+
+    Returns
+    -------
+    Figure
+
+    Raises
+    ------
+    ValueError
+        On non-positive, non-finite or increasing values, or ``order`` outside 1..s.
+    """
+    s = _vector("sv", sv, positive=True)
+    if np.any(np.diff(s) > 0):
+        raise ValueError("sv must be non-increasing (singular values in SVD order)")
+    if order is not None:
+        if isinstance(order, bool) or not isinstance(order, int | np.integer):
+            raise TypeError(f"order must be an int, got {type(order).__name__}")
+        if not 1 <= order <= s.size:
+            raise ValueError(f"order must be in 1..{s.size}, got {order}")
+    idx = np.arange(1, s.size + 1)
+    fig = _figure(6.0, 3.6)
+    ax = fig.add_subplot()
+    n = s.size if order is None else int(order)
+    ax.semilogy(idx[:n], s[:n], "o", color=_KEPT, ms=4, label="kept" if order else None)
+    if n < s.size:
+        ax.semilogy(idx[n:], s[n:], "o", color=_DISCARDED, ms=4, mfc="none", label="discarded")
+    if order is not None:
+        ax.axvline(n + 0.5, color="k", ls="--", lw=1)
+        ax.annotate(
+            f"n = {n}",
+            xy=(n + 0.5, s[n - 1]),
+            xytext=(6, 0),
+            textcoords="offset points",
+            va="center",
+        )
+        ax.legend(loc="upper right")
+    ax.set_xlabel("index i")
+    ax.set_ylabel(r"singular value $\sigma_i$")
+    ax.set_title(title or f"First {s.size} singular values")
+    ax.set_xlim(0, s.size + 1)
+    ax.grid(True, which="both", alpha=0.3)
+    return fig
+
+
+def plot_psd(
+    freqs: np.ndarray,
+    data: np.ndarray,
+    names: Sequence[str],
+    units: Sequence[str],
+    *,
+    models: Mapping[str, np.ndarray] | None = None,
+    weighting: np.ndarray | None = None,
+    title: str | None = None,
+) -> Figure:
+    """Plot the PSD of measured data against model spectra, one panel per channel.
+
+    Parameters
+    ----------
+    freqs : array_like, shape (F,)
+        Hz, strictly increasing; the first bin is dropped if it is 0 (log axis).
+    data : array_like, shape (F, n)
+        One-sided PSD of the data, ``unit**2/Hz``, > 0.
+    names, units : sequence of str, length n
+        Channel names and signal units.
+    models : mapping of str to array_like (F, n), optional
+        Model spectra on the same grid, by legend label (e.g. ``"10th order, weighted"``).
+    weighting : array_like, shape (F,) or (F, n), optional
+        Magnitude of the output weighting filter, drawn in dB on a right-hand axis as in
+        thesis Fig. 2-3.
+    title : str, optional
+
+    Returns
+    -------
+    Figure
+
+    Raises
+    ------
+    ValueError
+        On shape mismatches, non-positive PSD values or non-finite input.
+    """
+    f = _freqs("freqs", freqs)
+    d = _columns("data", data, f.size)
+    n = d.shape[1]
+    labels = _names("names", names, n)
+    units_ = _names("units", units, n)
+    spectra = {}
+    for label, psd in (models or {}).items():
+        m = _columns(f"models[{label!r}]", psd, f.size)
+        if m.shape != d.shape:
+            raise ValueError(f"models[{label!r}] must have shape {d.shape}, got {m.shape}")
+        spectra[label] = m
+    w = None
+    if weighting is not None:
+        w = _columns("weighting", weighting, f.size)
+        if w.shape[1] not in (1, n):
+            raise ValueError(f"weighting must have 1 or {n} columns, got {w.shape[1]}")
+        w = np.broadcast_to(np.abs(w), (f.size, n))
+    keep = f > 0
+    for label, arr in [("data", d), *spectra.items()]:
+        if np.any(arr[keep] <= 0):
+            raise ValueError(f"{label} PSD must be > 0 (plotted on a log axis)")
+    fig = _figure(7.0, 2.6 * n + 0.6)
+    axes = fig.subplots(n, 1, sharex=True, squeeze=False)[:, 0]
+    for k, ax in enumerate(axes):
+        ax.loglog(f[keep], d[keep, k], color="k", lw=1, label="data")
+        for j, (label, arr) in enumerate(spectra.items()):
+            ax.loglog(
+                f[keep],
+                arr[keep, k],
+                ls=_MODEL_STYLES[j % len(_MODEL_STYLES)],
+                lw=1.2,
+                label=label,
+            )
+        ax.set_ylabel(f"PSD [({units_[k]})$^2$/Hz]")
+        ax.set_title(labels[k], loc="left", fontsize="medium")
+        ax.grid(True, which="both", alpha=0.3)
+        handles, texts = ax.get_legend_handles_labels()
+        top = ax
+        if w is not None:
+            top = ax.twinx()
+            (line,) = top.semilogx(
+                f[keep], 20 * np.log10(w[keep, k]), "-.", color="tab:red", label="weighting"
+            )
+            top.set_ylabel("weighting [dB]")
+            handles, texts = [*handles, line], [*texts, "weighting"]
+        # on the twin axis when there is one, so no curve is drawn over the legend
+        top.legend(handles, texts, loc="best", fontsize="small")
+    axes[-1].set_xlabel("frequency [Hz]")
+    fig.suptitle(title or "Power spectral density: data vs model")
+    return fig
+
+
+def plot_vaf_heatmap(
+    vaf: np.ndarray,
+    outputs: Sequence[str],
+    positions: Sequence[str | int],
+    *,
+    title: str | None = None,
+) -> Figure:
+    """Plot a VAF table as an annotated heat map (thesis Tables 2-1 .. 2-10).
+
+    Parameters
+    ----------
+    vaf : array_like, shape (outputs, positions)
+        Variance accounted for, in percent (may be negative for a model worse than 0).
+    outputs : sequence of str
+        Row labels (sensor outputs).
+    positions : sequence of str or int
+        Column labels (roving sensor positions).
+    title : str, optional
+
+    Returns
+    -------
+    Figure
+
+    Raises
+    ------
+    ValueError
+        On a non-2-D or non-finite table or label counts that do not match.
+
+    Notes
+    -----
+    The colour scale spans 0 .. 100 %; values below 0 take the lowest colour but the
+    annotation shows the true value.
+    """
+    v = np.array(vaf, dtype=float, copy=True)
+    if v.ndim != 2 or v.size == 0:
+        raise ValueError(f"vaf must be a 2-D array (outputs, positions), got shape {v.shape}")
+    if not np.all(np.isfinite(v)):
+        raise ValueError("vaf contains NaN or inf")
+    rows = _names("outputs", outputs, v.shape[0])
+    if isinstance(positions, str):
+        raise TypeError("positions must be a sequence, not a single str")
+    cols = tuple(str(p) for p in positions)
+    if len(cols) != v.shape[1]:
+        raise ValueError(f"positions must hold {v.shape[1]} labels, got {len(cols)}")
+    fig = _figure(1.4 + 0.65 * v.shape[1] + 1.8, 0.9 + 0.42 * v.shape[0])
+    ax = fig.add_subplot()
+    image = ax.imshow(v, cmap="viridis", vmin=0.0, vmax=100.0, aspect="auto")
+    for i in range(v.shape[0]):
+        for j in range(v.shape[1]):
+            shade = (np.clip(v[i, j], 0, 100)) / 100.0
+            ax.text(
+                j,
+                i,
+                f"{v[i, j]:.0f}%",
+                ha="center",
+                va="center",
+                fontsize="small",
+                color="k" if shade > 0.6 else "w",
+            )
+    ax.set_xticks(range(v.shape[1]), cols)
+    ax.set_yticks(range(v.shape[0]), rows)
+    ax.set_xlabel("roving sensor position")
+    ax.set_title(title or "Variance accounted for on validation data")
+    fig.colorbar(image, ax=ax, label="VAF [%]")
+    return fig
+
+
+def _pair_index(sys: control.StateSpace, which: str, key: str | int) -> int:
+    labels = list(sys.input_labels if which == "input" else sys.output_labels)
+    if isinstance(key, str):
+        if key not in labels:
+            raise KeyError(f"unknown {which} {key!r}; the system's {which}s are {labels}")
+        return labels.index(key)
+    if isinstance(key, bool) or not isinstance(key, int | np.integer):
+        raise TypeError(f"{which} must be a name or an int index, got {key!r}")
+    if not 0 <= key < len(labels):
+        raise ValueError(f"{which} index must be in 0..{len(labels) - 1}, got {key}")
+    return int(key)
+
+
+def _response(sys: control.StateSpace, f: np.ndarray) -> np.ndarray:
+    omega = 2 * np.pi * f
+    x = np.exp(1j * omega * sys.dt) if sys.isdtime(strict=True) else 1j * omega
+    return np.asarray(sys(x, squeeze=False))
+
+
+def plot_bode(
+    identified: control.StateSpace,
+    true: control.StateSpace,
+    pairs: Sequence[tuple[str | int, str | int]],
+    *,
+    f_min: float | None = None,
+    f_max: float | None = None,
+    n_points: int = 400,
+    labels: tuple[str, str] = ("identified", "true"),
+    title: str | None = None,
+) -> Figure:
+    """Plot the Bode magnitude of an identified model against the true one.
+
+    Parameters
+    ----------
+    identified, true : control.StateSpace
+        Discrete (``dt > 0``) or continuous models with the same inputs and outputs.
+    pairs : sequence of (input, output)
+        Transfer paths to draw, by name (looked up in each system's labels) or index.
+    f_min, f_max : float, optional
+        Frequency range in Hz. ``f_max`` defaults to the Nyquist frequency of the
+        discrete model(s) (the smaller one if both are discrete) and is required when
+        both are continuous; ``f_min`` defaults to ``f_max / 1000``.
+    n_points : int
+        Log-spaced frequencies.
+    labels : (str, str)
+        Legend entries of the two models.
+    title : str, optional
+
+    Returns
+    -------
+    Figure
+        One panel per pair, log-log magnitude versus frequency in Hz.
+
+    Raises
+    ------
+    TypeError
+        If a model is not a ``StateSpace``.
+    KeyError
+        On an input or output name a model does not have.
+    ValueError
+        On an empty ``pairs``, a bad frequency range, or ``f_max`` above a discrete
+        model's Nyquist frequency.
+
+    Notes
+    -----
+    A discrete model is evaluated at ``z = exp(j 2 pi f dt)``, a continuous one at
+    ``s = j 2 pi f``.
+    """
+    for name, sys in (("identified", identified), ("true", true)):
+        if not isinstance(sys, control.StateSpace):
+            raise TypeError(f"{name} must be a control.StateSpace, got {type(sys).__name__}")
+    pairs = list(pairs)
+    if not pairs:
+        raise ValueError("pairs must name at least one (input, output) pair")
+    nyquist = [0.5 / s.dt for s in (identified, true) if s.isdtime(strict=True)]
+    if f_max is None:
+        if not nyquist:
+            raise ValueError("f_max is required when both models are continuous")
+        f_max = min(nyquist)
+    if nyquist and f_max > min(nyquist) * (1 + 1e-12):
+        raise ValueError(
+            f"f_max = {f_max:g} Hz is above the Nyquist frequency {min(nyquist):g} Hz"
+        )
+    f_min = f_max / 1000.0 if f_min is None else f_min
+    if not (np.isfinite(f_min) and np.isfinite(f_max) and 0 < f_min < f_max):
+        raise ValueError(f"need 0 < f_min < f_max, got f_min={f_min}, f_max={f_max}")
+    if not isinstance(n_points, int) or n_points < 2:
+        raise ValueError(f"n_points must be an int >= 2, got {n_points!r}")
+    idx = [
+        (
+            (_pair_index(identified, "input", i), _pair_index(identified, "output", o)),
+            (_pair_index(true, "input", i), _pair_index(true, "output", o)),
+        )
+        for i, o in pairs
+    ]
+    f = np.logspace(np.log10(f_min), np.log10(f_max), n_points)
+    h_id = _response(identified, f)
+    h_true = _response(true, f)
+    cols = min(len(pairs), 2)
+    rows = -(-len(pairs) // cols)
+    fig = _figure(4.2 * cols, 2.9 * rows + 0.5)
+    axes = fig.subplots(rows, cols, sharex=True, squeeze=False).ravel()
+    for ax, ((ii, oi), (it, ot)) in zip(axes, idx, strict=False):
+        ax.loglog(f, np.abs(h_true[ot, it]), color="k", lw=1.4, label=labels[1])
+        ax.loglog(f, np.abs(h_id[oi, ii]), "--", color="tab:orange", lw=1.2, label=labels[0])
+        in_name = identified.input_labels[ii]
+        out_name = identified.output_labels[oi]
+        ax.set_title(f"{in_name} -> {out_name}", fontsize="medium")
+        ax.set_ylabel("|G|")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize="small")
+    for ax in axes[len(pairs) :]:
+        ax.set_visible(False)
+    _label_bottom_row(axes, len(pairs), cols)
+    fig.suptitle(title or "Bode magnitude: identified vs true model")
+    return fig
+
+
+def _label_bottom_row(axes: Sequence[Axes], count: int, cols: int) -> None:
+    # With an incomplete last row, the panel above an empty slot is the bottom one.
+    for k in range(count):
+        if k + cols >= count:
+            axes[k].set_xlabel("frequency [Hz]")
+            axes[k].xaxis.set_tick_params(labelbottom=True)
+
+
+def plot_transmissibility(
+    freqs: np.ndarray,
+    open_loop: np.ndarray,
+    closed_loop: np.ndarray,
+    names: Sequence[str],
+    *,
+    title: str | None = None,
+) -> Figure:
+    """Plot open- against closed-loop transmissibility magnitudes, one panel per path.
+
+    Parameters
+    ----------
+    freqs : array_like, shape (F,)
+        Hz, strictly increasing; a 0 Hz bin is dropped (log axis).
+    open_loop, closed_loop : array_like, shape (F, n)
+        Transmissibilities (complex or magnitudes), e.g. pedestal to POI acceleration.
+    names : sequence of str, length n
+        Path names (``"pedestal z -> POI z"``).
+    title : str, optional
+
+    Returns
+    -------
+    Figure
+
+    Raises
+    ------
+    ValueError
+        On shape mismatches, zero magnitudes or non-finite input.
+    """
+    f = _freqs("freqs", freqs)
+    ol = np.abs(_columns("open_loop", open_loop, f.size, dtype=complex))
+    cl = np.abs(_columns("closed_loop", closed_loop, f.size, dtype=complex))
+    if ol.shape != cl.shape:
+        raise ValueError(
+            f"open_loop and closed_loop must have the same shape, got {ol.shape} and {cl.shape}"
+        )
+    keep = f > 0
+    if np.any(ol[keep] == 0) or np.any(cl[keep] == 0):
+        raise ValueError("transmissibility magnitudes must be nonzero (plotted on a log axis)")
+    labels = _names("names", names, ol.shape[1])
+    n = ol.shape[1]
+    fig = _figure(6.5, 2.5 * n + 0.6)
+    axes = fig.subplots(n, 1, sharex=True, squeeze=False)[:, 0]
+    for k, ax in enumerate(axes):
+        ax.loglog(f[keep], ol[keep, k], color="0.35", lw=1.2, label="open loop")
+        ax.loglog(f[keep], cl[keep, k], color="tab:blue", lw=1.4, label="closed loop")
+        ax.axhline(1.0, color="k", lw=0.6, ls=":")
+        ax.set_ylabel("|T|")
+        ax.set_title(labels[k], loc="left", fontsize="medium")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize="small")
+    axes[-1].set_xlabel("frequency [Hz]")
+    fig.suptitle(title or "Transmissibility: open vs closed loop")
+    return fig
