@@ -414,9 +414,12 @@ def equilibrium_state(
     dfdq = np.zeros((nv, nv))
     for _ in range(20):
         data.qvel[:] = 0.0
+        # qfrc_inverse leaves the actuators out: take their force from a forward pass.
+        mujoco.mj_forward(model, data)
+        actuation = data.qfrc_actuator.copy()
         data.qacc[:] = 0.0
         mujoco.mj_inverse(model, data)
-        residual = data.qfrc_inverse.copy()
+        residual = data.qfrc_inverse - actuation
         if np.max(np.abs(residual)) < tol * scale:
             break
         mujoco.mjd_inverseFD(model, data, 1e-6, True, dfdq, None, None, None, None, None, None)

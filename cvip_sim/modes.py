@@ -62,11 +62,17 @@ class ModalTable:
         return self.discrete_frequencies_hz / self.frequencies_hz - 1.0
 
     def max_relative_error(self, below_hz: float) -> float:
-        """Largest |relative error| of the modes below ``below_hz``."""
+        """Largest |relative error| of the modes below ``below_hz``.
+
+        NaN when one of those modes has no discrete counterpart (an unstable or aliased
+        discrete eigenvalue, e.g. omega dt > 2 for the semi-implicit integrator), so a
+        comparison with a tolerance fails rather than passes.
+        """
         sel = self.frequencies_hz < below_hz
         if not np.any(sel):
             raise ValueError(f"no mode below {below_hz} Hz")
-        return float(np.max(np.abs(self.relative_errors[sel])))
+        err = np.abs(self.relative_errors[sel])
+        return float("nan") if np.any(np.isnan(err)) else float(np.max(err))
 
     def share(self, mode: int, name: str) -> float:
         """Kinetic-energy share of ``name`` (e.g. ``"payload z"``) in mode ``mode``."""
@@ -128,30 +134,47 @@ def mass_damping_stiffness(
     return da.T.copy(), dv.T.copy(), dq.T.copy()
 
 
+def _owner(model: mujoco.MjModel, body: int) -> int:
+    """The nearest ancestor of ``body`` (itself included) that has joints, or -1."""
+    while body > 0:
+        if model.body_dofnum[body] > 0:
+            return body
+        body = int(model.body_parentid[body])
+    return -1
+
+
 def _energy_shares(
     model: mujoco.MjModel, data: mujoco.MjData, shapes: np.ndarray
 ) -> tuple[np.ndarray, tuple[str, ...]]:
-    """Kinetic-energy share per body and direction of each (complex) mode shape column."""
-    names: list[str] = []
-    rows: list[np.ndarray] = []
+    """Kinetic-energy share per body and direction of each (complex) mode shape column.
+
+    Bodies without joints of their own (the pedestal on the table, the roving sensor on
+    its mount) count towards the body that carries them, so a mode reads "table x" rather
+    than "pedestal x". Directions are world axes at the body's centre of mass (body frames
+    are aligned with the world at equilibrium, up to micro-radians).
+    """
+    owners: dict[int, np.ndarray] = {}
     jacp = np.zeros((3, model.nv))
     jacr = np.zeros((3, model.nv))
     for b in range(1, model.nbody):
-        if model.body_dofnum[b] == 0 and not np.any(model.body_dofnum[: b + 1]):
+        owner = _owner(model, b)
+        if owner < 0:
             continue
         mujoco.mj_jacBodyCom(model, data, jacp, jacr, b)
         rot = data.ximat[b].reshape(3, 3)
-        # Angular velocity in the body's principal frame, where the inertia is diagonal.
         v = jacp @ shapes
+        # Angular velocity in the body's principal frame, where its inertia is diagonal.
         w = rot.T @ (jacr @ shapes)
-        mass = model.body_mass[b]
-        inertia = model.body_inertia[b]
-        energy = np.vstack([mass * np.abs(v) ** 2, inertia[:, None] * np.abs(w) ** 2])
-        if not np.any(energy):
-            continue
-        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b)
+        energy = np.vstack(
+            [model.body_mass[b] * np.abs(v) ** 2, model.body_inertia[b][:, None] * np.abs(w) ** 2]
+        )
+        owners[owner] = owners.get(owner, 0.0) + energy
+    names: list[str] = []
+    rows: list[np.ndarray] = []
+    for owner in sorted(owners):
+        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, owner)
         names.extend(f"{name} {d}" for d in DOF_LABELS)
-        rows.append(energy)
+        rows.append(owners[owner])
     energy = np.vstack(rows).T
     return energy / energy.sum(axis=1, keepdims=True), tuple(names)
 
