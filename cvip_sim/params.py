@@ -193,9 +193,10 @@ class PedestalParams:
         1.5 kg, assumption (an aluminium tube with flanges plus the CVIP 2 base frame
         that carries the passive springs, which is rigid on it).
     radius, height : float
-        0.06 m and 0.10 m (assumption). The bottom sits on the table surface, so the
-        cold-plate point is at h_st = ``TableParams.surface_height`` = -0.010 m relative to
-        the sensor plane (thesis Eq. 2-92; negative: below the plane).
+        0.06 m and 0.10 m (assumption; the CVIP 2 base frame on top spans the springs).
+        The bottom sits on the table surface, so the cold-plate point is at
+        h_st = ``TableParams.surface_height`` = -0.010 m relative to the sensor plane
+        (thesis Eq. 2-92; negative: below the plane).
     spring_plane_offset : float
         0.010 m: the passive-layer spring plane (elastic centre of the three springs) lies
         10 mm above the pedestal top (assumption).
@@ -227,11 +228,11 @@ class RingParams:
         thesis neglects in its ideal picture). It sets the stack modes (see
         :class:`PiezoStackParams`).
     radius, thickness : float
-        0.18 m, 0.010 m: the ring carries the springs at its rim (their radius is
-        derived in :class:`PassiveLayerParams`, 0.19 m). Inertia is that of a thin
-        annulus of this radius (mass on the rim): Ixx = Iyy = m r^2 / 2, Izz = m r^2; the
-        ring body's frame is the spring-plane centre, its centre of mass half a thickness
-        above it.
+        0.12 m, 0.010 m: the ring's mass sits on a 0.12 m circle and carries the springs
+        on three arms (their radius is derived in :class:`PassiveLayerParams`, 0.17 m;
+        assumption). Inertia is that of a thin annulus of this radius (mass on the
+        rim): Ixx = Iyy = m r^2 / 2, Izz = m r^2; the ring body's frame is the
+        spring-plane centre, its centre of mass half a thickness above it.
     """
 
     mass: float = 0.25
@@ -255,7 +256,8 @@ class PayloadParams:
     Attributes
     ----------
     top_mass, top_radius, top_thickness : float
-        CVIP 2 top plate, 0.4 kg, r = 0.06 m, 0.012 m thick (assumption).
+        CVIP 2 top plate, 0.4 kg, r = 0.09 m, 0.012 m thick (assumption; it spans the
+        stack circle).
     dummy_mass, dummy_radius, dummy_thickness : float
         Each of the two dummy masses: a steel disc r = 0.05 m, 0.016 m thick:
         pi 0.05^2 0.016 7850 = 0.99 kg, so 1.0 kg (assumption; thesis 2-2-1 only says
@@ -454,7 +456,9 @@ class PiezoStackParams:
     lateral_damping, torsional_damping : float
         Matching viscous coefficients (zeta = 0.02).
     radius : float
-        0.035 m, stack circle radius (assumption).
+        0.080 m, stack circle radius (assumption). It sets the rocking stiffness of
+        payload and ring on the stacks, (3/2) k r^2: at 0.035 m that rocking pair fell to
+        590 Hz, at 0.080 m it sits near 1.5 kHz, with the other stack modes.
     angles_deg : tuple of 3 float
         60, 180, 300 deg: the stacks sit between the springs (assumption).
     length : float
@@ -579,7 +583,7 @@ class PassiveLayerParams:
         r of the spring circle, m. Derived from the tilt target (:data:`TILT_TARGET_HZ`
         = 30 Hz): (3/2) k r^2 = (2 pi 30)^2 J + m g h, with J the inertia of ring and
         payload about the spring-plane centre and m g h the destabilising gravity moment
-        of their centre of mass at height h above that plane; r = 0.187 m. (A 30 Hz tilt
+        of their centre of mass at height h above that plane; r = 0.173 m. (A 30 Hz tilt
         over a 16 Hz piston needs r^2 = 2 (30/16)^2 J / m: the payload's centre of mass
         54 mm above the spring plane makes J / m large, hence the wide spring circle.)
     angles_deg : tuple of 3 float
@@ -790,16 +794,20 @@ class SimulationParams:
     timestep : float
         1e-4 s (10 kHz, the AD/DA rate of thesis 2-2-9 footnote 5).
     integrator : str
-        "implicitfast". Why: MuJoCo's semi-implicit (symplectic) Euler treats the spring
-        forces explicitly, so a mode at f is warped by about (omega dt)^2 / 24 upwards:
-        +0.41 % at 500 Hz with dt = 1e-4 s, inside the 0.5 % budget for every mode below
-        500 Hz, at half the cost of 5e-5 s. The implicit velocity treatment keeps the
-        lightly damped modes' damping (the "Euler" integrator would also do, "discrete"
-        RK variants are slow or rejected by mjd_transitionFD). Modes above 500 Hz (the
-        payload lateral modes near 1 kHz and the stack modes near 2 kHz) are warped
-        more (about +2 % at 1 kHz and +10 % at 2 kHz); stability needs omega dt < 2,
-        i.e. every mode below 3.2 kHz. tests/test_model_modes.py checks the discrete
-        eigenvalues against the continuous (M, C, K) analysis.
+        "implicitfast". Why: MuJoCo's semi-implicit Euler treats the spring forces
+        explicitly, which warps a mode at f upwards by about (omega dt)^2 / 24, while
+        the implicit velocity (damping) treatment shifts it slightly down and keeps the
+        damping of the lightly damped modes right ("rk4" is accepted here but slow, and
+        mjd_transitionFD, hence :func:`cvip_sim.model.physics_jacobians`, rejects it).
+        Measured with ``cvip-sim modes`` at dt = 1e-4 s (tightened table): every mode
+        below 500 Hz within 0.09 % of the continuous (M, C, K) analysis (-0.085 % at
+        372 Hz, +0.010 % at 400 Hz), damping ratios within 0.6 %, so 1e-4 s meets the
+        0.5 % budget at half the cost of 5e-5 s.
+        Above the 500 Hz band the warp grows: +1.9 % at 1.25 kHz, +3.3 % at 1.5 kHz,
+        +5.1 % at 1.83 kHz, +9 % at 2.4 kHz (stack modes; filtered away by the 500 Hz
+        anti-alias passband). Stability needs omega dt < 2, i.e. every mode below
+        3.2 kHz; the highest here is 2.4 kHz. At 2.5e-4 s the 400 Hz modes already miss
+        the budget and the stack modes go unstable (tests/test_model_modes.py).
     """
 
     timestep: float = 1.0e-4
