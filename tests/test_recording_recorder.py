@@ -463,19 +463,29 @@ def test_order_and_state_errors(tmp_path, model, trajectory):
         rec.log_series("inputs", t, pos[:, 1, 0], ["x"], ["m"])
 
 
-def test_logs_the_cvip_model_if_available(tmp_path, no_viewer):
-    model_mod = pytest.importorskip("cvip_sim.model", reason="cvip_sim.model not written yet")
-    build = getattr(model_mod, "build_model", None)
-    if build is None:
-        pytest.skip("cvip_sim.model.build_model does not exist yet")
-    built = build()
-    mj = built if isinstance(built, mujoco.MjModel) else getattr(built, "model", None)
-    if not isinstance(mj, mujoco.MjModel):
-        pytest.skip(f"build_model() returned {type(built).__name__}, not an MjModel")
+def test_logs_the_cvip_model(tmp_path, no_viewer):
+    """The real platform model: every body drawn and moving, the roving mount highlighted."""
+    from cvip_sim.model import build_model
+
+    mj = build_model(roving_position=8)
+    data = mujoco.MjData(mj)
+    data.ctrl[mj.actuator("pz_1").id] = 10.0
+    steps = 40
+    t, pos, quat = np.empty(steps), np.empty((steps, mj.nbody, 3)), np.empty((steps, mj.nbody, 4))
+    for k in range(steps):
+        mujoco.mj_step(mj, data)
+        t[k], pos[k], quat[k] = data.time, data.xpos, data.xquat
     path = tmp_path / "cvip.rrd"
     with Recorder(path) as rec:
-        rec.log_model(mj, magnification=1e4)
-    data = read(path)
-    for b in range(1, mj.nbody):
-        name = mj.body(b).name or f"body{b}"
-        assert "/" + L.body_path(name) in data
+        rec.log_model(mj, magnification=1e4, active_site="mount_8")
+        rec.log_trajectory(t, pos, quat)
+    got = read(path)
+    names = [mj.body(b).name for b in range(1, mj.nbody)]
+    assert {"table", "pedestal", "ring", "payload", "roving_sensor"} <= set(names)
+    for name in names:
+        idx, _ = temporal(got, "/" + L.body_path(name), "Transform3D:translation")
+        assert len(idx) == steps + 1 and idx[-1] == ns(t[-1])
+    labels = static(got, "/" + L.geom_path("payload", "cylinder"), "Cylinders3D:labels")
+    assert labels == ["cvip_top", "dummy_1", "dummy_2"]
+    _, colors = temporal(got, "/" + L.site_path("payload", "mount_8"), "Points3D:colors")
+    assert colors[0][0] == int.from_bytes(bytes(ACTIVE_SITE_RGBA), "big")

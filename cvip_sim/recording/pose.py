@@ -107,14 +107,42 @@ def magnify_poses(
         raise ValueError(
             f"rest_pos must have shape {p.shape[-2:]} (nbody, 3) to match pos, got {p0.shape}"
         )
-    lead = p.shape[:-2]
-    nbody = p0.shape[0]
     p_shown = p0 + magnification * (p - p0)
-    rot = Rotation.from_quat(q.reshape(-1, 4), scalar_first=True)
-    rest = Rotation.from_quat(
-        np.broadcast_to(q0, (*lead, nbody, 4)).reshape(-1, 4), scalar_first=True
-    )
-    rotvec = (rot * rest.inv()).as_rotvec()
-    shown = Rotation.from_rotvec(magnification * rotvec) * rest
-    quat_shown = shown.as_quat(canonical=True).reshape((*lead, nbody, 4))
-    return p_shown, quat_shown
+    # Quaternion algebra in numpy: scipy's Rotation composition costs ~4 us per rotation,
+    # which made a 60 s, 15-body trajectory take seconds.
+    dq = _qmul(q, _qconj(q0))
+    rotvec = _qlog(dq)
+    shown = _qmul(_qexp(magnification * rotvec), np.broadcast_to(q0, q.shape))
+    shown *= np.where(shown[..., :1] < 0, -1.0, 1.0)
+    return p_shown, np.concatenate([shown[..., 1:], shown[..., :1]], axis=-1)
+
+
+def _qconj(q: np.ndarray) -> np.ndarray:
+    return q * np.array([1.0, -1.0, -1.0, -1.0])
+
+
+def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product of scalar-first quaternions, broadcast over leading axes."""
+    aw, av = a[..., :1], a[..., 1:]
+    bw, bv = b[..., :1], b[..., 1:]
+    w = aw * bw - np.sum(av * bv, axis=-1, keepdims=True)
+    v = aw * bv + bw * av + np.cross(av, bv)
+    return np.concatenate([w, v], axis=-1)
+
+
+def _qlog(q: np.ndarray) -> np.ndarray:
+    """Rotation vector of unit quaternions (angle in [0, pi])."""
+    q = q * np.where(q[..., :1] < 0, -1.0, 1.0)
+    w, v = q[..., 0], q[..., 1:]
+    s = np.linalg.norm(v, axis=-1)
+    angle = 2.0 * np.arctan2(s, w)
+    # angle / s -> 2 / w as s -> 0 (w -> 1): no division by zero for the rest pose
+    factor = np.divide(angle, s, out=2.0 / np.maximum(w, 1e-300), where=s > 1e-12)
+    return factor[..., None] * v
+
+
+def _qexp(r: np.ndarray) -> np.ndarray:
+    """Unit quaternion of rotation vectors ``r``."""
+    theta = np.linalg.norm(r, axis=-1, keepdims=True)
+    # sin(theta/2) / theta = sinc(theta / 2 pi) / 2, smooth at theta = 0
+    return np.concatenate([np.cos(theta / 2), 0.5 * np.sinc(theta / (2 * np.pi)) * r], axis=-1)

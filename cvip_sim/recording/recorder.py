@@ -72,6 +72,13 @@ def _rgba8(rgba: np.ndarray) -> np.ndarray:
     return np.round(np.clip(rgba, 0.0, 1.0) * 255).astype(np.uint8)
 
 
+def _time_column(seconds: np.ndarray) -> rr.TimeColumn:
+    # rerun truncates float seconds to whole nanoseconds (0.004 - 2e-18 s -> 3999999 ns);
+    # rounding here keeps sample times on their exact nanosecond grid.
+    ns = np.round(seconds * 1e9).astype(np.int64).astype("timedelta64[ns]")
+    return rr.TimeColumn(layout.TIME, duration=ns)
+
+
 def _frequency_index(freqs: np.ndarray) -> np.ndarray:
     mhz = np.round(freqs * 1000.0).astype(np.int64)
     if np.any(np.diff(mhz) <= 0):
@@ -445,7 +452,7 @@ class Recorder:
     ) -> None:
         info = self._require_model()
         shown_pos, shown_quat = magnify_poses(pos, quat, rest[0], rest[1], info.magnification)
-        index = [rr.TimeColumn(layout.TIME, duration=t)]
+        index = [_time_column(t)]
         for b in range(1, info.nbody):
             self._stream.send_columns(
                 layout.body_path(info.body_names[b]),
@@ -483,7 +490,7 @@ class Recorder:
         for name in active:
             if name is not None:
                 info.check_site(name)
-        index = [rr.TimeColumn(layout.TIME, duration=t)]
+        index = [_time_column(t)]
         for site, (body, rgba) in info.sites.items():
             on = np.array([a == site for a in active])
             colors = np.where(on[:, None], ACTIVE_SITE_RGBA, _rgba8(rgba))
@@ -564,7 +571,7 @@ class Recorder:
             self._stream.log(path, rr.SeriesLines(names=list(legend)), static=True)
             self._series_meta[path] = (legend, v.shape[1])
         if timeline == layout.TIME:
-            col = rr.TimeColumn(timeline, duration=index)
+            col = _time_column(index)
         else:
             col = rr.TimeColumn(timeline, sequence=index)
         self._stream.send_columns(path, indexes=[col], columns=rr.Scalars.columns(scalars=v))
