@@ -115,23 +115,60 @@ class ModalTable:
         return "\n".join(lines)
 
 
+def _net_force(model: mujoco.MjModel, data: mujoco.MjData, qpos, qvel) -> np.ndarray:
+    """qfrc_inverse - qfrc_actuator at (qpos, qvel) with zero acceleration."""
+    data.qpos[:] = qpos
+    data.qvel[:] = qvel
+    data.qacc[:] = 0.0
+    mujoco.mj_inverse(model, data)
+    mujoco.mj_fwdActuation(model, data)
+    return data.qfrc_inverse - data.qfrc_actuator
+
+
 def mass_damping_stiffness(
-    model: mujoco.MjModel, data: mujoco.MjData | None = None, *, eps: float = 1e-6
+    model: mujoco.MjModel, data: mujoco.MjData | None = None, *, eps: float = 1e-7
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(M, C, K) of the linearised equations of motion at ``data`` (default: equilibrium).
 
     Notes
     -----
-    From ``mjd_inverseFD``: the derivatives of qfrc_inverse = M a + c(q, v) - f_passive(q, v)
-    with respect to a, v and q. K includes the gravity (geometric) stiffness, C the
-    joint and tendon damping. MuJoCo returns them transposed; this returns M, C, K with
-    M[i, j] = d f_i / d a_j.
+    With f(q, v) = qfrc_inverse(q, v, a = 0) - qfrc_actuator = c(q, v) - f_passive(q, v)
+    (bias, springs, dampers, gravity, actuators at the current ctrl), the linearised
+    motion is M dq'' + C dq' + K dq = 0 with C = df/dv, K = df/dq by centred differences
+    (step ``eps``) and M = ``mj_fullM``. Centred, because the stack tendons' length is
+    quadratic in the payload's lateral motion: a one-sided difference (as in
+    ``mjd_inverseFD``) leaves a spurious, asymmetric 3 k eps / L = 750 N/m coupling.
+    K includes the gravity (geometric) stiffness. ``data`` is not modified.
     """
-    work = equilibrium_state(model) if data is None else data
+    base = equilibrium_state(model) if data is None else data
+    work = mujoco.MjData(model)
+    work.ctrl[:] = base.ctrl
+    work.act[:] = base.act
     nv = model.nv
-    dq, dv, da = (np.zeros((nv, nv)) for _ in range(3))
-    mujoco.mjd_inverseFD(model, work, eps, True, dq, dv, da, None, None, None, None)
-    return da.T.copy(), dv.T.copy(), dq.T.copy()
+    q0, v0 = base.qpos.copy(), base.qvel.copy()
+    stiff = np.zeros((nv, nv))
+    damp = np.zeros((nv, nv))
+    for i in range(nv):
+        dq = np.zeros(nv)
+        dq[i] = eps
+        qp, qm = q0.copy(), q0.copy()
+        mujoco.mj_integratePos(model, qp, dq, 1.0)
+        mujoco.mj_integratePos(model, qm, -dq, 1.0)
+        stiff[:, i] = (_net_force(model, work, qp, v0) - _net_force(model, work, qm, v0)) / (
+            2 * eps
+        )
+        vp, vm = v0.copy(), v0.copy()
+        vp[i] += eps
+        vm[i] -= eps
+        damp[:, i] = (_net_force(model, work, q0, vp) - _net_force(model, work, q0, vm)) / (
+            2 * eps
+        )
+    work.qpos[:] = q0
+    work.qvel[:] = v0
+    mujoco.mj_forward(model, work)
+    mass = np.zeros((nv, nv))
+    mujoco.mj_fullM(model, work, mass)
+    return mass, damp, stiff
 
 
 def _owner(model: mujoco.MjModel, body: int) -> int:
