@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import socket
 import subprocess
 from collections import defaultdict
@@ -17,6 +18,7 @@ from scipy.spatial.transform import Rotation
 from cvip_sim.recording import Recorder, magnify_poses
 from cvip_sim.recording import layout as L
 from cvip_sim.recording.recorder import ACTIVE_SITE_RGBA
+from ident.experiment import RovingExperiment
 
 XML = """
 <mujoco>
@@ -398,6 +400,61 @@ def test_exception_leaves_no_file_and_keeps_old_one(tmp_path, model, trajectory)
         _ = 1 / 0
     assert path.read_bytes() == b"previous recording"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run.rrd"]
+
+
+def test_dropped_recorder_leaves_no_temporary_file(tmp_path, model):
+    rec = Recorder(tmp_path / "dropped.rrd")
+    rec.log_model(model)
+    assert len(list(tmp_path.iterdir())) == 1  # the temporary file while recording
+    del rec
+    gc.collect()
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_log_experiment_places_campaign_experiments_in_sequence(tmp_path, model, no_viewer):
+    rng = np.random.default_rng(4)
+    kw = {
+        "input_names": ("pz_1", "vc_1"),
+        "input_units": ("V", "A"),
+        "ref_names": ("acc_1 z",),
+        "ref_units": ("m/s^2",),
+        "rov_names": ("rov x", "rov y", "rov z"),
+        "rov_units": ("m/s^2",) * 3,
+        "sample_rate": 1000.0,
+    }
+    exps = [
+        RovingExperiment(
+            u=rng.standard_normal((200, 2)),
+            y_ref=rng.standard_normal(200),
+            y_rov=rng.standard_normal((200, 3)),
+            position=pos,
+            **kw,
+        )
+        for pos in (2, 8)
+    ]
+    path = tmp_path / "campaign.rrd"
+    with Recorder(path) as rec:
+        rec.log_model(model)
+        t_a = rec.log_experiment(exps[0], t0=0.0, site="s2")
+        t_b = rec.log_experiment(exps[1], t0=0.5, site="s8")
+        with pytest.raises(TypeError, match="RovingExperiment"):
+            rec.log_experiment(exps[0].u)
+        with pytest.raises(KeyError, match="unknown site"):
+            rec.log_experiment(exps[0], site="mount_99")
+    np.testing.assert_allclose(t_b, 0.5 + np.arange(200) / 1000.0)
+    got = read(path)
+    idx, rov = temporal(got, "/series/roving", "Scalars:scalars")
+    np.testing.assert_array_equal(idx, ns(np.concatenate([t_a, t_b])))
+    np.testing.assert_array_equal(np.array(rov), np.vstack([e.y_rov for e in exps]))
+    assert static(got, "/series/inputs", "SeriesLines:names") == ["pz_1 [V]", "vc_1 [A]"]
+    _, ref = temporal(got, "/series/reference", "Scalars:scalars")
+    np.testing.assert_array_equal(
+        np.array(ref)[:, 0], np.concatenate([e.y_ref[:, 0] for e in exps])
+    )
+    magenta = int.from_bytes(bytes(ACTIVE_SITE_RGBA), "big")
+    idx, colors = temporal(got, "/" + L.site_path("payload", "s8"), "Points3D:colors")
+    np.testing.assert_array_equal(idx, ns([0.0, 0.0, 0.5]))
+    assert [c[0] == magenta for c in colors] == [False, False, True]
 
 
 def test_spawn_calls_rerun_spawn_and_cleans_up_on_failure(tmp_path, monkeypatch):

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import uuid
+import weakref
 from collections.abc import Sequence
 from pathlib import Path
 from types import TracebackType
@@ -23,6 +24,7 @@ import rerun as rr
 from cvip_sim.recording import layout
 from cvip_sim.recording.geometry import BodyGeometry, mesh_arrays, model_geometry
 from cvip_sim.recording.pose import magnify_poses, mean_pose
+from ident.experiment import RovingExperiment
 
 #: Colour (RGBA, 0..255) and size factor of the active roving sensor.
 ACTIVE_SITE_RGBA = np.array([255, 0, 200, 255], dtype=np.uint8)
@@ -155,6 +157,8 @@ class Recorder:
         self._closed = False
         self._series_meta: dict[str, tuple[tuple[str, ...], int]] = {}
         self._model: _ModelInfo | None = None
+        # A recorder dropped without close() must not leave its temporary file behind.
+        self._finalizer = weakref.finalize(self, _discard, self._stream, self._tmp)
         try:
             sinks: list = []
             if self._tmp is not None:
@@ -200,6 +204,7 @@ class Recorder:
         if self._closed:
             return
         self._closed = True
+        self._finalizer.detach()
         magnification = None if self._model is None else self._model.magnification
         self._stream.send_blueprint(layout.make_blueprint(magnification))
         self._stream.flush()
@@ -212,11 +217,8 @@ class Recorder:
         if self._closed:
             return
         self._closed = True
-        try:
-            self._stream.disconnect()
-        finally:
-            if self._tmp is not None:
-                self._tmp.unlink(missing_ok=True)
+        self._finalizer.detach()
+        _discard(self._stream, self._tmp)
 
     def __enter__(self) -> Recorder:
         return self
@@ -558,6 +560,58 @@ class Recorder:
         self._send_scalars(path, layout.TIME, t, v, legend)
         return path
 
+    def log_experiment(
+        self,
+        experiment: RovingExperiment,
+        *,
+        t0: float = 0.0,
+        site: str | None = None,
+    ) -> np.ndarray:
+        """Log one roving experiment's inputs, reference and roving outputs.
+
+        Parameters
+        ----------
+        experiment : ident.experiment.RovingExperiment
+            Channel names and units are taken from it.
+        t0 : float
+            Time of its first sample in seconds; give successive experiments of a
+            campaign successive ``t0`` so they follow each other on the time line.
+        site : str, optional
+            Site carrying the roving sensor during this experiment (e.g. ``"mount_8"``),
+            highlighted from ``t0`` on; needs :meth:`log_model` first.
+
+        Returns
+        -------
+        ndarray, shape (N,)
+            The sample times used.
+
+        Raises
+        ------
+        TypeError
+            If ``experiment`` is not a ``RovingExperiment``.
+        KeyError
+            If ``site`` is not a site of the logged model.
+        """
+        if not isinstance(experiment, RovingExperiment):
+            raise TypeError(
+                f"experiment must be a RovingExperiment, got {type(experiment).__name__}"
+            )
+        if not np.isfinite(t0):
+            raise ValueError(f"t0 must be finite, got {t0}")
+        self._check_open()
+        if site is not None:
+            self._require_model().check_site(site)
+        e = experiment
+        t = t0 + np.arange(e.n_samples) / e.sample_rate
+        if e.m:
+            self.log_series("inputs", t, e.u, e.input_names, e.input_units)
+        self.log_series("reference", t, e.y_ref, e.ref_names, e.ref_units)
+        if e.lj:
+            self.log_series("roving", t, e.y_rov, e.rov_names, e.rov_units)
+        if site is not None:
+            self.log_active_site([t0], [site])
+        return t
+
     def _send_scalars(
         self, path: str, timeline: str, index: np.ndarray, v: np.ndarray, legend: tuple[str, ...]
     ) -> None:
@@ -770,6 +824,14 @@ class Recorder:
             layout.vaf_path(key), rr.TextDocument(text, media_type="text/markdown"), static=True
         )
         return text
+
+
+def _discard(stream: rr.RecordingStream, tmp: Path | None) -> None:
+    try:
+        stream.disconnect()
+    finally:
+        if tmp is not None:
+            tmp.unlink(missing_ok=True)
 
 
 def vaf_markdown(vaf: np.ndarray, row_labels: Sequence[str], col_labels: Sequence[str]) -> str:
