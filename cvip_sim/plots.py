@@ -420,6 +420,8 @@ def plot_bode(
     for name, sys in (("identified", identified), ("true", true)):
         if not isinstance(sys, control.StateSpace):
             raise TypeError(f"{name} must be a control.StateSpace, got {type(sys).__name__}")
+        if sys.dt is True:
+            raise ValueError(f"{name} is discrete with an unspecified dt (True); give it dt > 0")
     pairs = list(pairs)
     if not pairs:
         raise ValueError("pairs must name at least one (input, output) pair")

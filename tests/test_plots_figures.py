@@ -207,6 +207,9 @@ def test_bode_needs_state_space_and_a_frequency_range():
         plots.plot_bode(cont, cont, [(0, 0)])
     with pytest.raises(TypeError, match=r"identified must be a control\.StateSpace"):
         plots.plot_bode(ct.tf([1], [1, 1]), cont, [(0, 0)])
+    vague = ct.ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], True)
+    with pytest.raises(ValueError, match="unspecified dt"):
+        plots.plot_bode(vague, cont, [(0, 0)], f_max=10.0)
 
 
 # ------------------------------------------------------------------ transmissibility
