@@ -108,3 +108,33 @@ def test_wrong_radius_breaks_the_reconstruction():
     bad = eq_2_91(_grid(y, sl, 1), 1.1 * p.table.mount_radius)
     assert good[0] == pytest.approx(50.0)
     assert bad[0] == pytest.approx(50.0 / 1.1)
+
+
+def test_ident_rigid_body_agrees_with_the_model_geometry_and_ground_truth():
+    """Integration with ``ident.rigid_body``: same mount frames, and Eq. 2-102 from the
+    table triads at h_st gives the model's cold-plate ground truth."""
+    from cvip_sim.model import mount_geometry_of
+    from ident.rigid_body import mount_frames, triads_to_rigid_body
+
+    p = PlatformParams()
+    geo = mount_geometry_of(p)
+    for grid, radius, first in (
+        ("table", p.table.mount_radius, 1),
+        ("payload", p.payload.mount_radius, 8),
+    ):
+        frames = mount_frames(radius, grid)
+        rows = slice(first - 1, first + 6)
+        np.testing.assert_allclose(frames.origins, geo.local_positions[rows], atol=1e-15)
+        np.testing.assert_allclose(frames.rotations, geo.rotations[rows], atol=1e-15)
+
+    m = build_model()
+    d = equilibrium_state(m)
+    sl = sensor_slices(m)
+    rng = np.random.default_rng(11)
+    qacc = rng.normal(size=m.nv) * 20.0
+    y = _impose(m, d, qacc)
+    readings = _grid(y, sl, 1).ravel()
+    h_st = p.heights["pedestal_bottom"]
+    est = triads_to_rigid_body(readings, mount_frames(p.table.mount_radius, "table"), h_st)
+    truth = np.r_[y[sl["cold_plate_linacc"]], y[sl["cold_plate_angacc"]]]
+    np.testing.assert_allclose(est, truth, rtol=1e-8, atol=1e-8)
