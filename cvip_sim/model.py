@@ -454,7 +454,17 @@ def physics_jacobians(
         x_{k+1} = A x_k + B u_k, y_k = C x_k + D u_k, with x = (dq, dv) (dq in the tangent
         space, here equal to qpos deviations since all joints are scalar) and y the full
         ``sensordata`` of the state before the step (MuJoCo's convention).
+
+    Raises
+    ------
+    ValueError
+        If the model uses the RK4 integrator (``mjd_transitionFD`` rejects it).
     """
+    if model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4:
+        raise ValueError(
+            "physics_jacobians: mjd_transitionFD does not support the RK4 integrator; "
+            "build the model with SimulationParams(integrator='implicitfast')"
+        )
     work = equilibrium_state(model) if data is None else _copy_data(model, data)
     nx, nu, ns = 2 * model.nv + model.na, model.nu, model.nsensordata
     a = np.zeros((nx, nx))

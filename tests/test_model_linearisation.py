@@ -88,3 +88,10 @@ def test_poi_height_is_configurable():
         z.append(d.site_xpos[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "poi")][2])
     assert z[1] - z[0] == pytest.approx(0.05)
     assert z[0] == pytest.approx(p.heights["payload_frame"] + p.payload.top_thickness)
+
+
+def test_jacobians_reject_rk4():
+    p = PlatformParams()
+    rk4 = replace(p, simulation=replace(p.simulation, integrator="rk4"))
+    with pytest.raises(ValueError, match="RK4"):
+        physics_jacobians(build_model(rk4, table="rigid"))
