@@ -22,14 +22,17 @@ gives *frequencies*, not hardware data:
   "several resonant modes until about 5 kHz" (2-2-9).
 
 Masses and dimensions are therefore *assumptions* of plausible laboratory hardware (each
-docstring says so), and every stiffness is *derived* from a target frequency and those
-masses by the small functions at the bottom of this module (``_stiffness`` and friends).
+docstring says so), and every stiffness and damping coefficient is *derived* from a
+target frequency (the ``*_TARGET_HZ`` constants), a damping ratio and those masses by the
+small functions next to the classes they feed (``_passive_layer``, ``_stack_derived``,
+``_suspension``).
 The derived stiffnesses are stored as the default field values, i.e. they describe the
 hardware: changing a mass afterwards changes the frequencies, as it would on the bench
 (that is what the roving-sensor mass study needs).
 
 Frame: z up, origin at the centre of the shaker-table sensor plane (mount 1, thesis Eq.
-2-78 frame Psi_s). All lengths in m, masses in kg, angles in rad, SI throughout.
+2-78 frame Psi_s). SI throughout: lengths in m, masses in kg, angles in rad except the
+fields named ``*_deg``.
 """
 
 from __future__ import annotations
