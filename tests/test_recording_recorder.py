@@ -402,6 +402,16 @@ def test_exception_leaves_no_file_and_keeps_old_one(tmp_path, model, trajectory)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run.rrd"]
 
 
+def test_failed_close_leaves_no_temporary_file(tmp_path, model):
+    (tmp_path / "run.rrd").mkdir()  # os.replace onto a directory fails
+    rec = Recorder(tmp_path / "run.rrd")
+    rec.log_model(model)
+    with pytest.raises(OSError):
+        rec.close()
+    assert [p.name for p in tmp_path.iterdir()] == ["run.rrd"]
+    assert (tmp_path / "run.rrd").is_dir()
+
+
 def test_dropped_recorder_leaves_no_temporary_file(tmp_path, model):
     rec = Recorder(tmp_path / "dropped.rrd")
     rec.log_model(model)

@@ -120,12 +120,37 @@ class Recorder:
     FileNotFoundError
         If the directory of ``path`` does not exist.
 
+    Notes
+    -----
+    What goes where (entity paths in :mod:`cvip_sim.recording.layout`):
+
+    ========================  =====================================================
+    method                    logged as
+    ========================  =====================================================
+    ``log_model``             primitives per body, sites as points, rest pose at t=0
+    ``log_trajectory``        ``Transform3D`` columns per body (magnified motion)
+    ``log_active_site``       site colour/size over time (the roving sensor)
+    ``log_series``            ``Scalars`` columns + ``SeriesLines`` names per group
+    ``log_experiment``        a ``RovingExperiment`` as inputs/reference/roving series
+    ``log_psd``               ``10 log10 S`` on the ``frequency_mHz`` timeline
+    ``log_transmissibility``  ``20 log10 |T|`` on the ``frequency_mHz`` timeline
+    ``log_singular_values``   ``BarChart`` of ``log10 sigma``, kept/discarded
+    ``log_vaf_table``         markdown ``TextDocument``
+    ========================  =====================================================
+
+    Time-domain data share the ``time`` timeline (seconds, stored in whole
+    nanoseconds). Rerun's time-series views plot against the active timeline, so PSDs
+    and transmissibilities sit on their own ``frequency_mHz`` timeline: select it in the
+    viewer's time panel to read the analysis tab (rerun issue 6828 asks for per-view
+    timelines). Bar charts and text documents are static and always visible.
+
     Examples
     --------
     >>> with Recorder("run.rrd") as rec:                        # doctest: +SKIP
-    ...     rec.log_model(model, magnification=1e4)
+    ...     rec.log_model(model, magnification=1e4, active_site="mount_8")
     ...     rec.log_trajectory(t, xpos, xquat)
-    ...     rec.log_series("inputs", t, u, ["piezo1"], ["V"])
+    ...     rec.log_series("inputs", t, u, ["pz_1"], ["V"])
+    ...     rec.log_singular_values(sv, order=7)
     """
 
     def __init__(
@@ -206,11 +231,15 @@ class Recorder:
         self._closed = True
         self._finalizer.detach()
         magnification = None if self._model is None else self._model.magnification
-        self._stream.send_blueprint(layout.make_blueprint(magnification))
-        self._stream.flush()
-        self._stream.disconnect()
-        if self._tmp is not None and self._path is not None:
-            os.replace(self._tmp, self._path)
+        try:
+            self._stream.send_blueprint(layout.make_blueprint(magnification))
+            self._stream.flush()
+            self._stream.disconnect()
+            if self._tmp is not None and self._path is not None:
+                os.replace(self._tmp, self._path)
+        except BaseException:
+            _discard(self._stream, self._tmp)
+            raise
 
     def abort(self) -> None:
         """Close the sinks and delete the temporary file; nothing is left at ``path``."""
