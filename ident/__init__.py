@@ -7,26 +7,65 @@ This package never imports MuJoCo or ``cvip_sim``: lab data in the dataset layou
 
 Public API
 ----------
-po_moesp
+identify_roving, RovingModel
+    PO-MOESP with sensor roving in one call (merging Ia/Ib/IIa/IIb, (B, D) by
+    Algorithm 1 or 2, output weights, validation tables).
+po_moesp, PoMoespResult
     Ordinary PO-MOESP of one experiment, with inputs or output-only (with Kalman gain).
 RovingExperiment, check_campaign
     The in-memory form of a roving experiment.
+compress, merge, bd_compressed, bd_regression, ac_from_observability
+    The steps of the pipeline, for users who want to inspect or replace one.
+estimate_x0, lsim, vaf, vaf_table
+    Validation.
 """
 
+from ident.bd import bd_compressed, bd_regression
 from ident.compress import CompressedData, CompressionWarning, compress
 from ident.experiment import RovingExperiment, check_campaign
+from ident.hankel import (
+    block_hankel,
+    block_hankel_permutation,
+    global_obsv_permutation,
+    hankel_gramian,
+)
+from ident.merge import MergeResult, merge
 from ident.pomoesp import PoMoespResult, po_moesp
-from ident.shift import StabilityWarning
+from ident.roving import (
+    ReferenceObservabilityWarning,
+    RovingModel,
+    RovingSettings,
+    identify_roving,
+)
+from ident.shift import StabilityWarning, ac_from_observability
+from ident.simulate import estimate_x0, lsim, vaf, vaf_table
 
 __version__ = "0.1.0"
 
 __all__ = [
     "CompressedData",
     "CompressionWarning",
+    "MergeResult",
     "PoMoespResult",
+    "ReferenceObservabilityWarning",
     "RovingExperiment",
+    "RovingModel",
+    "RovingSettings",
     "StabilityWarning",
+    "ac_from_observability",
+    "bd_compressed",
+    "bd_regression",
+    "block_hankel",
+    "block_hankel_permutation",
     "check_campaign",
     "compress",
+    "estimate_x0",
+    "global_obsv_permutation",
+    "hankel_gramian",
+    "identify_roving",
+    "lsim",
+    "merge",
     "po_moesp",
+    "vaf",
+    "vaf_table",
 ]

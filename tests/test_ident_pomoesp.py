@@ -2,50 +2,10 @@
 
 import numpy as np
 import pytest
+from ident_systems import markov, random_stable, simulate
 from scipy.linalg import solve_discrete_are
 
 from ident import CompressionWarning, po_moesp
-
-
-def random_stable(n, m, l, rng, radius=(0.5, 0.95)):
-    """Random real (A, B, C, D), eigenvalues in the annulus ``radius``, seeded by rng."""
-    blocks = []
-    k = 0
-    while k < n:
-        r = rng.uniform(*radius)
-        if n - k >= 2 and rng.random() < 0.7:
-            th = rng.uniform(0.1, 3.0)
-            blocks.append(r * np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]]))
-            k += 2
-        else:
-            blocks.append(np.array([[r * rng.choice([-1, 1])]]))
-            k += 1
-    a0 = np.zeros((n, n))
-    i = 0
-    for b in blocks:
-        a0[i : i + len(b), i : i + len(b)] = b
-        i += len(b)
-    t = rng.standard_normal((n, n)) + 3 * np.eye(n)
-    a = np.linalg.solve(t, a0 @ t)
-    return a, rng.standard_normal((n, m)), rng.standard_normal((l, n)), rng.standard_normal((l, m))
-
-
-def simulate(a, b, c, d, u, x0=None):
-    x = np.zeros(a.shape[0]) if x0 is None else np.array(x0, dtype=float)
-    y = np.empty((u.shape[0], c.shape[0]))
-    for k in range(u.shape[0]):
-        y[k] = c @ x + d @ u[k]
-        x = a @ x + b @ u[k]
-    return y
-
-
-def markov(a, b, c, d, count=8):
-    out = [d]
-    ak_b = b
-    for _ in range(count):
-        out.append(c @ ak_b)
-        ak_b = a @ ak_b
-    return np.stack(out)
 
 
 @pytest.mark.parametrize("bd", ["compressed", "regression"])

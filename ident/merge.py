@@ -1,0 +1,186 @@
+"""Merging roving experiments into one observability matrix (thesis 2-2-5, Listings B.23-B.25).
+
+Four algorithms, equivalent in pairs up to a similarity transform:
+
+- ``"Ia"``: local SVDs, roving observability matrices scaled with the reference ones
+  (Eq. 2-26; Döhler & Mevel, Algorithm 2);
+- ``"Ib"``: local SVDs, order-truncated data matrices scaled, global SVD (Eq. 2-32;
+  Döhler & Mevel, Algorithm 1);
+- ``"IIa"``: global SVD of the reference data, roving data scaled with the state
+  sequences, second global SVD (Eq. 2-47; Mevel et al.);
+- ``"IIb"``: the same without the second SVD (Eq. 2-52; the thesis' shortcut).
+
+Every merge also measures, per experiment, how much of the roving data cannot be
+explained by the state that the reference pool observes (see :func:`merge`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+
+from ident.compress import CompressedData
+from ident.factorise import local_factorisation, reference_factorisation, svd
+from ident.hankel import global_obsv_permutation
+
+__all__ = ["MERGE_METHODS", "MergeResult", "merge"]
+
+MERGE_METHODS = ("Ia", "Ib", "IIa", "IIb")
+
+
+@dataclass(frozen=True)
+class MergeResult:
+    """Result of :func:`merge`.
+
+    Attributes
+    ----------
+    os_ord : ndarray, shape (s (l0 + J lj), n)
+        Ordinary extended observability matrix ``O_s(A, [C_0; C_1; ...; C_J]) T``
+        (Eq. 2-53), ready for shift invariance.
+    singular_values : ndarray
+        Singular values used for order selection: of the reference data of all
+        experiments (``"IIa"``, ``"IIb"``) or of the base experiment's data
+        (``"Ia"``, ``"Ib"``).
+    unexplained : ndarray, shape (J,)
+        Per experiment, ``||E_j||_2 / ||R_62:64^(j,j)||_2`` with ``E_j`` the part of the
+        roving data outside the row space of the reference-observed state sequence of
+        order ``n``. Near 0: the reference pool sees every mode the roving sensor sees;
+        near 1: a mode visible to the roving sensor is not observable from the
+        reference pool at this order.
+    """
+
+    os_ord: np.ndarray
+    singular_values: np.ndarray
+    unexplained: np.ndarray
+
+
+def _right_pinv(x: np.ndarray, xi: np.ndarray) -> np.ndarray:
+    """``x @ xi^dagger`` for a full-row-rank ``xi`` (least squares, Lemma 2)."""
+    return sla.lstsq(xi.T, x.T, check_finite=False, lapack_driver="gelsy")[0].T
+
+
+def _unexplained(rov: np.ndarray, xi: np.ndarray) -> float:
+    """Structured part of ``rov`` outside the row space of ``xi``, relative to ``||rov||``.
+
+    The residual ``E`` of projecting the roving data on the state's row space holds
+    noise plus whatever the state misses. Noise in ``R_62:64`` is close to a matrix of
+    independent entries, whose largest singular value is near the Marchenko-Pastur
+    edge ``sigma (sqrt(r) + sqrt(c))``; ``sigma`` is estimated from the bulk of ``E``'s
+    spectrum (beyond its first ``n`` singular values) and the edge is subtracted in
+    quadrature, so white measurement noise alone gives values near 0.
+    """
+    norm = svd(rov, full=False)[0] if rov.size else 0.0
+    if norm == 0:
+        return 0.0
+    n = xi.shape[0]
+    q = sla.qr(xi.T, mode="economic", check_finite=False)[0]
+    resid = rov - (rov @ q) @ q.T
+    sv = svd(resid, full=False)
+    r, c = resid.shape[0], resid.shape[1] - n
+    k = min(n, sv.size - 1)
+    excess = sv[0] ** 2
+    if r - k >= 2 and c - k >= 2:
+        sigma2 = np.sum(sv[k:] ** 2) / ((r - k) * (c - k))
+        excess -= sigma2 * (np.sqrt(r) + np.sqrt(c)) ** 2
+    return float(np.sqrt(max(excess, 0.0)) / norm)
+
+
+def _rank_pinv_apply(x: np.ndarray, mat: np.ndarray, n: int) -> np.ndarray:
+    """``x @ mat^dagger`` with ``mat`` of (numerical) rank ``n``, by its truncated SVD."""
+    u, sv, vt = svd(mat)
+    return ((x @ vt[:n].T) / sv[:n]) @ u[:, :n].T
+
+
+def merge(data: CompressedData, n: int, method: str = "IIb", *, base: int = 0) -> MergeResult:
+    """Global extended observability matrix of a roving campaign.
+
+    Parameters
+    ----------
+    data : CompressedData
+        Compressed experiments (:func:`ident.compress.compress`).
+    n : int
+        Model order.
+    method : {"Ia", "Ib", "IIa", "IIb"}
+        Merging algorithm (thesis 2-2-5).
+    base : int
+        Experiment (index into the campaign) whose basis ``T^(base)`` (Ia/Ib) or state
+        sequence ``Xi^(base)`` (IIa) is used. Ignored by IIb.
+
+    Returns
+    -------
+    MergeResult
+
+    Raises
+    ------
+    ValueError
+        Unknown ``method``, ``base`` out of range, or ``n`` above ``s l0`` (the
+        reference observability matrix must have full column rank).
+
+    Notes
+    -----
+    Ia (Eq. 2-26): ``O^(j) T^(1) = U_n^(j,j) (U_n^(0,j))^dagger U_n^(0,1)``.
+    Ib (Eq. 2-32): ``R^(j,1) = R_62^(j,j) R_52^(0,j)dagger R_52^(0,1)`` with the
+    order-``n`` truncated data, stacked and factored again.
+    IIa (Eq. 2-47): ``R^(j,1) = R_62^(j,j) (T^{-1}Xi^(j))^dagger T^{-1}Xi^(1)``, stacked
+    under ``U_n^(0) T^{-1}Xi^(1)`` and factored again.
+    IIb (Eq. 2-52): ``O^(j) T = R_62^(j,j) (T^{-1}Xi^(j))^dagger``, the least-squares
+    solution of Eq. (2-50). The stacked matrix is permuted by Eq. (2-56).
+
+    References
+    ----------
+    Döhler & Mevel (2011), Mech. Syst. Signal Process.; Mevel et al. (2002);
+    thesis Eqs. (2-22) .. (2-56), Listings B.22 .. B.25.
+    """
+    if method not in MERGE_METHODS:
+        raise ValueError(f"merge must be one of {MERGE_METHODS}, got {method!r}")
+    n_exp, s, l0, lj = data.n_experiments, data.s, data.l0, data.lj
+    if not 0 <= base < n_exp:
+        raise ValueError(f"base must index an experiment in [0, {n_exp}), got {base}")
+    if not 1 <= n <= s * l0:
+        raise ValueError(
+            f"order must be in [1, s l0] = [1, {s * l0}] (observable from the reference "
+            f"pool), got {n}"
+        )
+    sl0 = s * l0
+    rov_blocks = []
+    unexplained = np.zeros(n_exp)
+    if method in ("IIa", "IIb"):
+        fac = reference_factorisation(data, n)
+        xis = [fac.state(j) for j in range(n_exp)]
+        for j in range(n_exp):
+            rov = data.rov_data(j)
+            rov_blocks.append(_right_pinv(rov, xis[j]))
+            unexplained[j] = _unexplained(rov, xis[j])
+        stacked = np.vstack([fac.u, *rov_blocks])
+        sv_out = fac.singular_values
+        if method == "IIa":
+            u_glob = svd(stacked @ xis[base])[0]
+            stacked = u_glob[:, :n]
+    else:
+        locs = [local_factorisation(data, j, n) for j in range(n_exp)]
+        sv_out = locs[base].singular_values
+        for j in range(n_exp):
+            ref_fac = svd(data.ref_data(j))
+            xi_ref = ref_fac[1][:n, None] * ref_fac[2][:n]
+            unexplained[j] = _unexplained(data.rov_data(j), xi_ref)
+        o0_base = locs[base].u[:sl0]
+        if method == "Ia":
+            for j, loc in enumerate(locs):
+                o0, oj = loc.u[:sl0], loc.u[sl0:]
+                if j == base:
+                    rov_blocks.append(oj)
+                else:
+                    scale = sla.lstsq(o0, o0_base, check_finite=False, lapack_driver="gelsy")[0]
+                    rov_blocks.append(oj @ scale)
+            stacked = np.vstack([o0_base, *rov_blocks])
+        else:
+            r52 = [loc.u[:sl0] @ loc.state(0) for loc in locs]  # order-n truncated data
+            r62 = [loc.u[sl0:] @ loc.state(0) for loc in locs]
+            blocks = [r52[base]]
+            for j in range(n_exp):
+                blocks.append(_rank_pinv_apply(r62[j], r52[j], n) @ r52[base])
+            stacked = svd(np.vstack(blocks))[0][:, :n]
+    idx = global_obsv_permutation(s, l0, lj, n_exp)
+    return MergeResult(stacked[idx], sv_out, unexplained)
