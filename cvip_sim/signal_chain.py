@@ -18,10 +18,12 @@ the FIR anti-alias filter and decimation to the control rate.
 
 Timing (what the plant does with these stages, see :mod:`cvip_sim.plant`): the AD sample at
 ``t_n`` sees the DA value written at ``t_{n-1}`` (one converter clock of pipeline latency),
-so the sampled system is strictly proper. The delay budget at the default settings, in
-converter samples of 0.1 ms: hold of the 1 kHz command 4.5 + reconstruction FIR 6 +
-DA latency 1 + DA hold 0.5 + anti-alias FIR 8 = 20, i.e. 2.0 ms = 2 control samples,
-the delay the thesis found.
+so the sampled system is strictly proper. The delay this chain adds to the physics sampled
+with a zero-order hold (the 1 kHz staircase, readings at ``t_k``: the "no chain" model of
+:func:`cvip_sim.linearize.linearize`), at the default settings, in converter samples of
+0.1 ms: reconstruction FIR 8 + DA latency 1 + DA hold of the smoothed command 0.5 +
+anti-alias FIR 10 = 19.5, i.e. 1.95 ms, the "input-output delay of 2 samples" the thesis
+found (2-2-9).
 
 The analogue filters (about 2 kHz) are not modelled: their group delay (about 0.1 ms for a
 second-order Butterworth) is within the budget's rounding and the digital filters dominate
@@ -42,6 +44,7 @@ __all__ = [
     "ChannelSpec",
     "ReconstructionStage",
     "SignalChainConfig",
+    "StreamingFir",
     "charge_amplifier_coefficients",
     "fir_lowpass",
     "fir_state_space",
@@ -66,7 +69,7 @@ class SignalChainConfig:
         stopband edge sets the transition band of the least-squares design.
     anti_alias_taps, reconstruction_taps : int
         Odd FIR lengths (linear phase, group delay ``(taps - 1) / 2`` converter samples).
-        The defaults 17 and 13 make the total input-output delay 2.0 control samples.
+        The defaults 21 and 17 make the chain's input-output delay 1.95 control samples.
     reconstruction : bool
         Smooth the held 1 kHz command with the reconstruction FIR (else a plain hold).
     anti_alias : bool
@@ -98,8 +101,8 @@ class SignalChainConfig:
     converter_rate: float = 10000.0
     passband: float = 500.0
     stopband: float = 1500.0
-    anti_alias_taps: int = 17
-    reconstruction_taps: int = 13
+    anti_alias_taps: int = 21
+    reconstruction_taps: int = 17
     reconstruction: bool = True
     anti_alias: bool = True
     charge_amplifier: bool = True
@@ -186,19 +189,19 @@ class SignalChainConfig:
         return replace(self, **dict.fromkeys(stages, False))
 
     def delay_samples(self) -> float:
-        """Nominal input-output delay in control samples (group delays of the chain).
+        """Delay the chain adds to the zero-order-hold sampled physics, control samples.
 
-        Hold of the control sample ``(R - 1) / 2``, reconstruction FIR, one converter
-        sample of DA latency, half a converter sample of DA hold, anti-alias FIR; in
+        Group delay of the reconstruction FIR, one converter sample of DA latency, half a
+        converter sample of DA hold (only when the command is smoothed: a plain 1 kHz
+        staircase changes on the converter grid), group delay of the anti-alias FIR; in
         converter samples, divided by ``R``.
         """
-        r = self.decimation
-        delay = (r - 1) / 2 + 1.0 + 0.5
+        delay = 1.0
         if self.reconstruction:
-            delay += (self.reconstruction_taps - 1) / 2
+            delay += 0.5 + (self.reconstruction_taps - 1) / 2
         if self.anti_alias:
             delay += (self.anti_alias_taps - 1) / 2
-        return delay / r
+        return delay / self.decimation
 
 
 @dataclass(frozen=True)
@@ -265,8 +268,9 @@ def fir_lowpass(taps: int, passband: float, stopband: float, rate: float) -> np.
     -----
     ``scipy.signal.firls`` with unit weight on ``[0, passband]`` and zero on
     ``[stopband, rate / 2]``; the coefficients are then scaled to unit DC gain so that
-    static signals (gravity on the accelerometers) pass unchanged. At 10 kHz, 17 taps,
-    500/1500 Hz: -0.2 dB at 500 Hz, -5 dB at 1 kHz, -27 dB at 1.5 kHz, -55 dB at 2 kHz.
+    static signals (gravity on the accelerometers) pass unchanged. At 10 kHz, 500/1500 Hz:
+    21 taps give -0.2 dB at 500 Hz, -7 dB at 1 kHz, -37 dB at 1.5 kHz, -52 dB at 2 kHz;
+    17 taps -0.2, -5, -27, -55 dB.
     """
     if taps == 1:
         return np.ones(1)
@@ -336,6 +340,43 @@ def highpass_state_space(b: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, ...]
     return a_ss, b_ss, c_ss, d_ss
 
 
+class StreamingFir:
+    """FIR filter over consecutive blocks, the input history carried between calls.
+
+    Parameters
+    ----------
+    taps : ndarray, shape (L,)
+        Impulse response ``h``.
+    initial : ndarray, shape (p,)
+        Input value assumed before the first block (steady state there).
+
+    Notes
+    -----
+    ``y[n] = sum_i h[i] x[n - i]``, evaluated tap by tap in a fixed order, so the result of
+    a sample does not depend on how the record was cut into blocks (bit for bit). Only the
+    requested output samples are computed, which makes filter-and-decimate cost ``1/R`` of
+    the full-rate filter.
+    """
+
+    def __init__(self, taps: np.ndarray, initial: np.ndarray) -> None:
+        self.taps = np.asarray(taps, dtype=float)
+        k = self.taps.size - 1
+        self._history = np.repeat(np.asarray(initial, dtype=float)[None, :], k, axis=0)
+
+    def __call__(self, x: np.ndarray, first: int = 0, step: int = 1) -> np.ndarray:
+        """Filter the block ``x`` (n, p); return the outputs at rows ``first::step``."""
+        k = self.taps.size - 1
+        if k == 0:
+            return self.taps[0] * x[first::step]
+        ext = np.concatenate([self._history, x])
+        rows = np.arange(first, x.shape[0], step) + k
+        y = self.taps[0] * ext[rows]
+        for i in range(1, k + 1):
+            y += self.taps[i] * ext[rows - i]
+        self._history = ext[-k:].copy()
+        return y
+
+
 def _as_block(name: str, x: np.ndarray, width: int, multiple: int) -> np.ndarray:
     x = np.asarray(x, dtype=float)
     if x.ndim != 2 or x.shape[1] != width:
@@ -379,17 +420,12 @@ class ReconstructionStage:
 
     def reset(self) -> None:
         """Return the filter to steady state at the initial command."""
-        zi = signal.lfilter_zi(self.taps, [1.0]) if self.taps.size > 1 else np.zeros(0)
-        self._zi = zi[:, None] * self._initial[None, :]
+        self._fir = StreamingFir(self.taps, self._initial)
 
     def process(self, u: np.ndarray) -> np.ndarray:
         """Turn ``(n, m)`` control-rate commands into ``(n R, m)`` converter samples."""
         u = _as_block("u", u, self.width, 1)
-        held = np.repeat(u, self.config.decimation, axis=0)
-        if self.taps.size == 1:
-            return held * self.taps[0]
-        out, self._zi = signal.lfilter(self.taps, [1.0], held, axis=0, zi=self._zi)
-        return out
+        return self._fir(np.repeat(u, self.config.decimation, axis=0))
 
 
 class AcquisitionStage:
@@ -442,6 +478,14 @@ class AcquisitionStage:
         self.gain = np.array([c.gain for c in self.channels])
         self.full_scale = np.array([c.full_scale for c in self.channels])
         self.lsb = np.array([c.lsb for c in self.channels])
+        # The largest reading the converter can output: with quantisation, the last code
+        # inside the range (so clipping and rounding never leave the range).
+        self._limit = self.full_scale.copy()
+        if config.quantisation:
+            coded = self.lsb > 0
+            self._limit[coded] = (
+                np.floor(self.full_scale[coded] / self.lsb[coded]) * self.lsb[coded]
+            )
         self.sigma = np.array([c.noise_density for c in self.channels]) * math.sqrt(
             config.converter_rate / 2
         )
@@ -450,9 +494,13 @@ class AcquisitionStage:
             [i for i, c in enumerate(self.channels) if use_hp and c.highpass is not None],
             dtype=int,
         )
-        self.hp_coefficients = [
-            charge_amplifier_coefficients(self.channels[i].highpass, config.converter_rate)
-            for i in self.hp_index
+        # Channels with the same corner share one filter call.
+        groups: dict[float, list[int]] = {}
+        for i in self.hp_index:
+            groups.setdefault(self.channels[i].highpass, []).append(int(i))
+        self.hp_groups = [
+            (np.array(idx), *charge_amplifier_coefficients(fc, config.converter_rate))
+            for fc, idx in groups.items()
         ]
         self.taps = (
             fir_lowpass(
@@ -470,16 +518,15 @@ class AcquisitionStage:
         """Return every filter to steady state at the initial values; zero the counters."""
         scaled = self.gain * self._initial
         self._hp_zi = []
-        for j, (b, a) in zip(self.hp_index, self.hp_coefficients, strict=True):
-            self._hp_zi.append(signal.lfilter_zi(b, a) * scaled[j])
-            scaled[j] = 0.0  # the high-pass blocks the static value
+        for idx, b, a in self.hp_groups:
+            self._hp_zi.append(signal.lfilter_zi(b, a)[:, None] * scaled[None, idx])
+            scaled[idx] = 0.0  # the high-pass blocks the static value
         # The converter's view of the initial value (clipped and rounded like the data).
         if self.config.adc_range:
-            scaled = np.clip(scaled, -self.full_scale, self.full_scale)
+            scaled = np.clip(scaled, -self._limit, self._limit)
         if self.config.quantisation:
             scaled = quantise(scaled, self.lsb)
-        zi = signal.lfilter_zi(self.taps, [1.0]) if self.taps.size > 1 else np.zeros(0)
-        self._aa_zi = zi[:, None] * scaled[None, :]
+        self._fir = StreamingFir(self.taps, scaled)
         self.clipped = np.zeros(self.width, dtype=np.int64)
         self.samples = 0
 
@@ -492,22 +539,18 @@ class AcquisitionStage:
         """
         x = _as_block("x", x, self.width, 1)
         g = x * self.gain
-        for k, (j, (b, a)) in enumerate(zip(self.hp_index, self.hp_coefficients, strict=True)):
-            g[:, j], self._hp_zi[k] = signal.lfilter(b, a, g[:, j], zi=self._hp_zi[k])
+        for k, (idx, b, a) in enumerate(self.hp_groups):
+            g[:, idx], self._hp_zi[k] = signal.lfilter(b, a, g[:, idx], axis=0, zi=self._hp_zi[k])
         if self.config.noise:
             g += self.rng.standard_normal(g.shape) * self.sigma
         if self.config.adc_range:
-            over = np.abs(g) > self.full_scale
+            over = np.abs(g) > self._limit
             if over.any():
                 self.clipped += over.sum(axis=0)
-                g = np.clip(g, -self.full_scale, self.full_scale)
+                g = np.clip(g, -self._limit, self._limit)
         if self.config.quantisation:
             g = quantise(g, self.lsb)
-        if self.taps.size > 1:
-            g, self._aa_zi = signal.lfilter(self.taps, [1.0], g, axis=0, zi=self._aa_zi)
-        else:
-            g = g * self.taps[0]
         r = self.config.decimation
         first = (-self.samples) % r
         self.samples += x.shape[0]
-        return g[first::r]
+        return self._fir(g, first, r)

@@ -29,8 +29,9 @@ def _stage(config: SignalChainConfig, initial=(9.81, 300.0), seed: int = 0) -> A
     return AcquisitionStage(config, [ACC, PIEZO], np.array(initial), np.random.default_rng(seed))
 
 
-def test_default_delay_is_two_control_samples():
-    assert SignalChainConfig().delay_samples() == pytest.approx(2.0)
+def test_default_delay_is_about_two_control_samples():
+    assert SignalChainConfig().delay_samples() == pytest.approx(1.95)
+    assert SignalChainConfig.ideal().delay_samples() == pytest.approx(0.1)
     assert SignalChainConfig().decimation == 10
 
 
@@ -189,3 +190,18 @@ def test_state_space_forms_match_the_filters():
     a1, b1, c1, d1 = highpass_state_space(bh, ah)
     _, y_hp, _ = signal.dlsim((a1, b1, c1, d1, 1.0), x[:, 0])
     np.testing.assert_allclose(y_hp[:, 0], signal.lfilter(bh, ah, x[:, 0]), atol=1e-12)
+
+
+def test_streaming_fir_matches_lfilter_and_is_split_invariant():
+    from cvip_sim.signal_chain import StreamingFir
+
+    rng = np.random.default_rng(1)
+    x = rng.standard_normal((203, 3))
+    h = fir_lowpass(21, 500.0, 1500.0, 1e4)
+    full = StreamingFir(h, np.zeros(3))(x)
+    np.testing.assert_allclose(full, signal.lfilter(h, [1.0], x, axis=0), atol=1e-14)
+    fir = StreamingFir(h, np.zeros(3))
+    split = np.vstack([fir(x[:7]), fir(x[7:8]), fir(x[8:])])
+    np.testing.assert_array_equal(split, full)  # bit for bit
+    fir = StreamingFir(h, np.zeros(3))
+    np.testing.assert_array_equal(fir(x, 3, 10), full[3::10])

@@ -1,0 +1,237 @@
+"""The plant's discrete-time LTI model at the control rate, around the loaded equilibrium.
+
+This is the ground truth that identification and controller design are checked against:
+the same timing as :class:`cvip_sim.plant.Plant` (inputs held per control sample, the
+reconstruction filter, one converter clock of DA latency, the physics, the charge
+amplifier, the anti-alias filter and the decimation), made linear and lifted to 1 kHz.
+Noise, clipping and quantisation are not linear and are left out; with those stages off
+the model reproduces :meth:`Plant.run` to the accuracy of the finite-difference Jacobians.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import control
+import mujoco
+import numpy as np
+
+from cvip_sim.plant import INPUT_NAMES, TRUTH_COMPONENTS, Plant
+from cvip_sim.signal_chain import (
+    charge_amplifier_coefficients,
+    fir_lowpass,
+    fir_state_space,
+    highpass_state_space,
+)
+
+__all__ = ["lift", "linearize", "output_names"]
+
+_MOUNTS = range(1, 15)
+
+
+def output_names() -> tuple[str, ...]:
+    """Every output :func:`linearize` can give, in its default order.
+
+    ``piezo_1..3``, ``acc_<j>_x/y/z`` for mounts 1..14, then the ground truth
+    ``cold_plate_<c>`` and ``poi_<c>`` with ``c`` in ``alpha_x, alpha_y, alpha_z, a_x, a_y,
+    a_z`` (thesis Eq. 2-102 order).
+    """
+    names = [f"piezo_{i}" for i in (1, 2, 3)]
+    names += [f"acc_{j}_{a}" for j in _MOUNTS for a in "xyz"]
+    names += [f"{body}_{c}" for body in ("cold_plate", "poi") for c in TRUTH_COMPONENTS]
+    return tuple(names)
+
+
+def lift(a: np.ndarray, b: np.ndarray, steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """Lift ``x+ = A x + B u`` over ``steps`` steps with the input held.
+
+    Returns ``(A^steps, sum_{i < steps} A^i B)``, computed by repeated squaring of the
+    augmented matrix ``[[A, B], [0, I]]`` (``log2(steps)`` products).
+    """
+    if steps < 1:
+        raise ValueError(f"steps must be >= 1, got {steps}")
+    n, m = b.shape
+    aug = np.zeros((n + m, n + m))
+    aug[:n, :n] = a
+    aug[:n, n:] = b
+    aug[n:, n:] = np.eye(m)
+    power = np.linalg.matrix_power(aug, steps)
+    return power[:n, :n], power[:n, n:]
+
+
+def _equilibrium_data(plant: Plant) -> mujoco.MjData:
+    data = mujoco.MjData(plant.model)
+    mujoco.mj_setState(plant.model, data, plant._x0, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+    data.ctrl[:] = 0.0
+    mujoco.mj_forward(plant.model, data)
+    return data
+
+
+def linearize(
+    plant: Plant,
+    *,
+    signal_chain: bool = True,
+    outputs: Sequence[str] | None = None,
+) -> control.StateSpace:
+    """Discrete-time linear model of ``plant`` at the control rate.
+
+    Parameters
+    ----------
+    plant : Plant
+        The plant (model, equilibrium, sensor channels and signal-chain configuration).
+    signal_chain : bool
+        True: the model of what :meth:`Plant.run` returns (reconstruction FIR, DA latency,
+        physics, charge amplifier, anti-alias FIR, decimation, as switched in
+        ``plant.chain``). False: the physics alone, inputs held over each control period and
+        outputs sampled at its start, ``y_k = C x_k + D u_k`` (the piezo outputs are the
+        stack force times the charge-amplifier gain, without its high-pass).
+    outputs : sequence of str, optional
+        Output names to keep, from :func:`output_names` (default: all of them). Fewer
+        outputs give fewer anti-alias filter states.
+
+    Returns
+    -------
+    control.StateSpace
+        ``dt = 1 / control_rate``, inputs ``vc_1..3`` (A), ``pz_1..3`` (V), the requested
+        outputs (V for piezo sensors, m/s^2 and rad/s^2 for accelerations), all as
+        deviations from the loaded equilibrium readings.
+
+    Raises
+    ------
+    KeyError
+        An unknown output name.
+
+    Notes
+    -----
+    From the physics Jacobians at the timestep ``dt`` (``mjd_transitionFD`` via
+    :func:`cvip_sim.model.physics_jacobians`), ``x+ = A x + B c``, ``s = C x + D c``:
+
+    1. converter rate (``S = T_c / dt`` steps, ctrl held): ``(A^S, sum A^i B)``;
+    2. chain at the converter rate, input ``v[n] = u[floor(n / R)]``, state
+       ``[reconstruction FIR; w[n-1]; x; high-pass; anti-alias FIR]``:
+       ``w = FIR_r(v)``, physics driven by ``w[n-1]``, ``a = G_s s + G_c w[n-1]`` (stack
+       forces by the central-difference Jacobians of ``stack_forces``, times the sensor
+       gain; triads selected), ``g = HP(a)`` on the piezo channels, ``y = FIR_a(g)``;
+       no feedthrough from ``v[n]`` because of the DA latency;
+    3. control rate: :func:`lift` over ``R`` converter samples (the hold of ``u_k``), and
+       ``y_k`` the output at converter sample ``kR`` (the decimation).
+    The ground-truth outputs are sampled at ``t_k`` without any filter.
+    """
+    from cvip_sim.model import physics_jacobians
+
+    known = output_names()
+    wanted = known if outputs is None else tuple(outputs)
+    for name in wanted:
+        if name not in known:
+            raise KeyError(f"unknown output {name!r}; known outputs: {known}")
+    model, cfg = plant.model, plant.chain
+    data = _equilibrium_data(plant)
+    a_p, b_p, c_p, d_p = (np.asarray(x, dtype=float) for x in physics_jacobians(model, data))
+    nx, nu = b_p.shape
+    js, jc = plant._force_js.T, plant._force_jc.T
+    slices = plant._slices
+    index = np.arange(model.nsensordata)
+    gain = plant.channels[0].gain  # the three piezo channels share the amplifier gain
+
+    # Rows of the sensed quantities, as maps of (sensordata, ctrl).
+    rows_s, rows_c, kinds = [], [], []
+    for name in wanted:
+        if name.startswith("piezo_"):
+            i = int(name.split("_")[1]) - 1
+            rows_s.append(gain * js[i])
+            rows_c.append(gain * jc[i])
+            kinds.append("piezo")
+            continue
+        row = np.zeros(model.nsensordata)
+        if name.startswith("acc_"):
+            _, j, axis = name.split("_")
+            row[index[slices[f"acc_{j}"]]["xyz".index(axis)]] = 1.0
+            kinds.append("acc")
+        else:
+            body = "cold_plate" if name.startswith("cold_plate_") else "poi"
+            comp = name[len(body) + 1 :]
+            ci = TRUTH_COMPONENTS.index(comp)
+            key = f"{body}_{'angacc' if ci < 3 else 'linacc'}"
+            row[index[slices[key]][ci % 3]] = 1.0
+            kinds.append("truth")
+        rows_s.append(row)
+        rows_c.append(np.zeros(nu))
+    g_s, g_c = np.array(rows_s), np.array(rows_c)
+    p = len(wanted)
+    r, s = cfg.decimation, plant.substeps
+    dt = 1.0 / cfg.control_rate
+
+    if not signal_chain:
+        a_l, b_l = lift(a_p, b_p, r * s)
+        c = g_s @ c_p
+        d = g_s @ d_p + g_c
+        return control.ss(a_l, b_l, c, d, dt, inputs=list(INPUT_NAMES), outputs=list(wanted))
+
+    a_ps, b_ps = lift(a_p, b_p, s)
+    # Reconstruction FIR (per input), with unit gain when switched off.
+    h_r = (
+        fir_lowpass(cfg.reconstruction_taps, cfg.passband, cfg.stopband, cfg.converter_rate)
+        if cfg.reconstruction
+        else np.ones(1)
+    )
+    ar, br, cr, dr = fir_state_space(h_r, nu)
+    # Sensed quantity a = Ma_x x + Ma_c cp (cp = w[n-1], the DA latency register).
+    ma_x = g_s @ c_p
+    ma_c = g_s @ d_p + g_c
+    # Charge amplifier high-pass on the piezo rows.
+    hp_rows = [i for i, k in enumerate(kinds) if k == "piezo" and cfg.charge_amplifier]
+    nh = len(hp_rows)
+    ah = np.zeros((nh, nh))
+    bh = np.zeros((nh, p))
+    ch = np.zeros((p, nh))
+    dh = np.eye(p)
+    for q, i in enumerate(hp_rows):
+        hb, ha = charge_amplifier_coefficients(plant.channels[i].highpass, cfg.converter_rate)
+        a1, b1, c1, d1 = highpass_state_space(hb, ha)
+        ah[q, q], bh[q, i], ch[i, q], dh[i, i] = a1[0, 0], b1[0, 0], c1[0, 0], d1[0, 0]
+    # Anti-alias FIR on the acquired rows only (the ground truth is not filtered).
+    acq_rows = [i for i, k in enumerate(kinds) if k != "truth"]
+    h_a = (
+        fir_lowpass(cfg.anti_alias_taps, cfg.passband, cfg.stopband, cfg.converter_rate)
+        if cfg.anti_alias
+        else np.ones(1)
+    )
+    aa, ba, ca, da = fir_state_space(h_a, len(acq_rows))
+    sel = np.zeros((len(acq_rows), p))
+    sel[np.arange(len(acq_rows)), acq_rows] = 1.0
+    truth_rows = [i for i, k in enumerate(kinds) if k == "truth"]
+
+    nr, na_ = ar.shape[0], aa.shape[0]
+    sizes = [nr, nu, nx, nh, na_]
+    offs = np.cumsum([0, *sizes])
+    n = offs[-1]
+    zr_, cp_, x_, h_, a_ = (slice(offs[i], offs[i + 1]) for i in range(5))
+    # g = Ch zh + Dh a, with a = ma_x x + ma_c cp: as a map of the state.
+    g_x = np.zeros((p, n))
+    g_x[:, x_] = dh @ ma_x
+    g_x[:, cp_] = dh @ ma_c
+    g_x[:, h_] = ch
+    a_x = np.zeros((p, n))
+    a_x[:, x_] = ma_x
+    a_x[:, cp_] = ma_c
+
+    a_c = np.zeros((n, n))
+    b_c = np.zeros((n, nu))
+    a_c[zr_, zr_] = ar
+    b_c[zr_] = br
+    a_c[cp_, zr_] = cr
+    b_c[cp_] = dr
+    a_c[x_, x_] = a_ps
+    a_c[x_, cp_] = b_ps
+    a_c[h_] = bh @ a_x
+    a_c[h_, h_] += ah
+    a_c[a_] = ba @ sel @ g_x
+    a_c[a_, a_] += aa
+
+    c_c = np.zeros((p, n))
+    c_c[acq_rows] = da @ sel @ g_x
+    c_c[np.ix_(acq_rows, np.arange(offs[4], offs[5]))] += ca
+    c_c[truth_rows] = a_x[truth_rows]
+    a_l, b_l = lift(a_c, b_c, r)
+    d = np.zeros((p, nu))
+    return control.ss(a_l, b_l, c_c, d, dt, inputs=list(INPUT_NAMES), outputs=list(wanted))

@@ -1,0 +1,122 @@
+"""The 1 kHz linear model reproduces the simulated plant, with and without the chain."""
+
+from __future__ import annotations
+
+import control
+import mujoco
+import mujoco.rollout
+import numpy as np
+import pytest
+
+from cvip_sim.linearize import lift, linearize, output_names
+from cvip_sim.plant import INPUT_NAMES, Plant
+from cvip_sim.signal_chain import SignalChainConfig
+
+QUIET = SignalChainConfig(noise=False, quantisation=False, adc_range=False)
+
+
+@pytest.fixture(scope="module")
+def plant() -> Plant:
+    return Plant(roving_position=8, chain=QUIET)
+
+
+def _small_input(n: int, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return np.column_stack([5e-3 * rng.standard_normal((n, 3)), 0.2 * rng.standard_normal((n, 3))])
+
+
+def _record_outputs(rec) -> np.ndarray:
+    return np.hstack([rec.y_ref, rec.y_rov, rec.cold_plate_acc, rec.poi_acc])
+
+
+def _record_names(plant: Plant) -> list[str]:
+    truth = [f"{b}_{c}" for b in ("cold_plate", "poi") for c in
+             ("alpha_x", "alpha_y", "alpha_z", "a_x", "a_y", "a_z")]  # fmt: skip
+    return list(plant.ref_names + plant.rov_names) + truth
+
+
+def test_names_rate_and_strict_properness(plant):
+    sys = linearize(plant)
+    assert sys.dt == pytest.approx(1e-3)
+    assert tuple(sys.input_labels) == INPUT_NAMES
+    assert tuple(sys.output_labels) == output_names()
+    assert len(output_names()) == 3 + 42 + 12
+    np.testing.assert_array_equal(sys.D, 0.0)  # DA latency: y_k does not see u_k
+    raw = linearize(plant, signal_chain=False)
+    assert raw.nstates == 2 * plant.model.nv
+    assert np.abs(raw.D).max() > 0  # the sampled physics has acceleration feedthrough
+    with pytest.raises(KeyError, match="acc_15_x"):
+        linearize(plant, outputs=["acc_15_x"])
+
+
+def test_chained_model_reproduces_the_plant(plant):
+    u = _small_input(300)
+    names = _record_names(plant)
+    sys = linearize(plant, outputs=names)
+    rec = plant.run(u)
+    rest = plant.run(np.zeros((1, 6)))
+    dev = _record_outputs(rec) - _record_outputs(rest)[0]
+    lin = control.forced_response(sys, U=u.T).outputs.T
+    scale = np.abs(dev).max(axis=0)
+    assert np.all(scale > 0)
+    err = np.abs(lin - dev).max(axis=0) / scale
+    assert err.max() < 1e-4, dict(zip(names, err, strict=True))
+
+
+def test_chain_stages_switched_off_are_left_out_of_the_model():
+    cfg = QUIET.without("reconstruction", "anti_alias", "charge_amplifier")
+    plant = Plant(chain=cfg)
+    u = _small_input(200, seed=1)
+    names = list(plant.ref_names)
+    sys = linearize(plant, outputs=names)
+    dev = plant.run(u).y_ref - plant.run(np.zeros((1, 6))).y_ref[0]
+    lin = control.forced_response(sys, U=u.T).outputs.T
+    err = np.abs(lin - dev).max(axis=0) / np.abs(dev).max(axis=0)
+    assert err.max() < 1e-4
+    # Fewer filter states than the full chain.
+    assert sys.nstates < linearize(Plant(chain=QUIET), outputs=names).nstates
+
+
+def test_unchained_model_is_the_sampled_physics(plant):
+    """Without the chain: inputs held over each period, sensors read at its start."""
+    model = plant.model
+    u = _small_input(100, seed=2)
+    steps = plant.steps_per_sample
+    data = mujoco.MjData(model)
+    _, sens = mujoco.rollout.rollout(
+        model, data, plant._x0[None], np.repeat(u, steps, axis=0)[None]
+    )
+    sens = sens[0, ::steps]
+    rest_data = mujoco.MjData(model)
+    mujoco.mj_setState(model, rest_data, plant._x0, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+    mujoco.mj_forward(model, rest_data)
+    names = ["acc_8_x", "acc_8_z", "acc_3_y", "poi_alpha_y", "cold_plate_a_x"]
+    slices = plant._slices
+    idx = np.arange(model.nsensordata)
+    cols = [
+        idx[slices["acc_8"]][0],
+        idx[slices["acc_8"]][2],
+        idx[slices["acc_3"]][1],
+        idx[slices["poi_angacc"]][1],
+        idx[slices["cold_plate_linacc"]][0],
+    ]
+    dev = sens[:, cols] - rest_data.sensordata[cols]
+    sys = linearize(plant, signal_chain=False, outputs=names)
+    lin = control.forced_response(sys, U=u.T).outputs.T
+    err = np.abs(lin - dev).max(axis=0) / np.abs(dev).max(axis=0)
+    assert err.max() < 1e-4, err
+
+
+def test_lift_matches_repeated_steps():
+    rng = np.random.default_rng(0)
+    a = 0.3 * rng.standard_normal((4, 4))
+    b = rng.standard_normal((4, 2))
+    a5, b5 = lift(a, b, 5)
+    x = rng.standard_normal(4)
+    u = rng.standard_normal(2)
+    ref = x.copy()
+    for _ in range(5):
+        ref = a @ ref + b @ u
+    np.testing.assert_allclose(a5 @ x + b5 @ u, ref, rtol=1e-12)
+    with pytest.raises(ValueError, match="steps"):
+        lift(a, b, 0)

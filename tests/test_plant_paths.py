@@ -1,0 +1,126 @@
+"""Open-loop records and closed-loop stepping: same numbers, seeded noise, the 2-sample delay."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cvip_sim.plant import INPUT_NAMES, Plant
+from cvip_sim.signal_chain import SignalChainConfig
+
+
+@pytest.fixture(scope="module")
+def plant() -> Plant:
+    return Plant(roving_position=9)
+
+
+def _white(n: int, seed: int = 0, vc: float = 0.2, pz: float = 5.0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return np.column_stack([vc * rng.standard_normal((n, 3)), pz * rng.standard_normal((n, 3))])
+
+
+def _readings(obj) -> np.ndarray:
+    return np.concatenate([obj.y_ref, obj.y_rov, obj.cold_plate_acc, obj.poi_acc], axis=-1)
+
+
+def test_open_and_closed_loop_agree(plant):
+    u = _white(400)
+    rec = plant.run(u, seed=5)
+    first = plant.reset(seed=5)
+    steps = [first] + [plant.step(u[k]) for k in range(u.shape[0] - 1)]
+    closed = np.array([_readings(s) for s in steps])
+    scale = np.max(np.abs(_readings(rec)), axis=0)
+    np.testing.assert_allclose(closed, _readings(rec), rtol=0, atol=1e-9 * scale.max())
+    np.testing.assert_allclose(np.array([s.qpos for s in steps]), rec.qpos, rtol=0, atol=1e-15)
+    np.testing.assert_allclose([s.time for s in steps], rec.time, atol=1e-12)
+
+
+def test_chunking_does_not_change_the_record():
+    u = _white(300, seed=1)
+    whole = Plant(roving_position=3).run(u, seed=2)
+    # 2 000 physics steps per rollout call: 20 control samples per chunk, 15 chunks.
+    chunked = Plant(roving_position=3, chunk_steps=2_000).run(u, seed=2)
+    np.testing.assert_array_equal(_readings(chunked), _readings(whole))
+
+
+def test_noise_is_seeded(plant):
+    u = _white(100, seed=3)
+    a = plant.run(u, seed=11)
+    b = plant.run(u, seed=11)
+    c = plant.run(u, seed=12)
+    np.testing.assert_array_equal(a.y_ref, b.y_ref)
+    assert not np.array_equal(a.y_ref, c.y_ref)
+    # Ground truth carries no sensor noise.
+    np.testing.assert_array_equal(a.poi_acc, c.poi_acc)
+    gen = plant.run(u, seed=np.random.default_rng(11))
+    np.testing.assert_array_equal(gen.y_ref, a.y_ref)
+
+
+def test_record_names_units_and_readonly(plant):
+    rec = plant.run(np.zeros((5, 6)), seed=0)
+    assert rec.input_names == INPUT_NAMES
+    assert rec.ref_names == ("piezo_1", "piezo_2", "piezo_3", "acc_1_x", "acc_1_y", "acc_1_z")
+    assert rec.rov_names == ("acc_9_x", "acc_9_y", "acc_9_z")
+    assert rec.ref_units == ("V",) * 3 + ("m/s^2",) * 3
+    assert rec.y_ref.shape == (5, 6) and rec.y_rov.shape == (5, 3)
+    assert rec.cold_plate_acc.shape == (5, 6) and rec.qpos.shape == (5, plant.model.nq)
+    with pytest.raises(ValueError):
+        rec.y_ref[0, 0] = 1.0
+    exp = rec.to_experiment(phase="piezo")
+    assert exp.position == 9 and exp.phase == "piezo"
+    np.testing.assert_array_equal(exp.y_rov, rec.y_rov)
+
+
+def test_at_rest_readings_gravity_and_blocked_preload():
+    cfg = SignalChainConfig(noise=False, quantisation=False)
+    rec = Plant(roving_position=8, chain=cfg).run(np.zeros((20, 6)))
+    np.testing.assert_allclose(rec.y_ref[:, 5], 9.80665, rtol=1e-6)  # acc_1_z reads +g
+    np.testing.assert_allclose(rec.y_rov[:, 2], 9.80665, rtol=1e-6)
+    np.testing.assert_allclose(rec.y_ref[:, :3], 0.0, atol=1e-9)  # charge amp blocks DC
+    np.testing.assert_allclose(rec.cold_plate_acc[:, 5], 9.80665, rtol=1e-6)
+    # Without the charge amplifier the piezo sensor reads the static preload.
+    raw = Plant(chain=cfg.without("charge_amplifier")).run(np.zeros((3, 6)))
+    assert np.all(np.abs(raw.y_ref[:, :3]) > 0.5)
+
+
+def test_no_roving_position_gives_empty_roving_outputs():
+    rec = Plant().run(np.zeros((4, 6)), seed=0)
+    assert rec.y_rov.shape == (4, 0) and rec.rov_names == () and rec.position is None
+
+
+def _xcorr(y: np.ndarray, x: np.ndarray, max_lag: int) -> np.ndarray:
+    y = y - y.mean()
+    x = x - x.mean()
+    n = x.size
+    return np.array([np.dot(y[lag:], x[: n - lag]) for lag in range(max_lag + 1)])
+
+
+def test_chain_delays_the_response_by_two_samples():
+    """Thesis 2-2-9: every actuator-sensor pair showed a 2-sample input-output delay.
+
+    White noise on voice coil 1: the cross-correlation with the accelerometer and the
+    piezo sensors (an estimate of the impulse response) is negligible at lags 0 and 1 and
+    starts at lag 2; the ideally sampled plant (no filters) responds from lag 1 already.
+    (The peak itself comes later, at lag 3 or beyond, because the plant's own impulse
+    response is not a spike: the voice coil drives the table's modes.)
+    """
+    n = 3000
+    u = np.zeros((n, 6))
+    u[:, 0] = 0.3 * np.random.default_rng(4).standard_normal(n)
+    chained = Plant(chain=SignalChainConfig(quantisation=False)).run(u, seed=0).y_ref
+    ideal = Plant(chain=SignalChainConfig.ideal(charge_amplifier=True)).run(u).y_ref
+    for channel in (0, 2, 3, 5):  # piezo_1, piezo_3, acc_1_x, acc_1_z
+        c = np.abs(_xcorr(chained[:, channel], u[:, 0], 8))
+        c /= c.max()
+        # Lags 0 and 1 hold only the estimate's scatter (a few percent at N = 3000).
+        assert c[0] < 0.15 and c[1] < 0.15 and c[2] > 0.3, (channel, c)
+        c_ideal = np.abs(_xcorr(ideal[:, channel], u[:, 0], 8))
+        assert c_ideal[1] > 0.2 * c_ideal.max(), (channel, c_ideal / c_ideal.max())
+    # The same with an impulse and no noise: y_0 is untouched (strictly proper).
+    cfg = SignalChainConfig(noise=False, quantisation=False)
+    imp = np.zeros((6, 6))
+    imp[0, 0] = 1.0
+    resp = np.abs(Plant(chain=cfg).run(imp).y_ref - Plant(chain=cfg).run(np.zeros((6, 6))).y_ref)
+    assert np.all(resp[0] == 0.0)
+    assert np.all(resp[1] < 0.05 * resp.max(axis=0))
+    assert np.all(resp[2] > 0.1 * resp.max(axis=0))
