@@ -248,6 +248,8 @@ def plot_psd(
             raise ValueError(f"weighting must have 1 or {n} columns, got {w.shape[1]}")
         w = np.broadcast_to(np.abs(w), (f.size, n))
     keep = f > 0
+    if w is not None and np.any(w[keep] == 0):
+        raise ValueError("weighting must be nonzero (plotted in dB)")
     for label, arr in [("data", d), *spectra.items()]:
         if np.any(arr[keep] <= 0):
             raise ValueError(f"{label} PSD must be > 0 (plotted on a log axis)")

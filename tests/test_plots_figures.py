@@ -100,6 +100,7 @@ def test_psd_per_channel_with_models_and_weighting(tmp_path):
         ({"freqs": np.linspace(10, 0, 11)}, ValueError, "strictly increasing"),
         ({"weighting": np.ones((11, 3))}, ValueError, "weighting must have 1 or 1 columns"),
         ({"units": "m"}, TypeError, "units must be a sequence"),
+        ({"weighting": np.zeros(11)}, ValueError, "weighting must be nonzero"),
     ],
 )
 def test_psd_bad_input(kwargs, exc, match):
