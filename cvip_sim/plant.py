@@ -469,6 +469,9 @@ class Plant:
         self._force_offset = f0 - j_s @ self._sensor_eq
         self._force_js = np.ascontiguousarray(j_s.T)
         self._force_jc = np.ascontiguousarray(j_c.T)
+        # Only a few sensordata columns (the stack tendons) enter the forces.
+        self._force_cols = np.flatnonzero(np.any(j_s != 0.0, axis=0))
+        self._force_js_used = np.ascontiguousarray(j_s[:, self._force_cols].T)
         self._physical_eq = self._physical(self._sensor_eq[None], np.zeros((1, model.nu)))[0]
         self._data = mujoco.MjData(model)  # closed-loop stepping
         self._rollout_data = mujoco.MjData(model)  # scratch of mujoco.rollout
@@ -488,8 +491,13 @@ class Plant:
 
     def _physical(self, sensordata: np.ndarray, ctrl: np.ndarray) -> np.ndarray:
         """What the AD side senses: stack forces (N) then the triads (m/s^2)."""
-        forces = sensordata @ self._force_js + ctrl @ self._force_jc + self._force_offset
-        return np.concatenate([forces, sensordata[:, self._acc_index]], axis=1)
+        out = np.empty((sensordata.shape[0], 3 + self._acc_index.size))
+        forces = sensordata[:, self._force_cols] @ self._force_js_used
+        forces += ctrl @ self._force_jc
+        forces += self._force_offset
+        out[:, :3] = forces
+        out[:, 3:] = sensordata[:, self._acc_index]
+        return out
 
     def _check_inputs(self, u: object, *, name: str = "u") -> np.ndarray:
         arr = np.asarray(u, dtype=float)
@@ -546,13 +554,22 @@ class Plant:
         (and its clock to 0) when the accelerations blow up, so a clock that disagrees
         with the expected time is a divergence, not a result.
         """
+        tol = 1e-6 * max(1.0, float(times[-1]))
+        # Fast path: one reduction per check; the search below only runs on failure.
+        finite = np.isfinite(qpos.sum()) and np.isfinite(sensordata.sum())
+        clock = np.abs(sim_times - times).max() <= tol
+        dev = max(
+            float(np.max(qpos.max(axis=0) - self._qpos_eq)),
+            float(np.max(self._qpos_eq - qpos.min(axis=0))),
+        )
+        if finite and clock and dev <= self.max_excursion:
+            return
         problems = []
         for label, arr in (("qpos", qpos), ("sensordata", sensordata)):
             bad = ~np.isfinite(arr)
             if bad.any():
                 n, i = np.argwhere(bad)[0]
                 problems.append((n, f"{label}[{i}]", "NaN or inf"))
-        tol = 1e-6 * max(1.0, float(times[-1]))
         reset = np.abs(sim_times - times) > tol
         if reset.any():
             n = int(np.argmax(reset))
@@ -572,9 +589,8 @@ class Plant:
                     f"{self.max_excursion:g} (runaway amplitude)",
                 )
             )
-        if problems:
-            n, quantity, detail = min(problems, key=lambda p: p[0])
-            raise PlantDivergedError(float(times[n]), quantity, detail)
+        n, quantity, detail = min(problems, key=lambda p: p[0])
+        raise PlantDivergedError(float(times[n]), quantity, detail)
 
     # ------------------------------------------------------------------ open loop
     def run(self, u: np.ndarray, *, seed: int | np.random.Generator | None = None) -> PlantRecord:

@@ -308,8 +308,17 @@ def charge_amplifier_coefficients(corner: float, rate: float) -> tuple[np.ndarra
 def quantise(x: np.ndarray, step: np.ndarray) -> np.ndarray:
     """Round each column of ``x`` to a multiple of its step (0 = leave unchanged)."""
     step = np.asarray(step, dtype=float)
-    safe = np.where(step > 0, step, 1.0)
-    return np.where(step > 0, np.round(x / safe) * safe, x)
+    out = np.array(x, dtype=float, copy=True)
+    cols = step > 0
+    if out.ndim == 0:
+        return np.round(out / step) * step if cols else out
+    if cols.all():
+        out /= step
+        np.round(out, out=out)
+        out *= step
+    elif cols.any():
+        out[..., cols] = np.round(out[..., cols] / step[cols]) * step[cols]
+    return out
 
 
 def fir_state_space(h: np.ndarray, channels: int) -> tuple[np.ndarray, ...]:
@@ -369,10 +378,14 @@ class StreamingFir:
         if k == 0:
             return self.taps[0] * x[first::step]
         ext = np.concatenate([self._history, x])
-        rows = np.arange(first, x.shape[0], step) + k
-        y = self.taps[0] * ext[rows]
+        n = x.shape[0]
+        # Strided views, no copies: output row j is input row first + j * step.
+        stop = n + k
+        y = self.taps[0] * ext[k + first : stop : step]
+        tmp = np.empty_like(y)
         for i in range(1, k + 1):
-            y += self.taps[i] * ext[rows - i]
+            np.multiply(ext[k + first - i : stop - i : step], self.taps[i], out=tmp)
+            y += tmp
         self._history = ext[-k:].copy()
         return y
 
@@ -530,6 +543,15 @@ class AcquisitionStage:
         self.clipped = np.zeros(self.width, dtype=np.int64)
         self.samples = 0
 
+    def _quantise_inplace(self, g: np.ndarray) -> np.ndarray:
+        cols = self.lsb > 0
+        if cols.all():
+            g /= self.lsb
+            np.round(g, out=g)
+            g *= self.lsb
+            return g
+        return quantise(g, self.lsb)
+
     def process(self, x: np.ndarray) -> np.ndarray:
         """Turn ``(n, p)`` converter-rate physical samples into control-rate readings.
 
@@ -542,14 +564,16 @@ class AcquisitionStage:
         for k, (idx, b, a) in enumerate(self.hp_groups):
             g[:, idx], self._hp_zi[k] = signal.lfilter(b, a, g[:, idx], axis=0, zi=self._hp_zi[k])
         if self.config.noise:
-            g += self.rng.standard_normal(g.shape) * self.sigma
+            e = self.rng.standard_normal(g.shape)
+            e *= self.sigma
+            g += e
         if self.config.adc_range:
             over = np.abs(g) > self._limit
             if over.any():
                 self.clipped += over.sum(axis=0)
                 g = np.clip(g, -self._limit, self._limit)
         if self.config.quantisation:
-            g = quantise(g, self.lsb)
+            g = self._quantise_inplace(g)
         r = self.config.decimation
         first = (-self.samples) % r
         self.samples += x.shape[0]

@@ -1,0 +1,126 @@
+"""Speed of the plant's open-loop path against raw MuJoCo on the same model, same run.
+
+Usage: ``python benchmarks/bench_plant.py [--seconds 60] [--repeat 2]``
+
+Prints simulated seconds per wall second (and per CPU second) for
+
+- ``Plant.run``: a white-noise record at 1 kHz with the full signal chain (reconstruction,
+  DA latency, rollout in chunks, stack forces, charge amplifier, noise, ADC, anti-alias
+  and decimation, divergence checks);
+- raw ``mujoco.rollout`` of the same model with the same held inputs, in the same chunks
+  (the baseline: target ratio plant / raw <= 1.25);
+- a raw Python loop over ``mj_step`` (what the rollout saves);
+- closed-loop ``Plant.step`` (one control sample per call), on a shorter record.
+
+Each figure is the best of ``--repeat`` runs, interleaved, because the machine is shared.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import mujoco
+import mujoco.rollout
+import numpy as np
+
+from cvip_sim.plant import Plant
+
+
+def _timed(fn) -> tuple[float, float]:
+    w0, c0 = time.perf_counter(), time.process_time()
+    fn()
+    return time.perf_counter() - w0, time.process_time() - c0
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=60.0, help="record length, s")
+    parser.add_argument("--repeat", type=int, default=2, help="runs per figure (best kept)")
+    parser.add_argument(
+        "--loop-seconds", type=float, default=10.0, help="record length of the mj_step loop"
+    )
+    parser.add_argument(
+        "--step-seconds", type=float, default=5.0, help="record length of closed-loop stepping"
+    )
+    args = parser.parse_args()
+
+    plant = Plant(roving_position=8)
+    model = plant.model
+    n = round(args.seconds * plant.control_rate)
+    rng = np.random.default_rng(0)
+    u = np.column_stack(
+        [
+            np.clip(0.3 * rng.standard_normal((n, 3)), -1.0, 1.0),
+            np.clip(12.0 * rng.standard_normal((n, 3)), -42.0, 42.0),
+        ]
+    )
+    steps_per_sample = plant.steps_per_sample
+    chunk = plant.chunk_samples
+    print(
+        f"model: nq={model.nq} nv={model.nv} nu={model.nu} nsensordata={model.nsensordata} "
+        f"dt={model.opt.timestep:g} s ({model.opt.integrator=}); record {args.seconds:g} s = "
+        f"{n * steps_per_sample} physics steps in chunks of {chunk * steps_per_sample}"
+    )
+
+    runner = mujoco.rollout.Rollout(nthread=0)
+    data = mujoco.MjData(model)
+    x0 = plant._x0
+
+    def raw_rollout() -> None:
+        x = x0.copy()
+        for k0 in range(0, n, chunk):
+            ctrl = np.repeat(u[k0 : k0 + chunk], steps_per_sample, axis=0)
+            state, _ = runner.rollout(model, data, x[None], ctrl[None])
+            x = state[0, -1].copy()
+
+    n_loop = round(args.loop_seconds * plant.control_rate)
+
+    def raw_loop() -> None:
+        d = mujoco.MjData(model)
+        mujoco.mj_setState(model, d, x0, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+        for k in range(n_loop):
+            d.ctrl[:] = u[k]
+            for _ in range(steps_per_sample):
+                mujoco.mj_step(model, d)
+
+    n_step = round(args.step_seconds * plant.control_rate)
+
+    def closed_loop() -> None:
+        plant.reset(seed=1)
+        for k in range(n_step):
+            plant.step(u[k])
+
+    best: dict[str, tuple[float, float]] = {}
+    for _ in range(args.repeat):
+        for name, fn in (
+            ("raw mujoco.rollout", raw_rollout),
+            ("Plant.run (full chain)", lambda: plant.run(u, seed=1)),
+        ):
+            wall, cpu = _timed(fn)
+            old = best.get(name, (np.inf, np.inf))
+            best[name] = (min(old[0], wall), min(old[1], cpu))
+    best["raw mj_step loop"] = _timed(raw_loop)
+    best["Plant.step (closed loop)"] = _timed(closed_loop)
+    lengths = {
+        "raw mujoco.rollout": args.seconds,
+        "Plant.run (full chain)": args.seconds,
+        "raw mj_step loop": args.loop_seconds,
+        "Plant.step (closed loop)": args.step_seconds,
+    }
+    print(f"{'path':28s} {'sim s / wall s':>15s} {'sim s / CPU s':>15s} {'us / step':>10s}")
+    for name, (wall, cpu) in best.items():
+        sim = lengths[name]
+        per_step = 1e6 * wall / (sim * plant.control_rate * steps_per_sample)
+        print(f"{name:28s} {sim / wall:15.2f} {sim / cpu:15.2f} {per_step:10.2f}")
+    ratio_wall = best["Plant.run (full chain)"][0] / best["raw mujoco.rollout"][0]
+    ratio_cpu = best["Plant.run (full chain)"][1] / best["raw mujoco.rollout"][1]
+    print(
+        f"Plant.run / raw rollout: {ratio_wall:.3f} (wall), {ratio_cpu:.3f} (CPU); "
+        f"target <= 1.25: {'met' if ratio_wall <= 1.25 else 'NOT met'}"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
