@@ -14,7 +14,10 @@ import sys
 from collections.abc import Sequence
 
 #: Subcommand modules, in the order ``--help`` lists them.
-COMMAND_MODULES: tuple[str, ...] = ("cvip_sim.commands.modes",)
+COMMAND_MODULES: tuple[str, ...] = (
+    "cvip_sim.commands.modes",
+    "cvip_sim.commands.roving",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -32,11 +32,18 @@ class WhiteNoiseExcitation:
     Parameters
     ----------
     rms_voice_coil : float
-        RMS coil current per voice coil, A.
+        RMS coil current per voice coil, A (default 0.3 A: peaks of 1.05 A inside the
+        +-2 A coil range).
     rms_piezo : float
-        RMS voltage per piezo actuator, V.
+        RMS voltage per piezo actuator, V (default 12 V: peaks of 42 V inside the +-50 V
+        stack range).
     correlation : float
         Correlation coefficient ``rho`` in [0, 1) between the actuators of one kind.
+    peak_factor : float
+        Samples are clipped at ``peak_factor * rms``: Gaussian noise is unbounded, the
+        actuators are not (the plant raises on an input beyond an actuator's range). At
+        3.5 one sample in about 2000 is clipped, which leaves the spectrum white to within
+        0.1 %.
 
     Notes
     -----
@@ -47,14 +54,17 @@ class WhiteNoiseExcitation:
     """
 
     rms_voice_coil: float = 0.3
-    rms_piezo: float = 20.0
+    rms_piezo: float = 12.0
     correlation: float = 0.5
+    peak_factor: float = 3.5
 
     def __post_init__(self) -> None:
         for name in ("rms_voice_coil", "rms_piezo"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {value}")
+        if not (np.isfinite(self.peak_factor) and self.peak_factor > 0):
+            raise ValueError(f"peak_factor must be a positive number, got {self.peak_factor}")
         if not (np.isfinite(self.correlation) and 0.0 <= self.correlation < 1.0):
             raise ValueError(f"correlation must be in [0, 1), got {self.correlation}")
 
@@ -95,5 +105,5 @@ class WhiteNoiseExcitation:
             if kind in PHASE_KINDS[phase]:
                 rho = self.correlation
                 mixed = np.sqrt(rho) * common + np.sqrt(1.0 - rho) * own
-                u[:, cols] = self.rms(kind) * mixed
+                u[:, cols] = self.rms(kind) * np.clip(mixed, -self.peak_factor, self.peak_factor)
         return u
