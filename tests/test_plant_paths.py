@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import control
 import numpy as np
 import pytest
 
+from cvip_sim.linearize import linearize
+from cvip_sim.params import PlatformParams, SimulationParams
 from cvip_sim.plant import INPUT_NAMES, Plant
 from cvip_sim.signal_chain import SignalChainConfig
 
@@ -124,3 +127,23 @@ def test_chain_delays_the_response_by_two_samples():
     assert np.all(resp[0] == 0.0)
     assert np.all(resp[1] < 0.05 * resp.max(axis=0))
     assert np.all(resp[2] > 0.1 * resp.max(axis=0))
+
+
+def test_physics_finer_than_the_converters():
+    """At 20 kHz physics the converters still run at 10 kHz (two steps per sample)."""
+    params = PlatformParams(simulation=SimulationParams(timestep=5e-5))
+    quiet = SignalChainConfig(noise=False, quantisation=False, adc_range=False)
+    fine = Plant(params, roving_position=4, chain=quiet)
+    assert fine.substeps == 2 and fine.steps_per_sample == 20
+    u = _white(150, seed=6, vc=0.005, pz=0.2)
+    rec = fine.run(u)
+    steps = [fine.reset()] + [fine.step(u[k]) for k in range(u.shape[0] - 1)]
+    closed = np.array([_readings(s) for s in steps])
+    np.testing.assert_allclose(closed, _readings(rec), rtol=0, atol=1e-9)
+    # The 1 kHz linear model follows the same timing.
+    names = list(fine.ref_names + fine.rov_names)
+    sys = linearize(fine, outputs=names)
+    rest = fine.run(np.zeros((1, 6)))
+    dev = np.hstack([rec.y_ref, rec.y_rov]) - np.hstack([rest.y_ref, rest.y_rov])[0]
+    lin = control.forced_response(sys, U=u.T).outputs.T
+    assert (np.abs(lin - dev).max(axis=0) / np.abs(dev).max(axis=0)).max() < 1e-4
