@@ -18,9 +18,10 @@ Timing (thesis 2-2-9, footnote 5). Control sample ``k`` lasts ``[t_k, t_{k+1})``
 one converter clock later, so physics steps ``nS .. nS + S - 1`` run with ctrl
 ``w[n - 1]``. The AD converter samples at ``t_n = n T_c`` the sensors of the state there,
 under the ctrl then applied (``w[n - 1]``). The reading ``y_k`` is the anti-alias output
-at converter sample ``kR``: it depends on ``u_0 .. u_{k-1}`` only (strictly proper), and
-on ``u_{k-2}`` most (the 2-sample delay of the thesis, see
-:meth:`SignalChainConfig.delay_samples`). ``run(u)`` returns ``y_0 .. y_{N-1}``;
+at converter sample ``kR``: it depends on ``u_0 .. u_{k-1}`` only (strictly proper), sees
+``u_{k-1}`` only through the filters' skirts (a few percent) and responds from ``u_{k-2}``
+on: the chain adds 1.95 samples of delay to the zero-order-hold sampled physics, the
+"2-sample delay" of the thesis (:meth:`SignalChainConfig.delay_samples`). ``run(u)`` returns ``y_0 .. y_{N-1}``;
 ``reset()`` returns ``y_0`` and ``step(u_k)`` returns ``y_{k+1}``.
 
 Outputs (CONTRACT_MODEL.md): ``y_ref = [piezo_1, piezo_2, piezo_3, acc_1_x, acc_1_y,
@@ -31,8 +32,9 @@ project issue asks; the Kistler 8688A5 of the rig is an IEPE, AC-coupled device 
 sub-Hz lower corner, which this plant does not model). Piezo sensors read the stack force
 through the charge amplifier (static preload blocked). Ground truth, sampled at ``t_k``
 without any chain: the 6-DOF acceleration ``[alpha_x, alpha_y, alpha_z, a_x, a_y, a_z]``
-(thesis Eq. 2-102 order) of the cold plate (pedestal bottom) and of the POI, and ``qpos``,
-``qvel``.
+(thesis Eq. 2-102 order) of the cold plate (pedestal bottom) and of the POI in world axes
+(the linear part is proper acceleration, reading +9.81 m/s^2 on z at rest, see
+:mod:`cvip_sim.model`), and ``qpos``, ``qvel``.
 """
 
 from __future__ import annotations
@@ -499,7 +501,8 @@ class Plant:
         out[:, 3:] = sensordata[:, self._acc_index]
         return out
 
-    def _check_inputs(self, u: object, *, name: str = "u") -> np.ndarray:
+    def _check_inputs(self, u: object, *, name: str = "u", first: int = 0) -> np.ndarray:
+        """Validate an (N, 6) input block; ``first`` is the index of its first sample."""
         arr = np.asarray(u, dtype=float)
         if arr.ndim != 2 or arr.shape[1] != self.model.nu or arr.shape[0] < 1:
             raise ValueError(
@@ -510,8 +513,8 @@ class Plant:
         if bad.any():
             k, i = np.argwhere(bad)[0]
             raise ValueError(
-                f"{name} contains NaN or inf (first at sample {k}, t = {k / self.control_rate}"
-                f" s, input {INPUT_NAMES[i]})"
+                f"{name} contains NaN or inf (first at sample {k}, "
+                f"t = {(first + k) / self.control_rate} s, input {INPUT_NAMES[i]})"
             )
         for lim, side, cmp in (
             (self.input_low, "below", np.less),
@@ -523,7 +526,7 @@ class Plant:
                 raise ValueError(
                     f"{name}[{k}, {i}] = {arr[k, i]:g} {INPUT_UNITS[i]} is {side} the range "
                     f"[{self.input_low[i]:g}, {self.input_high[i]:g}] of actuator {INPUT_NAMES[i]}"
-                    f" (t = {k / self.control_rate} s)"
+                    f" (t = {(first + k) / self.control_rate} s)"
                 )
         return arr
 
@@ -737,7 +740,7 @@ class Plant:
             raise ValueError(f"u_k must have shape ({self.model.nu},), got {u_k.shape}")
         cl = self._closed
         t0 = cl["k"] / self.control_rate
-        u_row = self._check_inputs(u_k[None], name="u_k")
+        u_row = self._check_inputs(u_k[None], name="u_k", first=cl["k"])
         model, d, r, s = self.model, self._data, self.decimation, self.substeps
         w = cl["recon"].process(u_row)
         ctrl_conv = np.concatenate([cl["w_prev"][None], w[:-1]])
