@@ -6,7 +6,9 @@ Prints simulated seconds per wall second (and per CPU second) for
 
 - ``Plant.run``: a white-noise record at 1 kHz with the full signal chain (reconstruction,
   DA latency, rollout in chunks, stack forces, charge amplifier, noise, ADC, anti-alias
-  and decimation, divergence checks);
+  and decimation, divergence checks), with the next chunk's rollout overlapping the
+  chain's work on the current one (default), and serially (``overlap_chunks=False``,
+  one core: its CPU-time ratio is the chain's true cost);
 - raw ``mujoco.rollout`` of the same model with the same held inputs, in the same chunks
   (the baseline: target ratio plant / raw <= 1.25);
 - a raw Python loop over ``mj_step`` (what the rollout saves);
@@ -46,6 +48,7 @@ def main() -> int:
     args = parser.parse_args()
 
     plant = Plant(roving_position=8)
+    serial = Plant(roving_position=8, overlap_chunks=False)
     model = plant.model
     n = round(args.seconds * plant.control_rate)
     rng = np.random.default_rng(0)
@@ -96,6 +99,7 @@ def main() -> int:
         for name, fn in (
             ("raw mujoco.rollout", raw_rollout),
             ("Plant.run (full chain)", lambda: plant.run(u, seed=1)),
+            ("Plant.run serial", lambda: serial.run(u, seed=1)),
         ):
             wall, cpu = _timed(fn)
             old = best.get(name, (np.inf, np.inf))
@@ -105,6 +109,7 @@ def main() -> int:
     lengths = {
         "raw mujoco.rollout": args.seconds,
         "Plant.run (full chain)": args.seconds,
+        "Plant.run serial": args.seconds,
         "raw mj_step loop": args.loop_seconds,
         "Plant.step (closed loop)": args.step_seconds,
     }
@@ -113,12 +118,13 @@ def main() -> int:
         sim = lengths[name]
         per_step = 1e6 * wall / (sim * plant.control_rate * steps_per_sample)
         print(f"{name:28s} {sim / wall:15.2f} {sim / cpu:15.2f} {per_step:10.2f}")
-    ratio_wall = best["Plant.run (full chain)"][0] / best["raw mujoco.rollout"][0]
-    ratio_cpu = best["Plant.run (full chain)"][1] / best["raw mujoco.rollout"][1]
-    print(
-        f"Plant.run / raw rollout: {ratio_wall:.3f} (wall), {ratio_cpu:.3f} (CPU); "
-        f"target <= 1.25: {'met' if ratio_wall <= 1.25 else 'NOT met'}"
-    )
+    raw_wall, raw_cpu = best["raw mujoco.rollout"]
+    for name in ("Plant.run (full chain)", "Plant.run serial"):
+        wall, cpu = best[name]
+        print(
+            f"{name} / raw rollout: {wall / raw_wall:.3f} (wall), {cpu / raw_cpu:.3f} (CPU); "
+            f"target <= 1.25 (wall): {'met' if wall / raw_wall <= 1.25 else 'NOT met'}"
+        )
     return 0
 
 

@@ -21,8 +21,9 @@ under the ctrl then applied (``w[n - 1]``). The reading ``y_k`` is the anti-alia
 at converter sample ``kR``: it depends on ``u_0 .. u_{k-1}`` only (strictly proper), sees
 ``u_{k-1}`` only through the filters' skirts (a few percent) and responds from ``u_{k-2}``
 on: the chain adds 1.95 samples of delay to the zero-order-hold sampled physics, the
-"2-sample delay" of the thesis (:meth:`SignalChainConfig.delay_samples`). ``run(u)`` returns ``y_0 .. y_{N-1}``;
-``reset()`` returns ``y_0`` and ``step(u_k)`` returns ``y_{k+1}``.
+"2-sample delay" of the thesis (:meth:`SignalChainConfig.delay_samples`). ``run(u)``
+returns ``y_0 .. y_{N-1}``; ``reset()`` returns ``y_0`` and ``step(u_k)`` returns
+``y_{k+1}``.
 
 Outputs (CONTRACT_MODEL.md): ``y_ref = [piezo_1, piezo_2, piezo_3, acc_1_x, acc_1_y,
 acc_1_z]`` (the reference pool, l0 = 6, thesis Table 2-1 order) and ``y_rov =
@@ -40,6 +41,7 @@ without any chain: the 6-DOF acceleration ``[alpha_x, alpha_y, alpha_z, a_x, a_y
 from __future__ import annotations
 
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import mujoco
@@ -318,6 +320,10 @@ class Plant:
         MuJoCo's own resets are still caught).
     chunk_steps : int
         Physics steps per ``mujoco.rollout`` call in :meth:`run`.
+    overlap_chunks : bool
+        In :meth:`run`, roll out chunk ``c + 1`` in a worker thread (MuJoCo releases the
+        GIL) while the signal chain processes chunk ``c``. The numbers do not change; the
+        wall time drops to about that of the rollout alone when a second core is free.
 
     Raises
     ------
@@ -342,6 +348,7 @@ class Plant:
         chain: SignalChainConfig | None = None,
         max_excursion: float = 5e-3,
         chunk_steps: int = 60_000,
+        overlap_chunks: bool = True,
     ) -> None:
         api = _model_api()
         if params is None:
@@ -351,7 +358,9 @@ class Plant:
         model = api.build_model(
             params, table=table, roving_position=roving_position, roving_mass=roving_mass
         )
-        self._setup(model, params, roving_position, chain, max_excursion, chunk_steps)
+        self._setup(
+            model, params, roving_position, chain, max_excursion, chunk_steps, overlap_chunks
+        )
         self.table = table
 
     @classmethod
@@ -365,6 +374,7 @@ class Plant:
         equilibrium: mujoco.MjData | None = None,
         max_excursion: float = 5e-3,
         chunk_steps: int = 60_000,
+        overlap_chunks: bool = True,
     ) -> Plant:
         """Wrap an already compiled model (built by ``build_model``, possibly edited).
 
@@ -377,7 +387,14 @@ class Plant:
             params = PlatformParams()
         plant = cls.__new__(cls)
         plant._setup(
-            model, params, roving_position, chain, max_excursion, chunk_steps, equilibrium
+            model,
+            params,
+            roving_position,
+            chain,
+            max_excursion,
+            chunk_steps,
+            overlap_chunks,
+            equilibrium,
         )
         plant.table = None
         return plant
@@ -391,6 +408,7 @@ class Plant:
         chain: SignalChainConfig | None,
         max_excursion: float,
         chunk_steps: int,
+        overlap_chunks: bool,
         equilibrium: mujoco.MjData | None = None,
     ) -> None:
         api = _model_api()
@@ -408,6 +426,7 @@ class Plant:
         self.chain = chain
         self.roving_position = roving_position
         self.max_excursion = float(max_excursion)
+        self.overlap_chunks = bool(overlap_chunks)
         names = tuple(model.actuator(i).name for i in range(model.nu))
         if names != INPUT_NAMES:
             raise ValueError(f"model actuators must be {INPUT_NAMES}, got {names}")
@@ -631,20 +650,33 @@ class Plant:
         qvel = np.empty((n_total, model.nv))
         nstate = self._x0.size
         cap = min(self.chunk_samples, n_total) * self.steps_per_sample
-        state_buf = np.empty((1, cap, nstate))
-        sens_buf = np.empty((1, cap, model.nsensordata))
-        x_start = self._x0.copy()
+        # Two buffer sets: MuJoCo fills one while the chain processes the other.
+        bufs = [
+            (np.empty((1, cap, nstate)), np.empty((1, cap, model.nsensordata)))
+            for _ in range(2 if self.overlap_chunks else 1)
+        ]
+        bounds = [
+            (k0, min(k0 + self.chunk_samples, n_total))
+            for k0 in range(0, n_total, self.chunk_samples)
+        ]
         w_prev = np.zeros((1, model.nu))
-        dt = model.opt.timestep
-        for k0 in range(0, n_total, self.chunk_samples):
-            k1 = min(k0 + self.chunk_samples, n_total)
+
+        def prepare(k0: int, k1: int):
+            """Commands of one chunk; a range violation is returned, raised in time order."""
+            nonlocal w_prev
             w = recon.process(u[k0:k1])
             ctrl_conv = np.concatenate([w_prev, w[:-1]])  # DA latency: one converter clock
             w_prev = w[-1:]
-            t0 = k0 / self.control_rate
-            self._check_ctrl(ctrl_conv, t0)
-            nstep = (k1 - k0) * self.steps_per_sample
+            try:
+                self._check_ctrl(ctrl_conv, k0 / self.control_rate)
+            except PlantDivergedError as exc:
+                return ctrl_conv, None, exc
             ctrl = np.repeat(ctrl_conv, s, axis=0) if s > 1 else ctrl_conv
+            return ctrl_conv, ctrl, None
+
+        def simulate(x_start: np.ndarray, ctrl: np.ndarray, c: int):
+            nstep = ctrl.shape[0]
+            state_buf, sens_buf = bufs[c % len(bufs)]
             state, sens = state_buf[:, :nstep], sens_buf[:, :nstep]
             self._rollout.rollout(
                 model,
@@ -654,25 +686,48 @@ class Plant:
                 state=state,
                 sensordata=sens,
             )
-            state, sens = state[0], sens[0]
-            # sensordata[i] belongs to the state before step i; state[i] to the state after.
-            qpos_before = np.concatenate(
-                [x_start[None, 1 : 1 + model.nq], state[:-1, 1 : 1 + model.nq]]
-            )
-            times = t0 + np.arange(nstep) * dt
-            sim_times = np.concatenate([x_start[:1], state[:-1, 0]])
-            self._check_physics(qpos_before, sens, times, sim_times)
-            sens_conv = sens[::s]
-            y[k0:k1] = acq.process(self._physical(sens_conv, ctrl_conv))
-            at_k = sens_conv[::r]
-            truth[k0:k1, :6] = at_k[:, self._truth_index["cold_plate"]]
-            truth[k0:k1, 6:] = at_k[:, self._truth_index["poi"]]
-            starts = np.concatenate(
-                [x_start[None], state[self.steps_per_sample - 1 : -1 : self.steps_per_sample]]
-            )
-            qpos[k0:k1] = starts[:, 1 : 1 + model.nq]
-            qvel[k0:k1] = starts[:, 1 + model.nq : 1 + model.nq + model.nv]
-            x_start = state[-1].copy()
+            return state[0], sens[0]
+
+        dt = model.opt.timestep
+        rs = self.steps_per_sample
+        q = slice(1, 1 + model.nq)
+        v = slice(1 + model.nq, 1 + model.nq + model.nv)
+        with ThreadPoolExecutor(max_workers=1) as pool:
+            x_start = self._x0.copy()
+            ctrl_conv, ctrl, pending = prepare(*bounds[0])
+            if pending is not None:
+                raise pending
+            job = pool.submit(simulate, x_start, ctrl, 0) if self.overlap_chunks else None
+            for c, (k0, k1) in enumerate(bounds):
+                state, sens = job.result() if job is not None else simulate(x_start, ctrl, c)
+                # Start the next chunk's physics before processing this one.
+                x_next = state[-1].copy()
+                job, nxt = None, None
+                if c + 1 < len(bounds):
+                    nxt = prepare(*bounds[c + 1])
+                    if nxt[2] is None and self.overlap_chunks:
+                        job = pool.submit(simulate, x_next, nxt[1], c + 1)
+                t0 = k0 / self.control_rate
+                nstep = state.shape[0]
+                # sensordata[i] belongs to the state before step i; state[i] to the state
+                # after it.
+                qpos_before = np.concatenate([x_start[None, q], state[:-1, q]])
+                times = t0 + np.arange(nstep) * dt
+                sim_times = np.concatenate([x_start[:1], state[:-1, 0]])
+                self._check_physics(qpos_before, sens, times, sim_times)
+                sens_conv = sens[::s]
+                y[k0:k1] = acq.process(self._physical(sens_conv, ctrl_conv))
+                at_k = sens_conv[::r]
+                truth[k0:k1, :6] = at_k[:, self._truth_index["cold_plate"]]
+                truth[k0:k1, 6:] = at_k[:, self._truth_index["poi"]]
+                starts = np.concatenate([x_start[None], state[rs - 1 : -1 : rs]])
+                qpos[k0:k1] = starts[:, q]
+                qvel[k0:k1] = starts[:, v]
+                if nxt is not None:
+                    ctrl_conv, ctrl, pending = nxt
+                    if pending is not None:
+                        raise pending
+                x_start = x_next
         return PlantRecord(
             time=_readonly(np.arange(n_total) / self.control_rate),
             u=_readonly(u.copy()),

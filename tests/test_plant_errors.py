@@ -100,6 +100,17 @@ def test_nan_state_raises_even_without_a_runaway_bound(unstable):
         plant.run(np.zeros((100, 6)), seed=0)
 
 
+def test_divergence_in_a_later_chunk_reports_its_time(unstable):
+    model, equilibrium = unstable
+    plant = Plant.from_model(model, equilibrium=equilibrium, chunk_steps=10)
+    with pytest.raises(PlantDivergedError, match="runaway") as info:
+        plant.run(np.zeros((100, 6)), seed=0)
+    whole = Plant.from_model(model, equilibrium=equilibrium)
+    with pytest.raises(PlantDivergedError) as ref:
+        whole.run(np.zeros((100, 6)), seed=0)
+    assert info.value.time == pytest.approx(ref.value.time)
+
+
 def test_small_excursion_bound_is_a_runaway(plant):
     tight = Plant(max_excursion=1e-12)
     u = np.zeros((50, 6))

@@ -44,6 +44,8 @@ def test_chunking_does_not_change_the_record():
     # 2 000 physics steps per rollout call: 20 control samples per chunk, 15 chunks.
     chunked = Plant(roving_position=3, chunk_steps=2_000).run(u, seed=2)
     np.testing.assert_array_equal(_readings(chunked), _readings(whole))
+    serial = Plant(roving_position=3, chunk_steps=2_000, overlap_chunks=False).run(u, seed=2)
+    np.testing.assert_array_equal(_readings(serial), _readings(whole))
 
 
 def test_noise_is_seeded(plant):
