@@ -17,6 +17,7 @@ from collections.abc import Sequence
 COMMAND_MODULES: tuple[str, ...] = (
     "cvip_sim.commands.modes",
     "cvip_sim.commands.roving",
+    "cvip_sim.commands.noise_model",
 )
 
 
