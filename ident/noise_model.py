@@ -24,10 +24,10 @@ One function per step, all pure functions of arrays:
 :func:`identify_noise_model` runs them in order and returns a :class:`NoiseModel`, which
 :func:`save_noise_model` / :func:`load_noise_model` write and read (``.npz``).
 
-Why the output-only PO-MOESP step lives here: Eq. (2-2) needs the innovation model (the
-Kalman gain ``K`` that ``dmodpo`` returns in Listing B.19 line 175), which the
-input-output core of this package does not provide. The block-Hankel Gramian is reused
-from :mod:`ident.hankel`.
+The PO-MOESP core is :func:`ident.po_moesp` with an input of zero columns (it returns the
+Kalman gain ``K`` that ``dmodpo`` gives in Listing B.19 line 175, which Eqs. 2-1/2-2 need);
+this module adds the order selection from the singular values, the per-channel scaling,
+and the refusal of models that are unstable or not invertible.
 """
 
 from __future__ import annotations

@@ -49,6 +49,15 @@ def test_simulate_matches_dlsim():
     np.testing.assert_allclose(nm.simulate(a, b, c, d, u), ref, rtol=1e-9, atol=1e-9)
 
 
+def test_simulate_handles_a_defective_a_matrix():
+    # A Jordan block has no modal coordinates; the exact recursion takes over.
+    a = np.array([[0.9, 1.0], [0.0, 0.9]])
+    b, c, d = np.array([[0.0], [1.0]]), np.array([[1.0, 0.0]]), np.array([[0.5]])
+    u = np.random.default_rng(5).standard_normal((3000, 1))
+    _, ref, _ = signal.dlsim((a, b, c, d, 1.0), u)
+    np.testing.assert_allclose(nm.simulate(a, b, c, d, u), ref, rtol=1e-10, atol=1e-10)
+
+
 def test_output_weighting_matches_the_thesis_filter():
     w = nm.output_weighting(FS, 3)
     resp = _freq(w, [0.0, 100.0, 2500.0 - 1e-9])
@@ -272,9 +281,21 @@ def test_weighting_improves_the_fit_below_100_hz(identified):
     plain = nm.identify_noise_model(
         rec.acceleration, rec.sample_rate, nm.NoiseModelSettings(weighting=False)
     )
-    with_w = cmd._lf_rms_error(model, cp.DEFAULT_PARAMS)
-    without = cmd._lf_rms_error(plain, cp.DEFAULT_PARAMS)
+    with_w = cmd.lf_band_rms_error(model, cp.DEFAULT_PARAMS)
+    without = cmd.lf_band_rms_error(plain, cp.DEFAULT_PARAMS)
     assert with_w < 0.5 * without, (with_w, without)
+
+
+@pytest.mark.slow
+def test_cli_prints_the_figures_and_writes_the_model(tmp_path, capsys):
+    from cvip_sim.cli import main
+
+    out = tmp_path / "noise.npz"
+    assert main(["noise-model", "--seed", "0", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "worst |error|" in text and "envelope period" in text and "without" in text
+    model = nm.load_noise_model(out)
+    assert model.c.shape == (3, model.order)
 
 
 @pytest.mark.slow

@@ -30,6 +30,7 @@ __all__ = [
     "Scores",
     "band_errors_db",
     "envelope_shape_vaf",
+    "lf_band_rms_error",
     "max_cross_correlation",
     "register",
     "run",
@@ -142,8 +143,14 @@ class Scores:
     lf_rms_error_db: float
 
 
-def _lf_rms_error(model: nm.NoiseModel, params: coldplate.ColdPlateParams) -> float:
-    # Model spectrum (exact, no Welch noise) vs truth on the 10-100 Hz third-octave bands.
+def lf_band_rms_error(
+    model: nm.NoiseModel, params: coldplate.ColdPlateParams = coldplate.DEFAULT_PARAMS
+) -> float:
+    """RMS over the 10-100 Hz third-octave bands of the model-vs-true PSD error [dB].
+
+    Uses the model's exact spectrum (:meth:`ident.noise_model.NoiseModel.psd`, no Welch
+    noise), so it measures what the output weighting is for (thesis Figure 2-3).
+    """
     centres = third_octave_centres(10.0, 100.0)
     errs = []
     for fc in centres:
@@ -179,7 +186,7 @@ def score_model(
         max_cross_correlation=max_cross_correlation(s),
         max_pole=float(np.max(np.abs(model.poles()))),
         max_zero=float(np.max(np.abs(model.zeros()))),
-        lf_rms_error_db=_lf_rms_error(model, params),
+        lf_rms_error_db=lf_band_rms_error(model, params),
     )
 
 
@@ -211,7 +218,7 @@ def run(args: argparse.Namespace) -> int:
     plain = nm.identify_noise_model(
         rec.acceleration, rec.sample_rate, replace(settings, weighting=False)
     )
-    plain_lf = _lf_rms_error(plain, params)
+    plain_lf = lf_band_rms_error(plain, params)
 
     print(f"measurement: seed {args.seed}, {params.duration:g} s at {params.sample_rate:g} Hz")
     print(
