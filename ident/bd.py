@@ -174,7 +174,7 @@ def bd_regression(
     l0 : int
         Number of reference outputs.
     frame : int, optional
-        Samples per QR frame; default keeps each frame's arrays near 32 MB.
+        Samples per QR frame; the default keeps each frame's regressors near 256 MB.
 
     Returns
     -------
@@ -193,7 +193,9 @@ def bd_regression(
     (Eqs. 2-74 .. 2-76), and the final ``R`` factors are wired into the global system
     with columns ``[x0_1 .. x0_J, vec(B), vec(D^T)]`` (Eq. 2-73). A reference channel
     has the same regressors in every experiment, so it is compressed once with the
-    ``J`` experiments' outputs as right-hand sides. Memory is ``O(frame n^2 m)``,
+    ``J`` experiments' outputs as right-hand sides. Each experiment's initial state is
+    then eliminated by a QR with its columns first, and the remaining equations in
+    ``[vec(B), vec(D^T)]`` are solved together. Memory is ``O(frame l n m)``,
     independent of ``N``.
 
     References
@@ -207,15 +209,22 @@ def bd_regression(
     n = a.shape[0]
     n_samples, m = u.shape
     n_exp = len(ys)
-    lj = (ys[0].shape[1] - l0) if n_exp else 0
-    pools = _pool_rows(c, l0, lj, n_exp)
+    if n_exp == 0 or u.ndim != 2:
+        raise ValueError("need u of shape (N, m) and at least one output sequence in ys")
+    ys = [np.asarray(y, dtype=float) for y in ys]
+    lj = ys[0].shape[1] - l0
+    for j, y in enumerate(ys):
+        if y.shape != (u.shape[0], l0 + lj):
+            raise ValueError(f"ys[{j}] has shape {y.shape}, expected {(u.shape[0], l0 + lj)}")
+    _pool_rows(c, l0, lj, n_exp)  # checks the row count of C
     lv = c.shape[0]
     nm = n * m
     width = n + nm + m  # unknowns of one scalar signal: x0_j, vec(B), D_i
     if frame is None:
-        frame = max(64, int(4e6 // max(n * nm + lv * nm, 1)))
+        # About 256 MB of regressors per frame; long frames keep the re-factoring of the
+        # accumulated R (width rows per frame) a small overhead.
+        frame = int(min(max(512, 3.2e7 // max(lv * (nm + n), 1)), max(n_samples, 1)))
 
-    c_ref = c[pools[0]]
     r_ref = [np.zeros((0, width + n_exp)) for _ in range(l0)]
     r_rov = [[np.zeros((0, width + 1)) for _ in range(lj)] for _ in range(n_exp)]
     xi = np.zeros((n, nm))
@@ -226,19 +235,14 @@ def bd_regression(
         stop = min(n_samples, start + frame)
         f = stop - start
         uf = u[start:stop]
-        xis = np.empty((f, n, nm))
+        phib = np.empty((f, lv, nm))  # regressors of vec(B) for every virtual output
+        cak = np.empty((f, lv, n))  # C A^(start+t), regressors of x0
         for t in range(f):
-            xis[t] = xi
+            phib[t] = c @ xi
+            cak[t] = c_ak
             xi = a @ xi
             xi[diag_r, diag_c] += np.repeat(uf[t], n)
-        # C_i A^(start+t) for all virtual outputs: (f, lv, n).
-        cak = np.empty((f, lv, n))
-        row = c_ak
-        for t in range(f):
-            cak[t] = row
-            row = row @ a
-        c_ak = row
-        phib = np.einsum("vn,tnk->tvk", c, xis, optimize=True)  # (f, lv, nm)
+            c_ak = c_ak @ a
         for i in range(l0):
             outs = np.stack([ys[j][start:stop, i] for j in range(n_exp)], axis=1)
             block = np.hstack([cak[:, i], phib[:, i], uf, outs])
@@ -248,31 +252,51 @@ def bd_regression(
                 v = l0 + j * lj + q
                 block = np.hstack([cak[:, v], phib[:, v], uf, ys[j][start:stop, l0 + q, None]])
                 r_rov[j][q] = _qr_r(np.vstack([r_rov[j][q], block]))
-        del xis, cak, phib
-    del c_ref
+        del phib, cak
 
-    nunk = n_exp * n + nm + lv * m
-    rows_all, rhs_all = [], []
-
-    def wire(r: np.ndarray, j: int, v: int, rhs: np.ndarray) -> None:
-        k = min(r.shape[0], width)
-        big = np.zeros((k, nunk))
-        big[:, j * n : (j + 1) * n] = r[:k, :n]
-        big[:, n_exp * n : n_exp * n + nm] = r[:k, n : n + nm]
-        big[:, n_exp * n + nm + v * m : n_exp * n + nm + (v + 1) * m] = r[:k, n + nm : width]
-        rows_all.append(big)
-        rhs_all.append(rhs[:k])
-
-    for i in range(l0):
-        for j in range(n_exp):
-            wire(r_ref[i], j, i, r_ref[i][:, width + j])
+    # Per experiment, eliminate x0_j by a QR with its columns first: rows n: of that R
+    # are the x0-free equations in [vec(B), D_0, D_j]; the first n rows give x0_j by
+    # back substitution. The global system then has only nm + lv m unknowns.
+    ncols_j = n + nm + (l0 + lj) * m
+    eq_rows, eq_rhs, heads = [], [], []
     for j in range(n_exp):
+        parts = []
+        for i in range(l0):
+            r = r_ref[i]
+            k = min(r.shape[0], width)
+            blk = np.zeros((k, ncols_j + 1))
+            blk[:, : n + nm] = r[:k, : n + nm]
+            blk[:, n + nm + i * m : n + nm + (i + 1) * m] = r[:k, n + nm : width]
+            blk[:, -1] = r[:k, width + j]
+            parts.append(blk)
         for q in range(lj):
-            wire(r_rov[j][q], j, l0 + j * lj + q, r_rov[j][q][:, width])
-    big = np.vstack(rows_all)
-    rhs = np.concatenate(rhs_all)
-    theta = sla.lstsq(big, rhs, check_finite=False, lapack_driver="gelsy")[0]
-    x0 = theta[: n_exp * n].reshape(n_exp, n)
-    b = theta[n_exp * n : n_exp * n + nm].reshape(m, n).T
-    d = theta[n_exp * n + nm :].reshape(lv, m)
+            r = r_rov[j][q]
+            k = min(r.shape[0], width)
+            blk = np.zeros((k, ncols_j + 1))
+            blk[:, : n + nm] = r[:k, : n + nm]
+            col = n + nm + (l0 + q) * m
+            blk[:, col : col + m] = r[:k, n + nm : width]
+            blk[:, -1] = r[:k, width]
+            parts.append(blk)
+        rj = _qr_r(np.vstack(parts))
+        heads.append(rj[:n])
+        rest = rj[n:]
+        glob = np.zeros((rest.shape[0], nm + lv * m))
+        glob[:, :nm] = rest[:, n : n + nm]
+        glob[:, nm : nm + l0 * m] = rest[:, n + nm : n + nm + l0 * m]
+        v0 = nm + (l0 + j * lj) * m
+        glob[:, v0 : v0 + lj * m] = rest[:, n + nm + l0 * m : ncols_j]
+        eq_rows.append(glob)
+        eq_rhs.append(rest[:, -1])
+    theta = sla.lstsq(
+        np.vstack(eq_rows), np.concatenate(eq_rhs), check_finite=False, lapack_driver="gelsy"
+    )[0]
+    b = theta[:nm].reshape(m, n).T
+    d = theta[nm:].reshape(lv, m)
+    x0 = np.empty((n_exp, n))
+    for j, head in enumerate(heads):
+        rows_j = np.r_[0:l0, l0 + j * lj : l0 + (j + 1) * lj]
+        known = np.concatenate([theta[:nm], d[rows_j].ravel()])
+        rhs = head[:, -1] - head[:, n:ncols_j] @ known
+        x0[j] = sla.solve_triangular(head[:, :n], rhs, check_finite=False)
     return b, d, x0

@@ -283,7 +283,8 @@ def compress(
         if m:
             g_uy = hankel_gramian(u, s2, y)[np.ix_(idx_u, idx_y)] / ncols
             l_yu = sla.solve_triangular(l_uu, g_uy, lower=True, check_finite=False).T
-            schur = g_yy - l_yu @ l_yu.T
+            # Lower triangle of G_yy - L_yu L_yu^T (all that potrf reads), half the flops.
+            schur = sla.blas.dsyrk(-1.0, l_yu, beta=1.0, c=g_yy, lower=1, overwrite_c=1)
         else:
             l_yu = np.zeros((s2 * l, 0))
             schur = g_yy

@@ -48,11 +48,21 @@ class Factorisation:
 
 
 def _truncate(mat: np.ndarray, n: int, pages: int) -> Factorisation:
-    u, sv, vt = svd(mat)
+    rows, cols_all = mat.shape
+    if cols_all > 2 * rows:
+        # Wide matrix: SVD of the triangular factor of mat^T (mat = R^T Q^T), then
+        # V_n^T = Sigma_n^{-1} U_n^T mat. The full V (cols x rows) is never formed.
+        tri = sla.qr(mat.T, mode="r", check_finite=False)[0][:rows]
+        u, sv, _ = svd(tri.T)
+    else:
+        u, sv, _ = svd(mat)
     if n > sv.size:
         raise ValueError(f"order {n} exceeds the {sv.size} singular values available")
-    cols = mat.shape[1] // pages
-    vt_n = vt[:n].reshape(n, pages, cols).transpose(1, 0, 2)
+    if sv[n - 1] <= 0:
+        raise ValueError(f"the data matrix has rank below the requested order {n}")
+    vt = (u[:, :n].T @ mat) / sv[:n, None]
+    cols = cols_all // pages
+    vt_n = vt.reshape(n, pages, cols).transpose(1, 0, 2)
     return Factorisation(u[:, :n], sv[:n], vt_n, sv)
 
 

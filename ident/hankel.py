@@ -122,15 +122,12 @@ def hankel_gramian(w: np.ndarray, s: int, v: np.ndarray | None = None) -> np.nda
             f"sequences of {n_samples} samples are too short for {s} block rows "
             f"(need at least {2 * s - 1})"
         )
-    g = np.zeros((s, c, s, d))
     if c == 0 or d == 0:
-        return g.reshape(s * c, s * d)
+        return np.zeros((s * c, s * d))
 
-    # Core: r[e, a, b] = sum_{t=s-1}^{M-1} w[t, a] v[t + e - (s-1), b], e = d + s - 1.
+    # Core: r[e] = sum_{t=s-1}^{M-1} w[t] v[t + e - (s-1)]^T for e in [0, 2s-2] (Lemma 10).
     nfft = next_fast_len(n_samples, real=True)
-    core = np.zeros((ncols - s + 1, c))
-    core[:] = w[s - 1 : ncols]
-    # Shift v by s-1 so that lag e >= 0 indexes v[t' + e] with t' = t - (s-1).
+    core = w[s - 1 : ncols]
     wf = rfft(core, n=nfft, axis=0)
     vf = rfft(v, n=nfft, axis=0)
     nlag = 2 * s - 1
@@ -139,29 +136,52 @@ def hankel_gramian(w: np.ndarray, s: int, v: np.ndarray | None = None) -> np.nda
         r[:, a, :] = irfft(np.conj(wf[:, a : a + 1]) * vf, n=nfft, axis=0)[:nlag]
     del wf, vf
 
-    w_head = w[: s - 1]
-    w_tail = w[ncols : ncols + s - 1]
-    for lag in range(-(s - 1), s):
-        i_lo, i_hi = max(0, -lag), min(s - 1, s - 1 - lag)  # valid block rows i
-        rows = np.arange(i_lo, i_hi + 1)
-        block = np.broadcast_to(r[lag + s - 1], (rows.size, c, d)).copy()
-        if s > 1:
-            # Head: sum_{t=i}^{s-2} w[t] v[t+lag]^T, reverse cumulative over t.
-            t = np.arange(max(0, -lag), s - 1)
-            if t.size:
-                prod = w_head[t][:, :, None] * v[t + lag][:, None, :]
-                head = np.cumsum(prod[::-1], axis=0)[::-1]  # head[q] = sum_{t>=t[q]}
-                sel = rows <= s - 2
-                block[sel] += head[rows[sel] - t[0]]
-            # Tail: sum_{t=M}^{M-1+i} w[t] v[t+lag]^T for i >= 1.
-            tt = np.arange(ncols, ncols + i_hi)
-            if tt.size:
-                prod = w_tail[: tt.size][:, :, None] * v[tt + lag][:, None, :]
-                tail = np.cumsum(prod, axis=0)  # tail[q] = sum over first q+1 terms
-                sel = rows >= 1
-                block[sel] += tail[rows[sel] - 1]
-        g[rows, :, rows + lag, :] = block
-    return g.reshape(s * c, s * d)
+    i_grid = np.arange(s)[:, None]
+    k_grid = np.arange(s)[None, :]
+    if v is w:
+        # Symmetric Gramian: blocks (i, k) with k >= i suffice, G[k, i] = G[i, k]^T.
+        lag = np.abs(k_grid - i_grid)
+        first = np.minimum(i_grid, k_grid)
+        x = r[s - 1 + lag] + _edges(w, w, s, ncols, 0, s)[first, lag]
+        upper = k_grid >= i_grid
+        g = np.where(upper[:, :, None, None], x, x.transpose(0, 1, 3, 2))
+    else:
+        e_grid = k_grid - i_grid + s - 1
+        g = r[e_grid] + _edges(w, v, s, ncols, -(s - 1), s)[i_grid, e_grid]
+    return g.transpose(0, 2, 1, 3).reshape(s * c, s * d)
+
+
+def _edges(w: np.ndarray, v: np.ndarray, s: int, ncols: int, lag0: int, lag1: int) -> np.ndarray:
+    """Head plus tail corrections of Lemma 11 for lags ``lag0 <= lag < lag1``.
+
+    Returns ``x[i, e]`` (``e = lag - lag0``) equal to
+    ``sum_{t=i}^{s-2} w[t] v[t+lag]^T + sum_{tau<i} w[M+tau] v[M+tau+lag]^T`` (Lemma 9:
+    products of triangular Hankel matrices, here as cumulative sums along the
+    diagonals). Zero padding of ``v`` only meets terms that are never summed.
+    """
+    c, d = w.shape[1], v.shape[1]
+    nl = lag1 - lag0
+    x = np.zeros((s, nl, c, d))
+    if s == 1:
+        return x
+    pad_lo = max(0, -lag0)
+    # Head, built with t reversed so that the cumulative sum runs over contiguous rows.
+    vh = np.vstack([np.zeros((pad_lo, d)), v[: s - 2 + lag1], np.zeros((s, d))])
+    win = np.lib.stride_tricks.sliding_window_view(vh, nl, axis=0)  # [q] = vh[q : q+nl]
+    t_rev = np.arange(s - 2, -1, -1)
+    prod = w[t_rev, None, :, None] * win[t_rev + lag0 + pad_lo].transpose(0, 2, 1)[:, :, None, :]
+    np.cumsum(prod, axis=0, out=prod)  # prod[q] = sum_{t >= s-2-q}
+    x[: s - 1] += prod[::-1]
+    # Tail: forward cumulative sum over tau.
+    base = ncols + lag0
+    vt = v[max(base, 0) :]
+    vt = np.vstack([np.zeros((max(0, -base), d)), vt, np.zeros((2 * s, d))])
+    win = np.lib.stride_tricks.sliding_window_view(vt, nl, axis=0)
+    tau = np.arange(s - 1)
+    prod = w[ncols + tau, None, :, None] * win[tau].transpose(0, 2, 1)[:, :, None, :]
+    np.cumsum(prod, axis=0, out=prod)  # prod[q] = sum_{tau <= q}
+    x[1:] += prod
+    return x
 
 
 def perfect_shuffle(p: int, r: int) -> np.ndarray:

@@ -71,13 +71,16 @@ def _unexplained(rov: np.ndarray, xi: np.ndarray) -> float:
     spectrum (beyond its first ``n`` singular values) and the edge is subtracted in
     quadrature, so white measurement noise alone gives values near 0.
     """
-    norm = svd(rov, full=False)[0] if rov.size else 0.0
+    if rov.size == 0:
+        return 0.0
+    # Singular values from the small Gram matrices (a diagnostic: ~1e-8 relative is plenty).
+    norm = np.sqrt(max(sla.eigvalsh(rov @ rov.T, check_finite=False)[-1], 0.0))
     if norm == 0:
         return 0.0
     n = xi.shape[0]
     q = sla.qr(xi.T, mode="economic", check_finite=False)[0]
     resid = rov - (rov @ q) @ q.T
-    sv = svd(resid, full=False)
+    sv = np.sqrt(np.maximum(sla.eigvalsh(resid @ resid.T, check_finite=False)[::-1], 0.0))
     r, c = resid.shape[0], resid.shape[1] - n
     k = min(n, sv.size - 1)
     excess = sv[0] ** 2
@@ -162,8 +165,8 @@ def merge(data: CompressedData, n: int, method: str = "IIb", *, base: int = 0) -
         locs = [local_factorisation(data, j, n) for j in range(n_exp)]
         sv_out = locs[base].singular_values
         for j in range(n_exp):
-            ref_fac = svd(data.ref_data(j))
-            xi_ref = ref_fac[1][:n, None] * ref_fac[2][:n]
+            ref = data.ref_data(j)
+            xi_ref = svd(ref)[2][:n]  # row space of the reference-observed state
             unexplained[j] = _unexplained(data.rov_data(j), xi_ref)
         o0_base = locs[base].u[:sl0]
         if method == "Ia":

@@ -187,8 +187,6 @@ def po_moesp(
         )
     data = compress(u, [y], s, l)
     fac = local_factorisation(data, 0, order)
-    if fac.singular_values[order - 1] <= 0:
-        raise ValueError(f"the data matrix has rank below the requested order {order}")
     a, c = ac_from_observability(fac.u, l, stabilize_a=stabilize)
     n = a.shape[0]
     m_all = u.shape[1]

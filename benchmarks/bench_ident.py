@@ -1,0 +1,189 @@
+"""Speed and memory of ``ident`` PO-MOESP, next to SIPPY's MOESP (issue 3 targets).
+
+Case 1: one experiment, n = 12, m = 6, l = 9, N = 40000, s = 75: ``ident.po_moesp`` next
+to SIPPY's MOESP (package ``sippy_unipi``, imported only if installed; install it in a
+separate venv, e.g. ``/work/venv-bench/bin/pip install sippy_unipi``, and run this
+script with that venv's python). Target: >= 10x faster, <= 1/3 of the memory, equal or
+better validation VAF.
+
+Case 2: thesis scale, J = 13 roving experiments, n = 60, s = 150, m = 6, l0 = 6, lj = 3,
+N = 40000 each: ``identify_roving`` with merge IIb and (B, D) by Algorithm 1 (target
+< 60 s) and Algorithm 2 (< 5 min), peak memory < 4 GiB for both.
+
+Wall times are measured without tracing; peak memory with ``tracemalloc`` (numpy
+reports its buffers to it) in a second run. Validation uses the same x0 estimate and
+simulation (``ident.simulate``) for every model.
+
+Usage::
+
+    python benchmarks/bench_ident.py [--case 1|2|all] [--blas-threads K]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+import tracemalloc
+import warnings
+
+
+def _parse() -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--case", choices=["1", "2", "all"], default="all")
+    p.add_argument(
+        "--blas-threads",
+        type=int,
+        default=None,
+        help="set OPENBLAS/OMP/MKL thread counts before numpy is imported",
+    )
+    return p.parse_args()
+
+
+ARGS = _parse() if __name__ == "__main__" else None
+if ARGS is not None and ARGS.blas_threads:
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[var] = str(ARGS.blas_threads)
+
+import numpy as np  # noqa: E402
+
+try:
+    import ident  # noqa: F401
+except ImportError:  # run from a venv without the project installed
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+
+from ident import RovingExperiment, identify_roving, po_moesp  # noqa: E402
+from ident.simulate import estimate_x0, lsim, vaf  # noqa: E402
+
+try:
+    from sippy_unipi import system_identification as sippy_identification
+except ImportError:
+    sippy_identification = None
+
+
+def random_system(n, m, l, rng, radius=(0.5, 0.97)):
+    """Random stable (A, B, C, D): complex pairs and real poles, random basis."""
+    a0 = np.zeros((n, n))
+    k = 0
+    while k < n:
+        r = rng.uniform(*radius)
+        if n - k >= 2:
+            th = rng.uniform(0.05, 3.0)
+            a0[k : k + 2, k : k + 2] = r * np.array(
+                [[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]]
+            )
+            k += 2
+        else:
+            a0[k, k] = r
+            k += 1
+    t = rng.standard_normal((n, n)) + 3 * np.eye(n)
+    a = np.linalg.solve(t, a0 @ t)
+    return a, rng.standard_normal((n, m)), rng.standard_normal((l, n)), rng.standard_normal((l, m))
+
+
+def measure(fn, *args, **kwargs):
+    """(result, wall seconds, peak traced MiB): one timed run, one traced run."""
+    t0 = time.perf_counter()
+    result = fn(*args, **kwargs)
+    wall = time.perf_counter() - t0
+    del result
+    tracemalloc.start()
+    result = fn(*args, **kwargs)
+    peak = tracemalloc.get_traced_memory()[1] / 2**20
+    tracemalloc.stop()
+    return result, wall, peak
+
+
+def validation_vaf(a, b, c, d, u, y):
+    x0 = estimate_x0(a, b, c, d, u, y)
+    return vaf(y, lsim(a, b, c, d, u, x0))
+
+
+def case_1() -> None:
+    print("== Case 1: one experiment, n=12, m=6, l=9, N=40000, s=75 ==")
+    rng = np.random.default_rng(2017)
+    n, m, l, n_train, n_val, s = 12, 6, 9, 40000, 20000, 75
+    a, b, c, d = random_system(n, m, l, rng)
+    u = rng.standard_normal((n_train + n_val, m))
+    y0 = lsim(a, b, c, d, u, rng.standard_normal(n))
+    y = y0 + 0.05 * y0.std(axis=0) * rng.standard_normal(y0.shape)
+    ut, yt, uv, yv = u[:n_train], y[:n_train], u[n_train:], y[n_train:]
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res, t_id, m_id = measure(po_moesp, ut, yt, s, n)
+    v_id = validation_vaf(res.A, res.B, res.C, res.D, uv, yv)
+    print(
+        f"ident.po_moesp : {t_id:8.2f} s  peak {m_id:8.1f} MiB  VAF min/mean "
+        f"{v_id.min():6.2f} / {v_id.mean():6.2f} %"
+    )
+    if sippy_identification is None:
+        print(
+            "SIPPY (sippy_unipi) is not installed in this environment: no baseline. "
+            "Install it in a separate venv and run this script with that python."
+        )
+        return
+
+    def run_sippy():
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return sippy_identification(
+                yt.T, ut.T, "MOESP", SS_fixed_order=n, SS_f=s, SS_D_required=True
+            )
+
+    sp, t_sp, m_sp = measure(run_sippy)
+    v_sp = validation_vaf(
+        np.asarray(sp.A), np.asarray(sp.B), np.asarray(sp.C), np.asarray(sp.D), uv, yv
+    )
+    print(
+        f"SIPPY MOESP    : {t_sp:8.2f} s  peak {m_sp:8.1f} MiB  VAF min/mean "
+        f"{v_sp.min():6.2f} / {v_sp.mean():6.2f} %"
+    )
+    print(
+        f"ratios         : {t_sp / t_id:6.1f}x faster (target >= 10), memory "
+        f"{m_id / m_sp:.3f} of SIPPY's (target <= 0.333), VAF mean "
+        f"{v_id.mean() - v_sp.mean():+.2f} points"
+    )
+
+
+def case_2() -> None:
+    print("== Case 2: thesis scale, J=13, n=60, s=150, m=6, l0=6, lj=3, N=40000 ==")
+    rng = np.random.default_rng(2)
+    n, m, l0, lj, n_exp, n_train, n_val, s = 60, 6, 6, 3, 13, 40000, 20000, 150
+    lv = l0 + n_exp * lj
+    a, b, c, d = random_system(n, m, lv, rng, radius=(0.6, 0.995))
+    u = rng.standard_normal((n_train + n_val, m))
+    train, valid = [], []
+    for j in range(n_exp):
+        rows = np.r_[0:l0, l0 + j * lj : l0 + (j + 1) * lj]
+        y0 = lsim(a, b, c[rows], d[rows], u, rng.standard_normal(n))
+        y = y0 + 0.02 * y0.std(axis=0) * rng.standard_normal(y0.shape)
+        e = RovingExperiment(u=u, y_ref=y[:, :l0], y_rov=y[:, l0:], position=j + 2)
+        train.append(e.segment(0, n_train))
+        valid.append(e.segment(n_train, n_train + n_val))
+    del y, y0
+    limits = {"compressed": 60.0, "regression": 300.0}
+    for bd in ("compressed", "regression"):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            model, wall, peak = measure(identify_roving, train, order=n, s=s, merge="IIb", bd=bd)
+        v = model.vaf(valid)
+        ok_t = "ok" if wall < limits[bd] else "MISSED"
+        ok_m = "ok" if peak < 4096 else "MISSED"
+        print(
+            f"IIb + bd={bd:<10}: {wall:7.1f} s (limit {limits[bd]:.0f} s, {ok_t})  peak "
+            f"{peak:7.1f} MiB (limit 4096, {ok_m})  validation VAF min/mean "
+            f"{v.min():6.2f} / {v.mean():6.2f} %  [{model.compression}]"
+        )
+
+
+if __name__ == "__main__":
+    print(
+        f"numpy {np.__version__}, BLAS threads env: "
+        f"{os.environ.get('OPENBLAS_NUM_THREADS', 'default')}, cpus {os.cpu_count()}"
+    )
+    if ARGS.case in ("1", "all"):
+        case_1()
+    if ARGS.case in ("2", "all"):
+        case_2()
