@@ -18,17 +18,22 @@ stable, minimum-phase 3x3 shaping filter at the recording rate, and a sensor off
 drift that the pre-conditioning of 2-1-2 (detrend) has to remove.
 
 Public API: :class:`ColdPlateParams` (frozen parameters with their derivation),
-:func:`shaping_filter` (``G`` as a discrete ``control.StateSpace``), :func:`true_csd`,
-:func:`true_psd`, :func:`true_envelope`, :func:`record` (a seeded "measurement") and
-:class:`ColdPlateRecording`.
+:func:`shaping_filter` (``G`` as a discrete ``control.StateSpace``; matrices from
+:func:`shaping_matrices`, response from :func:`frequency_response`), :func:`true_csd`,
+:func:`true_psd`, :func:`true_envelope`, :func:`simulate` (any length, seeded),
+:func:`record` (a seeded 10 s "measurement") and :class:`ColdPlateRecording`.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy import signal
+
+if TYPE_CHECKING:
+    import control
 
 AXES: tuple[str, str, str] = ("a_x", "a_y", "a_z")
 
@@ -248,7 +253,9 @@ def _floor_matrix(params: ColdPlateParams) -> np.ndarray:
     return np.outer(d, d) * np.asarray(params.floor_correlation, dtype=float)
 
 
-def shaping_matrices(params: ColdPlateParams = DEFAULT_PARAMS):
+def shaping_matrices(
+    params: ColdPlateParams = DEFAULT_PARAMS,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Return ``(A, B, C, D)`` of the discrete shaping filter ``G = S P``.
 
     See :class:`ColdPlateParams` for the structure; the state is the modal states of
@@ -291,7 +298,7 @@ def _block_diag(blocks: list[np.ndarray]) -> np.ndarray:
     return out
 
 
-def shaping_filter(params: ColdPlateParams = DEFAULT_PARAMS):
+def shaping_filter(params: ColdPlateParams = DEFAULT_PARAMS) -> control.StateSpace:
     """Return the true shaping filter ``G`` as a discrete ``control.StateSpace``.
 
     Inputs ``e1..e3`` (unit-variance noise, before the envelope), outputs ``a_x, a_y,

@@ -39,6 +39,7 @@ import warnings
 from dataclasses import asdict, dataclass, field
 from fractions import Fraction
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from scipy import linalg, signal
@@ -70,6 +71,9 @@ __all__ = [
 
 AXES: tuple[str, str, str] = ("a_x", "a_y", "a_z")
 _FORMAT_VERSION = 1
+
+#: A discrete state-space system as ``(A, B, C, D)`` matrices.
+Matrices = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 
 def _as_signal(name: str, value: object, *, channels: int | None = None) -> np.ndarray:
@@ -103,7 +107,7 @@ def _positive(name: str, value: float) -> float:
 # ---------------------------------------------------------------------------------------
 
 
-def _check_abcd(a, b, c, d) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _check_abcd(a: object, b: object, c: object, d: object) -> Matrices:
     a, b, c, d = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (a, b, c, d))
     n = a.shape[0]
     if (
@@ -122,7 +126,7 @@ def _check_abcd(a, b, c, d) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndar
     return a, b, c, d
 
 
-def invert(a, b, c, d):
+def invert(a: object, b: object, c: object, d: object) -> Matrices:
     """Inverse of a square state-space system with invertible ``D``.
 
     Returns ``(A - B D^{-1} C, B D^{-1}, -D^{-1} C, D^{-1})``; its poles are the
@@ -140,7 +144,7 @@ def invert(a, b, c, d):
     return a - b @ d_inv_c, b @ d_inv, -d_inv_c, d_inv
 
 
-def _series(first, second):
+def _series(first: Matrices, second: Matrices) -> Matrices:
     """``second * first``: the output of ``first`` drives ``second``."""
     a1, b1, c1, d1 = first
     a2, b2, c2, d2 = second
@@ -151,7 +155,7 @@ def _series(first, second):
     return a, b, c, d2 @ d1
 
 
-def simulate(a, b, c, d, u: np.ndarray) -> np.ndarray:
+def simulate(a: object, b: object, c: object, d: object, u: np.ndarray) -> np.ndarray:
     """Response of ``x+ = A x + B u, y = C x + D u`` from ``x_0 = 0``, shape ``(N, p)``.
 
     Parameters
@@ -283,7 +287,7 @@ def output_weighting(
     *,
     pole_hz: float = 100.0,
     attenuation_db: float = 25.0,
-):
+) -> Matrices:
     """The diagonal first-order output weighting ``W`` (Listing B.19 l. 74-88).
 
     Parameters
@@ -438,7 +442,7 @@ def output_only_singular_values(y: np.ndarray, s: int) -> np.ndarray:
     return linalg.svd(lower[sl:, :sl], compute_uv=False)
 
 
-def _innovation_model(yn: np.ndarray, s: int, n: int):
+def _innovation_model(yn: np.ndarray, s: int, n: int) -> Matrices:
     from ident.pomoesp import po_moesp
     from ident.shift import StabilityWarning
 
@@ -557,7 +561,7 @@ def po_moesp_output_only(
 # ---------------------------------------------------------------------------------------
 
 
-def remove_weighting(g_id, w):
+def remove_weighting(g_id: Matrices, w: Matrices) -> Matrices:
     """Eq. (2-1): ``G_n,s_corr = W^{-1} G_id`` as ``(A, B, C, D)``.
 
     Parameters
@@ -579,7 +583,7 @@ def remove_weighting(g_id, w):
     return _series(g_id, w_inv)
 
 
-def inverse_filter(model, a: np.ndarray) -> np.ndarray:
+def inverse_filter(model: Matrices, a: np.ndarray) -> np.ndarray:
     """Eq. (2-2): ``s_corr = G_n,s_corr^{-1} a``.
 
     Parameters
@@ -828,7 +832,7 @@ class NoiseModel:
         csd = (g * mean_sq[None, None, :]) @ np.conj(np.swapaxes(g, 1, 2))
         return (2.0 / self.sample_rate) * np.real(np.diagonal(csd, axis1=1, axis2=2))
 
-    def state_space(self):
+    def state_space(self) -> Any:
         """``G_n`` as a discrete ``control.StateSpace`` with named inputs and outputs."""
         import control  # a project dependency; only this conversion needs it
 
