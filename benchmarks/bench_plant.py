@@ -29,6 +29,21 @@ import numpy as np
 from cvip_sim.plant import Plant
 
 
+class _TimedRollout:
+    """Wraps a ``mujoco.rollout.Rollout`` and adds up the wall time of its calls."""
+
+    def __init__(self, inner: mujoco.rollout.Rollout) -> None:
+        self.inner = inner
+        self.wall = 0.0
+
+    def rollout(self, *args, **kwargs):
+        t0 = time.perf_counter()
+        try:
+            return self.inner.rollout(*args, **kwargs)
+        finally:
+            self.wall += time.perf_counter() - t0
+
+
 def _timed(fn) -> tuple[float, float]:
     w0, c0 = time.perf_counter(), time.process_time()
     fn()
@@ -49,6 +64,18 @@ def main() -> int:
 
     plant = Plant(roving_position=8)
     serial = Plant(roving_position=8, overlap_chunks=False)
+    # Inside the serial run, time the rollout calls themselves: the rest is the chain's
+    # cost, measured in the same call (robust against the load of a shared machine).
+    timer = _TimedRollout(serial._rollout)
+    serial._rollout = timer
+    inside: list[tuple[float, float]] = []
+
+    def serial_run() -> None:
+        timer.wall = 0.0
+        t0 = time.perf_counter()
+        serial.run(u, seed=1)
+        inside.append((time.perf_counter() - t0, timer.wall))
+
     model = plant.model
     n = round(args.seconds * plant.control_rate)
     rng = np.random.default_rng(0)
@@ -99,7 +126,7 @@ def main() -> int:
         for name, fn in (
             ("raw mujoco.rollout", raw_rollout),
             ("Plant.run (full chain)", lambda: plant.run(u, seed=1)),
-            ("Plant.run serial", lambda: serial.run(u, seed=1)),
+            ("Plant.run serial", serial_run),
         ):
             wall, cpu = _timed(fn)
             old = best.get(name, (np.inf, np.inf))
@@ -125,6 +152,11 @@ def main() -> int:
             f"{name} / raw rollout: {wall / raw_wall:.3f} (wall), {cpu / raw_cpu:.3f} (CPU); "
             f"target <= 1.25 (wall): {'met' if wall / raw_wall <= 1.25 else 'NOT met'}"
         )
+    total, roll = min(inside, key=lambda x: x[0] / x[1])
+    print(
+        f"inside Plant.run serial: rollout {roll:.2f} s, chain and checks {total - roll:.2f} s, "
+        f"total / rollout = {total / roll:.3f}"
+    )
     return 0
 
 

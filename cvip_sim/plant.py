@@ -493,6 +493,7 @@ class Plant:
         # Only a few sensordata columns (the stack tendons) enter the forces.
         self._force_cols = np.flatnonzero(np.any(j_s != 0.0, axis=0))
         self._force_js_used = np.ascontiguousarray(j_s[:, self._force_cols].T)
+        self._used_cols = np.concatenate([self._force_cols, self._acc_index])
         self._physical_eq = self._physical(self._sensor_eq[None], np.zeros((1, model.nu)))[0]
         self._data = mujoco.MjData(model)  # closed-loop stepping
         self._rollout_data = mujoco.MjData(model)  # scratch of mujoco.rollout
@@ -512,12 +513,15 @@ class Plant:
 
     def _physical(self, sensordata: np.ndarray, ctrl: np.ndarray) -> np.ndarray:
         """What the AD side senses: stack forces (N) then the triads (m/s^2)."""
+        # One gather of the few columns used (the tendons, then the triads) into the
+        # output block; the triad columns are the readings' physical values already.
+        nf = self._force_cols.size
+        sub = sensordata[:, self._used_cols]
         out = np.empty((sensordata.shape[0], 3 + self._acc_index.size))
-        forces = sensordata[:, self._force_cols] @ self._force_js_used
-        forces += ctrl @ self._force_jc
-        forces += self._force_offset
-        out[:, :3] = forces
-        out[:, 3:] = sensordata[:, self._acc_index]
+        np.matmul(sub[:, :nf], self._force_js_used, out=out[:, :3])
+        out[:, :3] += ctrl @ self._force_jc
+        out[:, :3] += self._force_offset
+        out[:, 3:] = sub[:, nf:]
         return out
 
     def _check_inputs(self, u: object, *, name: str = "u", first: int = 0) -> np.ndarray:

@@ -567,11 +567,13 @@ class AcquisitionStage:
             e = self.rng.standard_normal(g.shape)
             e *= self.sigma
             g += e
-        if self.config.adc_range:
+        # Two reductions decide; the per-sample count only runs when something clips.
+        if self.config.adc_range and (
+            np.any(g.max(axis=0) > self._limit) or np.any(g.min(axis=0) < -self._limit)
+        ):
             over = np.abs(g) > self._limit
-            if over.any():
-                self.clipped += over.sum(axis=0)
-                g = np.clip(g, -self._limit, self._limit)
+            self.clipped += over.sum(axis=0)
+            np.clip(g, -self._limit, self._limit, out=g)
         if self.config.quantisation:
             g = self._quantise_inplace(g)
         r = self.config.decimation
