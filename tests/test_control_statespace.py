@@ -1,0 +1,238 @@
+"""State-space tools of cvip_sim.control: factorisations, causal parts, pseudo-inverse."""
+
+from __future__ import annotations
+
+import control
+import numpy as np
+import pytest
+
+from cvip_sim.control.factorization import inner_outer, outer_inner, pinv
+from cvip_sim.control.statespace import (
+    close_loop,
+    diagonal_scaling,
+    freqresp,
+    h2_norm_squared,
+    make_ss,
+    minimal_realization,
+    select,
+    series,
+    stein,
+    vstack,
+)
+from cvip_sim.control.twosided import (
+    TwoSided,
+    adjoint,
+    causal_adleft,
+    causal_adright,
+    causal_part,
+    split_adleft,
+    split_adright,
+    split_stable,
+)
+
+DT = 1e-3
+F = np.concatenate([[0.0], np.geomspace(0.1, 499.9, 300)])
+
+
+def random_stable(rng, n, p, m, *, radius=0.95, feedthrough=True):
+    """A random stable discrete system with poles of modulus <= radius."""
+    A = rng.standard_normal((n, n))
+    A *= radius / max(np.max(np.abs(np.linalg.eigvals(A))), 1e-12)
+    B = rng.standard_normal((n, m))
+    C = rng.standard_normal((p, n))
+    D = rng.standard_normal((p, m)) if feedthrough else np.zeros((p, m))
+    return make_ss(
+        A, B, C, D, DT, inputs=[f"u{i}" for i in range(m)], outputs=[f"y{i}" for i in range(p)]
+    )
+
+
+def ch(x):
+    return np.conj(np.swapaxes(x, 1, 2))
+
+
+def rel_err(a, b):
+    return np.max(np.abs(a - b)) / np.max(np.abs(b))
+
+
+@pytest.mark.parametrize("feedthrough", [True, False], ids=["D", "D=0 (singular DARE)"])
+@pytest.mark.parametrize("shape", [(3, 2), (2, 2)])
+def test_inner_outer_allpass_minphase_and_exact(shape, feedthrough):
+    rng = np.random.default_rng(1)
+    g = random_stable(rng, 6, *shape, feedthrough=feedthrough)
+    gi, go = inner_outer(g)
+    fi = freqresp(gi, F)
+    assert np.max(np.abs(ch(fi) @ fi - np.eye(shape[1]))) < 1e-8
+    assert go.noutputs == go.ninputs == shape[1]
+    assert np.max(np.abs(np.linalg.eigvals(go.A))) < 1
+    assert np.max(np.abs(np.linalg.eigvals(pinv(go).A))) < 1  # zeros of G_o inside
+    assert rel_err(freqresp(gi, F) @ freqresp(go, F), freqresp(g, F)) < 1e-8
+    assert rel_err(freqresp(series(gi, go), F), freqresp(g, F)) < 1e-8
+    assert list(go.input_labels) == list(g.input_labels)
+    assert list(gi.output_labels) == list(g.output_labels)
+
+
+def test_inner_outer_of_a_pure_delay_puts_the_delay_in_the_inner_factor():
+    # z^-2: the outer factor is a constant, the inner factor the whole delay
+    g = make_ss(np.array([[0.0, 0], [1, 0]]), [[1.0], [0]], [[0.0, 1]], [[0.0]], DT)
+    gi, go = inner_outer(g)
+    assert np.allclose(freqresp(go, F), 1.0, atol=1e-10)
+    assert np.allclose(freqresp(gi, F)[:, 0, 0], np.exp(-2j * np.pi * F * DT * 2), atol=1e-10)
+
+
+def test_outer_inner_coinner_and_exact():
+    rng = np.random.default_rng(2)
+    g = random_stable(rng, 5, 2, 3)
+    go, gi = outer_inner(g)
+    fi = freqresp(gi, F)
+    assert np.max(np.abs(fi @ ch(fi) - np.eye(2))) < 1e-8
+    assert np.max(np.abs(np.linalg.eigvals(pinv(go).A))) < 1
+    assert rel_err(freqresp(go, F) @ fi, freqresp(g, F)) < 1e-8
+
+
+def test_factorisations_reject_bad_input():
+    rng = np.random.default_rng(3)
+    with pytest.raises(ValueError, match="wide"):
+        inner_outer(random_stable(rng, 3, 1, 2))
+    with pytest.raises(ValueError, match="tall"):
+        outer_inner(random_stable(rng, 3, 2, 1))
+    with pytest.raises(ValueError, match="discrete-time"):
+        inner_outer(control.ss([[-1.0]], [[1.0]], [[1.0]], [[1.0]]))
+    with pytest.raises(ValueError, match="stable"):
+        inner_outer(make_ss([[1.2]], [[1.0]], [[1.0]], [[1.0]], DT))
+    # a zero on the unit circle (z = 1): no outer factor with a stable inverse
+    with pytest.raises(ValueError, match="unit circle"):
+        inner_outer(make_ss([[0.5]], [[1.0]], [[-0.5]], [[1.0]], DT))
+
+
+def test_adjoint_is_the_conjugate_transpose_on_the_unit_circle():
+    rng = np.random.default_rng(4)
+    g = random_stable(rng, 4, 2, 3)
+    assert np.max(np.abs(adjoint(g).freqresp(F) - ch(freqresp(g, F)))) < 1e-12
+    assert np.max(np.abs(adjoint(adjoint(g)).freqresp(F) - freqresp(g, F))) < 1e-12
+    assert adjoint(g).input_labels == list(g.output_labels)
+
+
+def test_causal_plus_anticausal_equals_the_original():
+    rng = np.random.default_rng(5)
+    # bilateral realisation: two poles inside, two outside the unit circle
+    A = np.diag([0.5, -0.3, 1.7, -2.5])
+    g = make_ss(
+        A,
+        rng.standard_normal((4, 2)),
+        rng.standard_normal((3, 4)),
+        rng.standard_normal((3, 2)),
+        DT,
+    )
+    t = split_stable(g)
+    assert np.max(np.abs(t.freqresp(F) - freqresp(g, F))) < 1e-10
+    whole = t.causal_part().nstates + t.anticausal.nstates
+    assert whole == 4
+    c = freqresp(causal_part(g), F) + t.anticausal_part().freqresp(F)
+    assert np.max(np.abs(c - freqresp(g, F))) < 1e-10
+    with pytest.raises(ValueError, match="unit circle"):
+        split_stable(make_ss([[1.0]], [[1.0]], [[1.0]], [[0.0]], DT))
+
+
+def test_causal_part_keeps_exactly_the_nonnegative_lags():
+    # G = 0.5 z + 1 + 0.25 z^-1 (a two-sided FIR): [G]_+ = 1 + 0.25 z^-1
+    fir = make_ss([[0.0]], [[1.0]], [[0.25]], [[1.0]], DT)
+    lead = make_ss([[0.0]], [[1.0]], [[0.5]], [[0.0]], DT)  # adjoint is 0.5 z
+    g = TwoSided(fir, lead)
+    z = np.exp(2j * np.pi * F * DT)
+    assert np.allclose(g.freqresp(F)[:, 0, 0], 0.5 * z + 1 + 0.25 / z)
+    assert np.allclose(freqresp(g.causal_part(), F)[:, 0, 0], 1 + 0.25 / z)
+    x = np.zeros((9, 1))
+    x[4] = 1.0
+    assert np.allclose(g.apply(x)[:, 0], [0, 0, 0, 0.5, 1, 0.25, 0, 0, 0])
+
+
+def test_listings_b14_b15_match_the_two_sided_products():
+    rng = np.random.default_rng(6)
+    g1 = random_stable(rng, 4, 2, 3)
+    g2 = random_stable(rng, 3, 2, 3)
+    g3 = random_stable(rng, 5, 2, 2)
+    right = split_adright(g1, g2)
+    assert np.max(np.abs(right.freqresp(F) - freqresp(g1, F) @ ch(freqresp(g2, F)))) < 1e-10
+    left = split_adleft(g3, g1)
+    assert np.max(np.abs(left.freqresp(F) - ch(freqresp(g3, F)) @ freqresp(g1, F))) < 1e-10
+    # B.15 / B.14 return the causal parts with the states of the non-adjoint factor
+    assert causal_adright(g1, g2).nstates == g1.nstates
+    assert causal_adleft(g3, g1).nstates == g1.nstates
+    prod = TwoSided.from_causal(g1) @ adjoint(g2)
+    assert np.max(np.abs(freqresp(causal_adright(g1, g2), F) - freqresp(prod.causal, F))) < 1e-10
+    with pytest.raises(ValueError, match="mismatch"):
+        causal_adright(g1, make_ss(g2.A, g2.B, g2.C, g2.D, 2 * DT))
+
+
+def test_two_sided_h2_norm_is_the_sum_of_both_parts():
+    rng = np.random.default_rng(7)
+    g = split_stable(
+        make_ss(
+            np.diag([0.6, 1.5]),
+            rng.standard_normal((2, 1)),
+            rng.standard_normal((1, 2)),
+            [[0.3]],
+            DT,
+        )
+    )
+    n = 1 << 11
+    grid = np.arange(n) / n / DT
+    mean_sq = np.mean(np.abs(g.freqresp(grid)) ** 2)  # Parseval on a fine grid
+    assert abs(g.h2_norm_squared() - mean_sq) < 1e-6 * mean_sq
+
+
+def test_pseudo_inverse_left_and_right():
+    rng = np.random.default_rng(8)
+    tall = random_stable(rng, 4, 3, 2)
+    wide = random_stable(rng, 4, 2, 3)
+    assert np.max(np.abs(freqresp(series(pinv(tall), tall), F) - np.eye(2))) < 1e-8
+    assert np.max(np.abs(freqresp(series(wide, pinv(wide)), F) - np.eye(2))) < 1e-8
+    assert list(pinv(tall).input_labels) == list(tall.output_labels)
+    with pytest.raises(ValueError, match="rank"):
+        pinv(random_stable(rng, 3, 2, 2, feedthrough=False))
+
+
+def test_stein_and_h2_norm():
+    rng = np.random.default_rng(9)
+    A = 0.9 * np.eye(3) + 0.05 * rng.standard_normal((3, 3))
+    B = 0.5 * rng.standard_normal((2, 2))
+    Q = rng.standard_normal((3, 2))
+    X = stein(A, B, Q)
+    assert np.allclose(X, A @ X @ B + Q, atol=1e-12)
+    with pytest.raises(ValueError, match="reciprocal"):
+        stein(np.array([[2.0]]), np.array([[0.5]]), np.ones((1, 1)))
+    g = random_stable(rng, 4, 2, 2)
+    h = [g.D] + [g.C @ np.linalg.matrix_power(g.A, k) @ g.B for k in range(800)]
+    assert np.isclose(h2_norm_squared(g), sum(np.sum(x * x) for x in h), rtol=1e-9)
+
+
+def test_scaling_and_minimal_realization_preserve_the_response():
+    rng = np.random.default_rng(10)
+    g = random_stable(rng, 4, 2, 2)
+    doubled = vstack(g, g, outputs=["a", "b", "c", "d"])  # 8 states, 4 of them redundant
+    red = minimal_realization(doubled)
+    assert red.nstates == 4
+    assert rel_err(freqresp(red, F), freqresp(doubled, F)) < 1e-10
+    scaled = diagonal_scaling(g)
+    assert rel_err(freqresp(scaled, F), freqresp(g, F)) < 1e-12
+
+
+def test_select_close_loop_and_names():
+    p = make_ss(
+        [[0.5]],
+        [[1.0, 1.0]],
+        [[1.0], [2.0]],
+        [[0.0, 0.0], [0.0, 1.0]],
+        DT,
+        inputs=["w", "u"],
+        outputs=["z", "y"],
+    )
+    k = make_ss([[0.0]], [[0.0]], [[0.0]], [[0.25]], DT, inputs=["y"], outputs=["u"])
+    cl = close_loop(p, k)
+    # u = 0.25 y, y = 2x + u -> u = (0.5 x)/(0.75); x+ = 0.5x + w + u
+    assert np.isclose(cl.A[0, 0], 0.5 + 0.5 / 0.75)
+    assert list(cl.output_labels) == ["z", "y", "u:cmd"]
+    with pytest.raises(KeyError, match="nope"):
+        select(p, inputs=["nope"])
+    with pytest.raises(KeyError, match="not a plant output"):
+        close_loop(p, make_ss([[0.0]], [[0.0]], [[0.0]], [[1.0]], DT, inputs=["q"], outputs=["u"]))
