@@ -847,13 +847,25 @@ class NoiseModel:
             name="cold_plate_noise_model",
         )
 
-    def generate(self, n_samples: int, *, seed: int, start_time: float = 0.0) -> np.ndarray:
+    def generate(
+        self,
+        n_samples: int,
+        *,
+        seed: int,
+        start_time: float = 0.0,
+        sample_rate: float | None = None,
+    ) -> np.ndarray:
         """Artificial cold-plate vibration; see :func:`generate`."""
-        return generate(self, n_samples, seed=seed, start_time=start_time)
+        return generate(self, n_samples, seed=seed, start_time=start_time, sample_rate=sample_rate)
 
 
 def generate(
-    model: NoiseModel, n_samples: int, *, seed: int, start_time: float = 0.0
+    model: NoiseModel,
+    n_samples: int,
+    *,
+    seed: int,
+    start_time: float = 0.0,
+    sample_rate: float | None = None,
 ) -> np.ndarray:
     """Artificial cold-plate vibration of any length (Listing B.20).
 
@@ -861,11 +873,16 @@ def generate(
     ----------
     model : NoiseModel
     n_samples : int
-        Number of samples at ``model.sample_rate``.
+        Number of samples to return (at ``sample_rate``).
     seed : int
         Seed of ``numpy.random.default_rng`` (same seed, same sequence).
     start_time : float
         Time [s] of the first sample on the envelope's clock.
+    sample_rate : float, optional
+        Rate of the result [Hz]; default ``model.sample_rate``. Another rate (e.g. the
+        1 kHz of the experiments or the 10 kHz of the converters) is reached by polyphase
+        resampling of the model-rate sequence; the model has no content above
+        ``model.sample_rate / 2``.
 
     Returns
     -------
@@ -876,7 +893,9 @@ def generate(
     -----
     Unit white noise times the envelope drives ``G_n``. As in Listing B.20, which simulates
     two extra periods and keeps the end, the filter first runs through a burn-in (until
-    its slowest pole has decayed to 1e-9) so the output has no start-up transient.
+    its slowest pole has decayed to 1e-9) so the output has no start-up transient. When
+    resampling, a margin of model-rate samples on both sides keeps the resampler's edge
+    effects out of the result.
     """
     if not isinstance(model, NoiseModel):
         raise TypeError(f"model must be a NoiseModel, got {type(model).__name__}")
@@ -885,12 +904,24 @@ def generate(
     if isinstance(n_samples, bool) or int(n_samples) != n_samples or n_samples < 1:
         raise ValueError(f"n_samples must be a positive integer, got {n_samples}")
     n_samples = int(n_samples)
+    fs = model.sample_rate
+    rate = fs if sample_rate is None else _positive("sample_rate", sample_rate)
+    ratio = Fraction(rate / fs).limit_denominator(1000)
+    if abs(float(ratio) * fs - rate) > 1e-9 * rate:
+        raise ValueError(f"sample_rate {rate} is not a simple rational multiple of {fs}")
+    margin = 0 if ratio == 1 else 20 * max(ratio.numerator, ratio.denominator)
+    n_model = int(np.ceil(n_samples / float(ratio))) + 2 * margin
     burn = _decay_samples(model.a)
     rng = np.random.default_rng(seed)
-    t = float(start_time) + np.arange(-burn, n_samples) / model.sample_rate
+    t = float(start_time) - margin / fs + np.arange(-burn, n_model) / fs
     env = evaluate_envelope(model.envelope.coefficients, model.envelope.period, t)
     u = rng.standard_normal((t.size, model.b.shape[1])) * env
-    return simulate(model.a, model.b, model.c, model.d, u)[burn:]
+    y = simulate(model.a, model.b, model.c, model.d, u)[burn:]
+    if ratio == 1:
+        return y
+    y = signal.resample_poly(y, ratio.numerator, ratio.denominator, axis=0)
+    skip = round(margin * float(ratio))
+    return y[skip : skip + n_samples]
 
 
 def reconstruct_input(model: NoiseModel, a: np.ndarray, sample_rate: float) -> np.ndarray:

@@ -169,6 +169,25 @@ def test_generate_is_seeded_and_has_the_model_spectrum():
         g.generate(0, seed=1)
 
 
+def test_generate_at_another_rate_keeps_the_spectrum_and_the_clock():
+    g = _small_model()
+    x = g.generate(60_000, seed=2, sample_rate=1000.0)
+    assert x.shape == (60_000, 3)
+    f, p = signal.welch(x, fs=1000.0, nperseg=500, axis=0)
+    sel = (f > 20) & (f < 400)
+    np.testing.assert_allclose(p[sel].mean(axis=0), g.psd(f[sel]).mean(axis=0), rtol=0.05)
+    # Envelope phase referenced to the same clock: power peaks at multiples of 0.7 s.
+    phase = np.mod(np.arange(x.shape[0]) / 1000.0, 0.7) / 0.7
+    power = np.mean(x**2, axis=1)
+    assert (
+        power[(phase > 0.9) | (phase < 0.1)].mean() > 1.5 * power[np.abs(phase - 0.5) < 0.1].mean()
+    )
+    up = g.generate(1000, seed=2, sample_rate=10_000.0)
+    assert up.shape == (1000, 3)
+    with pytest.raises(ValueError, match="rational"):
+        g.generate(100, seed=1, sample_rate=np.pi * 1000)
+
+
 def test_save_and_load_round_trip(tmp_path):
     g = _small_model()
     path = nm.save_noise_model(g, tmp_path / "model")
