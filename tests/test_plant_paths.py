@@ -149,3 +149,18 @@ def test_physics_finer_than_the_converters():
     dev = np.hstack([rec.y_ref, rec.y_rov]) - np.hstack([rest.y_ref, rest.y_rov])[0]
     lin = control.forced_response(sys, U=u.T).outputs.T
     assert (np.abs(lin - dev).max(axis=0) / np.abs(dev).max(axis=0)).max() < 1e-4
+
+
+def test_table_and_roving_mass_reach_the_model():
+    u = _white(200, seed=7, vc=0.05, pz=1.0)
+    quiet = SignalChainConfig(noise=False, quantisation=False)
+    heavy = Plant(roving_position=8, chain=quiet)
+    ideal = Plant(roving_position=8, roving_mass=0.0, chain=quiet)
+    assert heavy.model.body("roving_sensor").mass[0] > 0
+    assert ideal.model.body("roving_sensor").mass[0] < 1e-6  # "0": a negligible mass
+    assert not np.allclose(heavy.run(u).y_rov, ideal.run(u).y_rov, rtol=1e-6, atol=0)
+    loose = Plant(table="loose", chain=quiet)
+    assert loose.table == "loose"
+    assert not np.allclose(loose.run(u).y_ref, Plant(chain=quiet).run(u).y_ref)
+    rigid = Plant(table="rigid", chain=quiet).run(u)
+    np.testing.assert_allclose(rigid.y_ref[:, 3:5], 0.0, atol=1e-9)  # table top held
