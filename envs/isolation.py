@@ -1,0 +1,418 @@
+"""``cvip/Isolation-v0``: active vibration isolation of the CVIP 2 on its shaker table."""
+
+from __future__ import annotations
+
+import math
+from typing import Any, ClassVar
+
+import control
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces
+
+from cvip_sim.plant import Plant
+from envs.physics import PlantBatch, StepResult
+from envs.task import (
+    OBSERVATIONS,
+    Disturbance,
+    JFilter,
+    VoiceCoilNoise,
+    band_weighting,
+    calibrate_reward_scale,
+    check_disturbance,
+)
+
+__all__ = ["IsolationCore", "IsolationEnv"]
+
+_PIEZO = slice(3, 6)  # plant inputs pz_1..3
+_COILS = slice(0, 3)  # plant inputs vc_1..3
+
+
+class IsolationCore:
+    """What the single and the vectorised env share: set-up, action map, reward, info.
+
+    Not an env itself; :class:`IsolationEnv` uses it with one copy,
+    :class:`envs.vector.IsolationVectorEnv` with many.
+    """
+
+    def __init__(
+        self,
+        n: int,
+        *,
+        plant: Plant | None,
+        observation: str,
+        disturbance: Disturbance | None,
+        weighting: control.StateSpace | None,
+        duration: float,
+        reward_scale: float | None,
+        ctrl_cost_weight: float,
+        stroke_margin: float,
+        clip_actions: bool,
+        physics_kwargs: dict[str, Any] | None = None,
+    ) -> None:
+        if observation not in OBSERVATIONS:
+            raise ValueError(
+                f"observation must be one of {sorted(OBSERVATIONS)}, got {observation!r}"
+            )
+        if not (math.isfinite(duration) and duration > 0):
+            raise ValueError(f"duration must be a positive number of seconds, got {duration!r}")
+        if not (math.isfinite(ctrl_cost_weight) and ctrl_cost_weight >= 0):
+            raise ValueError(f"ctrl_cost_weight must be finite and >= 0, got {ctrl_cost_weight!r}")
+        if not (math.isfinite(stroke_margin) and stroke_margin > -1):
+            raise ValueError(f"stroke_margin must be finite and > -1, got {stroke_margin!r}")
+        self.plant = Plant() if plant is None else plant
+        if not isinstance(self.plant, Plant):
+            raise TypeError(f"plant must be a cvip_sim.plant.Plant, got {type(plant).__name__}")
+        self.physics = PlantBatch(self.plant, n, **(physics_kwargs or {}))
+        ph = self.physics
+        self.n = n
+        self.rate = ph.control_rate
+        self.dt = 1.0 / self.rate
+        self.max_steps = round(duration * self.rate)
+        if self.max_steps < 1:
+            raise ValueError(f"duration must last at least one control period, got {duration!r}")
+        self.observation = observation
+        # Commands scaled by the reconstruction filter's peak gain can never drive the DA
+        # converter past an actuator's range, whatever the action sequence.
+        lo, hi = ph.input_low, ph.input_high
+        half_range = np.minimum(-lo, hi)
+        self.voltage_scale = half_range[_PIEZO] / ph.recon_gain
+        self.coil_limit = float(np.min(half_range[_COILS]) / ph.recon_gain)
+        self.disturbance = (
+            VoiceCoilNoise(limit=self.coil_limit) if disturbance is None else disturbance
+        )
+        if not callable(self.disturbance):
+            raise TypeError("disturbance must be callable(rng, n, sample_rate) -> (n, 3) currents")
+        self.weighting = band_weighting(self.dt) if weighting is None else weighting
+        self.j_filter = JFilter(self.weighting, self.dt, n)
+        if reward_scale is None:
+            reward_scale = calibrate_reward_scale(self.plant, self.disturbance, self.weighting)
+        if not (math.isfinite(reward_scale) and reward_scale > 0):
+            raise ValueError(f"reward_scale must be finite and > 0, got {reward_scale!r}")
+        self.reward_scale = float(reward_scale)
+        self.ctrl_cost_weight = float(ctrl_cost_weight)
+        params = self.plant.params.stacks
+        self.free_stroke = params.free_stroke_per_volt * float(np.max(half_range[_PIEZO]))
+        self.stroke_limit = (1.0 + stroke_margin) * self.free_stroke
+        self.clip_actions = bool(clip_actions)
+
+        nobs = {"piezo": 3, "piezo_triad": 6, "full": 6 + ph.model.nq + ph.model.nv}[observation]
+        self.obs_size = nobs
+        # Readings cannot leave the ADC range (times the anti-alias FIR's peak gain); qpos
+        # cannot leave the runaway bound without ending the episode; qvel has no bound.
+        bound = np.concatenate(
+            [
+                ph.reading_bound[:6],
+                np.full(ph.model.nq, ph.max_excursion),
+                np.full(ph.model.nv, np.inf),
+            ]
+        )[:nobs]
+        self.obs_low, self.obs_high = -bound, bound
+        self.disturbance_record = np.zeros((n, self.max_steps, 3))
+        self.noise_seed = np.zeros(n, dtype=np.uint64)
+        self.steps = np.zeros(n, dtype=np.int64)
+        self._u = np.zeros((n, 6))
+
+    # ------------------------------------------------------------------ pieces
+    def check_action(self, action: object) -> np.ndarray:
+        a = np.asarray(action, dtype=float)
+        shape = (3,) if self.n == 1 else (self.n, 3)
+        if a.shape != shape:
+            raise ValueError(f"action must have shape {shape} (pz_1..3 in [-1, 1]), got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be finite (no NaN or inf), got {a}")
+        if self.clip_actions:
+            return np.clip(a, -1.0, 1.0)
+        if np.any(np.abs(a) > 1.0):
+            raise ValueError(
+                f"action must lie in [-1, 1] (normalised pz_1..3 voltage), got {a}; "
+                "pass clip_actions=True to clip instead"
+            )
+        return a
+
+    def new_episode(self, index: int, rng: np.random.Generator) -> int:
+        """Draw copy ``index``'s disturbance record and noise seed; return the noise seed."""
+        dist_seed, noise_seed = (int(s) for s in rng.integers(0, 2**63 - 1, size=2))
+        currents = self.disturbance(np.random.default_rng(dist_seed), self.max_steps, self.rate)
+        self.disturbance_record[index] = check_disturbance(
+            currents, self.max_steps, self.coil_limit
+        )
+        self.noise_seed[index] = noise_seed
+        self.steps[index] = 0
+        self.j_filter.reset(index)
+        return noise_seed
+
+    def observe(self, res: StepResult) -> np.ndarray:
+        if self.observation == "piezo":
+            return res.y[:, :3].copy()
+        if self.observation == "piezo_triad":
+            return res.y[:, :6].copy()
+        ph = self.physics
+        return np.concatenate([res.y[:, :6], ph.qpos - ph.qpos_eq, ph.qvel], axis=1)
+
+    def plant_inputs(self, action: np.ndarray) -> np.ndarray:
+        u = self._u
+        idx = np.minimum(self.steps, self.max_steps - 1)
+        u[:, _COILS] = self.disturbance_record[np.arange(self.n), idx]
+        u[:, _PIEZO] = action.reshape(self.n, 3) * self.voltage_scale
+        return u
+
+    def evaluate(self, action: np.ndarray, res: StepResult):
+        """Reward, terminated, truncated and the info arrays after a physics step."""
+        ph = self.physics
+        self.steps += 1
+        poi = res.poi_acc - ph.poi_eq
+        e = self.j_filter(poi)
+        power = np.sum(e * e, axis=1)
+        a = action.reshape(self.n, 3)
+        reward_poi = -power / self.reward_scale
+        reward_ctrl = -self.ctrl_cost_weight * np.sum(a * a, axis=1)
+        stroke = res.stroke
+        over_stroke = np.abs(stroke).max(axis=1) > self.stroke_limit
+        terminated = over_stroke | res.diverged
+        truncated = self.steps >= self.max_steps
+        info = {
+            "reward_poi": reward_poi,
+            "reward_ctrl": reward_ctrl,
+            "poi_power": power,
+            "poi_acc": poi,
+            "table_acc": res.cold_plate_acc - ph.cold_plate_eq,
+            "piezo_voltage": a * self.voltage_scale,
+            "piezo_stroke": stroke.copy(),
+            "saturation": np.abs(a) >= 1.0,
+            "ctrl_peak": res.ctrl_peak.copy(),
+            "disturbance": self._u[:, _COILS].copy(),
+            "stroke_violation": over_stroke,
+            "diverged": res.diverged.copy(),
+            "time": self.steps * self.dt,
+        }
+        return reward_poi + reward_ctrl, terminated, truncated, info
+
+
+class IsolationEnv(gym.Env):
+    """Active isolation of the CVIP 2 payload from shaker-table vibration (``cvip/Isolation-v0``).
+
+    ## Description
+    The CVIP 2 (thesis P.J. Prins, TU Delft 2017) stands on a pedestal on a shaker table.
+    A passive layer carries a ring, three piezo stacks (actuator and force-sensor element in
+    series) carry the payload. Three voice coils under the table replay a disturbance; the
+    agent drives the three piezo actuators from the three piezo sensor readings (the only
+    feedback the real platform has) to keep the payload quiet at the point of interest
+    (POI). Physics: MuJoCo at 10 kHz (:class:`cvip_sim.plant.Plant`, implicitfast) behind
+    the rig's signal chain (reconstruction and anti-alias FIRs, 10 kHz converters, charge
+    amplifiers, noise, 16-bit ADC); the agent acts at 1 kHz, with the rig's delay of about
+    two samples between command and reading.
+
+    ## Action Space
+    ``Box(-1, 1, (3,), float64)``: the piezo voltages ``pz_1..3`` divided by
+    ``voltage_scale`` (41.1 V by default: the 50 V range divided by the peak gain 1.217 of
+    the reconstruction filter, so that no action sequence overdrives the DA converter).
+
+    | Num | Action | Min | Max | Unit |
+    |-----|--------|-----|-----|------|
+    | 0-2 | piezo actuator ``pz_1..3`` voltage / ``voltage_scale`` | -1 | 1 | - |
+
+    NaN or inf raise ``ValueError``; so do values outside [-1, 1] unless
+    ``clip_actions=True``, which clips them.
+
+    ## Observation Space
+    ``Box(low, high, (n,), float64)``, the readings ``y_{k+1}`` of the signal chain; the
+    bounds are the ADC range times the anti-alias FIR's peak gain (piezo 10.5 V, triad
+    51 m/s^2), ``plant.max_excursion`` for ``qpos`` and none for ``qvel``:
+
+    | observation | n | content |
+    |-------------|---|---------|
+    | ``"piezo"`` (default) | 3 | ``piezo_1..3``, V (charge amplifier: no DC) |
+    | ``"piezo_triad"`` | 6 | the above, table triad ``acc_1_x/y/z``, m/s^2 (+9.81 on z) |
+    | ``"full"`` | 36 | the above 6, ``qpos - qpos_eq`` (15, m, rad), ``qvel`` (15) |
+
+    ## Rewards
+    ``reward = reward_poi + reward_ctrl`` per step:
+
+    | term | value |
+    |------|-------|
+    | ``reward_poi`` | ``-||J a_poi||^2 / reward_scale`` |
+    | ``reward_ctrl`` | ``-ctrl_cost_weight * ||action||^2`` (0 by default) |
+
+    ``a_poi`` is the true 6-DOF POI acceleration minus its static value, ``J`` the
+    weighting (default :func:`envs.task.band_weighting`, 10-40 Hz emphasis).
+
+    ``reward_scale`` defaults to the mean weighted power of the uncontrolled platform under
+    the same disturbance (:func:`envs.task.calibrate_reward_scale`: for the default noise
+    the exact stationary value of the linearised plant, 0.1 s at construction; for a
+    custom disturbance a 10 s open-loop run), so doing nothing scores about -1 per step
+    (less in magnitude over the first 0.3 s, while the platform starts from rest). ``info`` holds
+    ``reward_poi``, ``reward_ctrl``, ``poi_power`` ((m/s^2)^2), ``poi_acc`` and ``table_acc``
+    (true 6-DOF ``[alpha, a]`` of the POI and of the cold plate on the table, static value
+    removed), ``piezo_voltage`` (V), ``piezo_stroke`` (stack length change, m),
+    ``saturation`` (per piezo, ``|action| >= 1``), ``ctrl_peak`` (largest DA value per
+    actuator in the period), ``disturbance`` (coil currents, A), ``stroke_violation``,
+    ``diverged`` and ``time``.
+
+    ## Starting State
+    The loaded static equilibrium under gravity, at rest, with all filters in steady state.
+    The randomness of an episode is the disturbance record and the sensor noise, both drawn
+    from the episode seed: ``reset(seed=k)`` reproduces an episode bit for bit.
+
+    ## Episode End
+    | end | when |
+    |-----|------|
+    | truncation | after ``duration`` seconds (10 s = 10 000 steps by default) |
+    | termination | ``|stroke| > (1 + stroke_margin) * free stroke`` on any stack |
+    | termination | the simulation diverges (NaN, ``|qpos - qpos_eq| > max_excursion``) |
+
+    The free stroke is 3.25 um (50 V), so the default limit is 4.9 um;
+    ``info["stroke_violation"]`` and ``info["diverged"]`` say which ended the episode.
+
+    The voltage limit cannot be reached (see Action Space), so it never terminates.
+
+    ## Arguments
+    | argument | default | meaning |
+    |----------|---------|---------|
+    | ``observation`` | ``"piezo"`` | see Observation Space |
+    | ``disturbance`` | ``None`` | coil currents per episode, see below |
+    | ``weighting`` | ``None`` | ``J``: discrete ``control.StateSpace``, 6 POI inputs |
+    | ``duration`` | ``10.0`` | episode length, s |
+    | ``reward_scale`` | ``None`` | power that scores -1; None: calibrated |
+    | ``ctrl_cost_weight`` | ``0.0`` | weight of ``reward_ctrl`` |
+    | ``stroke_margin`` | ``0.5`` | see Episode End; > -1 |
+    | ``clip_actions`` | ``False`` | clip actions outside [-1, 1] instead of raising |
+    | ``plant`` | ``None`` | a :class:`cvip_sim.plant.Plant`; None: ``Plant()`` |
+    | ``render_mode`` | ``None`` | ``"rgb_array"``: ``mujoco.Renderer``, magnified |
+    | ``magnification`` | ``1e4`` | displacement gain of the image (1 um -> 1 cm) |
+    | ``width``, ``height`` | 480, 480 | image size |
+
+    ``disturbance`` is ``callable(rng, n, rate) -> (n, 3)`` currents (A) of ``vc_1..3``,
+    drawn once per episode; None is :class:`envs.task.VoiceCoilNoise` (0.2 A rms,
+    5-200 Hz). The cold-plate replication of thesis 3-1 plugs in here: a cold-plate record
+    filtered by the shaker feedforward ``C_vc`` is such a current record.
+
+    ## Version History
+    * v0: initial version (voice-coil noise disturbance, band-emphasis ``J``).
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 50}
+
+    def __init__(
+        self,
+        *,
+        observation: str = "piezo",
+        disturbance: Disturbance | None = None,
+        weighting: control.StateSpace | None = None,
+        duration: float = 10.0,
+        reward_scale: float | None = None,
+        ctrl_cost_weight: float = 0.0,
+        stroke_margin: float = 0.5,
+        clip_actions: bool = False,
+        plant: Plant | None = None,
+        render_mode: str | None = None,
+        magnification: float = 1e4,
+        width: int = 480,
+        height: int = 480,
+    ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode must be None or one of {self.metadata['render_modes']}, "
+                f"got {render_mode!r}"
+            )
+        if not (math.isfinite(magnification) and magnification > 0):
+            raise ValueError(f"magnification must be > 0, got {magnification!r}")
+        self.core = IsolationCore(
+            1,
+            plant=plant,
+            observation=observation,
+            disturbance=disturbance,
+            weighting=weighting,
+            duration=duration,
+            reward_scale=reward_scale,
+            ctrl_cost_weight=ctrl_cost_weight,
+            stroke_margin=stroke_margin,
+            clip_actions=clip_actions,
+        )
+        self.plant = self.core.plant
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float64)
+        self.observation_space = spaces.Box(
+            self.core.obs_low, self.core.obs_high, dtype=np.float64
+        )
+        self.render_mode = render_mode
+        self.magnification = float(magnification)
+        self.width, self.height = int(width), int(height)
+        self._renderer: mujoco.Renderer | None = None
+        self._render_data: mujoco.MjData | None = None
+        self._needs_reset = True
+
+    @property
+    def dt(self) -> float:
+        """Control period, s."""
+        return self.core.dt
+
+    @property
+    def reward_scale(self) -> float:
+        return self.core.reward_scale
+
+    @property
+    def disturbance_record(self) -> np.ndarray:
+        """This episode's coil currents ``(steps, 3)``, A (read-only view)."""
+        view = self.core.disturbance_record[0]
+        view = view.view()
+        view.setflags(write=False)
+        return view
+
+    @property
+    def noise_seed(self) -> int:
+        """This episode's sensor-noise seed (``Plant.run(u, seed=noise_seed)`` matches)."""
+        return int(self.core.noise_seed[0])
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        if options:
+            raise ValueError(f"reset takes no options, got {sorted(options)}")
+        noise_seed = self.core.new_episode(0, self.np_random)
+        res = self.core.physics.reset([noise_seed])
+        self._needs_reset = False
+        return self.core.observe(res)[0], {"time": 0.0}
+
+    def step(self, action):
+        if self._needs_reset:
+            raise RuntimeError("call reset() before step() (and after an episode ended)")
+        core = self.core
+        a = core.check_action(action)
+        res = core.physics.step(core.plant_inputs(a))
+        reward, terminated, truncated, info = core.evaluate(a, res)
+        obs = core.observe(res)[0]
+        info = {k: (v[0] if isinstance(v, np.ndarray) else v) for k, v in info.items()}
+        info["time"] = float(info["time"])
+        term, trunc = bool(terminated[0]), bool(truncated[0])
+        if term or trunc:
+            self._needs_reset = True
+        if term:
+            # A diverged state is not worth observing: keep the observation in its space.
+            obs = np.clip(np.nan_to_num(obs, nan=0.0), core.obs_low, core.obs_high)
+        return obs, float(reward[0]), term, trunc, info
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called without render_mode; pass render_mode='rgb_array'")
+            return None
+        model = self.plant.model
+        if self._renderer is None:
+            self._renderer = mujoco.Renderer(model, height=self.height, width=self.width)
+            self._render_data = mujoco.MjData(model)
+            self._camera = mujoco.MjvCamera()
+            self._camera.lookat[:] = model.stat.center
+            self._camera.distance = 3.0 * model.stat.extent
+            self._camera.azimuth = 135.0
+            self._camera.elevation = -20.0
+        ph = self.core.physics
+        d = self._render_data
+        # Magnify the motion about the equilibrium so micrometres become visible.
+        d.qpos[:] = ph.qpos_eq + self.magnification * (ph.qpos[0] - ph.qpos_eq)
+        mujoco.mj_kinematics(model, d)
+        self._renderer.update_scene(d, camera=self._camera)
+        return self._renderer.render()
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

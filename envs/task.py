@@ -1,0 +1,430 @@
+"""The isolation task: what is observed, what disturbs the platform, what is rewarded.
+
+dm_control's split: :class:`envs.physics.PlantBatch` knows the physics and the signal
+chain; this module knows the task on top of it (it never steps MuJoCo itself).
+
+- Observation (:data:`OBSERVATIONS`): the three piezo sensor readings (the only feedback
+  the real CVIP 2 has, thesis 3-2), optionally with the table triad ``acc_1`` or the full
+  generalised state for research.
+- Disturbance: voice-coil currents computed offline for a whole episode from the episode
+  seed (:class:`VoiceCoilNoise`), or any callable with the same signature (the hook for the
+  cold-plate replication of thesis 3-1: a cold-plate record passed through the shaker
+  feedforward ``C_vc`` gives exactly such a current record).
+- Reward: minus the power of the POI acceleration weighted by ``J`` (thesis 3-2, Figure
+  3-2), divided by the power the uncontrolled platform shows under the same disturbance
+  (:func:`calibrate_reward_scale`), so that doing nothing scores about -1 per step.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import control
+import numpy as np
+from scipy import signal
+
+__all__ = [
+    "OBSERVATIONS",
+    "POI_NAMES",
+    "Disturbance",
+    "JFilter",
+    "VoiceCoilNoise",
+    "band_weighting",
+    "calibrate_reward_scale",
+    "check_disturbance",
+    "measured_power",
+    "stationary_power",
+]
+
+#: Observation choices: name -> what the vector holds.
+OBSERVATIONS: dict[str, str] = {
+    "piezo": "piezo_1..3 readings (V), the real CVIP's only feedback",
+    "piezo_triad": "piezo_1..3 (V) then the table triad acc_1_x/y/z (m/s^2, gravity on z)",
+    "full": "piezo_1..3, acc_1_x/y/z, then qpos - qpos_eq (m, rad) and qvel (m/s, rad/s)",
+}
+#: The 6-DOF POI acceleration the weighting ``J`` takes (thesis Eq. 2-102 order).
+POI_NAMES: tuple[str, ...] = (
+    "poi_alpha_x",
+    "poi_alpha_y",
+    "poi_alpha_z",
+    "poi_a_x",
+    "poi_a_y",
+    "poi_a_z",
+)
+
+#: ``disturbance(rng, n, sample_rate) -> (n, 3)`` voice-coil currents in A.
+Disturbance = Callable[[np.random.Generator, int, float], np.ndarray]
+
+
+@dataclass(frozen=True)
+class VoiceCoilNoise:
+    """Band-limited Gaussian noise on the three voice-coil currents.
+
+    Parameters
+    ----------
+    rms : float
+        Standard deviation of each coil's current, A (default 0.2 A, a tenth of the 2 A
+        range, so the clip below is never reached in practice).
+    band : tuple of 2 float
+        Pass band of the Butterworth band-pass shaping white noise, Hz. The default 5-200 Hz
+        covers the passive modes (piston near 16 Hz, tilts near 30 Hz) and the table's
+        horizontal modes near 225 Hz only in their skirt.
+    order : int
+        Butterworth order (per band edge).
+    correlation : float
+        Correlation of the three coils' currents, in [0, 1): 0 drives them independently,
+        values near 1 drive mostly the table's piston mode.
+    limit : float
+        Currents are clipped to ``+-limit`` A (set by the env to the coil range divided by the
+        reconstruction filter's peak gain, so the DA never exceeds the range).
+
+    Notes
+    -----
+    ``e = sqrt(1 - c) n_i + sqrt(c) n_0`` with independent standard normal sequences
+    ``n_0 .. n_3`` at the control rate, filtered by the band-pass (``sosfilt`` from rest) and
+    scaled by ``rms / sqrt(sum h^2)``, ``h`` its impulse response, so that the stationary
+    standard deviation is ``rms``.
+    """
+
+    rms: float = 0.2
+    band: tuple[float, float] = (5.0, 200.0)
+    order: int = 2
+    correlation: float = 0.0
+    limit: float = math.inf
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.rms) and self.rms >= 0):
+            raise ValueError(f"VoiceCoilNoise.rms must be finite and >= 0 A, got {self.rms!r}")
+        lo, hi = self.band
+        if not 0 < lo < hi:
+            raise ValueError(
+                f"VoiceCoilNoise.band must be (low, high) with 0 < low < high, got {self.band!r}"
+            )
+        if not (isinstance(self.order, int) and self.order >= 1):
+            raise ValueError(f"VoiceCoilNoise.order must be an int >= 1, got {self.order!r}")
+        if not 0 <= self.correlation < 1:
+            raise ValueError(
+                f"VoiceCoilNoise.correlation must be in [0, 1), got {self.correlation!r}"
+            )
+        if not self.limit > 0:
+            raise ValueError(f"VoiceCoilNoise.limit must be > 0 A, got {self.limit!r}")
+
+    def _design(self, sample_rate: float) -> tuple[np.ndarray, float, np.ndarray]:
+        lo, hi = self.band
+        if not hi < sample_rate / 2:
+            raise ValueError(
+                f"VoiceCoilNoise.band upper edge {hi} Hz must be below Nyquist "
+                f"({sample_rate / 2} Hz)"
+            )
+        sos = signal.butter(self.order, [lo, hi], btype="bandpass", fs=sample_rate, output="sos")
+        impulse = np.zeros(int(20 * sample_rate / lo))
+        impulse[0] = 1.0
+        gain = math.sqrt(float(np.sum(signal.sosfilt(sos, impulse) ** 2)))
+        c = self.correlation
+        mix = np.hstack([np.full((3, 1), math.sqrt(c)), math.sqrt(1 - c) * np.eye(3)])
+        return sos, self.rms / gain, mix
+
+    def __call__(self, rng: np.random.Generator, n: int, sample_rate: float) -> np.ndarray:
+        """Currents ``(n, 3)`` in A for one episode, drawn from ``rng``."""
+        sos, scale, mix = self._design(sample_rate)
+        white = rng.standard_normal((n, 4))
+        out = signal.sosfilt(sos, white @ mix.T, axis=0) * scale
+        return np.clip(out, -self.limit, self.limit)
+
+    def shaping(self, sample_rate: float) -> tuple[np.ndarray, ...]:
+        """``(A, B, C, D)`` from unit white noise (4 channels) to the currents (3), unclipped."""
+        sos, scale, mix = self._design(sample_rate)
+        b, a = signal.sos2tf(sos)
+        a1, b1, c1, d1 = signal.tf2ss(b * scale, a)
+        eye = np.eye(3)
+        return np.kron(eye, a1), np.kron(eye, b1) @ mix, np.kron(eye, c1), np.kron(eye, d1) @ mix
+
+
+def check_disturbance(currents: object, n: int, limit: float) -> np.ndarray:
+    """Validate a disturbance record: shape ``(n, 3)``, finite, inside ``+-limit`` A."""
+    arr = np.asarray(currents, dtype=float)
+    if arr.shape != (n, 3):
+        raise ValueError(
+            f"disturbance must return shape ({n}, 3) (currents of vc_1..3), got {arr.shape}"
+        )
+    if not np.all(np.isfinite(arr)):
+        raise ValueError("disturbance returned NaN or inf currents")
+    peak = float(np.max(np.abs(arr))) if arr.size else 0.0
+    if peak > limit:
+        raise ValueError(
+            f"disturbance current {peak:.4g} A exceeds {limit:.4g} A, the voice-coil range "
+            "divided by the reconstruction filter's peak gain (the DA would leave its range)"
+        )
+    return arr
+
+
+def band_weighting(
+    dt: float,
+    *,
+    low_hz: float = 10.0,
+    high_hz: float = 40.0,
+    floor: float = 0.01,
+    lever_arm: float = 0.1,
+) -> control.StateSpace:
+    """Default objective weighting ``J`` on the 6-DOF POI acceleration (thesis 3-2).
+
+    Parameters
+    ----------
+    dt : float
+        Sampling time, s (the control period).
+    low_hz, high_hz : float
+        -3 dB edges of the emphasised band, Hz (around the passive modes, 16 and 30 Hz).
+    floor : float
+        Broadband gain outside the band relative to the peak gain 1.
+    lever_arm : float
+        Length, m, that turns the angular accelerations into m/s^2 (a tilt of the payload
+        seen at ``lever_arm`` from the POI), so that the six outputs share one unit.
+
+    Returns
+    -------
+    control.StateSpace
+        Discrete, 6 inputs :data:`POI_NAMES`, 6 outputs ``"J:<name>"``.
+
+    Notes
+    -----
+    Per channel ``J(s) = f + (1 - f) w_b s / (s^2 + w_b s + w_0^2)`` with ``w_0 = 2 pi
+    sqrt(f_l f_h)``, ``w_b = 2 pi (f_h - f_l)``, Tustin with prewarping at ``w_0``: the
+    same form as ``cvip_sim.control.weighting.band_weighting`` (kept here until that module
+    is committed), times ``lever_arm`` on the angular channels.
+    """
+    if not (math.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt must be a positive sampling time, got {dt!r}")
+    if not 0 < low_hz < high_hz < 0.5 / dt:
+        raise ValueError(f"need 0 < low_hz < high_hz < Nyquist, got {low_hz!r}, {high_hz!r}")
+    if not 0 <= floor < 1:
+        raise ValueError(f"floor must be in [0, 1), got {floor!r}")
+    if not lever_arm > 0:
+        raise ValueError(f"lever_arm must be > 0 m, got {lever_arm!r}")
+    w0 = 2 * math.pi * math.sqrt(low_hz * high_hz)
+    wb = 2 * math.pi * (high_hz - low_hz)
+    num = [floor, wb, floor * w0**2]
+    den = [1.0, wb, w0**2]
+    zb, za = signal.bilinear(num, den, fs=1.0 / dt * (w0 * dt / 2) / math.tan(w0 * dt / 2))
+    a1, b1, c1, d1 = signal.tf2ss(zb, za)
+    scale = np.array([lever_arm] * 3 + [1.0] * 3)
+    eye = np.eye(6)
+    return control.ss(
+        np.kron(eye, a1),
+        np.kron(np.diag(scale), b1),
+        np.kron(eye, c1),
+        np.kron(np.diag(scale), d1),
+        dt,
+        inputs=list(POI_NAMES),
+        outputs=[f"J:{n}" for n in POI_NAMES],
+    )
+
+
+class JFilter:
+    """Streaming state-space filter ``J`` over a batch: ``e_k = C x_k + D a_k``.
+
+    Parameters
+    ----------
+    weighting : control.StateSpace
+        Discrete, sampling time ``dt``, 6 inputs (:data:`POI_NAMES` order).
+    dt : float
+        Expected sampling time (the control period).
+    n : int
+        Batch size.
+
+    Raises
+    ------
+    TypeError, ValueError
+        Not a StateSpace; continuous or a different sampling time; not 6 inputs.
+    """
+
+    def __init__(self, weighting: control.StateSpace, dt: float, n: int = 1) -> None:
+        if not isinstance(weighting, control.StateSpace):
+            raise TypeError(
+                f"weighting must be a discrete control.StateSpace, got {type(weighting).__name__}"
+            )
+        if weighting.dt in (None, 0, True) or not math.isclose(float(weighting.dt), dt):
+            raise ValueError(
+                f"weighting must be discrete with dt = {dt} s (the control period), "
+                f"got dt = {weighting.dt!r}"
+            )
+        if weighting.ninputs != 6:
+            raise ValueError(
+                f"weighting must take the 6 POI accelerations {POI_NAMES}, "
+                f"got {weighting.ninputs} inputs"
+            )
+        self.a = np.asarray(weighting.A, dtype=float)
+        self.b = np.asarray(weighting.B, dtype=float)
+        self.c = np.asarray(weighting.C, dtype=float)
+        self.d = np.asarray(weighting.D, dtype=float)
+        self.x = np.zeros((n, self.a.shape[0]))
+
+    def reset(self, index: np.ndarray | slice = slice(None)) -> None:
+        """Zero the state of the selected batch members."""
+        self.x[index] = 0.0
+
+    def __call__(self, a: np.ndarray) -> np.ndarray:
+        """Advance one sample with input ``a`` (n, 6); return ``e`` (n, p)."""
+        # Products reduced row by row (not a BLAS product, whose summation order depends on
+        # the batch size): a copy gets the same bits alone or in a batch.
+        x = self.x[:, None, :]
+        u = a[:, None, :]
+        e = np.add.reduce(self.c * x, axis=-1) + np.add.reduce(self.d * u, axis=-1)
+        self.x = np.add.reduce(self.a * x, axis=-1) + np.add.reduce(self.b * u, axis=-1)
+        return e
+
+    def filter(self, a: np.ndarray) -> np.ndarray:
+        """Filter a whole record ``a`` (N, 6) from rest (state untouched); ``e`` (N, p)."""
+        _, e, _ = signal.dlsim((self.a, self.b, self.c, self.d, 1.0), a)
+        return np.atleast_2d(e)
+
+
+def calibrate_reward_scale(
+    plant,
+    disturbance: Disturbance,
+    weighting: control.StateSpace,
+    *,
+    duration: float = 10.0,
+    settle: float = 0.5,
+    seed: int = 0,
+) -> float:
+    """Mean J-weighted POI acceleration power of the uncontrolled platform.
+
+    Parameters
+    ----------
+    plant : cvip_sim.plant.Plant
+    disturbance : callable
+        As the env uses it (voice-coil currents, A). If it has a ``shaping(rate)`` method
+        (a linear shaping filter of white noise, like :class:`VoiceCoilNoise`), the power is
+        the exact stationary value of the linearised plant (:func:`stationary_power`);
+        otherwise it is measured on an open-loop record.
+    weighting : control.StateSpace
+        ``J``.
+    duration, settle, seed
+        Only for the measured case: record length and start-up transient left out, s, and
+        the seed of the record.
+
+    Returns
+    -------
+    float
+        ``E ||J a_poi||^2``, (m/s^2)^2.
+    """
+    shaping = getattr(disturbance, "shaping", None)
+    if callable(shaping):
+        scale = stationary_power(plant, shaping(plant.control_rate), weighting)
+    else:
+        scale = measured_power(
+            plant, disturbance, weighting, duration=duration, settle=settle, seed=seed
+        )
+    if not scale > 0:
+        raise ValueError("the uncontrolled POI power is zero: the disturbance does nothing")
+    return scale
+
+
+def measured_power(
+    plant,
+    disturbance: Disturbance,
+    weighting: control.StateSpace,
+    *,
+    duration: float = 10.0,
+    settle: float = 0.5,
+    seed: int = 0,
+) -> float:
+    """``mean ||J a_poi||^2`` over ``[settle, duration)`` of one open-loop :meth:`Plant.run`.
+
+    Zero piezo voltage, the disturbance on the coils, the POI acceleration minus its static
+    value filtered by ``J`` from rest.
+    """
+    if not duration > settle >= 0:
+        raise ValueError(f"need duration > settle >= 0, got {duration!r}, {settle!r}")
+    rate = plant.control_rate
+    n = round(duration * rate)
+    rng = np.random.default_rng(seed)
+    u = np.zeros((n, 6))
+    u[:, :3] = disturbance(rng, n, rate)
+    rec = plant.run(u, seed=rng)
+    poi = rec.poi_acc - rec.poi_acc[0]
+    e = JFilter(weighting, 1.0 / rate).filter(poi)
+    return float(np.mean(np.sum(e**2, axis=1)[round(settle * rate) :]))
+
+
+def stationary_power(
+    plant, shaping: tuple[np.ndarray, ...], weighting: control.StateSpace
+) -> float:
+    """Stationary ``E ||J a_poi||^2`` under shaped white noise on the coils, linearised.
+
+    Parameters
+    ----------
+    plant : cvip_sim.plant.Plant
+    shaping : tuple of ndarray
+        ``(A, B, C, D)`` at the control rate from unit white noise to the three coil
+        currents.
+    weighting : control.StateSpace
+        ``J`` on the 6 POI accelerations.
+
+    Returns
+    -------
+    float
+        ``trace(C P C^T + D D^T)`` of the cascade shaping -> plant -> ``J``, ``P`` from the
+        discrete Lyapunov equation ``P = A P A^T + B B^T``.
+
+    Notes
+    -----
+    The plant is :func:`cvip_sim.model.physics_jacobians` (physics step ``A_p, B_p``,
+    sensors ``C_p, D_p``) lifted to the control rate with the signal chain's input side:
+    converter sample ``j`` of period ``k`` holds ``w[kR + j - 1]`` (DA latency), ``w[kR + j]
+    = sum_c G[j, c] u_{k-c}`` (reconstruction, see :class:`envs.physics.PlantBatch`), so
+    ``x_{k+1} = A_c^R x_k + sum_m K_m u_{k-m}`` with ``A_c = A_p^S``, ``B_c = sum_{i<S}
+    A_p^i B_p`` and ``K_m = [m >= 1] A_c^{R-1} B_c G[R-1, m-1] + sum_{j=1}^{R-1} A_c^{R-1-j}
+    B_c G[j-1, m]``; the POI reading at ``t_{k+1}`` is ``C_poi x_{k+1} + D_poi w[(k+1)R-1]``.
+    """
+    from scipy.linalg import solve_discrete_lyapunov
+
+    from cvip_sim.model import physics_jacobians, sensor_slices
+    from envs.physics import reconstruction_matrix
+
+    model = plant.model
+    a_p, b_p, c_p, d_p = physics_jacobians(model)
+    b_p = b_p[:, :3]  # coils only: the piezo voltage is zero
+    slices = sensor_slices(model)
+    idx = np.arange(model.nsensordata)
+    poi = np.concatenate([idx[slices["poi_angacc"]], idx[slices["poi_linacc"]]])
+    c_poi, d_poi = c_p[poi], d_p[poi, :3]
+    r, s = plant.decimation, plant.substeps
+    g = reconstruction_matrix(plant.chain)
+    nc = g.shape[1]
+    a_c = np.linalg.matrix_power(a_p, s)
+    b_c = sum(np.linalg.matrix_power(a_p, i) @ b_p for i in range(s))
+    pw = [np.linalg.matrix_power(a_c, i) for i in range(r + 1)]
+    nx, nu = a_p.shape[0], 3
+    k = [np.zeros((nx, nu)) for _ in range(nc + 1)]
+    for m in range(nc + 1):
+        if m >= 1:
+            k[m] += pw[r - 1] @ b_c * g[r - 1, m - 1]
+        if m < nc:
+            for j in range(1, r):
+                k[m] += pw[r - 1 - j] @ b_c * g[j - 1, m]
+    # State [x, u_{k-1}, .., u_{k-nc}], input u_k.
+    nh = nc * nu
+    a_l = np.zeros((nx + nh, nx + nh))
+    b_l = np.zeros((nx + nh, nu))
+    a_l[:nx, :nx] = pw[r]
+    b_l[:nx] = k[0]
+    for m in range(1, nc + 1):
+        a_l[:nx, nx + (m - 1) * nu : nx + m * nu] = k[m]
+    b_l[nx : nx + nu] = np.eye(nu)
+    for m in range(1, nc):
+        a_l[nx + m * nu : nx + (m + 1) * nu, nx + (m - 1) * nu : nx + m * nu] = np.eye(nu)
+    c_l = c_poi @ a_l[:nx]
+    d_l = c_poi @ b_l[:nx] + d_poi * g[r - 1, 0]
+    for c in range(1, nc):
+        c_l[:, nx + (c - 1) * nu : nx + c * nu] += d_poi * g[r - 1, c]
+    lifted = control.ss(a_l, b_l, c_l, d_l, 1.0 / plant.control_rate)
+    a_f, b_f, c_f, d_f = shaping
+    shaper = control.ss(a_f, b_f, c_f, d_f, 1.0 / plant.control_rate)
+    total = control.series(shaper, lifted, weighting)
+    matrices = (total.A, total.B, total.C, total.D)
+    a_t, b_t, c_t, d_t = (np.asarray(m_, dtype=float) for m_ in matrices)
+    p = solve_discrete_lyapunov(a_t, b_t @ b_t.T)
+    return float(np.trace(c_t @ p @ c_t.T + d_t @ d_t.T))
