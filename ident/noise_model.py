@@ -914,8 +914,9 @@ def generate(
     burn = _decay_samples(model.a)
     rng = np.random.default_rng(seed)
     t = float(start_time) - margin / fs + np.arange(-burn, n_model) / fs
-    env = evaluate_envelope(model.envelope.coefficients, model.envelope.period, t)
-    u = rng.standard_normal((t.size, model.b.shape[1])) * env
+    u = rng.standard_normal((t.size, model.b.shape[1]))
+    u *= evaluate_envelope(model.envelope.coefficients, model.envelope.period, t)
+    del t  # long runs: keep the peak memory near two sequences (input and output)
     y = simulate(model.a, model.b, model.c, model.d, u)[burn:]
     if ratio == 1:
         return y
@@ -1112,24 +1113,28 @@ def load_noise_model(path: str | os.PathLike) -> NoiseModel:
         raise ValueError(
             f"{path}: unsupported format {meta.get('format')!r} version {meta.get('version')!r}"
         )
-    envelope = PeriodicEnvelope(
-        coefficients=arrays["envelope_coefficients"],
-        period=meta["envelope_period"],
-        orders=tuple(meta["envelope_orders"]),
-        vaf_validation=tuple(meta["envelope_vaf"]),
-        normalised=bool(meta["envelope_normalised"]),
-    )
-    return NoiseModel(
-        a=arrays["a"],
-        b=arrays["b"],
-        c=arrays["c"],
-        d=arrays["d"],
-        sample_rate=meta["sample_rate"],
-        envelope=envelope,
-        mixing=arrays["mixing"],
-        id_order=int(meta["id_order"]),
-        singular_values=arrays["singular_values"],
-        settings=NoiseModelSettings(**meta["settings"]),
-        output_names=tuple(meta["output_names"]),
-        output_units=tuple(meta["output_units"]),
-    )
+    try:
+        envelope = PeriodicEnvelope(
+            coefficients=arrays["envelope_coefficients"],
+            period=meta["envelope_period"],
+            orders=tuple(meta["envelope_orders"]),
+            vaf_validation=tuple(meta["envelope_vaf"]),
+            normalised=bool(meta["envelope_normalised"]),
+        )
+        return NoiseModel(
+            a=arrays["a"],
+            b=arrays["b"],
+            c=arrays["c"],
+            d=arrays["d"],
+            sample_rate=meta["sample_rate"],
+            envelope=envelope,
+            mixing=arrays["mixing"],
+            id_order=int(meta["id_order"]),
+            singular_values=arrays["singular_values"],
+            settings=NoiseModelSettings(**meta["settings"]),
+            output_names=tuple(meta["output_names"]),
+            output_units=tuple(meta["output_units"]),
+        )
+    except (KeyError, TypeError, ValueError) as exc:
+        # A missing/unknown metadata key or inconsistent arrays: the file is not usable.
+        raise ValueError(f"{path} holds an inconsistent noise model: {exc!r}") from exc

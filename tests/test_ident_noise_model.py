@@ -216,6 +216,12 @@ def test_load_rejects_missing_and_corrupt_files(tmp_path):
     with pytest.raises(ValueError, match="missing"):
         nm.load_noise_model(other)
     good = nm.save_noise_model(_small_model(), tmp_path / "good.npz")
+    with np.load(good) as data:
+        parts = {k: data[k] for k in data.files}
+    parts["a"] = np.eye(5)  # inconsistent with B, C
+    np.savez(tmp_path / "inconsistent.npz", **parts)
+    with pytest.raises(ValueError, match="inconsistent"):
+        nm.load_noise_model(tmp_path / "inconsistent.npz")
     truncated = tmp_path / "trunc.npz"
     truncated.write_bytes(good.read_bytes()[: os.path.getsize(good) // 2])
     with pytest.raises(ValueError):
