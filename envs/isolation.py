@@ -113,23 +113,27 @@ class IsolationCore:
         self.noise_seed = np.zeros(n, dtype=np.uint64)
         self.steps = np.zeros(n, dtype=np.int64)
         self._u = np.zeros((n, 6))
+        self._action_shape = (3,) if n == 1 else (n, 3)
+        self._copies = np.arange(n)
 
     # ------------------------------------------------------------------ pieces
     def check_action(self, action: object) -> np.ndarray:
         a = np.asarray(action, dtype=float)
-        shape = (3,) if self.n == 1 else (self.n, 3)
-        if a.shape != shape:
-            raise ValueError(f"action must have shape {shape} (pz_1..3 in [-1, 1]), got {a.shape}")
+        if a.shape != self._action_shape:
+            raise ValueError(
+                f"action must have shape {self._action_shape} (pz_1..3 in [-1, 1]), got {a.shape}"
+            )
+        lo, hi = a.min(), a.max()
+        if lo >= -1.0 and hi <= 1.0:  # also False for NaN
+            return a
         if not np.all(np.isfinite(a)):
             raise ValueError(f"action must be finite (no NaN or inf), got {a}")
         if self.clip_actions:
             return np.clip(a, -1.0, 1.0)
-        if np.any(np.abs(a) > 1.0):
-            raise ValueError(
-                f"action must lie in [-1, 1] (normalised pz_1..3 voltage), got {a}; "
-                "pass clip_actions=True to clip instead"
-            )
-        return a
+        raise ValueError(
+            f"action must lie in [-1, 1] (normalised pz_1..3 voltage), got {a}; "
+            "pass clip_actions=True to clip instead"
+        )
 
     def new_episode(self, index: int, rng: np.random.Generator) -> int:
         """Draw copy ``index``'s disturbance record and noise seed; return the noise seed."""
@@ -153,9 +157,12 @@ class IsolationCore:
 
     def plant_inputs(self, action: np.ndarray) -> np.ndarray:
         u = self._u
-        idx = np.minimum(self.steps, self.max_steps - 1)
-        u[:, _COILS] = self.disturbance_record[np.arange(self.n), idx]
-        u[:, _PIEZO] = action.reshape(self.n, 3) * self.voltage_scale
+        if self.n == 1:
+            u[0, _COILS] = self.disturbance_record[0, min(int(self.steps[0]), self.max_steps - 1)]
+        else:
+            idx = np.minimum(self.steps, self.max_steps - 1)
+            u[:, _COILS] = self.disturbance_record[self._copies, idx]
+        u[:, _PIEZO] = action * self.voltage_scale
         return u
 
     def evaluate(self, action: np.ndarray, res: StepResult):
@@ -169,7 +176,9 @@ class IsolationCore:
         reward_poi = -power / self.reward_scale
         reward_ctrl = -self.ctrl_cost_weight * np.sum(a * a, axis=1)
         stroke = res.stroke
-        over_stroke = np.abs(stroke).max(axis=1) > self.stroke_limit
+        over_stroke = (stroke.max(axis=1) > self.stroke_limit) | (
+            stroke.min(axis=1) < -self.stroke_limit
+        )
         terminated = over_stroke | res.diverged
         truncated = self.steps >= self.max_steps
         info = {

@@ -46,6 +46,31 @@ __all__ = ["PlantBatch", "StepResult", "reconstruction_matrix"]
 _STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
 
+def _lfilter(b, a, x, axis, zi):
+    return signal.lfilter(b, a, x, axis=axis, zi=zi)
+
+
+def _fast_lfilter():
+    """``lfilter``'s compiled kernel without its argument checks (5x less overhead).
+
+    Used only where it returns exactly what ``scipy.signal.lfilter`` returns on a test
+    block (the kernel is private scipy API); otherwise ``lfilter`` itself.
+    """
+    kernel = getattr(getattr(signal, "_sigtools", None), "_linear_filter", None)
+    if kernel is None:
+        return _lfilter
+    b, a = charge_amplifier_coefficients(1.0, 1e4)
+    rng = np.random.default_rng(0)
+    x, zi = rng.standard_normal((2, 10, 3)), rng.standard_normal((2, 1, 3))
+    try:
+        got = kernel(b, a, x, 1, zi)
+    except Exception:
+        return _lfilter
+    want = signal.lfilter(b, a, x, axis=1, zi=zi)
+    same = all(np.array_equal(g_, w_) for g_, w_ in zip(got, want, strict=True))
+    return kernel if same else _lfilter
+
+
 def _taps(chain, stage: str) -> np.ndarray:
     """FIR taps of the ``"reconstruction"`` or ``"anti_alias"`` stage (``[1]`` when off)."""
     if not getattr(chain, stage):
@@ -243,6 +268,7 @@ class PlantBatch:
             (np.array(idx), *charge_amplifier_coefficients(fc, chain.converter_rate))
             for fc, idx in groups.items()
         ]
+        self._lfilter = _fast_lfilter()
         scaled = self._gain * physical_eq
         self._hp_zi_eq = []
         for idx, bb, aa in self._hp_groups:
@@ -301,7 +327,7 @@ class PlantBatch:
         g = x * self._gain
         for k, (ch, bb, aa) in enumerate(self._hp_groups):
             zi = self._hp_zi[k]
-            g[:, :, ch], zi[idx] = signal.lfilter(bb, aa, g[:, :, ch], axis=1, zi=zi[idx])
+            g[:, :, ch], zi[idx] = self._lfilter(bb, aa, g[:, :, ch], 1, zi[idx])
         if self._noise:
             if isinstance(idx, slice) and self.n == 1:
                 g += self._rngs[0].standard_normal((m, self.p)) * self._sigma

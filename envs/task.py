@@ -259,6 +259,12 @@ class JFilter:
         self.c = np.asarray(weighting.C, dtype=float)
         self.d = np.asarray(weighting.D, dtype=float)
         self.x = np.zeros((n, self.a.shape[0]))
+        nx = self.a.shape[0]
+        # [e; x'] = [[C, D], [A, B]] [x; a], one product per step.
+        self._m = np.block([[self.c, self.d], [self.a, self.b]])
+        self._p = self.c.shape[0]
+        self._xa = np.zeros((n, nx + 6))
+        self._nx = nx
 
     def reset(self, index: np.ndarray | slice = slice(None)) -> None:
         """Zero the state of the selected batch members."""
@@ -268,11 +274,12 @@ class JFilter:
         """Advance one sample with input ``a`` (n, 6); return ``e`` (n, p)."""
         # Products reduced row by row (not a BLAS product, whose summation order depends on
         # the batch size): a copy gets the same bits alone or in a batch.
-        x = self.x[:, None, :]
-        u = a[:, None, :]
-        e = np.add.reduce(self.c * x, axis=-1) + np.add.reduce(self.d * u, axis=-1)
-        self.x = np.add.reduce(self.a * x, axis=-1) + np.add.reduce(self.b * u, axis=-1)
-        return e
+        xa = self._xa
+        xa[:, : self._nx] = self.x
+        xa[:, self._nx :] = a
+        out = np.add.reduce(self._m * xa[:, None, :], axis=-1)
+        self.x = out[:, self._p :]
+        return out[:, : self._p]
 
     def filter(self, a: np.ndarray) -> np.ndarray:
         """Filter a whole record ``a`` (N, 6) from rest (state untouched); ``e`` (N, p)."""
