@@ -8,6 +8,7 @@ Examples
     cvip-sim roving --out poc.h5 --positions 2-7 --phases voice_coil --ideal
     cvip-sim roving --out c.h5 --spec my_campaign.toml     # everything from a spec file
     cvip-sim roving --out c.h5 --save-spec used.toml       # record the spec that ran
+    cvip-sim roving --out c.h5 --rrd c.rrd --plots figs    # rerun recording, PSD figures
 """
 
 from __future__ import annotations
@@ -51,6 +52,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--workers", type=int, metavar="N", help="worker processes (default: cores)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing OUT")
     p.add_argument("--save-spec", metavar="FILE", help="also write the spec that ran")
+    p.add_argument("--rrd", metavar="FILE", help="also write a rerun recording (.rrd)")
+    p.add_argument("--plots", metavar="DIR", help="also write PSD figures of the data into DIR")
     p.set_defaults(func=run)
 
 
@@ -87,6 +90,20 @@ def run(args: argparse.Namespace) -> int:
         f"roving campaign: {len(spec.positions)} positions x {len(spec.phases)} phases "
         f"x {spec.duration:g} s = {n} experiments -> {args.out}"
     )
-    path = run_campaign(spec, args.out, workers=args.workers, overwrite=args.overwrite)
+    if args.rrd or args.plots:
+        from cvip_sim.campaign_recording import run_recorded_campaign
+
+        path, rrd, figures = run_recorded_campaign(
+            spec,
+            args.out,
+            rrd=args.rrd,
+            plots=args.plots,
+            workers=args.workers,
+            overwrite=args.overwrite,
+        )
+        for extra in [rrd, *figures] if rrd else figures:
+            print(f"wrote {extra}")
+    else:
+        path = run_campaign(spec, args.out, workers=args.workers, overwrite=args.overwrite)
     print(f"wrote {path}")
     return 0
