@@ -188,12 +188,12 @@ class IsolationCore:
             "poi_acc": poi,
             "table_acc": res.cold_plate_acc - ph.cold_plate_eq,
             "piezo_voltage": a * self.voltage_scale,
-            "piezo_stroke": stroke.copy(),
+            "piezo_stroke": stroke,  # fresh arrays: StepResult computes them per step
             "saturation": np.abs(a) >= 1.0,
-            "ctrl_peak": res.ctrl_peak.copy(),
+            "ctrl_peak": res.ctrl_peak,
             "disturbance": self._u[:, _COILS].copy(),
             "stroke_violation": over_stroke,
-            "diverged": res.diverged.copy(),
+            "diverged": res.diverged,
             "time": self.steps * self.dt,
         }
         return reward_poi + reward_ctrl, terminated, truncated, info

@@ -260,6 +260,8 @@ class PlantBatch:
         self._noise = chain.noise
         self._adc_range = chain.adc_range
         self._quantise = chain.quantisation
+        self._all_lsb = bool(np.all(self._lsb > 0))
+        self._fs_min = float(np.min(self._full_scale))
         groups: dict[float, list[int]] = {}
         for i, c in enumerate(channels):
             if chain.charge_amplifier and c.highpass is not None:
@@ -294,7 +296,8 @@ class PlantBatch:
             self._nthread = max(1, min(n, 2) if nthread is None else int(nthread))
             self._rollout = mujoco.rollout.Rollout(nthread=self._nthread)
             self._rollout_data = [mujoco.MjData(model) for _ in range(self._nthread)]
-            nstep = r * s + 1
+            self._nstep = nstep = r * s + 1
+            self._models = [model] * n
             self._state = np.empty((n, self.nstate))
             self._ctrl_buf = np.zeros((n, nstep, model.nu))
             self._state_out = np.empty((n, nstep, self.nstate))
@@ -337,13 +340,14 @@ class PlantBatch:
                 for j, i in enumerate(copies):
                     buf[j] = self._rngs[i].standard_normal((m, self.p))
                 g += buf * self._sigma
-        if self._adc_range:
+        if self._adc_range and (g.max() > self._fs_min or g.min() < -self._fs_min):
             over = np.abs(g) > self._full_scale
             if over.any():
                 self.clipped[idx] += over.sum(axis=1)
                 g = np.clip(g, -self._full_scale, self._full_scale)
         if self._quantise:
-            g = quantise(g, self._lsb)
+            # quantise() with every step > 0 is exactly this (its safe step is the step).
+            g = np.round(g / self._lsb) * self._lsb if self._all_lsb else quantise(g, self._lsb)
         # The output is the block's last row: taps on it and the na - 1 rows before it.
         ext = np.concatenate([self._aa_hist[idx], g], axis=1)
         window = ext[:, ext.shape[1] - self.na + self._aa_gather]
@@ -442,11 +446,16 @@ class PlantBatch:
                 ctrl[:, :s] = self._w_prev[:, None]
                 ctrl[:, s:-1] = np.repeat(w[:, :-1], s, axis=1)
                 ctrl[:, -1] = w[:, -1]
+            # Buffers are allocated with the exact shapes at set-up: skip the wrapper's
+            # argument checks (their numpy calls cost more than the physics of a copy).
             self._rollout.rollout(
-                model,
+                self._models,
                 self._rollout_data,
                 self._state,
                 ctrl,
+                skip_checks=True,
+                nstep=self._nstep,
+                control_spec=mujoco.mjtState.mjSTATE_CTRL.value,
                 state=self._state_out,
                 sensordata=self._sens_out,
             )
