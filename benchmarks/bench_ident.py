@@ -10,9 +10,9 @@ Case 2: thesis scale, J = 13 roving experiments, n = 60, s = 150, m = 6, l0 = 6,
 N = 40000 each: ``identify_roving`` with merge IIb and (B, D) by Algorithm 1 (target
 < 60 s) and Algorithm 2 (< 5 min), peak memory < 4 GiB for both.
 
-Wall times are measured without tracing; peak memory with ``tracemalloc`` (numpy
-reports its buffers to it) in a second run. Validation uses the same x0 estimate and
-simulation (``ident.simulate``) for every model.
+Case 1 measures wall time without tracing and peak memory with ``tracemalloc`` (numpy
+reports its buffers to it) in a second run; case 2 (minutes) does one traced run.
+Validation uses the same x0 estimate and simulation (``ident.simulate``) for every model.
 
 Usage::
 
@@ -82,17 +82,30 @@ def random_system(n, m, l, rng, radius=(0.5, 0.97)):
     return a, rng.standard_normal((n, m)), rng.standard_normal((l, n)), rng.standard_normal((l, m))
 
 
-def measure(fn, *args, **kwargs):
-    """(result, wall seconds, peak traced MiB): one timed run, one traced run."""
-    t0 = time.perf_counter()
-    result = fn(*args, **kwargs)
-    wall = time.perf_counter() - t0
-    del result
+def measure(fn, *args, separate: bool = True, **kwargs):
+    """(result, wall seconds, peak traced MiB).
+
+    ``separate``: one untraced run for the time and a traced run for the memory;
+    otherwise a single traced run gives both (tracing costs little for code that
+    allocates few, large arrays; the time is then a slight overestimate).
+    """
+    wall = None
+    if separate:
+        t0 = time.perf_counter()
+        result = fn(*args, **kwargs)
+        wall = time.perf_counter() - t0
+        del result
     tracemalloc.start()
+    t0, c0 = time.perf_counter(), time.process_time()
     result = fn(*args, **kwargs)
+    traced_wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     peak = tracemalloc.get_traced_memory()[1] / 2**20
     tracemalloc.stop()
-    return result, wall, peak
+    print(
+        f"    [{getattr(fn, '__name__', 'run')}: traced run {traced_wall:.1f} s wall, "
+        f"{cpu:.1f} s CPU; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores]"
+    )
+    return result, (traced_wall if wall is None else wall), peak
 
 
 def validation_vaf(a, b, c, d, u, y):
@@ -167,7 +180,9 @@ def case_2() -> None:
     for bd in ("compressed", "regression"):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            model, wall, peak = measure(identify_roving, train, order=n, s=s, merge="IIb", bd=bd)
+            model, wall, peak = measure(
+                identify_roving, train, order=n, s=s, merge="IIb", bd=bd, separate=False
+            )
         v = model.vaf(valid)
         ok_t = "ok" if wall < limits[bd] else "MISSED"
         ok_m = "ok" if peak < 4096 else "MISSED"

@@ -7,7 +7,7 @@ This package never imports MuJoCo or ``cvip_sim``: lab data in the dataset layou
 
 Public API
 ----------
-identify_roving, RovingModel
+identify_roving, RovingModel, roving_singular_values
     PO-MOESP with sensor roving in one call (merging Ia/Ib/IIa/IIb, (B, D) by
     Algorithm 1 or 2, output weights, validation tables).
 po_moesp, PoMoespResult
@@ -36,6 +36,7 @@ from ident.roving import (
     RovingModel,
     RovingSettings,
     identify_roving,
+    roving_singular_values,
 )
 from ident.shift import StabilityWarning, ac_from_observability
 from ident.simulate import estimate_x0, lsim, vaf, vaf_table
@@ -66,6 +67,7 @@ __all__ = [
     "lsim",
     "merge",
     "po_moesp",
+    "roving_singular_values",
     "vaf",
     "vaf_table",
 ]

@@ -174,7 +174,7 @@ def bd_regression(
     l0 : int
         Number of reference outputs.
     frame : int, optional
-        Samples per QR frame; the default keeps each frame's regressors near 256 MB.
+        Samples per QR frame; the default keeps each frame's regressors near 512 MB.
 
     Returns
     -------
@@ -221,9 +221,9 @@ def bd_regression(
     nm = n * m
     width = n + nm + m  # unknowns of one scalar signal: x0_j, vec(B), D_i
     if frame is None:
-        # About 256 MB of regressors per frame; long frames keep the re-factoring of the
+        # About 512 MB of regressors per frame; long frames keep the re-factoring of the
         # accumulated R (width rows per frame) a small overhead.
-        frame = int(min(max(512, 3.2e7 // max(lv * (nm + n), 1)), max(n_samples, 1)))
+        frame = int(min(max(1024, 6.4e7 // max(lv * (nm + n), 1)), max(n_samples, 1)))
 
     r_ref = [np.zeros((0, width + n_exp)) for _ in range(l0)]
     r_rov = [[np.zeros((0, width + 1)) for _ in range(lj)] for _ in range(n_exp)]

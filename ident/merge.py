@@ -73,15 +73,18 @@ def _unexplained(rov: np.ndarray, xi: np.ndarray) -> float:
     """
     if rov.size == 0:
         return 0.0
-    # Singular values from the small Gram matrices (a diagnostic: ~1e-8 relative is plenty).
-    norm = np.sqrt(max(sla.eigvalsh(rov @ rov.T, check_finite=False)[-1], 0.0))
+    # Singular values from the small Gram matrices (a diagnostic: ~1e-8 relative is
+    # plenty). With E = rov (I - q q^T): E E^T = rov rov^T - (rov q)(rov q)^T.
+    gram = rov @ rov.T
+    norm = np.sqrt(max(sla.eigvalsh(gram, check_finite=False)[-1], 0.0))
     if norm == 0:
         return 0.0
     n = xi.shape[0]
     q = sla.qr(xi.T, mode="economic", check_finite=False)[0]
-    resid = rov - (rov @ q) @ q.T
-    sv = np.sqrt(np.maximum(sla.eigvalsh(resid @ resid.T, check_finite=False)[::-1], 0.0))
-    r, c = resid.shape[0], resid.shape[1] - n
+    rq = rov @ q
+    resid_shape = rov.shape
+    sv = np.sqrt(np.maximum(sla.eigvalsh(gram - rq @ rq.T, check_finite=False)[::-1], 0.0))
+    r, c = resid_shape[0], resid_shape[1] - n
     k = min(n, sv.size - 1)
     excess = sv[0] ** 2
     if r - k >= 2 and c - k >= 2:

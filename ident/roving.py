@@ -18,6 +18,7 @@ import numpy as np
 from ident.bd import bd_compressed, bd_regression
 from ident.compress import compress
 from ident.experiment import RovingExperiment, check_campaign
+from ident.factorise import local_factorisation, reference_factorisation
 from ident.merge import MERGE_METHODS
 from ident.merge import merge as merge_observability
 from ident.shift import ac_from_observability
@@ -33,6 +34,7 @@ __all__ = [
     "RovingModel",
     "RovingSettings",
     "identify_roving",
+    "roving_singular_values",
 ]
 
 BD_METHODS = ("compressed", "regression")
@@ -168,6 +170,77 @@ class RovingModel:
         return vaf_table(values, names, [e.position for e in experiments], **kwargs)
 
 
+def _check_experiments(
+    experiments: Sequence[RovingExperiment], s: object
+) -> tuple[list[RovingExperiment], tuple[int, ...]]:
+    """Campaign checks shared by the public entry points; returns the list and positions."""
+    if isinstance(experiments, RovingExperiment):
+        raise TypeError("experiments must be a sequence of RovingExperiment, not one")
+    experiments = list(experiments)
+    check_campaign(experiments)
+    first = experiments[0]
+    n_exp = len(experiments)
+    for k, e in enumerate(experiments[1:], start=1):
+        if e.n_samples != first.n_samples or not np.array_equal(e.u, first.u):
+            raise ValueError(
+                f"experiments[{k}] has a different input sequence than experiments[0]: "
+                "roving PO-MOESP needs the same input in every experiment (thesis 2-2-2)"
+            )
+        if e.sample_rate != first.sample_rate:
+            raise ValueError(
+                f"experiments[{k}] has sample_rate {e.sample_rate}, "
+                f"experiments[0] has {first.sample_rate}"
+            )
+    positions = tuple(int(e.position) for e in experiments)
+    if len(set(positions)) != n_exp:
+        raise ValueError(f"roving positions must be unique, got {positions}")
+    if not isinstance(s, int | np.integer) or s < 2:
+        raise ValueError(f"s must be an integer >= 2, got {s!r}")
+    return experiments, positions
+
+
+def _weighted_outputs(
+    experiments: Sequence[RovingExperiment], weights: object, l0: int, lj: int
+) -> tuple[list[np.ndarray], np.ndarray]:
+    ys = [np.hstack([e.y_ref, e.y_rov]) for e in experiments]
+    if isinstance(weights, str):
+        if weights != "rms":
+            raise ValueError(f"weights must be None, 'rms' or an array, got {weights!r}")
+        w = rms_weights(ys, l0)
+    else:
+        w = virtual_weights(weights, l0, lj, len(experiments))
+    ys_w = weight_outputs(ys, w, l0, lj)
+
+    return ys_w, w
+
+
+def roving_singular_values(
+    experiments: Sequence[RovingExperiment],
+    *,
+    s: int,
+    merge: str = "IIb",
+    base: int = 0,
+    weights: object = None,
+) -> np.ndarray:
+    """Singular values for choosing the order before :func:`identify_roving` (Listing B.22).
+
+    Parameters are those of :func:`identify_roving`. Returns the singular values of the
+    reference data of all experiments (``"IIa"``, ``"IIb"``, Eq. 2-42) or of the base
+    experiment's data (``"Ia"``, ``"Ib"``, Eq. 2-21), largest first.
+    """
+    if merge not in MERGE_METHODS:
+        raise ValueError(f"merge must be one of {MERGE_METHODS}, got {merge!r}")
+    experiments, _ = _check_experiments(experiments, s)
+    _, l0, lj = check_campaign(experiments)
+    if not 0 <= base < len(experiments):
+        raise ValueError(f"base must index an experiment in [0, {len(experiments)}), got {base}")
+    ys_w, _ = _weighted_outputs(experiments, weights, l0, lj)
+    data = compress(experiments[0].u, ys_w, s, l0)
+    if merge in ("IIa", "IIb"):
+        return reference_factorisation(data, 1).singular_values
+    return local_factorisation(data, base, 1).singular_values
+
+
 def _signal(name: str) -> str:
     return name.replace(".", "_")
 
@@ -255,28 +328,10 @@ def identify_roving(
         raise ValueError(f"bd must be one of {BD_METHODS}, got {bd!r}")
     if on_unobservable not in ("warn", "raise"):
         raise ValueError(f"on_unobservable must be 'warn' or 'raise', got {on_unobservable!r}")
-    if isinstance(experiments, RovingExperiment):
-        raise TypeError("experiments must be a sequence of RovingExperiment, not one")
-    experiments = list(experiments)
+    experiments, positions = _check_experiments(experiments, s)
     m_all, l0, lj = check_campaign(experiments)
     first = experiments[0]
     n_exp = len(experiments)
-    for k, e in enumerate(experiments[1:], start=1):
-        if e.n_samples != first.n_samples or not np.array_equal(e.u, first.u):
-            raise ValueError(
-                f"experiments[{k}] has a different input sequence than experiments[0]: "
-                "roving PO-MOESP needs the same input in every experiment (thesis 2-2-2)"
-            )
-        if e.sample_rate != first.sample_rate:
-            raise ValueError(
-                f"experiments[{k}] has sample_rate {e.sample_rate}, "
-                f"experiments[0] has {first.sample_rate}"
-            )
-    positions = tuple(int(e.position) for e in experiments)
-    if len(set(positions)) != n_exp:
-        raise ValueError(f"roving positions must be unique, got {positions}")
-    if not isinstance(s, int | np.integer) or s < 2:
-        raise ValueError(f"s must be an integer >= 2, got {s!r}")
     if not isinstance(order, int | np.integer) or not 1 <= order <= s * l0:
         raise ValueError(
             f"order must be an integer in [1, s l0] = [1, {s * l0}] (the state must be "
@@ -288,15 +343,7 @@ def identify_roving(
     if not 0 <= base < n_exp:
         raise ValueError(f"base must index an experiment in [0, {n_exp}), got {base}")
 
-    ys = [np.hstack([e.y_ref, e.y_rov]) for e in experiments]
-    if isinstance(weights, str):
-        if weights != "rms":
-            raise ValueError(f"weights must be None, 'rms' or an array, got {weights!r}")
-        w = rms_weights(ys, l0)
-    else:
-        w = virtual_weights(weights, l0, lj, n_exp)
-    ys_w = weight_outputs(ys, w, l0, lj)
-
+    ys_w, w = _weighted_outputs(experiments, weights, l0, lj)
     data = compress(first.u, ys_w, s, l0)
     merged = merge_observability(data, order, merge, base=base)
     a, c_w = ac_from_observability(merged.os_ord, lv, stabilize_a=stabilize)
@@ -305,10 +352,12 @@ def identify_roving(
     d_w = np.zeros((lv, m_all))
     x0 = None
     active = data.active_inputs
-    if data.m:
+    m_active, method = data.m, data.method
+    if m_active:
         if bd == "compressed":
             b_act, d_act = bd_compressed(a, c_w, data)
         else:
+            del data  # the compressed data (GBs at thesis scale) is not needed any more
             b_act, d_act, x0 = bd_regression(a, c_w, first.u[:, active], ys_w, l0)
         b[:, active] = b_act
         d_w[:, active] = d_act
@@ -366,5 +415,5 @@ def identify_roving(
         unexplained=merged.unexplained,
         unobservable_positions=flagged,
         x0_train=x0,
-        compression=data.method,
+        compression=method,
     )

@@ -12,6 +12,7 @@ from ident import (
     RovingExperiment,
     StabilityWarning,
     identify_roving,
+    roving_singular_values,
 )
 from ident.shift import ac_from_observability, observability, stabilize
 from ident.simulate import lsim, vaf_table
@@ -235,3 +236,16 @@ def test_vaf_table_layout_splits_wide_tables():
     assert blocks[0].splitlines()[1].split() == ["|", "2", "3"]
     assert "Piezo sensor 1 |" in blocks[0] and "100%" in blocks[0] and "97%" in blocks[0]
     assert blocks[1].splitlines()[-1].split() == ["roving", "z", "|", "50%"]
+
+
+def test_singular_values_for_order_selection():
+    rng = np.random.default_rng(12)
+    n = 5
+    _, exps = campaign(n, 2, 2, 2, 3, 1000, rng)
+    for merge in ("IIb", "Ia"):
+        sv = quiet(roving_singular_values, exps, s=6, merge=merge, base=1)
+        assert sv[n] < 1e-10 * sv[0] < sv[n - 1]
+        model = quiet(identify_roving, exps, order=n, s=6, merge=merge, base=1)
+        np.testing.assert_allclose(model.singular_values, sv)
+    with pytest.raises(ValueError, match="merge"):
+        roving_singular_values(exps, s=6, merge="X")
