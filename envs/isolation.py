@@ -294,11 +294,14 @@ class IsolationEnv(gym.Env):
 
     ``disturbance`` is ``callable(rng, n, rate) -> (n, 3)`` currents (A) of ``vc_1..3``,
     drawn once per episode; None is :class:`envs.task.VoiceCoilNoise` (0.2 A rms,
-    5-200 Hz). The cold-plate replication of thesis 3-1 plugs in here: a cold-plate record
-    filtered by the shaker feedforward ``C_vc`` is such a current record.
+    5-200 Hz). The cold-plate replication of thesis 3-1 is
+    :class:`envs.task.ShakerFeedforward`: white noise (with the pulse-tube envelope)
+    through a feedforward ``C_vc`` you synthesise (``disturbance=ShakerFeedforward(C_vc,
+    limit=...)``); the reward scale is then again the exact stationary value.
 
     ## Version History
-    * v0: initial version (voice-coil noise disturbance, band-emphasis ``J``).
+    * v0: initial version (voice-coil noise or shaker-feedforward disturbance,
+      band-emphasis ``J``).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 50}

@@ -30,6 +30,7 @@ __all__ = [
     "POI_NAMES",
     "Disturbance",
     "JFilter",
+    "ShakerFeedforward",
     "VoiceCoilNoise",
     "band_weighting",
     "calibrate_reward_scale",
@@ -140,6 +141,98 @@ class VoiceCoilNoise:
         a1, b1, c1, d1 = signal.tf2ss(b * scale, a)
         eye = np.eye(3)
         return np.kron(eye, a1), np.kron(eye, b1) @ mix, np.kron(eye, c1), np.kron(eye, d1) @ mix
+
+
+class ShakerFeedforward:
+    """Cold-plate vibration replicated on the table by a feedforward ``C_vc`` (thesis 3-1).
+
+    Parameters
+    ----------
+    feedforward : control.StateSpace
+        ``C_vc``: discrete at the control rate, from a unit-covariance white sequence ``s``
+        (``m`` channels) to the three coil currents ``vc_1..3`` (A), synthesised so that
+        ``P_st,vc C_vc`` approaches the cold-plate noise model ``G_n`` (thesis Eq. 3-1,
+        Figure 3-1; e.g. the causal Wiener filter of ``cvip_sim.control``).
+    envelope : bool
+        Modulate ``s`` with the pulse-tube envelope of :mod:`cvip_sim.coldplate`
+        (``true_envelope``, mean square 1), which makes the vibration cyclo-stationary as
+        on the cryostat (thesis 2-1).
+    coldplate : cvip_sim.coldplate.ColdPlateParams or None
+        Envelope parameters (default: the module's defaults).
+    burn_in : float
+        Seconds simulated before the episode and dropped, so that it starts stationary.
+    limit : float
+        Currents are clipped to ``+-limit`` A (the env passes the range divided by the
+        reconstruction filter's peak gain; a feedforward that reaches it is overdriven).
+
+    Raises
+    ------
+    TypeError, ValueError
+        Not a discrete ``control.StateSpace`` with 3 outputs; negative ``burn_in``.
+
+    Notes
+    -----
+    Per episode: ``s`` drawn from the episode's generator over ``burn_in + T``, ``s_k <-
+    epsilon(t_k) s_k``, ``i = C_vc s`` from rest, the first ``burn_in`` dropped. Because
+    the envelope's mean square is 1, the time-averaged power equals that of the stationary
+    process ``C_vc s``: :meth:`shaping` gives ``C_vc`` for the env's exact reward scale.
+    """
+
+    def __init__(
+        self,
+        feedforward: control.StateSpace,
+        *,
+        envelope: bool = True,
+        coldplate=None,
+        burn_in: float = 2.0,
+        limit: float = math.inf,
+    ) -> None:
+        if not isinstance(feedforward, control.StateSpace):
+            raise TypeError(
+                f"feedforward must be a control.StateSpace, got {type(feedforward).__name__}"
+            )
+        if feedforward.dt in (None, 0, True):
+            raise ValueError("feedforward must be a discrete-time StateSpace (C_vc at 1 kHz)")
+        if feedforward.noutputs != 3:
+            raise ValueError(
+                f"feedforward must output the 3 coil currents, got {feedforward.noutputs} outputs"
+            )
+        if not (math.isfinite(burn_in) and burn_in >= 0):
+            raise ValueError(f"burn_in must be finite and >= 0 s, got {burn_in!r}")
+        if not limit > 0:
+            raise ValueError(f"limit must be > 0 A, got {limit!r}")
+        self.feedforward = feedforward
+        self.envelope = bool(envelope)
+        self.coldplate = coldplate
+        self.burn_in = float(burn_in)
+        self.limit = float(limit)
+
+    def _check_rate(self, sample_rate: float) -> None:
+        if not math.isclose(float(self.feedforward.dt), 1.0 / sample_rate):
+            raise ValueError(
+                f"feedforward has dt = {self.feedforward.dt} s, the env runs at "
+                f"{1.0 / sample_rate} s"
+            )
+
+    def shaping(self, sample_rate: float) -> tuple[np.ndarray, ...]:
+        """``(A, B, C, D)`` of ``C_vc``: unit white noise to the coil currents."""
+        self._check_rate(sample_rate)
+        ff = self.feedforward
+        return tuple(np.asarray(m, dtype=float) for m in (ff.A, ff.B, ff.C, ff.D))
+
+    def __call__(self, rng: np.random.Generator, n: int, sample_rate: float) -> np.ndarray:
+        """Currents ``(n, 3)`` in A for one episode, drawn from ``rng``."""
+        from cvip_sim import coldplate
+
+        a, b, c, d = self.shaping(sample_rate)
+        burn = round(self.burn_in * sample_rate)
+        s = rng.standard_normal((burn + n, b.shape[1]))
+        if self.envelope:
+            params = coldplate.DEFAULT_PARAMS if self.coldplate is None else self.coldplate
+            t = (np.arange(burn + n) - burn) / sample_rate
+            s *= coldplate.true_envelope(t, params)[:, None]
+        _, out, _ = signal.dlsim((a, b, c, d, 1.0 / sample_rate), s)
+        return np.clip(np.atleast_2d(out)[burn:], -self.limit, self.limit)
 
 
 def check_disturbance(currents: object, n: int, limit: float) -> np.ndarray:
