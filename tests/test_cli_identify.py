@@ -1,6 +1,7 @@
 """``cvip-sim identify`` on a small synthetic campaign file."""
 
 import numpy as np
+import pytest
 from ident_systems import campaign
 
 from cvip_sim.cli import main
@@ -19,6 +20,7 @@ def _geometry():
     )
 
 
+@pytest.mark.slow
 def test_identify_prints_vaf_table_and_writes_model(tmp_path, capsys):
     rng = np.random.default_rng(0)
     _, exps = campaign(4, 2, 3, 1, 3, 2400, rng, noise=0.01)

@@ -41,6 +41,7 @@ def test_unactuated_input_gets_zero_columns():
     np.testing.assert_allclose(got, ref, atol=1e-8 * np.abs(ref).max())
 
 
+@pytest.mark.slow
 def test_output_only_kalman_gain():
     rng = np.random.default_rng(7)
     n, l, N = 4, 2, 40000

@@ -14,6 +14,7 @@ from ident import (
     identify_roving,
     roving_singular_values,
 )
+from ident.compress import compress
 from ident.shift import ac_from_observability, observability, stabilize
 from ident.simulate import lsim, vaf_table
 
@@ -66,6 +67,7 @@ def test_merge_pairs_agree_up_to_similarity(config, pair):
     np.testing.assert_allclose(sorted_eig(models[0].A), sorted_eig(models[1].A), atol=1e-9)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("merge", "bd"), [("IIb", "compressed"), ("IIb", "regression"), ("Ia", "compressed")]
 )
@@ -99,6 +101,7 @@ def hidden_mode_campaign(rng, noise=0.0):
     return campaign(n1 + n2, m, l0, lj, n_exp, 3000, rng, noise=noise, system=system)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("merge", ["Ia", "IIb"])
 def test_mode_unobservable_from_reference_is_reported(merge):
     rng = np.random.default_rng(5)
@@ -197,6 +200,10 @@ def test_bad_input_raises_clear_errors():
         identify_roving(exps, order=3, s=5, merge="III")
     with pytest.raises(ValueError, match="bd"):
         identify_roving(exps, order=3, s=5, bd="fast")
+    with pytest.raises(ValueError, match="samples"):
+        RovingExperiment(u=exps[0].u, y_ref=exps[0].y_ref[:300], y_rov=exps[0].y_rov)
+    with pytest.raises(ValueError, match="ys\\[1\\]"):
+        compress(exps[0].u, [np.hstack([exps[0].y_ref, exps[0].y_rov]), exps[1].y_ref[:300]], 5, 2)
     short = exps[1].segment(0, 300)
     with pytest.raises(ValueError, match="input"):
         identify_roving([exps[0], short], order=3, s=5)
