@@ -46,8 +46,10 @@ class MergeResult:
     unexplained : ndarray, shape (J,)
         Per experiment, ``||E_j||_2 / ||R_62:64^(j,j)||_2`` with ``E_j`` the part of the
         roving data outside the row space of the reference-observed state sequence of
-        order ``n``. Near 0: the reference pool sees every mode the roving sensor sees;
-        near 1: a mode visible to the roving sensor is not observable from the
+        order ``n`` (reference SVD of all experiments for IIa/IIb, of experiment ``j``
+        for Ia/Ib), less the white-noise edge (see ``_unexplained``). Near 0: the
+        reference pool sees every mode the roving sensor sees; large: a mode visible to
+        the roving sensor is not, or only near the noise floor, observable from the
         reference pool at this order.
     """
 
