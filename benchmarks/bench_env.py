@@ -4,8 +4,10 @@ Run: ``python benchmarks/bench_env.py [--steps N] [--repeat R]``. Prints, best o
 repeats each (the machine is shared; the best run is the least disturbed one):
 
 - one env with the default task (voice-coil noise, piezo observation), random actions;
-- raw ``mj_step(model, data, nstep=10)`` of the same model: the same physics per control
-  step without signal chain, task or Python loop (the target is the env within 1.25x);
+- raw ``mj_step(model, data, nstep=10)`` of the same model under the same kind of
+  inputs (the episode's coil currents, the same random piezo voltages, one ctrl per
+  control step): the physics without signal chain, task or Python loop (the target is
+  the env within 1.25x);
 - Gymnasium's ``InvertedPendulum-v5`` (a MuJoCo env with 2 physics steps per env step;
   "skipped" when ``gymnasium[mujoco]``'s imageio is missing);
 - batches of 2 and 8 envs: ``gym.make_vec(..., vectorization_mode="sync")``
@@ -64,7 +66,7 @@ def vec_runner(vec, actions: np.ndarray):
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=2000, help="control steps per timing")
-    parser.add_argument("--repeat", type=int, default=3, help="timings per figure (best kept)")
+    parser.add_argument("--repeat", type=int, default=5, help="timings per figure (best kept)")
     args = parser.parse_args()
     steps, repeat = args.steps, args.repeat
     rng = np.random.default_rng(0)
@@ -79,9 +81,16 @@ def main() -> None:
     model = plant.model
     data = mujoco.MjData(model)
     data.qpos[:] = env.core.physics.qpos_eq
+    # The same physics as the env: coils driven by the default noise, piezos by the
+    # actions (one ctrl per control step: no reconstruction filter, no readings).
+    coils = env.disturbance_record
+    volts = actions * env.core.voltage_scale
 
     def raw(n: int) -> None:
-        for _ in range(n):
+        ctrl = data.ctrl
+        for k in range(n):
+            ctrl[:3] = coils[k % len(coils)]
+            ctrl[3:] = volts[k % len(volts)]
             mujoco.mj_step(model, data, nstep=physics_per_step)
 
     raw_rate = best_rate(raw, steps, repeat)

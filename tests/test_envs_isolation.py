@@ -262,3 +262,11 @@ def test_uncontrolled_platform_scores_about_minus_one(plant):
     _, rewards, _ = rollout(env, 0, 4000)
     mean = float(np.mean(rewards[500:]))
     assert -1.35 < mean < -0.7, mean
+
+
+def test_default_episode_is_ten_seconds(plant):
+    env = IsolationEnv(plant=plant, reward_scale=SCALE)
+    env.reset(seed=0)
+    assert env.core.max_steps == 10_000
+    assert env.disturbance_record.shape == (10_000, 3)
+    assert env.spec is None or env.spec.max_episode_steps is None  # the env truncates itself
