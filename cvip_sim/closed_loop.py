@@ -1,0 +1,1267 @@
+"""Closed-loop runs: a piezo feedback controller against the MuJoCo plant (thesis 3-2).
+
+The CVIP controller ``C_pa`` sees the three piezo sensors only (the real CVIP's sole
+measurement) and drives the three piezo stacks; the shaker's voice coils carry the
+disturbance, fixed before the run (thesis Figure 3-2: ``u_vc = C_vc s`` is computed
+offline, 3-1). This module holds
+
+- :class:`DiscreteController`: a discrete ``control.StateSpace`` at the control rate,
+  checked, reordered by port name and frozen as contiguous numpy arrays, so the loop never
+  calls python-control;
+- :class:`Disturbance` and its makers :func:`noise_disturbance` (white or band-limited
+  voice-coil noise) and :func:`feedforward_disturbance` (white noise through a shaker
+  feedforward ``C_vc``, e.g. the cold-plate replication of Eq. 3-2);
+- :func:`run_closed_loop` (one :meth:`cvip_sim.plant.Plant.step` per control sample) and
+  :func:`run_open_loop` (the same disturbance realisation with the piezo commands at zero,
+  through :meth:`~cvip_sim.plant.Plant.run`), both returning a :class:`LoopRecord`;
+- :func:`save_runs` / :func:`load_runs`: the HDF5 layout below.
+
+Sign convention
+---------------
+``u_pa = C_pa y_ps`` with no implied minus sign (positive feedback), the convention of
+thesis Eq. 3-9 (``C_pa = (I + W P_ps,pa)^{-1} W``) and of :mod:`cvip_sim.control`: a
+controller that damps by negative feedback carries the minus sign in its own matrices.
+Controller inputs are the plant readings ``piezo_1..3`` (V, charge-amplifier output),
+outputs the commands ``pz_1..3`` (V), matched by name in any order.
+
+Timing: at control sample ``k`` the controller reads ``y_k`` (the plant's reading at
+``t_k``) and outputs ``u_k = C x_k + D y_k``, which :meth:`Plant.step` applies over
+``[t_k, t_{k+1})``; the plant's chain already delays ``y`` by about two samples, so a
+direct feedthrough ``D`` is allowed and adds no algebraic loop.
+
+Saturation: each piezo command is clipped to ``(1 - saturation_margin)`` times the
+actuator range before it is applied (the reconstruction filter overshoots steps by a few
+percent, and the plant refuses a reconstructed command beyond the range); the record counts
+the clipped samples per channel. The controller state is updated with the unclipped
+output's input ``y_k`` as usual (no anti-windup: a run that saturates a lot is reported,
+not rescued).
+
+Why not the roving-campaign schema of :mod:`ident.data`: that file is keyed by roving
+position ``pos02..pos14`` and phase, has no place for a controller or for the pairing of a
+closed-loop run with its open-loop reference, and every ident reader would take a
+closed-loop run for identification data (closed-loop data are biased for the open-loop
+PO-MOESP there). A closed-loop run is therefore stored in its own small layout:
+
+HDF5 layout (format ``"cvip-closed-loop-runs"``, version 1)
+------------------------------------------------------------
+=====================================  ========  ==========================================
+path                                   kind      content
+=====================================  ========  ==========================================
+``/``                                  attrs     ``format``, ``format_version`` (int),
+                                                 ``labels`` (str[R], the runs in order)
+``/runs/<label>``                      attrs     ``sample_rate`` (Hz), ``seed`` (JSON),
+                                                 ``saturation_limits`` (3, 2) (V),
+                                                 ``saturated`` (int[3]), ``has_controller``
+``/runs/<label>/<array>``              (N, 6)    ``u``, ``y_ref``, ``cold_plate_acc``,
+                                                 ``poi_acc``; attrs ``names``, ``units``
+``/runs/<label>/disturbance``          attrs     ``kind``, ``description``, ``seed`` (JSON);
+                                                 the voice-coil signal is ``u[:, :3]``
+``/runs/<label>/controller``           group     only if ``has_controller``: ``A``, ``B``,
+                                                 ``C``, ``D``; attrs ``dt``, ``name``,
+                                                 ``input_names``, ``output_names``
+=====================================  ========  ==========================================
+
+A label is letters, digits, ``_`` or ``-``. The file is written under a temporary name in
+the target directory and renamed when complete.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import tempfile
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import control
+import numpy as np
+from scipy import signal
+
+from cvip_sim.plant import INPUT_NAMES, INPUT_UNITS, TRUTH_COMPONENTS, TRUTH_UNITS, Plant
+
+__all__ = [
+    "ACTUATOR_NAMES",
+    "SENSOR_NAMES",
+    "VOICE_COIL_NAMES",
+    "DiscreteController",
+    "Disturbance",
+    "LoopRecord",
+    "feedforward_disturbance",
+    "load_runs",
+    "noise_disturbance",
+    "run_closed_loop",
+    "run_open_loop",
+    "save_runs",
+    "simulate_statespace",
+]
+
+#: Controller inputs (plant readings) and outputs (plant inputs), by name.
+SENSOR_NAMES: tuple[str, ...] = ("piezo_1", "piezo_2", "piezo_3")
+ACTUATOR_NAMES: tuple[str, ...] = ("pz_1", "pz_2", "pz_3")
+VOICE_COIL_NAMES: tuple[str, ...] = ("vc_1", "vc_2", "vc_3")
+FORMAT = "cvip-closed-loop-runs"
+FORMAT_VERSION = 1
+_LABEL = re.compile(r"^[A-Za-z0-9_-]+$")
+_REF_UNITS = ("V", "V", "V", "m/s^2", "m/s^2", "m/s^2")
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, dtype=float, order="C", copy=True)
+    a.setflags(write=False)
+    return a
+
+
+def _dt_matches(dt: object, sample_rate: float) -> bool:
+    if dt is None or isinstance(dt, bool) or not np.isfinite(float(dt)) or float(dt) <= 0:
+        return False
+    return abs(float(dt) * sample_rate - 1.0) < 1e-9
+
+
+@dataclass(frozen=True)
+class DiscreteController:
+    """A discrete controller ``x+ = A x + B y``, ``u = C x + D y`` in port order.
+
+    Attributes
+    ----------
+    a, b, c, d : ndarray
+        Read-only, C-contiguous float64 matrices; inputs in :data:`SENSOR_NAMES` order,
+        outputs in :data:`ACTUATOR_NAMES` order.
+    dt : float
+        Sampling time, s.
+    name : str
+        A label for reports.
+    """
+
+    a: np.ndarray
+    b: np.ndarray
+    c: np.ndarray
+    d: np.ndarray
+    dt: float
+    name: str = "controller"
+
+    def __post_init__(self) -> None:
+        n = np.shape(self.a)[0] if np.ndim(self.a) == 2 else -1
+        m, p = len(SENSOR_NAMES), len(ACTUATOR_NAMES)
+        expected = {"a": (n, n), "b": (n, m), "c": (p, n), "d": (p, m)}
+        for key, shape in expected.items():
+            arr = np.asarray(getattr(self, key), dtype=float)
+            if arr.ndim != 2 or arr.shape != shape:
+                raise ValueError(
+                    f"DiscreteController.{key} must have shape {shape} (n = {n} states, "
+                    f"{m} sensors, {p} actuators), got {arr.shape}"
+                )
+            if not np.all(np.isfinite(arr)):
+                raise ValueError(f"DiscreteController.{key} contains NaN or inf")
+            object.__setattr__(self, key, _readonly(arr))
+        if not (np.isfinite(self.dt) and self.dt > 0):
+            raise ValueError(
+                f"DiscreteController.dt must be a positive sampling time, got {self.dt!r}"
+            )
+
+    @property
+    def n_states(self) -> int:
+        """Controller order."""
+        return self.a.shape[0]
+
+    @property
+    def input_names(self) -> tuple[str, ...]:
+        return SENSOR_NAMES
+
+    @property
+    def output_names(self) -> tuple[str, ...]:
+        return ACTUATOR_NAMES
+
+    @classmethod
+    def from_statespace(
+        cls, sys: control.StateSpace, *, sample_rate: float = 1000.0, name: str | None = None
+    ) -> DiscreteController:
+        """Check a python-control model and reorder its ports by name.
+
+        Parameters
+        ----------
+        sys : control.StateSpace
+            Discrete, ``dt = 1 / sample_rate``, inputs named exactly the three
+            :data:`SENSOR_NAMES` and outputs the three :data:`ACTUATOR_NAMES` (any order).
+        sample_rate : float
+            The plant's control rate, Hz.
+        name : str, optional
+            Report label (default: the model's own name).
+
+        Raises
+        ------
+        TypeError
+            ``sys`` is not a ``control.StateSpace``.
+        ValueError
+            Continuous time or another sampling time.
+        KeyError
+            Missing, unknown or repeated port names.
+        """
+        if not isinstance(sys, control.StateSpace):
+            raise TypeError(f"controller must be a control.StateSpace, got {type(sys).__name__}")
+        if not _dt_matches(sys.dt, sample_rate):
+            raise ValueError(
+                f"controller must be discrete with dt = {1 / sample_rate:g} s (the control "
+                f"rate {sample_rate:g} Hz), got dt = {sys.dt!r}"
+            )
+        ins, outs = list(sys.input_labels), list(sys.output_labels)
+        for label, names, want in (
+            ("inputs", ins, SENSOR_NAMES),
+            ("outputs", outs, ACTUATOR_NAMES),
+        ):
+            if sorted(names) != sorted(want):
+                raise KeyError(
+                    f"controller {label} must be named {list(want)} (any order), got {names}"
+                )
+        i_idx = [ins.index(nm) for nm in SENSOR_NAMES]
+        o_idx = [outs.index(nm) for nm in ACTUATOR_NAMES]
+        a, b, c, d = (np.asarray(x, dtype=float) for x in (sys.A, sys.B, sys.C, sys.D))
+        n = a.shape[0]
+        b = b[:, i_idx] if n else np.zeros((0, len(SENSOR_NAMES)))
+        c = c[o_idx] if n else np.zeros((len(ACTUATOR_NAMES), 0))
+        return cls(
+            a=a.reshape(n, n),
+            b=b,
+            c=c,
+            d=d[np.ix_(o_idx, i_idx)],
+            dt=float(sys.dt),
+            name=name if name is not None else (sys.name or "controller"),
+        )
+
+    def to_statespace(self) -> control.StateSpace:
+        """This controller as a named ``control.StateSpace``."""
+        return control.ss(
+            self.a,
+            self.b,
+            self.c,
+            self.d,
+            self.dt,
+            inputs=list(SENSOR_NAMES),
+            outputs=list(ACTUATOR_NAMES),
+            name=self.name,
+        )
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """Voice-coil currents for one run, fixed before it starts.
+
+    Attributes
+    ----------
+    vc : ndarray, shape (N, 3)
+        Currents ``vc_1..3``, A, at ``sample_rate`` (read-only).
+    sample_rate : float
+        Hz.
+    kind : str
+        ``"noise"``, ``"feedforward"`` or a user label.
+    description : str
+        Human-readable summary of how it was made.
+    seed : object
+        The seed of its random draw (as passed), for the record.
+    """
+
+    vc: np.ndarray
+    sample_rate: float
+    kind: str
+    description: str = ""
+    seed: object = None
+
+    def __post_init__(self) -> None:
+        vc = np.asarray(self.vc, dtype=float)
+        if vc.ndim != 2 or vc.shape[1] != len(VOICE_COIL_NAMES) or vc.shape[0] < 1:
+            raise ValueError(f"Disturbance.vc must have shape (N, 3) with N >= 1, got {vc.shape}")
+        if not np.all(np.isfinite(vc)):
+            raise ValueError("Disturbance.vc contains NaN or inf")
+        if not (np.isfinite(self.sample_rate) and self.sample_rate > 0):
+            raise ValueError(f"Disturbance.sample_rate must be > 0, got {self.sample_rate!r}")
+        object.__setattr__(self, "vc", _readonly(vc))
+
+    @property
+    def n_samples(self) -> int:
+        return self.vc.shape[0]
+
+
+def _n_samples(duration: float, sample_rate: float) -> int:
+    if not (np.isfinite(duration) and duration > 0):
+        raise ValueError(f"duration must be a positive number of seconds, got {duration!r}")
+    n = round(duration * sample_rate)
+    if n < 1:
+        raise ValueError(f"duration {duration} s holds no sample at {sample_rate} Hz")
+    return n
+
+
+def noise_disturbance(
+    duration: float,
+    *,
+    rms: float = 0.1,
+    band: tuple[float, float] | None = None,
+    sample_rate: float = 1000.0,
+    seed: int | np.random.Generator | None = None,
+) -> Disturbance:
+    """Independent Gaussian noise on the three voice coils, white or band-limited.
+
+    Parameters
+    ----------
+    duration : float
+        Length, s.
+    rms : float
+        RMS current per coil, A (the sample RMS of each channel equals it exactly).
+    band : (float, float), optional
+        ``(low, high)`` Hz: coloured noise through a 4th-order Butterworth band-pass
+        (forward filter, with a 1 s burn-in so the record starts stationary). None: white.
+    sample_rate : float
+        Hz.
+    seed : int, Generator or None
+        For ``np.random.default_rng``.
+
+    Raises
+    ------
+    ValueError
+        Non-positive duration or rms, a band not inside (0, Nyquist).
+    """
+    n = _n_samples(duration, sample_rate)
+    if not (np.isfinite(rms) and rms > 0):
+        raise ValueError(f"rms must be > 0 A, got {rms!r}")
+    rng = np.random.default_rng(seed)
+    if band is None:
+        w = rng.standard_normal((n, 3))
+        desc = f"white voice-coil noise, {rms:g} A rms per coil"
+    else:
+        lo, hi = (float(x) for x in band)
+        if not (0 < lo < hi < sample_rate / 2):
+            raise ValueError(
+                f"band must satisfy 0 < low < high < {sample_rate / 2:g} Hz, got {band!r}"
+            )
+        sos = signal.butter(4, [lo, hi], btype="bandpass", fs=sample_rate, output="sos")
+        burn = round(sample_rate)
+        w = signal.sosfilt(sos, rng.standard_normal((n + burn, 3)), axis=0)[burn:]
+        desc = f"voice-coil noise band-limited to {lo:g}-{hi:g} Hz, {rms:g} A rms per coil"
+    w = w * (rms / np.sqrt(np.mean(w**2, axis=0)))
+    return Disturbance(vc=w, sample_rate=sample_rate, kind="noise", description=desc, seed=seed)
+
+
+def simulate_statespace(
+    a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray, u: np.ndarray
+) -> np.ndarray:
+    """``y`` of ``x+ = A x + B u``, ``y = C x + D u`` from ``x_0 = 0`` (array in, array out).
+
+    ``u`` has shape (N, m); returns (N, p). The state recursion runs through
+    ``scipy.signal.dlsim`` (compiled loops are not available for MIMO state space).
+    """
+    a, b, c, d = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (a, b, c, d))
+    u = np.asarray(u, dtype=float)
+    if u.ndim != 2 or u.shape[1] != d.shape[1]:
+        raise ValueError(f"u must have shape (N, {d.shape[1]}), got {u.shape}")
+    if a.size == 0:
+        return u @ d.T
+    x = np.zeros(a.shape[0])
+    y = np.empty((u.shape[0], c.shape[0]))
+    bu = u @ b.T
+    for k in range(u.shape[0]):
+        y[k] = c @ x
+        x = a @ x + bu[k]
+    return y + u @ d.T
+
+
+def feedforward_disturbance(
+    feedforward: control.StateSpace,
+    duration: float,
+    *,
+    sample_rate: float = 1000.0,
+    seed: int | np.random.Generator | None = None,
+    burn_in: float = 2.0,
+    description: str = "",
+) -> Disturbance:
+    """Voice-coil currents ``u_vc = C_vc s`` from unit white noise ``s`` (thesis 3-1).
+
+    Parameters
+    ----------
+    feedforward : control.StateSpace
+        ``C_vc``, discrete at ``sample_rate``, outputs named exactly ``vc_1..3`` (any
+        order), one input per noise channel (e.g. the output of
+        :func:`cvip_sim.control.feedforward.shaker_feedforward`).
+    duration : float
+        Length, s.
+    sample_rate : float
+        Hz.
+    seed : int, Generator or None
+        Seed of ``s``.
+    burn_in : float
+        Seconds simulated and dropped before the record, so it starts stationary.
+    description : str
+        Added to the record's description.
+
+    Raises
+    ------
+    TypeError, ValueError, KeyError
+        Not a StateSpace, wrong sampling time, unstable, wrong output names.
+    """
+    if not isinstance(feedforward, control.StateSpace):
+        raise TypeError(
+            f"feedforward must be a control.StateSpace, got {type(feedforward).__name__}"
+        )
+    if not _dt_matches(feedforward.dt, sample_rate):
+        raise ValueError(
+            f"feedforward must be discrete with dt = {1 / sample_rate:g} s, got {feedforward.dt!r}"
+        )
+    outs = list(feedforward.output_labels)
+    if sorted(outs) != sorted(VOICE_COIL_NAMES):
+        raise KeyError(f"feedforward outputs must be named {list(VOICE_COIL_NAMES)}, got {outs}")
+    a = np.asarray(feedforward.A, dtype=float)
+    if a.size and np.max(np.abs(np.linalg.eigvals(a))) >= 1.0:
+        raise ValueError("feedforward is unstable (a pole on or outside the unit circle)")
+    if not (np.isfinite(burn_in) and burn_in >= 0):
+        raise ValueError(f"burn_in must be >= 0 s, got {burn_in!r}")
+    n = _n_samples(duration, sample_rate)
+    burn = round(burn_in * sample_rate)
+    rng = np.random.default_rng(seed)
+    s = rng.standard_normal((n + burn, feedforward.ninputs))
+    idx = [outs.index(nm) for nm in VOICE_COIL_NAMES]
+    vc = simulate_statespace(
+        a, feedforward.B, np.asarray(feedforward.C)[idx], np.asarray(feedforward.D)[idx], s
+    )[burn:]
+    desc = "white noise through the shaker feedforward C_vc (thesis Eq. 3-2)"
+    if description:
+        desc += f"; {description}"
+    return Disturbance(
+        vc=vc, sample_rate=sample_rate, kind="feedforward", description=desc, seed=seed
+    )
+
+
+@dataclass(frozen=True)
+class LoopRecord:
+    """One run at the control rate, closed loop or its open-loop reference.
+
+    Attributes
+    ----------
+    time : ndarray, shape (N,)
+        ``t_k``, s.
+    u : ndarray, shape (N, 6)
+        Applied inputs ``vc_1..3`` (A) and ``pz_1..3`` (V, after clipping).
+    y_ref : ndarray, shape (N, 6)
+        Readings ``piezo_1..3`` (V), ``acc_1_x/y/z`` (m/s^2).
+    cold_plate_acc, poi_acc : ndarray, shape (N, 6)
+        Ground-truth 6-DOF accelerations, columns :attr:`truth_names`
+        (``alpha_x, alpha_y, alpha_z`` rad/s^2 then ``a_x, a_y, a_z`` m/s^2, world axes,
+        linear part proper acceleration: ``a_z`` reads +9.81 at rest).
+    saturated : ndarray, shape (3,)
+        Control samples at which ``pz_i`` was clipped.
+    saturation_limits : ndarray, shape (3, 2)
+        The clipping bounds of ``pz_1..3``, V.
+    disturbance : Disturbance
+        What drove the voice coils (its ``vc`` equals ``u[:, :3]``).
+    controller : DiscreteController or None
+        None for an open-loop run.
+    sample_rate : float
+    seed : object
+        Seed of the plant's sensor noise.
+    """
+
+    time: np.ndarray
+    u: np.ndarray
+    y_ref: np.ndarray
+    cold_plate_acc: np.ndarray
+    poi_acc: np.ndarray
+    saturated: np.ndarray
+    saturation_limits: np.ndarray
+    disturbance: Disturbance
+    controller: DiscreteController | None
+    sample_rate: float
+    seed: object = None
+    input_names: tuple[str, ...] = INPUT_NAMES
+    input_units: tuple[str, ...] = INPUT_UNITS
+    ref_names: tuple[str, ...] = (*SENSOR_NAMES, "acc_1_x", "acc_1_y", "acc_1_z")
+    ref_units: tuple[str, ...] = _REF_UNITS
+    truth_names: tuple[str, ...] = TRUTH_COMPONENTS
+    truth_units: tuple[str, ...] = TRUTH_UNITS
+
+    @property
+    def n_samples(self) -> int:
+        return self.time.shape[0]
+
+    @property
+    def piezo_commands(self) -> np.ndarray:
+        """``u[:, 3:]``: the applied ``pz_1..3``, V."""
+        return self.u[:, 3:]
+
+    def truth(self, body: str, component: str) -> np.ndarray:
+        """Ground-truth column by name, e.g. ``truth("poi", "a_z")``."""
+        arrays = {"poi": self.poi_acc, "cold_plate": self.cold_plate_acc}
+        if body not in arrays:
+            raise KeyError(f"body must be one of {sorted(arrays)}, got {body!r}")
+        if component not in self.truth_names:
+            raise KeyError(f"component must be one of {self.truth_names}, got {component!r}")
+        return arrays[body][:, self.truth_names.index(component)]
+
+
+def _limits(plant: Plant, saturation_margin: float) -> np.ndarray:
+    if not (np.isfinite(saturation_margin) and 0 <= saturation_margin < 1):
+        raise ValueError(f"saturation_margin must be in [0, 1), got {saturation_margin!r}")
+    idx = [INPUT_NAMES.index(nm) for nm in ACTUATOR_NAMES]
+    scale = 1.0 - saturation_margin
+    return np.column_stack([plant.input_low[idx] * scale, plant.input_high[idx] * scale])
+
+
+def _check_disturbance(plant: Plant, disturbance: Disturbance) -> None:
+    if not isinstance(disturbance, Disturbance):
+        raise TypeError(f"disturbance must be a Disturbance, got {type(disturbance).__name__}")
+    if not _dt_matches(1.0 / disturbance.sample_rate, plant.control_rate):
+        raise ValueError(
+            f"disturbance sample_rate {disturbance.sample_rate:g} Hz differs from the plant's "
+            f"control rate {plant.control_rate:g} Hz"
+        )
+    idx = [INPUT_NAMES.index(nm) for nm in VOICE_COIL_NAMES]
+    lo, hi = plant.input_low[idx], plant.input_high[idx]
+    peak_lo, peak_hi = disturbance.vc.min(axis=0), disturbance.vc.max(axis=0)
+    if np.any(peak_lo < lo) or np.any(peak_hi > hi):
+        raise ValueError(
+            f"disturbance exceeds the voice-coil range [{lo[0]:g}, {hi[0]:g}] A "
+            f"(min {peak_lo.min():.3g} A, max {peak_hi.max():.3g} A): scale it down"
+        )
+
+
+def run_closed_loop(
+    plant: Plant,
+    controller: DiscreteController | control.StateSpace,
+    disturbance: Disturbance,
+    *,
+    seed: int | np.random.Generator | None = None,
+    saturation_margin: float = 0.1,
+) -> LoopRecord:
+    """Run ``controller`` in feedback from the piezo sensors to the piezo stacks.
+
+    Parameters
+    ----------
+    plant : Plant
+        The plant; it is reset to its loaded equilibrium first.
+    controller : DiscreteController or control.StateSpace
+        ``u_pa = C y_ps`` (module docstring: sign convention, timing).
+    disturbance : Disturbance
+        Voice-coil currents, one row per control sample; its length sets the run's.
+    seed : int, Generator or None
+        Seed of the plant's sensor noise.
+    saturation_margin : float
+        Piezo commands are clipped to ``(1 - margin)`` times the actuator range.
+
+    Returns
+    -------
+    LoopRecord
+
+    Raises
+    ------
+    TypeError, ValueError, KeyError
+        A bad controller (see :meth:`DiscreteController.from_statespace`) or disturbance
+        (wrong rate, beyond the coil range).
+    cvip_sim.errors.PlantDivergedError
+        The loop went unstable (runaway motion, NaN), with the time.
+
+    Notes
+    -----
+    Per sample the loop does one matrix-vector product with the stacked
+    ``[[A, B], [C, D]]`` (precomputed, C-contiguous), a clip and one
+    :meth:`Plant.step`; the plant's physics (10 converter samples of ``mj_step``) dominates
+    the cost (see ``benchmarks/bench_closed_loop.py``).
+    """
+    rate = plant.control_rate
+    if isinstance(controller, control.StateSpace):
+        controller = DiscreteController.from_statespace(controller, sample_rate=rate)
+    if not isinstance(controller, DiscreteController):
+        raise TypeError(
+            "controller must be a DiscreteController or control.StateSpace, got "
+            f"{type(controller).__name__}"
+        )
+    if not _dt_matches(controller.dt, rate):
+        raise ValueError(f"controller dt {controller.dt:g} s differs from 1/{rate:g} Hz")
+    _check_disturbance(plant, disturbance)
+    limits = _limits(plant, saturation_margin)
+    lo, hi = limits[:, 0].copy(), limits[:, 1].copy()
+    n_x = controller.n_states
+    m_ctrl = np.ascontiguousarray(
+        np.block([[controller.a, controller.b], [controller.c, controller.d]])
+    )
+    vc = disturbance.vc
+    n = vc.shape[0]
+    pz_cols = [INPUT_NAMES.index(nm) for nm in ACTUATOR_NAMES]
+    vc_cols = [INPUT_NAMES.index(nm) for nm in VOICE_COIL_NAMES]
+    u = np.zeros((n, len(INPUT_NAMES)))
+    u[:, vc_cols] = vc
+    y_ref = np.empty((n, 6))
+    cold = np.empty((n, 6))
+    poi = np.empty((n, 6))
+    saturated = np.zeros(3, dtype=np.int64)
+    xy = np.zeros(n_x + 3)  # [controller state; piezo readings]
+    u_k = np.zeros(len(INPUT_NAMES))
+    sample = plant.reset(seed=seed)
+    # The piezo readings are the first three reference outputs (Plant docstring).
+    for k in range(n):
+        y_ref[k] = sample.y_ref
+        cold[k] = sample.cold_plate_acc
+        poi[k] = sample.poi_acc
+        xy[n_x:] = sample.y_ref[:3]
+        out = m_ctrl @ xy
+        xy[:n_x] = out[:n_x]
+        cmd = out[n_x:]
+        clipped = np.clip(cmd, lo, hi)
+        saturated += clipped != cmd
+        u_k[vc_cols] = vc[k]
+        u_k[pz_cols] = clipped
+        u[k, pz_cols] = clipped
+        if k + 1 < n:
+            sample = plant.step(u_k)
+    return LoopRecord(
+        time=_readonly(np.arange(n) / rate),
+        u=_readonly(u),
+        y_ref=_readonly(y_ref),
+        cold_plate_acc=_readonly(cold),
+        poi_acc=_readonly(poi),
+        saturated=saturated,
+        saturation_limits=_readonly(limits),
+        disturbance=disturbance,
+        controller=controller,
+        sample_rate=rate,
+        seed=seed,
+        ref_names=tuple(plant.ref_names),
+        ref_units=tuple(plant.ref_units),
+    )
+
+
+def run_open_loop(
+    plant: Plant,
+    disturbance: Disturbance,
+    *,
+    seed: int | np.random.Generator | None = None,
+    saturation_margin: float = 0.1,
+) -> LoopRecord:
+    """The passive reference: the same disturbance with ``pz_1..3 = 0``.
+
+    Through :meth:`Plant.run` (the fast open-loop path, the same numbers as stepping for
+    the same inputs and seed). Parameters as for :func:`run_closed_loop`.
+    """
+    _check_disturbance(plant, disturbance)
+    limits = _limits(plant, saturation_margin)
+    u = np.zeros((disturbance.n_samples, len(INPUT_NAMES)))
+    u[:, [INPUT_NAMES.index(nm) for nm in VOICE_COIL_NAMES]] = disturbance.vc
+    rec = plant.run(u, seed=seed)
+    return LoopRecord(
+        time=_readonly(rec.time),
+        u=_readonly(rec.u),
+        y_ref=_readonly(rec.y_ref),
+        cold_plate_acc=_readonly(rec.cold_plate_acc),
+        poi_acc=_readonly(rec.poi_acc),
+        saturated=np.zeros(3, dtype=np.int64),
+        saturation_limits=_readonly(limits),
+        disturbance=disturbance,
+        controller=None,
+        sample_rate=rec.sample_rate,
+        seed=seed,
+        ref_names=tuple(rec.ref_names),
+        ref_units=tuple(rec.ref_units),
+    )
+
+
+# ---------------------------------------------------------------------------------- files
+_ARRAYS = ("u", "y_ref", "cold_plate_acc", "poi_acc")
+
+
+def _names_units(rec: LoopRecord, key: str) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    if key == "u":
+        return rec.input_names, rec.input_units
+    if key == "y_ref":
+        return rec.ref_names, rec.ref_units
+    return rec.truth_names, rec.truth_units
+
+
+def _seed_json(seed: object) -> str:
+    if seed is None or isinstance(seed, (int, np.integer)):
+        return json.dumps(None if seed is None else int(seed))
+    return json.dumps(repr(seed))
+
+
+def save_runs(path: str | os.PathLike, runs: Mapping[str, LoopRecord]) -> Path:
+    """Write labelled runs (e.g. ``{"open_loop": ..., "iff": ...}``) to one HDF5 file.
+
+    Parameters
+    ----------
+    path : path-like
+        Target file; replaced atomically.
+    runs : mapping of str to LoopRecord
+        At least one run; labels of letters, digits, ``_`` and ``-``.
+
+    Returns
+    -------
+    Path
+        The written file.
+
+    Raises
+    ------
+    ValueError
+        No runs, a bad label; TypeError for a value that is not a LoopRecord.
+    """
+    import h5py
+
+    if not runs:
+        raise ValueError("runs is empty: nothing to save")
+    for label, rec in runs.items():
+        if not isinstance(label, str) or not _LABEL.match(label):
+            raise ValueError(f"run label {label!r} must be letters, digits, '_' or '-'")
+        if not isinstance(rec, LoopRecord):
+            raise TypeError(f"runs[{label!r}] must be a LoopRecord, got {type(rec).__name__}")
+    target = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    os.close(fd)
+    try:
+        with h5py.File(tmp, "w") as f:
+            f.attrs["format"] = FORMAT
+            f.attrs["format_version"] = FORMAT_VERSION
+            f.attrs["labels"] = np.array(list(runs), dtype=h5py.string_dtype())
+            for label, rec in runs.items():
+                g = f.create_group(f"runs/{label}")
+                g.attrs["sample_rate"] = rec.sample_rate
+                g.attrs["seed"] = _seed_json(rec.seed)
+                g.attrs["saturation_limits"] = rec.saturation_limits
+                g.attrs["saturated"] = rec.saturated
+                g.attrs["has_controller"] = rec.controller is not None
+                for key in _ARRAYS:
+                    ds = g.create_dataset(key, data=getattr(rec, key), compression="gzip")
+                    names, units = _names_units(rec, key)
+                    ds.attrs["names"] = np.array(names, dtype=h5py.string_dtype())
+                    ds.attrs["units"] = np.array(units, dtype=h5py.string_dtype())
+                dg = g.create_group("disturbance")
+                dg.attrs["kind"] = rec.disturbance.kind
+                dg.attrs["description"] = rec.disturbance.description
+                dg.attrs["seed"] = _seed_json(rec.disturbance.seed)
+                if rec.controller is not None:
+                    cg = g.create_group("controller")
+                    for key in ("a", "b", "c", "d"):
+                        cg.create_dataset(key.upper(), data=getattr(rec.controller, key))
+                    cg.attrs["dt"] = rec.controller.dt
+                    cg.attrs["name"] = rec.controller.name
+                    cg.attrs["input_names"] = np.array(SENSOR_NAMES, dtype=h5py.string_dtype())
+                    cg.attrs["output_names"] = np.array(ACTUATOR_NAMES, dtype=h5py.string_dtype())
+        os.replace(tmp, target)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return target
+
+
+def _strs(values) -> tuple[str, ...]:
+    return tuple(v.decode() if isinstance(v, bytes) else str(v) for v in values)
+
+
+def load_runs(path: str | os.PathLike) -> dict[str, LoopRecord]:
+    """Read a file written by :func:`save_runs`; runs in their saved order.
+
+    Raises
+    ------
+    FileNotFoundError
+        No such file.
+    ValueError
+        Not this format (or another version), a missing group or array, inconsistent
+        shapes or names (the message names the path inside the file).
+    """
+    import h5py
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no closed-loop run file at {path}")
+    try:
+        f = h5py.File(path, "r")
+    except OSError as exc:
+        raise ValueError(f"{path}: not a readable HDF5 file ({exc})") from exc
+
+    def bad(where: str, what: str) -> ValueError:
+        return ValueError(f"{path}: {where}: {what}")
+
+    with f:
+        if f.attrs.get("format") != FORMAT:
+            raise bad("/", f"format attribute is {f.attrs.get('format')!r}, expected {FORMAT!r}")
+        if int(f.attrs.get("format_version", -1)) != FORMAT_VERSION:
+            raise bad(
+                "/", f"format_version {f.attrs.get('format_version')!r} is not {FORMAT_VERSION}"
+            )
+        out: dict[str, LoopRecord] = {}
+        for label in _strs(f.attrs["labels"]):
+            where = f"/runs/{label}"
+            if where not in f:
+                raise bad(where, "group missing")
+            g = f[where]
+            arrays = {}
+            for key in _ARRAYS:
+                if key not in g:
+                    raise bad(f"{where}/{key}", "dataset missing")
+                arr = np.asarray(g[key], dtype=float)
+                if arr.ndim != 2 or arr.shape[1] != 6:
+                    raise bad(f"{where}/{key}", f"shape {arr.shape}, expected (N, 6)")
+                if not np.all(np.isfinite(arr)):
+                    raise bad(f"{where}/{key}", "contains NaN or inf")
+                arrays[key] = arr
+                names = _strs(g[key].attrs.get("names", ()))
+                if len(names) != 6:
+                    raise bad(f"{where}/{key}", f"names attribute {names} does not name 6 columns")
+            lengths = {a.shape[0] for a in arrays.values()}
+            if len(lengths) != 1:
+                raise bad(where, f"arrays of different lengths {sorted(lengths)}")
+            rate = float(g.attrs["sample_rate"])
+            u_names = _strs(g["u"].attrs["names"])
+            if u_names != INPUT_NAMES:
+                raise bad(f"{where}/u", f"names {u_names}, expected {INPUT_NAMES}")
+            dg = g["disturbance"]
+            vc = arrays["u"][:, [u_names.index(nm) for nm in VOICE_COIL_NAMES]]
+            dist = Disturbance(
+                vc=vc,
+                sample_rate=rate,
+                kind=str(dg.attrs["kind"]),
+                description=str(dg.attrs["description"]),
+                seed=json.loads(dg.attrs["seed"]),
+            )
+            ctrl = None
+            if bool(g.attrs["has_controller"]):
+                if "controller" not in g:
+                    raise bad(f"{where}/controller", "group missing")
+                cg = g["controller"]
+                try:
+                    ctrl = DiscreteController(
+                        *(np.asarray(cg[k], dtype=float) for k in ("A", "B", "C", "D")),
+                        dt=float(cg.attrs["dt"]),
+                        name=str(cg.attrs["name"]),
+                    )
+                except (KeyError, ValueError) as exc:
+                    raise bad(f"{where}/controller", str(exc)) from exc
+            out[label] = LoopRecord(
+                time=_readonly(np.arange(arrays["u"].shape[0]) / rate),
+                u=_readonly(arrays["u"]),
+                y_ref=_readonly(arrays["y_ref"]),
+                cold_plate_acc=_readonly(arrays["cold_plate_acc"]),
+                poi_acc=_readonly(arrays["poi_acc"]),
+                saturated=np.asarray(g.attrs["saturated"], dtype=np.int64),
+                saturation_limits=_readonly(np.asarray(g.attrs["saturation_limits"])),
+                disturbance=dist,
+                controller=ctrl,
+                sample_rate=rate,
+                seed=json.loads(g.attrs["seed"]),
+                ref_names=_strs(g["y_ref"].attrs["names"]),
+                ref_units=_strs(g["y_ref"].attrs["units"]),
+                truth_names=_strs(g["poi_acc"].attrs["names"]),
+                truth_units=_strs(g["poi_acc"].attrs["units"]),
+            )
+        return out
+
+
+# ------------------------------------------------------------------ minimal IFF baseline
+def leaky_iff(gain: float, *, leak_hz: float = 1.6, dt: float = 1e-3) -> control.StateSpace:
+    """Decentralised integral force feedback ``u_i = gain * y_i / (s + beta)`` (``u = C y``).
+
+    Parameters
+    ----------
+    gain : float
+        Loop gain, V of command per V of piezo reading per second; its sign is part of it
+        (the sign that damps follows from the plant, see :func:`tune_leaky_iff`).
+    leak_hz : float
+        ``beta = 2 pi leak_hz``: the leak keeps the integrator from winding up on offsets
+        (the charge amplifier's high-pass already removes DC).
+    dt : float
+        Sampling time, s.
+
+    Returns
+    -------
+    control.StateSpace
+        Inputs ``piezo_1..3``, outputs ``pz_1..3``, 3 states.
+
+    Notes
+    -----
+    Exact discretisation of ``x' = -beta x + y`` with ``y`` held:
+    ``x_{k+1} = a x_k + b y_k``, ``a = e^{-beta dt}``, ``b = (1 - a) / beta``, and the
+    output ``u_k = gain x_{k+1} = gain (a x_k + b y_k)`` uses the current sample (no extra
+    delay in the loop). Preumont, *Vibration Control of Active Structures*, 3rd ed., 2011,
+    7.2.
+    """
+    if not np.isfinite(gain):
+        raise ValueError(f"gain must be finite, got {gain!r}")
+    if not (np.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt must be > 0 s, got {dt!r}")
+    if not (np.isfinite(leak_hz) and 0 < leak_hz < 0.5 / dt):
+        raise ValueError(f"leak_hz must be in (0, Nyquist), got {leak_hz!r}")
+    beta = 2 * np.pi * leak_hz
+    a = np.exp(-beta * dt)
+    b = (1 - a) / beta
+    eye = np.eye(len(SENSOR_NAMES))
+    return control.ss(
+        a * eye,
+        b * eye,
+        gain * a * eye,
+        gain * b * eye,
+        dt,
+        inputs=list(SENSOR_NAMES),
+        outputs=list(ACTUATOR_NAMES),
+        name="iff",
+    )
+
+
+@dataclass(frozen=True)
+class IffTuning:
+    """Result of :func:`tune_leaky_iff`.
+
+    Attributes
+    ----------
+    controller : control.StateSpace
+        The chosen :func:`leaky_iff`.
+    gain : float
+        Its signed gain.
+    modes_hz : ndarray
+        Open-loop frequencies of the tracked passive modes, Hz.
+    open_loop_damping, damping : ndarray
+        Their damping ratios without and with the controller.
+    closed_loop_hz : ndarray
+        Frequencies of the tracked closed-loop poles, Hz.
+    """
+
+    controller: control.StateSpace
+    gain: float
+    modes_hz: np.ndarray
+    open_loop_damping: np.ndarray
+    damping: np.ndarray
+    closed_loop_hz: np.ndarray
+
+
+def tune_leaky_iff(
+    linear_plant: control.StateSpace,
+    *,
+    modes_hz: Sequence[float] = (16.0, 29.7),
+    leak_hz: float = 1.6,
+    gain_range: tuple[float, float] = (1e2, 1e7),
+    n_gains: int = 41,
+) -> IffTuning:
+    """Pick the IFF gain that maximises the smallest damping of the passive modes.
+
+    Parameters
+    ----------
+    linear_plant : control.StateSpace
+        Discrete model with inputs ``pz_1..3`` and outputs ``piezo_1..3`` (other ports are
+        ignored), e.g. :func:`cvip_sim.linearize.linearize` of the plant.
+    modes_hz : sequence of float
+        Approximate frequencies of the modes to damp; each tracks the open-loop pole
+        nearest to it (and so, with a pair of equal frequency, one pole of the pair).
+    leak_hz : float
+        Integrator leak.
+    gain_range : (float, float)
+        Smallest and largest ``|gain|`` of the log grid.
+    n_gains : int
+        Grid points per sign.
+
+    Returns
+    -------
+    IffTuning
+
+    Raises
+    ------
+    ValueError
+        No gain of either sign raises the smallest damping while keeping the loop stable.
+
+    Notes
+    -----
+    For each sign the poles are followed along the root locus by continuation (nearest
+    closed-loop eigenvalue to the previous one, gains increasing, stopping at the first
+    unstable gain); the objective is ``min_i zeta_i`` of the tracked poles. Only
+    eigenvalues are computed, so the whole search costs about ``2 n_gains`` eigenvalue
+    problems of the loop.
+    """
+    from cvip_sim.metrics import feedback_interconnection, pole_frequency_damping
+
+    dt = float(linear_plant.dt)
+    ins, outs = list(linear_plant.input_labels), list(linear_plant.output_labels)
+    for nm in ACTUATOR_NAMES:
+        if nm not in ins:
+            raise KeyError(f"linear_plant has no input {nm!r}; inputs: {ins}")
+    for nm in SENSOR_NAMES:
+        if nm not in outs:
+            raise KeyError(f"linear_plant has no output {nm!r}; outputs: {outs}")
+    loop = control.ss(
+        linear_plant.A,
+        np.asarray(linear_plant.B)[:, [ins.index(nm) for nm in ACTUATOR_NAMES]],
+        np.asarray(linear_plant.C)[[outs.index(nm) for nm in SENSOR_NAMES]],
+        np.asarray(linear_plant.D)[
+            np.ix_(
+                [outs.index(nm) for nm in SENSOR_NAMES], [ins.index(nm) for nm in ACTUATOR_NAMES]
+            )
+        ],
+        dt,
+        inputs=list(ACTUATOR_NAMES),
+        outputs=list(SENSOR_NAMES),
+    )
+    lo, hi = gain_range
+    if not (0 < lo < hi) or n_gains < 2:
+        raise ValueError(
+            f"need 0 < gain_range[0] < gain_range[1] and n_gains >= 2, got {gain_range}, {n_gains}"
+        )
+    ol = np.linalg.eigvals(np.asarray(loop.A, dtype=float))
+    f_ol, _ = pole_frequency_damping(ol, dt)
+    up = np.flatnonzero(ol.imag > 0)
+    starts = []
+    for f0 in modes_hz:
+        k = up[np.argmin(np.abs(f_ol[up] - f0))]
+        starts.append(ol[k])
+    starts = np.array(starts)
+    f_start, zeta_start = pole_frequency_damping(starts, dt)
+    best = None
+    for sign in (1.0, -1.0):
+        cur = starts.copy()
+        for g in np.geomspace(lo, hi, n_gains):
+            k_ss = leaky_iff(sign * g, leak_hz=leak_hz, dt=dt)
+            poles = np.linalg.eigvals(np.asarray(feedback_interconnection(loop, k_ss).A))
+            if np.max(np.abs(poles)) >= 1.0:
+                break
+            cur = np.array([poles[np.argmin(np.abs(poles - p))] for p in cur])
+            freqs, zetas = pole_frequency_damping(cur, dt)
+            score = float(np.min(zetas))
+            if score > np.min(zeta_start) and (best is None or score > best[0]):
+                best = (score, sign * g, zetas, freqs)
+    if best is None:
+        raise ValueError("no IFF gain in gain_range adds damping to the passive modes")
+    _, g, zetas, freqs = best
+    return IffTuning(
+        controller=leaky_iff(g, leak_hz=leak_hz, dt=dt),
+        gain=float(g),
+        modes_hz=f_start,
+        open_loop_damping=zeta_start,
+        damping=zetas,
+        closed_loop_hz=freqs,
+    )
+
+
+# ------------------------------------------------------------------------------ report
+#: Bands (Hz) around the passive modes: the piston near 16 Hz, the tilt/sway pairs near 30 Hz.
+PASSIVE_BANDS: tuple[tuple[float, float], ...] = ((5.0, 22.0), (22.0, 45.0))
+
+
+@dataclass(frozen=True)
+class LoopReport:
+    """The figures of one closed-loop run against its open-loop reference.
+
+    Attributes
+    ----------
+    name : str
+        Controller label.
+    truth_names : tuple of str
+        Column order of the 6-DOF arrays (``alpha_x .. a_z``).
+    poi_rms_open, poi_rms_closed, poi_reduction_db : ndarray, shape (6,)
+        POI acceleration RMS (mean removed, after ``transient``) and ``20 log10(open /
+        closed)``.
+    weighted_rms_open, weighted_rms_closed, weighted_reduction_db : float
+        RMS (root of the summed mean squares) of ``e = J a_poi`` over the objective
+        components, and its reduction.
+    psd_freqs : ndarray
+        Hz.
+    poi_psd_open, poi_psd_closed : ndarray, shape (F, 6)
+        POI acceleration PSDs.
+    transmissibility_open, transmissibility_closed : metrics.Transmissibility
+        H1 from the 6-DOF pedestal bottom to the 6-DOF POI.
+    actuator : metrics.ActuatorUsage
+        Piezo command RMS, peak, saturation (against the clipping bounds).
+    stability : metrics.Stability or None
+        From the loop's eigenvalues on the linear model (None without one).
+    modes_open, modes_closed : list of metrics.ModeEstimate
+        Dominant pole per passive band on the voice-coil -> POI path (empty without a
+        linear model).
+    objective : tuple of str
+        The POI components weighted by ``J``.
+    transient : float
+        Seconds dropped from the start of both records.
+    """
+
+    name: str
+    truth_names: tuple[str, ...]
+    poi_rms_open: np.ndarray
+    poi_rms_closed: np.ndarray
+    poi_reduction_db: np.ndarray
+    weighted_rms_open: float
+    weighted_rms_closed: float
+    weighted_reduction_db: float
+    psd_freqs: np.ndarray
+    poi_psd_open: np.ndarray
+    poi_psd_closed: np.ndarray
+    transmissibility_open: object
+    transmissibility_closed: object
+    actuator: object
+    stability: object
+    modes_open: list
+    modes_closed: list
+    objective: tuple[str, ...]
+    transient: float
+
+    def transmissibility_peak_db(
+        self, component: str, band: tuple[float, float]
+    ) -> tuple[float, float]:
+        """Peak ``|T|`` (dB) of the diagonal entry ``component -> component`` in ``band``,
+        open loop then closed loop."""
+        from cvip_sim.metrics import band_peak_db
+
+        i = self.truth_names.index(component)
+        t_o, t_c = self.transmissibility_open, self.transmissibility_closed
+        return (
+            band_peak_db(t_o.freqs, t_o.h[:, i, i], band)[0],
+            band_peak_db(t_c.freqs, t_c.h[:, i, i], band)[0],
+        )
+
+    def format(self) -> str:
+        """A plain-text table of the figures."""
+        lines = [f"controller: {self.name}  (first {self.transient:g} s dropped)"]
+        if self.stability is not None:
+            st = self.stability
+            verdict = "stable" if st.stable else f"UNSTABLE ({st.unstable_poles} poles)"
+            lines.append(
+                f"linear-model loop: {verdict}, spectral radius {st.spectral_radius:.6f} "
+                f"(pole at {st.worst_frequency_hz:.1f} Hz, zeta {st.worst_damping:.2e})"
+            )
+        lines.append(f"{'POI':>10} {'open rms':>12} {'closed rms':>12} {'reduction':>10}")
+        units = dict(zip(TRUTH_COMPONENTS, TRUTH_UNITS, strict=True))
+        for i, nm in enumerate(self.truth_names):
+            lines.append(
+                f"{nm:>10} {self.poi_rms_open[i]:12.4e} {self.poi_rms_closed[i]:12.4e} "
+                f"{self.poi_reduction_db[i]:8.2f} dB  [{units.get(nm, '')}]"
+            )
+        lines.append(
+            f"weighted J a_poi ({', '.join(self.objective)}): open {self.weighted_rms_open:.4e}, "
+            f"closed {self.weighted_rms_closed:.4e}, reduction {self.weighted_reduction_db:.2f} dB"
+        )
+        for comp, band in (
+            ("a_z", (5.0, 22.0)),
+            ("alpha_x", (22.0, 45.0)),
+            ("alpha_y", (22.0, 45.0)),
+        ):
+            o, c = self.transmissibility_peak_db(comp, band)
+            lines.append(
+                f"transmissibility {comp}->{comp} peak {band[0]:g}-{band[1]:g} Hz: "
+                f"open {o:.1f} dB, closed {c:.1f} dB ({o - c:+.1f} dB)"
+            )
+        for mo, mc in zip(self.modes_open, self.modes_closed, strict=True):
+            lines.append(
+                f"passive band {mo.band[0]:g}-{mo.band[1]:g} Hz: open {mo.frequency_hz:.2f} Hz "
+                f"zeta {mo.damping:.4f} -> closed {mc.frequency_hz:.2f} Hz zeta {mc.damping:.4f}"
+            )
+        a = self.actuator
+        lines.append(
+            "piezo commands rms [V]: "
+            + ", ".join(f"{x:.3g}" for x in a.rms)
+            + "; peak [V]: "
+            + ", ".join(f"{x:.3g}" for x in a.peak)
+            + "; saturated: "
+            + ", ".join(f"{100 * x:.2f} %" for x in a.saturated_fraction)
+        )
+        return "\n".join(lines)
+
+
+def evaluate(
+    closed: LoopRecord,
+    open_loop: LoopRecord,
+    *,
+    weighting: control.StateSpace | None = None,
+    linear_plant: control.StateSpace | None = None,
+    objective: Sequence[str] = ("a_x", "a_y", "a_z"),
+    transient: float = 0.5,
+    nperseg: int = 1024,
+    passive_bands: Sequence[tuple[float, float]] = PASSIVE_BANDS,
+) -> LoopReport:
+    """Compute the figures of a closed-loop run against the open loop (same disturbance).
+
+    Parameters
+    ----------
+    closed, open_loop : LoopRecord
+        From :func:`run_closed_loop` and :func:`run_open_loop` with the same disturbance.
+    weighting : control.StateSpace, optional
+        ``J`` with ``len(objective)`` inputs at the control rate; default the identity
+        (plain RMS).
+    linear_plant : control.StateSpace, optional
+        Linear model with inputs ``vc_1..3, pz_1..3`` and outputs including ``piezo_1..3``
+        and ``poi_<component>`` (:func:`cvip_sim.linearize.linearize`): gives the stability
+        verdict and the passive-mode damping. Skipped if None.
+    objective : sequence of str
+        POI components that ``J`` weights (default the linear ones, m/s^2; the angular
+        ones are in other units).
+    transient : float
+        Seconds dropped at the start (the charge-amplifier high-pass and the controller
+        settle).
+    nperseg : int
+        Welch segment length of the PSDs and the transmissibility.
+    passive_bands : sequence of (low, high)
+        Bands of the passive modes, Hz.
+
+    Raises
+    ------
+    ValueError
+        Records of different length, rate or disturbance; a run without a controller
+        passed as ``closed``; too little data after ``transient``.
+    """
+    from cvip_sim import metrics
+
+    if closed.controller is None:
+        raise ValueError("closed has no controller: pass the open-loop run as open_loop")
+    if closed.n_samples != open_loop.n_samples or closed.sample_rate != open_loop.sample_rate:
+        raise ValueError(
+            f"closed ({closed.n_samples} samples at {closed.sample_rate} Hz) and open_loop "
+            f"({open_loop.n_samples} at {open_loop.sample_rate} Hz) differ"
+        )
+    if not np.array_equal(closed.disturbance.vc, open_loop.disturbance.vc):
+        raise ValueError("closed and open_loop were driven by different disturbance realisations")
+    fs = closed.sample_rate
+    k0 = round(transient * fs)
+    if not (0 <= k0 < closed.n_samples - 16):
+        raise ValueError(f"transient {transient} s leaves too few of {closed.n_samples} samples")
+    for comp in objective:
+        if comp not in closed.truth_names:
+            raise KeyError(f"objective component {comp!r} not in {closed.truth_names}")
+    obj_idx = [closed.truth_names.index(c) for c in objective]
+    poi_o, poi_c = open_loop.poi_acc[k0:], closed.poi_acc[k0:]
+    rms_o, rms_c = metrics.rms(poi_o), metrics.rms(poi_c)
+    if weighting is None:
+        weighting = control.ss([], [], [], np.eye(len(obj_idx)), 1.0 / fs)
+
+    def weighted(poi_full: np.ndarray) -> float:
+        z = poi_full[:, obj_idx] - poi_full[:, obj_idx].mean(axis=0)
+        e = metrics.weighted_signal(weighting, z, fs)[k0:]
+        return float(np.sqrt(np.sum(np.mean(e**2, axis=0))))
+
+    w_o, w_c = weighted(open_loop.poi_acc), weighted(closed.poi_acc)
+    f, p_o = metrics.psd(poi_o, fs, nperseg=nperseg)
+    _, p_c = metrics.psd(poi_c, fs, nperseg=nperseg)
+    nper = int(min(nperseg, poi_o.shape[0] // 2))
+    t_o = metrics.transmissibility_h1(open_loop.cold_plate_acc[k0:], poi_o, fs, nperseg=nper)
+    t_c = metrics.transmissibility_h1(closed.cold_plate_acc[k0:], poi_c, fs, nperseg=nper)
+    limits = closed.saturation_limits
+    usage = metrics.actuator_usage(closed.piezo_commands[k0:], limits[:, 0], limits[:, 1])
+    stab, modes_o, modes_c = None, [], []
+    if linear_plant is not None:
+        k_ss = closed.controller.to_statespace()
+        loop = metrics.feedback_interconnection(linear_plant, k_ss)
+        stab = metrics.stability(np.linalg.eigvals(np.asarray(loop.A)), float(loop.dt))
+        poi_names = [
+            f"poi_{c}" for c in closed.truth_names if f"poi_{c}" in linear_plant.output_labels
+        ]
+        modes_o = metrics.dominant_modes(
+            linear_plant, passive_bands, inputs=list(VOICE_COIL_NAMES), outputs=poi_names
+        )
+        modes_c = metrics.dominant_modes(
+            loop, passive_bands, inputs=list(VOICE_COIL_NAMES), outputs=poi_names
+        )
+    return LoopReport(
+        name=closed.controller.name,
+        truth_names=closed.truth_names,
+        poi_rms_open=rms_o,
+        poi_rms_closed=rms_c,
+        poi_reduction_db=metrics.reduction_db(rms_o, rms_c),
+        weighted_rms_open=w_o,
+        weighted_rms_closed=w_c,
+        weighted_reduction_db=float(20 * np.log10(w_o / w_c)),
+        psd_freqs=f,
+        poi_psd_open=p_o,
+        poi_psd_closed=p_c,
+        transmissibility_open=t_o,
+        transmissibility_closed=t_c,
+        actuator=usage,
+        stability=stab,
+        modes_open=modes_o,
+        modes_closed=modes_c,
+        objective=tuple(objective),
+        transient=float(transient),
+    )

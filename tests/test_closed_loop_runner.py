@@ -1,0 +1,272 @@
+"""Closed-loop runner: controller checks, disturbances, the stepping loop, files, report."""
+
+from __future__ import annotations
+
+import control
+import h5py
+import numpy as np
+import pytest
+from scipy import signal
+
+from cvip_sim import closed_loop as cl
+from cvip_sim.plant import Plant
+from cvip_sim.signal_chain import SignalChainConfig
+
+DT = 1e-3
+
+
+@pytest.fixture(scope="module")
+def plant() -> Plant:
+    return Plant()
+
+
+def _static(gain: np.ndarray, inputs=cl.SENSOR_NAMES, outputs=cl.ACTUATOR_NAMES):
+    return control.ss([], [], [], gain, DT, inputs=list(inputs), outputs=list(outputs))
+
+
+# ------------------------------------------------------------------------- controller
+def test_controller_ports_are_reordered_by_name():
+    rng = np.random.default_rng(0)
+    a = np.diag([0.5, 0.2])
+    b, c, d = rng.standard_normal((2, 3)), rng.standard_normal((3, 2)), rng.standard_normal((3, 3))
+    ins = ["piezo_3", "piezo_1", "piezo_2"]
+    outs = ["pz_2", "pz_3", "pz_1"]
+    k = control.ss(a, b, c, d, DT, inputs=ins, outputs=outs)
+    ctl = cl.DiscreteController.from_statespace(k, name="k")
+    # Column i of the frozen B is the input named SENSOR_NAMES[i].
+    for i, nm in enumerate(cl.SENSOR_NAMES):
+        np.testing.assert_array_equal(ctl.b[:, i], b[:, ins.index(nm)])
+    for o, nm in enumerate(cl.ACTUATOR_NAMES):
+        np.testing.assert_array_equal(
+            ctl.d[o], d[outs.index(nm)][[ins.index(s) for s in cl.SENSOR_NAMES]]
+        )
+    assert ctl.a.flags.c_contiguous and not ctl.a.flags.writeable
+    back = ctl.to_statespace()
+    zf = np.exp(0.3j)
+    np.testing.assert_allclose(
+        back(zf),
+        k(zf)[
+            np.ix_(
+                [outs.index(n) for n in cl.ACTUATOR_NAMES], [ins.index(n) for n in cl.SENSOR_NAMES]
+            )
+        ],
+    )
+
+
+def test_controller_checks_time_base_names_and_values():
+    with pytest.raises(ValueError, match="discrete"):
+        cl.DiscreteController.from_statespace(
+            control.ss(
+                [],
+                [],
+                [],
+                np.eye(3),
+                0,
+                inputs=list(cl.SENSOR_NAMES),
+                outputs=list(cl.ACTUATOR_NAMES),
+            )
+        )
+    with pytest.raises(ValueError, match="dt"):
+        cl.DiscreteController.from_statespace(
+            control.ss(
+                [],
+                [],
+                [],
+                np.eye(3),
+                2e-3,
+                inputs=list(cl.SENSOR_NAMES),
+                outputs=list(cl.ACTUATOR_NAMES),
+            )
+        )
+    with pytest.raises(KeyError, match="inputs"):
+        cl.DiscreteController.from_statespace(_static(np.eye(3), inputs=["u[0]", "u[1]", "u[2]"]))
+    with pytest.raises(KeyError, match="outputs"):
+        cl.DiscreteController.from_statespace(_static(np.eye(3), outputs=["pz_1", "pz_2", "vc_1"]))
+    with pytest.raises(TypeError, match="StateSpace"):
+        cl.DiscreteController.from_statespace(np.eye(3))
+    with pytest.raises(ValueError, match="NaN"):
+        cl.DiscreteController(
+            np.zeros((0, 0)), np.zeros((0, 3)), np.zeros((3, 0)), np.full((3, 3), np.nan), DT
+        )
+    with pytest.raises(ValueError, match="shape"):
+        cl.DiscreteController(
+            np.zeros((1, 1)), np.zeros((1, 2)), np.zeros((3, 1)), np.zeros((3, 3)), DT
+        )
+
+
+# ----------------------------------------------------------------------- disturbances
+def test_noise_disturbance_is_seeded_scaled_and_band_limited():
+    d1 = cl.noise_disturbance(4.0, rms=0.2, seed=3)
+    d2 = cl.noise_disturbance(4.0, rms=0.2, seed=3)
+    np.testing.assert_array_equal(d1.vc, d2.vc)
+    assert d1.vc.shape == (4000, 3)
+    np.testing.assert_allclose(np.sqrt(np.mean(d1.vc**2, axis=0)), 0.2)
+    band = cl.noise_disturbance(8.0, rms=0.1, band=(20.0, 60.0), seed=4)
+    f, p = signal.welch(band.vc, fs=1000.0, nperseg=512, axis=0)
+    assert p[(f > 15) & (f < 75)].sum() > 0.9 * p.sum()
+    assert p[f > 150].sum() < 0.01 * p.sum()
+    with pytest.raises(ValueError, match="band"):
+        cl.noise_disturbance(1.0, band=(60.0, 20.0))
+    with pytest.raises(ValueError, match="rms"):
+        cl.noise_disturbance(1.0, rms=-1.0)
+    with pytest.raises(ValueError, match="duration"):
+        cl.noise_disturbance(0.0)
+
+
+def test_feedforward_disturbance_is_the_filter_applied_to_seeded_white_noise():
+    lp = control.ss(control.tf([0.1], [1.0, -0.9], DT))
+    c_vc = control.ss(
+        np.asarray(lp.A),
+        np.asarray(lp.B),
+        np.vstack([np.asarray(lp.C)] * 3),
+        np.vstack([np.asarray(lp.D)] * 3) * [[1.0], [2.0], [3.0]],
+        DT,
+        inputs=["s1"],
+        outputs=["vc_2", "vc_1", "vc_3"],
+    )
+    d = cl.feedforward_disturbance(c_vc, 2.0, seed=5, burn_in=0.0)
+    s = np.random.default_rng(5).standard_normal((2000, 1))
+    ref = control.forced_response(c_vc, U=s.T).outputs  # rows vc_2, vc_1, vc_3
+    np.testing.assert_allclose(d.vc, ref[[1, 0, 2]].T, atol=1e-12)
+    assert d.kind == "feedforward"
+    with pytest.raises(KeyError, match="vc_1"):
+        cl.feedforward_disturbance(control.ss(lp.A, lp.B, lp.C, lp.D, DT, outputs=["x"]), 1.0)
+    unstable = control.ss(
+        [[1.1]],
+        [[1.0]],
+        [[1.0], [1.0], [1.0]],
+        np.zeros((3, 1)),
+        DT,
+        outputs=list(cl.VOICE_COIL_NAMES),
+    )
+    with pytest.raises(ValueError, match="unstable"):
+        cl.feedforward_disturbance(unstable, 1.0)
+
+
+# ----------------------------------------------------------------------------- runner
+def test_zero_controller_reproduces_the_open_loop_run(plant):
+    d = cl.noise_disturbance(0.25, rms=0.1, seed=6)
+    zero = _static(np.zeros((3, 3)))
+    closed = cl.run_closed_loop(plant, zero, d, seed=7)
+    open_ = cl.run_open_loop(plant, d, seed=7)
+    np.testing.assert_array_equal(closed.u, open_.u)
+    np.testing.assert_allclose(closed.y_ref, open_.y_ref, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(closed.poi_acc, open_.poi_acc, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(closed.cold_plate_acc, open_.cold_plate_acc, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(closed.disturbance.vc, closed.u[:, :3])
+
+
+def test_runner_applies_u_equals_plus_c_y_and_clips_at_the_margin(plant):
+    d = cl.noise_disturbance(0.2, rms=0.5, band=(5.0, 40.0), seed=8)
+    # A static controller: u_k = D y_k must hold sample by sample (no sign flip, no delay).
+    gain = np.array([[200.0, 0.0, 0.0], [0.0, -150.0, 0.0], [0.0, 0.0, 0.0]])
+    rec = cl.run_closed_loop(plant, _static(gain), d, seed=9, saturation_margin=0.2)
+    cmd = rec.y_ref[:, :3] @ gain.T
+    lo, hi = rec.saturation_limits[:, 0], rec.saturation_limits[:, 1]
+    np.testing.assert_allclose(hi, 0.8 * 50.0)
+    np.testing.assert_allclose(rec.piezo_commands, np.clip(cmd, lo, hi), atol=1e-12)
+    expected = np.sum((cmd < lo) | (cmd > hi), axis=0)
+    np.testing.assert_array_equal(rec.saturated, expected)
+    assert rec.saturated[0] > 0 and rec.saturated[2] == 0
+
+
+def test_runner_refuses_a_bad_disturbance(plant):
+    big = cl.Disturbance(vc=np.full((10, 3), 5.0), sample_rate=1000.0, kind="noise")
+    with pytest.raises(ValueError, match="voice-coil range"):
+        cl.run_open_loop(plant, big)
+    slow = cl.Disturbance(vc=np.zeros((10, 3)), sample_rate=500.0, kind="noise")
+    with pytest.raises(ValueError, match="sample_rate"):
+        cl.run_closed_loop(plant, _static(np.zeros((3, 3))), slow)
+    with pytest.raises(ValueError, match="saturation_margin"):
+        cl.run_open_loop(plant, cl.noise_disturbance(0.01, seed=0), saturation_margin=1.0)
+
+
+# ------------------------------------------------------------------------------ files
+def test_runs_round_trip_through_hdf5(plant, tmp_path):
+    d = cl.noise_disturbance(0.05, rms=0.1, seed=10)
+    k = cl.leaky_iff(1e3)
+    closed = cl.run_closed_loop(plant, k, d, seed=11)
+    open_ = cl.run_open_loop(plant, d, seed=11)
+    path = cl.save_runs(tmp_path / "runs.h5", {"open_loop": open_, "iff": closed})
+    assert [p.name for p in tmp_path.iterdir()] == ["runs.h5"]
+    back = cl.load_runs(path)
+    assert list(back) == ["open_loop", "iff"]
+    assert back["open_loop"].controller is None
+    for key in ("u", "y_ref", "cold_plate_acc", "poi_acc", "time"):
+        np.testing.assert_array_equal(getattr(back["iff"], key), getattr(closed, key))
+    for key in ("a", "b", "c", "d"):
+        np.testing.assert_array_equal(
+            getattr(back["iff"].controller, key), getattr(closed.controller, key)
+        )
+    assert back["iff"].controller.name == "iff"
+    assert back["iff"].seed == 11 and back["iff"].disturbance.seed == 10
+    assert back["iff"].disturbance.kind == "noise"
+    np.testing.assert_array_equal(back["iff"].saturated, closed.saturated)
+
+
+def test_save_refuses_bad_input_and_load_names_what_is_wrong(plant, tmp_path):
+    d = cl.noise_disturbance(0.02, rms=0.1, seed=12)
+    rec = cl.run_open_loop(plant, d, seed=0)
+    with pytest.raises(ValueError, match="label"):
+        cl.save_runs(tmp_path / "x.h5", {"bad label": rec})
+    with pytest.raises(TypeError, match="LoopRecord"):
+        cl.save_runs(tmp_path / "x.h5", {"a": object()})
+    with pytest.raises(ValueError, match="empty"):
+        cl.save_runs(tmp_path / "x.h5", {})
+    assert not any(tmp_path.iterdir())
+    path = cl.save_runs(tmp_path / "ok.h5", {"a": rec})
+    with h5py.File(path, "r+") as f:
+        del f["runs/a/poi_acc"]
+    with pytest.raises(ValueError, match="runs/a/poi_acc"):
+        cl.load_runs(path)
+    with h5py.File(path, "r+") as f:
+        f.attrs["format"] = "cvip-roving-campaign"
+    with pytest.raises(ValueError, match="format"):
+        cl.load_runs(path)
+    (tmp_path / "junk.h5").write_bytes(b"not hdf5")
+    with pytest.raises(ValueError, match="HDF5"):
+        cl.load_runs(tmp_path / "junk.h5")
+    with pytest.raises(FileNotFoundError):
+        cl.load_runs(tmp_path / "missing.h5")
+
+
+# ---------------------------------------------------------------------- IFF and report
+def test_leaky_iff_is_an_integrator_with_a_leak():
+    k = cl.leaky_iff(2.0, leak_hz=1.0)
+    # At 100 Hz it integrates: |K| ~ g / w; at DC it is g / beta.
+    f = 100.0
+    mag = abs(k(np.exp(2j * np.pi * f * DT))[0, 0])
+    assert mag == pytest.approx(2.0 / (2 * np.pi * f), rel=0.02)
+    assert abs(k(1.0)[0, 0]) == pytest.approx(2.0 / (2 * np.pi), rel=1e-6)
+    assert abs(k(1.0)[0, 1]) == 0.0
+    with pytest.raises(ValueError, match="leak_hz"):
+        cl.leaky_iff(1.0, leak_hz=0.0)
+
+
+@pytest.mark.slow
+def test_tuned_iff_damps_the_passive_modes_in_a_stable_loop():
+    from cvip_sim.linearize import linearize
+    from cvip_sim.metrics import feedback_interconnection, stability
+
+    p = Plant(chain=SignalChainConfig(noise=False, quantisation=False))
+    lin = linearize(p, outputs=[*cl.SENSOR_NAMES, "poi_a_z", "cold_plate_a_z"])
+    tuning = cl.tune_leaky_iff(lin, n_gains=21)
+    assert np.all(tuning.open_loop_damping < 0.015)
+    # Both the piston and a tilt mode get at least five times their passive damping.
+    assert np.all(tuning.damping > 5 * tuning.open_loop_damping)
+    loop = feedback_interconnection(lin, tuning.controller)
+    assert stability(np.linalg.eigvals(loop.A), DT).stable
+    # The same controller in the MuJoCo loop: the piezo commands it asks for are what the
+    # runner applied, and the run is reported as stable on the linear model.
+    d = cl.noise_disturbance(2.0, rms=0.05, band=(5.0, 60.0), seed=13)
+    closed = cl.run_closed_loop(p, tuning.controller, d, seed=14)
+    open_ = cl.run_open_loop(p, d, seed=14)
+    rep = cl.evaluate(closed, open_, linear_plant=lin, objective=("a_z",), nperseg=256)
+    assert rep.stability.stable
+    assert rep.modes_closed[0].damping > 5 * rep.modes_open[0].damping
+    text = rep.format()
+    assert "stable" in text and "a_z" in text
+    with pytest.raises(ValueError, match="different disturbance"):
+        cl.evaluate(closed, cl.run_open_loop(p, cl.noise_disturbance(2.0, seed=1), seed=14))
+    with pytest.raises(ValueError, match="no controller"):
+        cl.evaluate(open_, open_)
