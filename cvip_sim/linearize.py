@@ -19,9 +19,8 @@ import numpy as np
 from cvip_sim.plant import INPUT_NAMES, TRUTH_COMPONENTS, Plant
 from cvip_sim.signal_chain import (
     charge_amplifier_coefficients,
-    fir_lowpass,
-    fir_state_space,
     highpass_state_space,
+    stage_filter,
 )
 
 __all__ = ["lift", "linearize", "output_names"]
@@ -80,8 +79,8 @@ def linearize(
     plant : Plant
         The plant (model, equilibrium, sensor channels and signal-chain configuration).
     signal_chain : bool
-        True: the model of what :meth:`Plant.run` returns (reconstruction FIR, DA latency,
-        physics, charge amplifier, anti-alias FIR, decimation, as switched in
+        True: the model of what :meth:`Plant.run` returns (reconstruction filters, DA
+        latency, physics, charge amplifier, anti-alias filters, decimation, as switched in
         ``plant.chain``). False: the physics alone, inputs held over each control period and
         outputs sampled at its start, ``y_k = C x_k + D u_k`` (the piezo outputs are the
         stack force times the charge-amplifier gain, without its high-pass).
@@ -108,11 +107,13 @@ def linearize(
 
     1. converter rate (``S = T_c / dt`` steps, ctrl held): ``(A^S, sum A^i B)``;
     2. chain at the converter rate, input ``v[n] = u[floor(n / R)]``, state
-       ``[reconstruction FIR; w[n-1]; x; high-pass; anti-alias FIR]``:
-       ``w = FIR_r(v)``, physics driven by ``w[n-1]``, ``a = G_s s + G_c w[n-1]`` (stack
+       ``[reconstruction filters; w[n-1]; x; high-pass; anti-alias filters]``:
+       ``w = F_r(v)``, physics driven by ``w[n-1]``, ``a = G_s s + G_c w[n-1]`` (stack
        forces by the central-difference Jacobians of ``stack_forces``, times the sensor
-       gain; triads selected), ``g = HP(a)`` on the piezo channels, ``y = FIR_a(g)``;
-       no feedthrough from ``v[n]`` because of the DA latency;
+       gain; triads selected), ``g = HP(a)`` on the piezo channels, ``y = F_a(g)``;
+       no feedthrough from ``v[n]`` because of the DA latency. ``F_r``, ``F_a`` are the
+       state-space forms of :func:`cvip_sim.signal_chain.stage_filter` (FIR delay lines or
+       second-order sections, plus the analogue filters when switched on);
     3. control rate: :func:`lift` over ``R`` converter samples (the hold of ``u_k``), and
        ``y_k`` the output at converter sample ``kR`` (the decimation).
     The ground-truth outputs are sampled at ``t_k`` without any filter.
@@ -168,13 +169,9 @@ def linearize(
         return control.ss(a_l, b_l, c, d, dt, inputs=list(INPUT_NAMES), outputs=list(wanted))
 
     a_ps, b_ps = lift(a_p, b_p, s)
-    # Reconstruction FIR (per input), with unit gain when switched off.
-    h_r = (
-        fir_lowpass(cfg.reconstruction_taps, cfg.passband, cfg.stopband, cfg.converter_rate)
-        if cfg.reconstruction
-        else np.ones(1)
-    )
-    ar, br, cr, dr = fir_state_space(h_r, nu)
+    # Reconstruction filters (per input: FIR or IIR sections, then the analogue filter),
+    # the identity when switched off.
+    ar, br, cr, dr = stage_filter(cfg, "reconstruction").state_space(nu)
     # Sensed quantity a = Ma_x x + Ma_c cp (cp = w[n-1], the DA latency register).
     ma_x = g_s @ c_p
     ma_c = g_s @ d_p + g_c
@@ -189,14 +186,11 @@ def linearize(
         hb, ha = charge_amplifier_coefficients(plant.channels[i].highpass, cfg.converter_rate)
         a1, b1, c1, d1 = highpass_state_space(hb, ha)
         ah[q, q], bh[q, i], ch[i, q], dh[i, i] = a1[0, 0], b1[0, 0], c1[0, 0], d1[0, 0]
-    # Anti-alias FIR on the acquired rows only (the ground truth is not filtered).
+    # Anti-alias filters (analogue and digital) on the acquired rows only (the ground
+    # truth is not filtered). Linear, so their order relative to each other does not
+    # matter here; the streaming stage puts noise and quantisation between them.
     acq_rows = [i for i, k in enumerate(kinds) if k != "truth"]
-    h_a = (
-        fir_lowpass(cfg.anti_alias_taps, cfg.passband, cfg.stopband, cfg.converter_rate)
-        if cfg.anti_alias
-        else np.ones(1)
-    )
-    aa, ba, ca, da = fir_state_space(h_a, len(acq_rows))
+    aa, ba, ca, da = stage_filter(cfg, "anti_alias").state_space(len(acq_rows))
     sel = np.zeros((len(acq_rows), p))
     sel[np.arange(len(acq_rows)), acq_rows] = 1.0
     truth_rows = [i for i, k in enumerate(kinds) if k == "truth"]
