@@ -20,8 +20,15 @@ one converter clock later, so physics steps ``nS .. nS + S - 1`` run with ctrl
 under the ctrl then applied (``w[n - 1]``). The reading ``y_k`` is the anti-alias output
 at converter sample ``kR``: it depends on ``u_0 .. u_{k-1}`` only (strictly proper), sees
 ``u_{k-1}`` only through the filters' skirts (a few percent) and responds from ``u_{k-2}``
-on: the chain adds 1.95 samples of delay to the zero-order-hold sampled physics, the
-"2-sample delay" of the thesis (:meth:`SignalChainConfig.delay_samples`). ``run(u)``
+on: the chain adds 1.95 samples of delay to the zero-order-hold sampled physics with the
+default FIRs, 1.99 with :meth:`SignalChainConfig.butterworth` (Butterworth and analogue
+filters), the "2-sample delay" of the thesis (:meth:`SignalChainConfig.delay_samples`).
+
+Timestep. With the FIR chain the piezo-stack modes (1.2-2.4 kHz) alias into the readings
+and the collocated piezo -> piezo-sensor response differs by 170 % RMS between dt = 1e-4 s
+and 2.5e-5 s; the Butterworth chain suppresses them (>= 67 dB) and leaves 75 %, all of it
+in the passband (the stiff stack's response within a converter period); voice coils ->
+accelerometers 7-11 % either way (tests/test_plant_timestep.py). ``run(u)``
 returns ``y_0 .. y_{N-1}``; ``reset()`` returns ``y_0`` and ``step(u_k)`` returns
 ``y_{k+1}``.
 
