@@ -44,6 +44,9 @@ from cvip_sim.signal_chain import charge_amplifier_coefficients, fir_lowpass, qu
 __all__ = ["PlantBatch", "StepResult", "reconstruction_matrix"]
 
 _STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
+#: From this many copies on, one threaded ``mujoco.rollout`` call beats the Python loop
+#: (2 cores: loop 0.59 ms vs rollout 0.77-1.05 ms for 2 copies, 3.2 ms vs 1.5 ms for 8).
+ROLLOUT_MIN_COPIES = 4
 
 
 def _lfilter(b, a, x, axis, zi):
@@ -145,8 +148,10 @@ class PlantBatch:
     nthread : int or None
         Threads of the ``mujoco.rollout`` path (default ``min(n, os.cpu_count())``).
     use_rollout : bool or None
-        Step the physics with ``mujoco.rollout`` (default: when ``n > 1``) or with a
-        per-copy Python loop of ``mj_forward`` / ``mj_implicit``. Both give the same bits.
+        Step the physics with one threaded ``mujoco.rollout`` call (default: when
+        ``n >= 4``; below that its thread hand-off costs more than it saves, measured) or
+        with a per-copy Python loop of ``mj_forward`` / ``mj_implicit``. Both give the same
+        bits.
 
     Raises
     ------
@@ -197,7 +202,7 @@ class PlantBatch:
         self.input_low = plant.input_low.copy()
         self.input_high = plant.input_high.copy()
         self.max_excursion = plant.max_excursion
-        self.use_rollout = (n > 1) if use_rollout is None else bool(use_rollout)
+        self.use_rollout = (n >= ROLLOUT_MIN_COPIES) if use_rollout is None else bool(use_rollout)
 
         # The plant's initial state: loaded static equilibrium, zero ctrl, clock at 0.
         eq = equilibrium_state(model)

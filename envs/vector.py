@@ -25,7 +25,9 @@ class IsolationVectorEnv(VectorEnv):
     with a leading batch axis. The physics of all copies advance in one
     ``mujoco.rollout`` call on ``nthread`` threads and the signal chain, reward and
     observation are computed for the whole batch at once, which is what makes it faster
-    than :class:`gymnasium.vector.SyncVectorEnv` (see ``benchmarks/bench_env.py``).
+    than :class:`gymnasium.vector.SyncVectorEnv` (see ``benchmarks/bench_env.py``). Below
+    :data:`envs.physics.ROLLOUT_MIN_COPIES` copies the physics runs as a Python loop over
+    the copies instead (the thread hand-off costs more than it saves there).
 
     Parameters
     ----------
@@ -83,7 +85,7 @@ class IsolationVectorEnv(VectorEnv):
             ctrl_cost_weight=ctrl_cost_weight,
             stroke_margin=stroke_margin,
             clip_actions=clip_actions,
-            physics_kwargs={"nthread": nthread, "use_rollout": True},
+            physics_kwargs={"nthread": nthread},
         )
         self.render_mode = None
         self.single_action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float64)

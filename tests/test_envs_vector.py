@@ -9,6 +9,7 @@ import pytest
 import envs  # noqa: F401  (registers cvip/Isolation-v0)
 from cvip_sim.plant import Plant
 from envs.isolation import IsolationEnv
+from envs.physics import ROLLOUT_MIN_COPIES
 from envs.vector import IsolationVectorEnv
 
 KW = {"duration": 0.01, "reward_scale": 0.1}  # 10-step episodes
@@ -53,16 +54,19 @@ def test_vector_entry_point_is_the_batched_env():
     run_autoreset(vec)
 
 
-def test_batched_env_equals_single_envs_bit_for_bit():
+@pytest.mark.parametrize("num_envs", [3, 4])  # below and at ROLLOUT_MIN_COPIES
+def test_batched_env_equals_single_envs_bit_for_bit(num_envs):
+    assert (num_envs >= ROLLOUT_MIN_COPIES) == (num_envs == 4)
     plant = Plant()
-    vec = IsolationVectorEnv(3, plant=plant, **KW)
-    singles = [IsolationEnv(plant=plant, **KW) for _ in range(3)]
+    vec = IsolationVectorEnv(num_envs, plant=plant, **KW)
+    assert vec.core.physics.use_rollout == (num_envs >= ROLLOUT_MIN_COPIES)
+    singles = [IsolationEnv(plant=plant, **KW) for _ in range(num_envs)]
     obs, _ = vec.reset(seed=10)
     first = [env.reset(seed=10 + i)[0] for i, env in enumerate(singles)]
     np.testing.assert_array_equal(obs, np.array(first))
     rng = np.random.default_rng(0)
     for k in range(14):  # through one autoreset
-        actions = rng.uniform(-1, 1, (3, 3))
+        actions = rng.uniform(-1, 1, (num_envs, 3))
         obs, rew, _term, trunc, info = vec.step(actions)
         for i, env in enumerate(singles):
             if k == 10:  # the step after truncation: the batched env resets this copy
@@ -72,7 +76,7 @@ def test_batched_env_equals_single_envs_bit_for_bit():
             np.testing.assert_array_equal(obs[i], o)
             assert rew[i] == r
         assert trunc.all() == (k == 9)
-    assert info["poi_acc"].shape == (3, 6) and info["_poi_acc"].all()
+    assert info["poi_acc"].shape == (num_envs, 6) and info["_poi_acc"].all()
 
 
 def test_batched_env_checks_actions():
