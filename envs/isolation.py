@@ -413,7 +413,7 @@ class IsolationEnv(gym.Env):
             self._render_data = mujoco.MjData(model)
             self._camera = mujoco.MjvCamera()
             self._camera.lookat[:] = model.stat.center
-            self._camera.distance = 3.0 * model.stat.extent
+            self._camera.distance = 1.4 * model.stat.extent
             self._camera.azimuth = 135.0
             self._camera.elevation = -20.0
         ph = self.core.physics
