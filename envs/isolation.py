@@ -91,6 +91,7 @@ class IsolationCore:
         if not (math.isfinite(reward_scale) and reward_scale > 0):
             raise ValueError(f"reward_scale must be finite and > 0, got {reward_scale!r}")
         self.reward_scale = float(reward_scale)
+        self._neg_inv_scale = -1.0 / self.reward_scale
         self.ctrl_cost_weight = float(ctrl_cost_weight)
         params = self.plant.params.stacks
         self.free_stroke = params.free_stroke_per_volt * float(np.max(half_range[_PIEZO]))
@@ -171,10 +172,14 @@ class IsolationCore:
         self.steps += 1
         poi = res.poi_acc - ph.poi_eq
         e = self.j_filter(poi)
-        power = np.sum(e * e, axis=1)
+        power = np.einsum("ij,ij->i", e, e)
         a = action.reshape(self.n, 3)
-        reward_poi = -power / self.reward_scale
-        reward_ctrl = -self.ctrl_cost_weight * np.sum(a * a, axis=1)
+        reward_poi = power * self._neg_inv_scale
+        reward_ctrl = (
+            -self.ctrl_cost_weight * np.einsum("ij,ij->i", a, a)
+            if self.ctrl_cost_weight
+            else np.zeros(self.n)
+        )
         stroke = res.stroke
         over_stroke = (stroke.max(axis=1) > self.stroke_limit) | (
             stroke.min(axis=1) < -self.stroke_limit

@@ -271,8 +271,14 @@ class PlantBatch:
         for i, c in enumerate(channels):
             if chain.charge_amplifier and c.highpass is not None:
                 groups.setdefault(c.highpass, []).append(i)
+        # Contiguous channel groups index by a slice (a view, no gather).
         self._hp_groups = [
-            (np.array(idx), *charge_amplifier_coefficients(fc, chain.converter_rate))
+            (
+                slice(idx[0], idx[-1] + 1)
+                if idx == list(range(idx[0], idx[-1] + 1))
+                else np.array(idx),
+                *charge_amplifier_coefficients(fc, chain.converter_rate),
+            )
             for fc, idx in groups.items()
         ]
         self._lfilter = _fast_lfilter()
@@ -309,7 +315,8 @@ class PlantBatch:
             self._sens_out = np.empty((n, nstep, model.nsensordata))
         self._w_prev = np.zeros((n, model.nu))
         self._hp_zi = [np.repeat(z[None], n, axis=0) for z in self._hp_zi_eq]
-        self._aa_hist = np.zeros((n, self.na - 1, p))
+        self._aa_ext = np.zeros((n, self.na - 1 + r, p))
+        self._aa_gather_period = r - 1 + self._aa_gather
         self._sensed = np.empty((n, r, model.nsensordata))
         self._sim_time = np.empty(n)
         self._rngs: list[np.random.Generator] = []
@@ -354,10 +361,17 @@ class PlantBatch:
             # quantise() with every step > 0 is exactly this (its safe step is the step).
             g = np.round(g / self._lsb) * self._lsb if self._all_lsb else quantise(g, self._lsb)
         # The output is the block's last row: taps on it and the na - 1 rows before it.
-        ext = np.concatenate([self._aa_hist[idx], g], axis=1)
-        window = ext[:, ext.shape[1] - self.na + self._aa_gather]
-        y = np.add.reduce(self._aa_taps * window, axis=1)
-        self._aa_hist[idx] = ext[:, ext.shape[1] - self.na + 1 :]
+        # _aa_ext holds the na - 1 history rows, then room for a control period.
+        keep = self.na - 1
+        if isinstance(idx, slice) and m == self.decimation:
+            ext = self._aa_ext
+            ext[:, keep:] = g
+            y = np.add.reduce(self._aa_taps * ext[:, self._aa_gather_period], axis=1)
+            ext[:, :keep] = ext[:, m:]
+            return y
+        ext = np.concatenate([self._aa_ext[idx, :keep], g], axis=1)
+        y = np.add.reduce(self._aa_taps * ext[:, ext.shape[1] - self.na + self._aa_gather], axis=1)
+        self._aa_ext[idx, :keep] = ext[:, ext.shape[1] - keep :]
         return y
 
     def _result(self, last: np.ndarray, ctrl_peak: np.ndarray, diverged: np.ndarray, y):
@@ -416,7 +430,7 @@ class PlantBatch:
         self._w_prev[idx] = 0.0
         for zi, zi_eq in zip(self._hp_zi, self._hp_zi_eq, strict=True):
             zi[idx] = zi_eq
-        self._aa_hist[idx] = self._aa_eq
+        self._aa_ext[idx] = self._aa_eq
         self.clipped[idx] = 0
         self.k[idx] = 0
         self.qpos[idx] = self.qpos_eq
