@@ -1,6 +1,7 @@
 """Speed of the plant's open-loop path against raw MuJoCo on the same model, same run.
 
-Usage: ``python benchmarks/bench_plant.py [--seconds 60] [--repeat 2]``
+Usage: ``python benchmarks/bench_plant.py [--seconds 60] [--repeat 2]
+[--filter-design fir|butterworth]``
 
 Prints simulated seconds per wall second (and per CPU second) for
 
@@ -15,6 +16,9 @@ Prints simulated seconds per wall second (and per CPU second) for
 - closed-loop ``Plant.step`` (one control sample per call), on a shorter record.
 
 Each figure is the best of ``--repeat`` runs, interleaved, because the machine is shared.
+``--filter-design butterworth`` times the chain of ``SignalChainConfig.butterworth()``
+(IIR sections run at the full converter rate, analogue filters on) instead of the default
+FIRs.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ import mujoco.rollout
 import numpy as np
 
 from cvip_sim.plant import Plant
+from cvip_sim.signal_chain import FILTER_DESIGNS, SignalChainConfig
 
 
 class _TimedRollout:
@@ -60,10 +65,17 @@ def main() -> int:
     parser.add_argument(
         "--step-seconds", type=float, default=5.0, help="record length of closed-loop stepping"
     )
+    parser.add_argument(
+        "--filter-design",
+        choices=FILTER_DESIGNS,
+        default="fir",
+        help="digital filters of the chain (butterworth: SignalChainConfig.butterworth())",
+    )
     args = parser.parse_args()
 
-    plant = Plant(roving_position=8)
-    serial = Plant(roving_position=8, overlap_chunks=False)
+    chain = SignalChainConfig() if args.filter_design == "fir" else SignalChainConfig.butterworth()
+    plant = Plant(roving_position=8, chain=chain)
+    serial = Plant(roving_position=8, chain=chain, overlap_chunks=False)
     # Inside the serial run, time the rollout calls themselves: the rest is the chain's
     # cost, measured in the same call (robust against the load of a shared machine).
     timer = _TimedRollout(serial._rollout)
@@ -90,7 +102,8 @@ def main() -> int:
     print(
         f"model: nq={model.nq} nv={model.nv} nu={model.nu} nsensordata={model.nsensordata} "
         f"dt={model.opt.timestep:g} s ({model.opt.integrator=}); record {args.seconds:g} s = "
-        f"{n * steps_per_sample} physics steps in chunks of {chunk * steps_per_sample}"
+        f"{n * steps_per_sample} physics steps in chunks of {chunk * steps_per_sample}; "
+        f"filter design {chain.filter_design} (analogue filters {chain.analog})"
     )
 
     runner = mujoco.rollout.Rollout(nthread=0)
