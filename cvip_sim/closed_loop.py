@@ -89,10 +89,12 @@ __all__ = [
     "Disturbance",
     "LoopRecord",
     "feedforward_disturbance",
+    "load_controller",
     "load_runs",
     "noise_disturbance",
     "run_closed_loop",
     "run_open_loop",
+    "save_controller",
     "save_runs",
     "simulate_statespace",
 ]
@@ -582,33 +584,35 @@ def run_closed_loop(
     )
     vc = disturbance.vc
     n = vc.shape[0]
-    pz_cols = [INPUT_NAMES.index(nm) for nm in ACTUATOR_NAMES]
-    vc_cols = [INPUT_NAMES.index(nm) for nm in VOICE_COIL_NAMES]
-    u = np.zeros((n, len(INPUT_NAMES)))
-    u[:, vc_cols] = vc
+    # The plant's input order is vc_1..3 then pz_1..3: slices, not index lists, in the loop.
+    if (*VOICE_COIL_NAMES, *ACTUATOR_NAMES) != INPUT_NAMES:
+        raise RuntimeError(f"unexpected plant input order {INPUT_NAMES}")
     y_ref = np.empty((n, 6))
     cold = np.empty((n, 6))
     poi = np.empty((n, 6))
-    saturated = np.zeros(3, dtype=np.int64)
+    cmds = np.empty((n, 3))
     xy = np.zeros(n_x + 3)  # [controller state; piezo readings]
     u_k = np.zeros(len(INPUT_NAMES))
+    pz = u_k[3:]
     sample = plant.reset(seed=seed)
     # The piezo readings are the first three reference outputs (Plant docstring).
     for k in range(n):
-        y_ref[k] = sample.y_ref
+        y = sample.y_ref
+        y_ref[k] = y
         cold[k] = sample.cold_plate_acc
         poi[k] = sample.poi_acc
-        xy[n_x:] = sample.y_ref[:3]
+        xy[n_x:] = y[:3]
         out = m_ctrl @ xy
         xy[:n_x] = out[:n_x]
-        cmd = out[n_x:]
-        clipped = np.clip(cmd, lo, hi)
-        saturated += clipped != cmd
-        u_k[vc_cols] = vc[k]
-        u_k[pz_cols] = clipped
-        u[k, pz_cols] = clipped
+        cmds[k] = out[n_x:]
+        np.clip(out[n_x:], lo, hi, out=pz)
+        u_k[:3] = vc[k]
         if k + 1 < n:
             sample = plant.step(u_k)
+    u = np.empty((n, len(INPUT_NAMES)))
+    u[:, :3] = vc
+    np.clip(cmds, lo, hi, out=u[:, 3:])
+    saturated = np.sum((cmds < lo) | (cmds > hi), axis=0).astype(np.int64)
     return LoopRecord(
         time=_readonly(np.arange(n) / rate),
         u=_readonly(u),
@@ -847,6 +851,73 @@ def load_runs(path: str | os.PathLike) -> dict[str, LoopRecord]:
                 truth_units=_strs(g["poi_acc"].attrs["units"]),
             )
         return out
+
+
+def save_controller(path: str | os.PathLike, controller: control.StateSpace) -> Path:
+    """Write a controller to ``.npz``: arrays ``A, B, C, D``, ``dt``, ``inputs``, ``outputs``,
+    ``name`` (atomically). :func:`load_controller` reads it back; ``cvip-sim closed-loop
+    --controller FILE`` runs it."""
+    if not isinstance(controller, control.StateSpace):
+        raise TypeError(
+            f"controller must be a control.StateSpace, got {type(controller).__name__}"
+        )
+    target = Path(path)
+    if target.suffix != ".npz":
+        raise ValueError(f"controller file must end in .npz, got {target.name!r}")
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".npz", dir=target.parent)
+    os.close(fd)
+    try:
+        np.savez(
+            tmp,
+            A=np.asarray(controller.A, dtype=float),
+            B=np.asarray(controller.B, dtype=float),
+            C=np.asarray(controller.C, dtype=float),
+            D=np.asarray(controller.D, dtype=float),
+            dt=np.float64(controller.dt),
+            inputs=np.array(controller.input_labels, dtype=str),
+            outputs=np.array(controller.output_labels, dtype=str),
+            name=np.array(controller.name or "controller"),
+        )
+        os.replace(tmp, target)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return target
+
+
+def load_controller(path: str | os.PathLike) -> control.StateSpace:
+    """Read a controller written by :func:`save_controller` (or by hand, same keys).
+
+    Raises
+    ------
+    FileNotFoundError
+        No such file.
+    ValueError
+        Missing keys or matrices of inconsistent shapes.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no controller file at {path}")
+    try:
+        data = np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"{path}: not a readable .npz controller file ({exc})") from exc
+    with data:
+        missing = [k for k in ("A", "B", "C", "D", "dt", "inputs", "outputs") if k not in data]
+        if missing:
+            raise ValueError(f"{path}: controller file lacks {missing}")
+        a, b, c, d = (np.atleast_2d(np.asarray(data[k], dtype=float)) for k in "ABCD")
+        ins = [str(x) for x in data["inputs"]]
+        outs = [str(x) for x in data["outputs"]]
+        name = str(data["name"]) if "name" in data else path.stem
+        dt = float(data["dt"])
+    n = a.shape[0] if a.size else 0
+    a = a.reshape(n, n)
+    b = b.reshape(n, len(ins))
+    c = c.reshape(len(outs), n)
+    if d.shape != (len(outs), len(ins)):
+        raise ValueError(f"{path}: D has shape {d.shape}, expected {(len(outs), len(ins))}")
+    return control.ss(a, b, c, d, dt, inputs=ins, outputs=outs, name=name)
 
 
 # ------------------------------------------------------------------ minimal IFF baseline
