@@ -19,6 +19,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "cvip_sim.commands.roving",
     "cvip_sim.commands.noise_model",
     "cvip_sim.commands.identify",
+    "cvip_sim.commands.demo",
 )
 
 

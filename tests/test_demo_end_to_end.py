@@ -1,0 +1,195 @@
+"""``cvip-sim demo`` (cvip_sim.demo): the pipeline at a reduced size, and its outputs read back."""
+
+from __future__ import annotations
+
+import importlib
+
+import numpy as np
+import pytest
+import rerun
+from test_demo_campaign_rrd import blueprint_origins, read_rrd, scalars, static
+
+from cvip_sim import demo as demo_mod
+from cvip_sim.campaign_recording import roving_label
+from cvip_sim.demo import DEMO_FILES, DemoConfig, run_demo, voice_coil_experiments
+from cvip_sim.recording import layout as L
+from cvip_sim.recording import vaf_markdown
+from ident.experiment import RovingExperiment
+
+#: The reduced demo of CI: 2 positions, 4 s (3 s train), order 8, s = 20.
+SMALL = DemoConfig(
+    positions=(2, 3),
+    duration=4.0,
+    train_seconds=3.0,
+    order=8,
+    s=20,
+    closed_loop_seconds=1.0,
+    workers=2,
+)
+
+
+def _refuse_viewer(*args, **kwargs):
+    raise AssertionError("a viewer process was started in headless mode")
+
+
+@pytest.fixture(scope="module")
+def demo_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo") / "out"
+    lines: list[str] = []
+    with pytest.MonkeyPatch.context() as mp:
+        for name in ("spawn", "GrpcServerSink", "serve_grpc"):
+            mp.setattr(rerun, name, _refuse_viewer)
+        result = run_demo(out, SMALL, progress=False, say=lines.append)
+    return out, result, lines
+
+
+@pytest.mark.slow
+def test_demo_writes_every_output(demo_run):
+    out, result, _ = demo_run
+    assert (out / DEMO_FILES["campaign"]).is_file()
+    assert (out / DEMO_FILES["recording"]).is_file()
+    assert result.files["recording"] == out / DEMO_FILES["recording"]
+    pngs = sorted(p.name for p in (out / DEMO_FILES["plots"]).glob("*.png"))
+    for name in (
+        "psd_voice_coil_reference.png",
+        "psd_voice_coil_roving.png",
+        "singular_values.png",
+        "vaf.png",
+        "bode.png",
+    ):
+        assert name in pngs
+    for p in (out / DEMO_FILES["plots"]).glob("*.png"):
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # No temporary file is left next to the outputs.
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]
+
+
+@pytest.mark.slow
+def test_demo_prints_and_saves_the_vaf_table(demo_run):
+    out, result, lines = demo_run
+    text = "\n".join(lines)
+    assert result.vaf_table in text
+    assert (out / DEMO_FILES["vaf"]).read_text() == result.vaf_table + "\n"
+    assert result.vaf.shape == (9, len(SMALL.positions))
+    assert np.all(np.isfinite(result.vaf))
+    # The table shows the VAF values it was made from, rounded to whole percent.
+    first_row = next(line for line in result.vaf_table.splitlines() if line.startswith("piezo_1"))
+    cells = [float(c.rstrip("%")) for c in first_row.split("|")[1].split()]
+    np.testing.assert_allclose(cells, np.round(result.vaf[0]), atol=0.5 + 1e-9)
+    # Progress: every stage announced and timed.
+    for k, stage in enumerate(["campaign", "identification", "closed loop"], start=1):
+        assert any(line.startswith(f"[{k}/5] {stage}:") for line in lines)
+    assert set(result.timings) >= {"campaign", "identification", "recording", "plots"}
+
+
+@pytest.mark.slow
+def test_demo_recording_holds_the_campaign_and_the_identification(demo_run):
+    out, result, _ = demo_run
+    from ident.data import load_campaign
+
+    path = out / DEMO_FILES["recording"]
+    rec = read_rrd(path)
+    experiments = load_campaign(out / DEMO_FILES["campaign"]).experiments("voice_coil")
+    t, ref = scalars(rec, "series/reference")
+    np.testing.assert_array_equal(ref, np.vstack([e.y_ref for e in experiments]))
+    n = experiments[0].n_samples
+    assert t.size == n * len(experiments)
+    gap = 1.0
+    assert t[-1] == round(((len(experiments) - 1) * (SMALL.duration + gap) + (n - 1) / 1e3) * 1e9)
+    for e in experiments:
+        _, y = scalars(rec, L.series_path("roving", roving_label(e.position)))
+        np.testing.assert_array_equal(y, e.y_rov)
+    sv = result.model.singular_values
+    (kept,) = static(rec, L.singular_values_path("kept"), "BarChart:values")
+    assert kept["shape"] == [SMALL.order]
+    np.testing.assert_allclose(kept["buffer"], np.log10(sv[: SMALL.order]), rtol=1e-12)
+    (doc,) = static(rec, L.vaf_path("vaf"), "TextDocument:text")
+    table = vaf_markdown(result.vaf, result.vaf_rows, [str(p) for p in SMALL.positions])
+    assert doc == f"### Validation VAF [%], order {SMALL.order}, s = {SMALL.s}\n\n{table}"
+    stores, origins = blueprint_origins(path)
+    assert len(stores) == 1
+    assert {"world", "analysis/singular_values", "analysis/vaf", "analysis/psd"} <= origins
+
+
+@pytest.mark.slow
+def test_demo_names_every_skipped_stage(demo_run):
+    out, result, lines = demo_run
+    text = "\n".join(lines)
+    if "closed loop" in result.skipped:
+        reason = result.skipped["closed loop"]
+        assert "not available in this version" in reason
+        assert f"closed loop: SKIPPED: {reason}" in text
+        assert "demo INCOMPLETE" in text
+        assert not (out / DEMO_FILES["closed_loop"]).exists()
+    else:
+        assert set(result.reductions_db) >= {"IFF", "Wiener"}
+        assert (out / DEMO_FILES["closed_loop"]).is_file()
+        assert "demo complete" in text
+
+
+def test_missing_closed_loop_module_is_reported_not_hidden(monkeypatch):
+    real = importlib.import_module
+
+    def import_module(name, *args):
+        if name == "cvip_sim.demo_loop":
+            raise ModuleNotFoundError(
+                "No module named 'cvip_sim.closed_loop'", name="cvip_sim.closed_loop"
+            )
+        return real(name, *args)
+
+    monkeypatch.setattr(demo_mod.importlib, "import_module", import_module)
+    loop, reason = demo_mod.closed_loop_stage(SMALL, None, print)
+    assert loop is None
+    assert "'cvip_sim.closed_loop'" in reason and "not available in this version" in reason
+
+
+def test_other_errors_of_the_closed_loop_stage_propagate(monkeypatch):
+    def import_module(name, *args):
+        raise ImportError("cannot import name 'run_closed_loop'")
+
+    monkeypatch.setattr(demo_mod.importlib, "import_module", import_module)
+    with pytest.raises(ImportError, match="run_closed_loop"):
+        demo_mod.closed_loop_stage(SMALL, None, print)
+
+
+def test_config_validates_its_fields():
+    assert DemoConfig().positions == (2, 3, 4, 5, 6, 7)
+    spec = SMALL.campaign_spec()
+    assert spec.phases == ("voice_coil",) and spec.roving_mass == 0.0
+    assert spec.positions == (2, 3) and spec.duration == 4.0
+    with pytest.raises(ValueError, match="train_seconds"):
+        DemoConfig(duration=5.0, train_seconds=5.0)
+    with pytest.raises(ValueError, match="order"):
+        DemoConfig(order=0)
+    with pytest.raises(ValueError, match="positions"):
+        DemoConfig(positions=())
+    with pytest.raises(ValueError, match="workers"):
+        DemoConfig(workers=0)
+    with pytest.raises(TypeError, match="DemoConfig"):
+        run_demo("x", config={"order": 3})
+
+
+def test_voice_coil_experiments_keep_only_vc_columns():
+    rng = np.random.default_rng(0)
+    u = rng.standard_normal((50, 6))
+    e = RovingExperiment(
+        u=u,
+        y_ref=rng.standard_normal((50, 2)),
+        y_rov=rng.standard_normal((50, 1)),
+        position=4,
+        input_names=("pz_1", "vc_2", "pz_2", "vc_1", "vc_3", "pz_3"),
+        input_units=("V", "A", "V", "A", "A", "V"),
+    )
+    (v,) = voice_coil_experiments([e])
+    np.testing.assert_array_equal(v.u, u[:, [3, 1, 4]])
+    assert v.input_names == ("vc_1", "vc_2", "vc_3") and v.input_units == ("A",) * 3
+    np.testing.assert_array_equal(v.y_ref, e.y_ref)
+    with pytest.raises(KeyError, match="vc_1"):
+        voice_coil_experiments([RovingExperiment(u=u[:, :2], y_ref=e.y_ref, y_rov=e.y_rov)])
+
+
+def test_demo_command_is_registered():
+    from cvip_sim.cli import build_parser
+
+    args = build_parser().parse_args(["demo", "--out", "somewhere"])
+    assert args.out == "somewhere" and args.func.__module__ == "cvip_sim.commands.demo"
