@@ -192,10 +192,18 @@ class PlantBatch:
                 "PlantBatch needs the implicit or implicitfast integrator, the model uses "
                 f"{mujoco.mjtIntegrator(model.opt.integrator).name}"
             )
+        chain = plant.chain
+        # Only the chain this module reproduces bit for bit (the default): the Butterworth
+        # design and the analogue filters of cvip_sim.signal_chain are not replicated here.
+        design, analog = getattr(chain, "filter_design", "fir"), getattr(chain, "analog", False)
+        if design != "fir" or analog:
+            raise ValueError(
+                "PlantBatch (and the envs) support the FIR signal chain without analogue "
+                f"filters only; the plant has filter_design={design!r}, analog={analog!r}"
+            )
         self.plant = plant
         self.model = model
         self.n = n
-        chain = plant.chain
         self.decimation = r = plant.decimation
         self.substeps = s = plant.substeps
         self.control_rate = chain.control_rate

@@ -79,3 +79,12 @@ def test_reconstruction_matrix_reproduces_the_fir(plant):
 def test_rejects_bad_arguments(plant):
     with pytest.raises(ValueError, match="n must be"):
         PlantBatch(plant, 0)
+
+
+def test_rejects_a_chain_it_does_not_reproduce():
+    from cvip_sim.signal_chain import SignalChainConfig
+
+    if not hasattr(SignalChainConfig, "butterworth"):
+        pytest.skip("this signal chain has no Butterworth design")
+    with pytest.raises(ValueError, match="filter_design='butterworth'"):
+        PlantBatch(Plant(chain=SignalChainConfig.butterworth()))
