@@ -20,6 +20,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "cvip_sim.commands.noise_model",
     "cvip_sim.commands.identify",
     "cvip_sim.commands.demo",
+    "cvip_sim.commands.closed_loop",
 )
 
 

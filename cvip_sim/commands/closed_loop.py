@@ -1,0 +1,355 @@
+"""``cvip-sim closed-loop``: run a piezo feedback controller on the plant and print its figures.
+
+Examples
+--------
+::
+
+    cvip-sim closed-loop --controller iff --duration 20 --disturbance noise
+    cvip-sim closed-loop --controller wiener --disturbance coldplate --seed 3 --out run.h5
+    cvip-sim closed-loop --controller my_controller.npz      # see closed_loop.save_controller
+
+Recipes (the functions below, also used by the acceptance tests)
+-----------------------------------------------------------------
+- The linear model is :func:`cvip_sim.linearize.linearize` of the same plant (the true
+  linearisation, signal chain included).
+- ``--disturbance coldplate``: the noise-generating model ``G_n`` at the control rate is
+  identified (thesis 2-1, :func:`ident.noise_model.identify_noise_model`) from a 10 s
+  recording of the reference cold-plate process (:func:`cvip_sim.coldplate.record`),
+  then the shaker feedforward ``C_vc`` (Eq. 3-2,
+  :func:`cvip_sim.control.feedforward.shaker_feedforward`) is designed on the linear
+  model; the voice coils get ``C_vc s``. ``--disturbance noise``: Gaussian voice-coil noise
+  (white, or band-limited by ``--noise-band``), whose shaping filter stands in for ``C_vc``
+  in the Wiener designs.
+- ``iff``: :func:`cvip_sim.closed_loop.tune_leaky_iff` (the gain that maximises the smaller
+  damping of the piston and tilt modes).
+- ``wiener``: :func:`cvip_sim.control.feedback.nominal_wiener` (Eqs. 3-3 .. 3-9) for
+  ``e = J a_poi`` with ``J`` the band weighting of :mod:`cvip_sim.control.weighting`.
+- ``cautious``: :func:`cvip_sim.control.feedback.cautious_wiener` with the uncertainty of
+  payload mass -20 % and +20 % (:func:`cvip_sim.control.feedback.uncertainty_from_models`).
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+from dataclasses import replace
+from pathlib import Path
+
+import control
+import numpy as np
+from scipy import linalg, signal
+
+from cvip_sim.closed_loop import ACTUATOR_NAMES, SENSOR_NAMES, VOICE_COIL_NAMES
+
+__all__ = [
+    "OBJECTIVE",
+    "coldplate_noise_model",
+    "design_controller",
+    "linear_outputs",
+    "noise_shaping_filter",
+    "payload_variant",
+    "register",
+    "run",
+]
+
+#: POI components weighted by ``J`` (the linear accelerations, m/s^2).
+OBJECTIVE: tuple[str, ...] = ("a_x", "a_y", "a_z")
+CONTROLLERS = ("iff", "wiener", "cautious")
+COLD_PLATE_OUTPUTS = ("cold_plate_a_x", "cold_plate_a_y", "cold_plate_a_z")
+
+
+def linear_outputs() -> list[str]:
+    """Outputs of the linear model the recipes need: piezo sensors, 6-DOF truth at both ends."""
+    from cvip_sim.plant import TRUTH_COMPONENTS
+
+    return [
+        *SENSOR_NAMES,
+        *(f"cold_plate_{c}" for c in TRUTH_COMPONENTS),
+        *(f"poi_{c}" for c in TRUTH_COMPONENTS),
+    ]
+
+
+def coldplate_noise_model(*, seed: int = 0, sample_rate: float = 1000.0) -> control.StateSpace:
+    """``G_n`` at ``sample_rate``, identified from a reference cold-plate recording (2-1).
+
+    Inputs ``s1..s3`` (unit white noise), outputs :data:`COLD_PLATE_OUTPUTS` (m/s^2).
+    PO-MOESP with 100 block rows (the 10 s recording at 1 kHz is too short for the
+    default 250); the envelope found on the way is not used here (``s`` is stationary).
+    """
+    from cvip_sim import coldplate
+    from ident.noise_model import NoiseModelSettings, identify_noise_model
+
+    rec = coldplate.record(seed=seed)
+    model = identify_noise_model(
+        rec.acceleration,
+        rec.sample_rate,
+        NoiseModelSettings(target_rate=sample_rate, block_rows=100),
+    )
+    return control.ss(
+        model.a,
+        model.b,
+        model.c,
+        model.d,
+        1.0 / sample_rate,
+        inputs=["s1", "s2", "s3"],
+        outputs=list(COLD_PLATE_OUTPUTS),
+        name="G_n",
+    )
+
+
+def noise_shaping_filter(
+    rms: float, band: tuple[float, float] | None, sample_rate: float = 1000.0
+) -> control.StateSpace:
+    """The voice-coil noise of :func:`cvip_sim.closed_loop.noise_disturbance` as a filter.
+
+    From unit white ``s1..s3`` to ``vc_1..3``: ``rms * I`` for white noise, otherwise the
+    same 4th-order Butterworth band-pass per coil scaled to ``rms`` stationary RMS (the
+    ``C_vc`` stand-in of the Wiener designs).
+    """
+    n = len(VOICE_COIL_NAMES)
+    names = {"inputs": [f"s{i + 1}" for i in range(n)], "outputs": list(VOICE_COIL_NAMES)}
+    if band is None:
+        return control.ss([], [], [], rms * np.eye(n), 1.0 / sample_rate, **names)
+    a, b, c, d = _sos_state_space(
+        signal.butter(4, band, btype="bandpass", fs=sample_rate, output="sos")
+    )
+    gram = linalg.solve_discrete_lyapunov(a, b @ b.T)
+    power = float((c @ gram @ c.T + d @ d.T)[0, 0])
+    c, d = c * rms / np.sqrt(power), d * rms / np.sqrt(power)
+    eye = np.eye(n)
+    return control.ss(
+        np.kron(eye, a),
+        np.kron(eye, b),
+        np.kron(eye, c),
+        np.kron(eye, d),
+        1.0 / sample_rate,
+        **names,
+    )
+
+
+def _sos_state_space(sos: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Series connection of second-order sections as one SISO state space.
+
+    One 2-state direct form per section, cascaded: well conditioned, unlike the
+    companion form of the expanded polynomial (``zpk2ss`` of an 8th-order band-pass has a
+    condition number of 1e17 and a Lyapunov solution that is not even positive).
+    """
+    a = np.zeros((0, 0))
+    b = np.zeros((0, 1))
+    c = np.zeros((1, 0))
+    d = np.ones((1, 1))
+    for b0, b1, b2, a0, a1, a2 in np.asarray(sos, dtype=float):
+        b0, b1, b2, a1, a2 = b0 / a0, b1 / a0, b2 / a0, a1 / a0, a2 / a0
+        a_s = np.array([[-a1, -a2], [1.0, 0.0]])
+        b_s = np.array([[1.0], [0.0]])
+        c_s = np.array([[b1 - b0 * a1, b2 - b0 * a2]])
+        d_s = np.array([[b0]])
+        # Cascade: this section is driven by the output so far, y = c x + d u.
+        n = a.shape[0]
+        a = np.block([[a, np.zeros((n, 2))], [b_s @ c, a_s]])
+        b = np.vstack([b, b_s @ d])
+        c = np.hstack([d_s @ c, c_s])
+        d = d_s @ d
+    return a, b, c, d
+
+
+def payload_variant(params, scale: float):
+    """``params`` with the payload (top plate and both dummy masses) ``scale`` times as heavy."""
+    if not (np.isfinite(scale) and scale > 0):
+        raise ValueError(f"payload scale must be > 0, got {scale!r}")
+    pl = params.payload
+    return replace(
+        params, payload=replace(pl, top_mass=pl.top_mass * scale, dummy_mass=pl.dummy_mass * scale)
+    )
+
+
+def design_controller(
+    kind: str,
+    linear_plant: control.StateSpace,
+    disturbance_model: control.StateSpace | None = None,
+    *,
+    weighting: control.StateSpace | None = None,
+    variants: Sequence[control.StateSpace] = (),
+    rho: float = 1.0,
+) -> control.StateSpace:
+    """Synthesise ``iff``, ``wiener`` or ``cautious`` on a linear model (module docstring).
+
+    Parameters
+    ----------
+    kind : {"iff", "wiener", "cautious"}
+    linear_plant : control.StateSpace
+        With inputs ``vc_1..3, pz_1..3`` and outputs :func:`linear_outputs`.
+    disturbance_model : control.StateSpace
+        ``C_vc`` (white noise to voice coils); needed by the Wiener designs.
+    weighting : control.StateSpace
+        ``J`` on the :data:`OBJECTIVE` POI outputs; default the band weighting.
+    variants : sequence of control.StateSpace
+        Alternative linear models (``cautious``: e.g. payload mass -20 %, +20 %).
+    rho : float
+        ``rho_pa`` of the artificial feedback-uncertainty path (Eq. 3-19), ``cautious`` only.
+
+    Raises
+    ------
+    ValueError
+        Unknown ``kind`` or a missing argument it needs.
+    """
+    if kind not in CONTROLLERS:
+        raise ValueError(f"controller kind must be one of {CONTROLLERS}, got {kind!r}")
+    if kind == "iff":
+        from cvip_sim.closed_loop import tune_leaky_iff
+
+        return tune_leaky_iff(linear_plant).controller
+    if disturbance_model is None:
+        raise ValueError(f"the {kind} design needs the disturbance model C_vc")
+    from cvip_sim.control.feedback import cautious_wiener, nominal_wiener, uncertainty_from_models
+    from cvip_sim.control.weighting import band_weighting
+
+    z = [f"poi_{c}" for c in OBJECTIVE]
+    dt = float(linear_plant.dt)
+    j = band_weighting(z, dt) if weighting is None else weighting
+    ports = {"u": list(ACTUATOR_NAMES), "y": list(SENSOR_NAMES), "z": z, "weighting": j}
+    if kind == "wiener":
+        k = nominal_wiener(linear_plant, disturbance_model, **ports)
+    else:
+        if not variants:
+            raise ValueError("the cautious design needs at least one variant model")
+        unc = uncertainty_from_models(linear_plant, list(variants), disturbance_model, **ports)
+        k = cautious_wiener(linear_plant, disturbance_model, uncertainty=unc, rho_pa=rho, **ports)
+    return control.ss(
+        k.A,
+        k.B,
+        k.C,
+        k.D,
+        dt,
+        inputs=list(k.input_labels),
+        outputs=list(k.output_labels),
+        name=kind,
+    )
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``closed-loop`` subcommand."""
+    parser = subparsers.add_parser(
+        "closed-loop",
+        help="run a piezo feedback controller against the plant and print its figures",
+        description=(
+            "Design (or load) a controller from the piezo sensors to the piezo stacks, run it "
+            "in MuJoCo against a voice-coil disturbance and the passive reference with the same "
+            "disturbance, and print POI acceleration RMS and reduction, the weighted objective, "
+            "transmissibility peaks, passive-mode damping, actuator use and a stability "
+            "verdict from the linearisation."
+        ),
+    )
+    parser.add_argument(
+        "--controller",
+        required=True,
+        metavar="iff|wiener|cautious|FILE",
+        help="controller recipe, or a .npz file written by closed_loop.save_controller",
+    )
+    parser.add_argument("--duration", type=float, default=10.0, metavar="S", help="seconds")
+    parser.add_argument(
+        "--disturbance", choices=("coldplate", "noise"), default="noise", help="voice-coil drive"
+    )
+    parser.add_argument("--seed", type=int, default=0, metavar="N", help="seed of every draw")
+    parser.add_argument("--out", type=Path, default=None, metavar="FILE", help="HDF5 runs file")
+    parser.add_argument("--table", default="tightened", help="table suspension")
+    parser.add_argument(
+        "--noise-rms", type=float, default=0.05, metavar="A", help="noise RMS per coil"
+    )
+    parser.add_argument(
+        "--noise-band",
+        type=float,
+        nargs=2,
+        default=None,
+        metavar=("LO", "HI"),
+        help="band-limit the voice-coil noise (Hz); white if omitted",
+    )
+    parser.add_argument(
+        "--ideal-sensors",
+        action="store_true",
+        help="switch sensor noise and quantisation off",
+    )
+    parser.add_argument(
+        "--transient",
+        type=float,
+        default=0.5,
+        metavar="S",
+        help="seconds dropped from the figures",
+    )
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Build everything the options ask for, run both loops and print the report."""
+    from cvip_sim import closed_loop as cl
+    from cvip_sim.linearize import linearize
+    from cvip_sim.params import PlatformParams
+    from cvip_sim.plant import Plant
+    from cvip_sim.signal_chain import SignalChainConfig
+
+    if not (np.isfinite(args.duration) and args.duration > args.transient + 1.0):
+        raise ValueError(
+            f"--duration must exceed --transient + 1 s, got {args.duration} and {args.transient}"
+        )
+    kind = args.controller
+    is_file = kind not in CONTROLLERS
+    if is_file and not Path(kind).is_file():
+        raise ValueError(
+            f"--controller must be one of {CONTROLLERS} or an existing .npz file, got {kind!r}"
+        )
+    chain = SignalChainConfig(noise=False, quantisation=False) if args.ideal_sensors else None
+    params = PlatformParams()
+    plant = Plant(params, table=args.table, chain=chain)
+    lin = linearize(plant, outputs=linear_outputs())
+    rate = plant.control_rate
+    band = tuple(args.noise_band) if args.noise_band is not None else None
+    if args.disturbance == "coldplate":
+        from cvip_sim.control.feedforward import shaker_feedforward
+
+        g_n = coldplate_noise_model(seed=args.seed, sample_rate=rate)
+        c_vc = shaker_feedforward(lin, g_n, u=list(VOICE_COIL_NAMES), y=list(COLD_PLATE_OUTPUTS))
+        dist_model = control.ss(
+            c_vc.A,
+            c_vc.B,
+            c_vc.C,
+            c_vc.D,
+            c_vc.dt,
+            inputs=list(c_vc.input_labels),
+            outputs=list(c_vc.output_labels),
+        )
+        dist = cl.feedforward_disturbance(
+            dist_model, args.duration, sample_rate=rate, seed=args.seed
+        )
+    else:
+        dist_model = noise_shaping_filter(args.noise_rms, band, rate)
+        dist = cl.noise_disturbance(
+            args.duration, rms=args.noise_rms, band=band, sample_rate=rate, seed=args.seed
+        )
+    if is_file:
+        k = cl.load_controller(kind)
+    else:
+        variants = []
+        if kind == "cautious":
+            for scale in (0.8, 1.2):
+                varied = Plant(payload_variant(params, scale), table=args.table, chain=chain)
+                variants.append(linearize(varied, outputs=linear_outputs()))
+        k = design_controller(kind, lin, dist_model, variants=variants)
+    closed = cl.run_closed_loop(plant, k, dist, seed=args.seed + 1)
+    open_ = cl.run_open_loop(plant, dist, seed=args.seed + 1)
+    from cvip_sim.control.weighting import band_weighting
+
+    weighting = band_weighting([f"poi_{c}" for c in OBJECTIVE], 1.0 / rate)
+    report = cl.evaluate(
+        closed,
+        open_,
+        weighting=weighting,
+        linear_plant=lin,
+        objective=OBJECTIVE,
+        transient=args.transient,
+    )
+    print(f"disturbance: {dist.description}; {args.duration:g} s, seed {args.seed}")
+    print(report.format())
+    if args.out is not None:
+        cl.save_runs(args.out, {"open_loop": open_, "closed_loop": closed})
+        print(f"runs written to {args.out}")
+    return 0
