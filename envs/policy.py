@@ -1,8 +1,12 @@
 """Run a discrete ``control.StateSpace`` controller as a policy of ``cvip/Isolation-v0``.
 
-The same controller object can be scored in the env loop (:class:`StateSpacePolicy`) and in
-a direct closed loop on :class:`cvip_sim.plant.Plant` (``Plant.step``), with the same
-numbers: the adapter only rescales volts to the env's normalised action.
+The same controller object can be scored in the env loop (:class:`StateSpacePolicy`), in a
+direct closed loop on :class:`cvip_sim.plant.Plant` (``Plant.step``, with
+:meth:`StateSpacePolicy.voltage`: the same bits) and in
+:func:`cvip_sim.closed_loop.run_closed_loop` (same sign convention ``u_pa = C y_ps``, same
+stacked ``[[A, B], [C, D]]`` product; its objective RMS agrees to 1e-9, see
+``tests/test_envs_policy.py``): the adapter only rescales volts to the env's normalised
+action.
 """
 
 from __future__ import annotations
@@ -79,11 +83,18 @@ class StateSpacePolicy:
         self.voltage_scale = scale
         self.clip = bool(clip)
         self.controller = controller
-        self.x = np.zeros(self.a.shape[0])
+        self._nx = self.a.shape[0]
+        self._m = np.ascontiguousarray(np.block([[self.a, self.b], [self.c, self.d]]))
+        self._xy = np.zeros(self._nx + 3)
+
+    @property
+    def x(self) -> np.ndarray:
+        """The controller state (a copy)."""
+        return self._xy[: self._nx].copy()
 
     def reset(self) -> None:
         """Zero the controller state (call at every episode start)."""
-        self.x = np.zeros(self.a.shape[0])
+        self._xy[:] = 0.0
 
     def voltage(self, y: np.ndarray) -> np.ndarray:
         """Advance one sample on the readings ``y``; the voltages (3,) the env would apply.
@@ -101,9 +112,13 @@ class StateSpacePolicy:
             raise ValueError(
                 f"observation must be a finite vector starting with piezo_1..3, got {obs!r}"
             )
-        y = obs[:3]
-        u = self.c @ self.x + self.d @ y
-        self.x = self.a @ self.x + self.b @ y
+        # One product with [[A, B], [C, D]] on [x; y], as cvip_sim.closed_loop does, so
+        # both loops compute the controller with the same arithmetic.
+        xy = self._xy
+        xy[self._nx :] = obs[:3]
+        out = self._m @ xy
+        xy[: self._nx] = out[: self._nx]
+        u = out[self._nx :]
         a = u / self.voltage_scale
         if self.clip:
             return np.clip(a, -1.0, 1.0)

@@ -90,3 +90,39 @@ def test_saturation_raises_or_clips():
         policy(np.array([np.nan, 0.0, 0.0]))
     clipped = StateSpacePolicy(k, voltage_scale=40.0, clip=True)
     np.testing.assert_array_equal(clipped(np.array([1.0, -1.0, 0.0])), [1.0, -1.0, 0.0])
+
+
+def test_env_loop_and_closed_loop_runner_agree(plant):
+    from cvip_sim import closed_loop
+
+    eye = np.eye(3)
+    k = control.ss(
+        0.99 * eye,
+        eye,
+        -50.0 * eye,
+        0 * eye,
+        1e-3,
+        inputs=["piezo_1", "piezo_2", "piezo_3"],
+        outputs=["pz_1", "pz_2", "pz_3"],
+    )
+    env = IsolationEnv(plant=plant, duration=0.3, reward_scale=0.1)
+    policy = StateSpacePolicy(k, voltage_scale=env.core.voltage_scale)
+    obs, _ = env.reset(seed=5)
+    poi = []
+    for _ in range(300):
+        obs, _, _, _, info = env.step(policy(obs))
+        poi.append(info["poi_acc"])
+    dist = closed_loop.Disturbance(vc=env.disturbance_record, sample_rate=1000.0, kind="env")
+    rec = closed_loop.run_closed_loop(plant, k, dist, seed=env.noise_seed)
+    ref = rec.poi_acc[1:] - rec.poi_acc[0]  # t_1 .. t_299, as the env's info
+    ours = np.array(poi)[: ref.shape[0]]
+
+    def rms(z):  # the runner's objective RMS: root of the summed mean squares, a_x..a_z
+        z = z[:, 3:] - z[:, 3:].mean(axis=0)
+        return np.sqrt(np.sum(np.mean(z**2, axis=0)))
+
+    assert rms(ours) == pytest.approx(rms(ref), rel=1e-9)
+    # Per component the env's action normalisation (volts / scale * scale) changes the
+    # last bit of some commands, which the stiff plant turns into ~3e-8 of the a_z RMS.
+    per = np.sqrt(np.mean(ours**2, axis=0))
+    np.testing.assert_allclose(per, np.sqrt(np.mean(ref**2, axis=0)), rtol=1e-6)
