@@ -570,7 +570,8 @@ class Plant:
                 f"ctrl[{INPUT_NAMES[i]}]",
                 f"the reconstructed command {ctrl[n, i]:g} {INPUT_UNITS[i]} leaves the "
                 f"actuator range [{self.input_low[i]:g}, {self.input_high[i]:g}] (the "
-                "reconstruction filter overshoots steps by a few percent: keep a margin)",
+                "reconstruction filter overshoots steps, by 6 % with the FIR and 11 % with "
+                "the Butterworth design: keep a margin)",
             )
 
     def _check_physics(
