@@ -486,6 +486,7 @@ class PlantBatch:
                 state=self._state_out,
                 sensordata=self._sens_out,
             )
+            self._w_prev[:] = w[:, -1]  # the first converter sample of the next period
             sensed[:] = self._sens_out[:, s::s]
             final = self._state_out[:, r * s - 1]
             self._state[:] = final
@@ -519,16 +520,20 @@ class PlantBatch:
                 self.qpos[b] = d.qpos
                 self.qvel[b] = d.qvel
                 sim_time[b] = d.time
-        self._w_prev[:] = w[:, -1]
         self.k += 1
-        expected = self.k / self.control_rate
         last = sensed[:, -1]
         # NaN propagates through max, so one comparison catches NaN and runaway; MuJoCo's
         # own reset on blow-up shows as a clock that disagrees with the expected time.
         excursion = np.abs(self.qpos - self.qpos_eq).max(axis=1)
-        diverged = ~(excursion <= self.max_excursion) | (
-            np.abs(sim_time - expected) > 1e-6 * np.maximum(1.0, expected)
-        )
+        if self.n == 1:
+            expected = int(self.k[0]) / self.control_rate
+            late = abs(float(sim_time[0]) - expected) > 1e-6 * max(1.0, expected)
+            diverged = np.array([late or not excursion[0] <= self.max_excursion])
+        else:
+            expected = self.k / self.control_rate
+            diverged = ~(excursion <= self.max_excursion) | (
+                np.abs(sim_time - expected) > 1e-6 * np.maximum(1.0, expected)
+            )
         # Converter samples kR + 1 .. (k + 1)R ran under ctrl w[kR .. kR + R - 1].
         y = self._acquire(self._physical(sensed, w), slice(None))
         return self._result(last, ctrl_peak, diverged, y)
