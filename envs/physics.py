@@ -6,13 +6,13 @@ period and the signal chain as general streaming stages. At 1 kHz that costs sev
 times the physics itself. :class:`PlantBatch` computes the same samples for ``n``
 independent copies (one MjData each) with the overhead taken out:
 
-- physics, single copy: ``mj_forward`` then ``mj_implicit`` per physics step (what
+- physics, few copies: ``mj_forward`` then ``mj_implicit`` per physics step (what
   ``mj_step`` does, minus its NaN checks), so the forward pass that gives the reading at
   the end of a period is also the first half of the next period's first step, and a control
   period costs exactly ``R S`` forward passes and integrations, as ``mj_step(nstep=R S)``;
-- physics, several copies: one ``mujoco.rollout`` call over all copies on ``nthread``
-  threads with ``R S + 1`` steps (the last step's sensors are the end-of-period reading,
-  its state is discarded);
+- physics, from :data:`ROLLOUT_MIN_COPIES` copies on: one ``mujoco.rollout`` call over
+  all copies on ``nthread`` threads with ``R S + 1`` steps (the last step's sensors are
+  the end-of-period reading, its state is discarded);
 - signal chain: the stages of :mod:`cvip_sim.signal_chain` (reconstruction FIR, one-clock
   DA latency, charge-amplifier high-pass, noise, ADC range, quantisation, anti-alias FIR,
   decimation) on a batch axis, a fixed handful of numpy calls per control period, with
@@ -29,6 +29,7 @@ the RMS of the true POI acceleration within 0.15 s.
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -156,8 +157,9 @@ class PlantBatch:
     Raises
     ------
     ValueError
-        ``n < 1``; a model whose integrator is not implicit or implicitfast (the single-copy
-        path integrates with ``mj_implicit``).
+        ``n < 1``; a model whose integrator is not implicit or implicitfast (the loop path
+        integrates with ``mj_implicit``); a signal chain with the Butterworth design or the
+        analogue filters (not reproduced here).
 
     Notes
     -----
@@ -312,7 +314,9 @@ class PlantBatch:
         # ---- per-copy state
         self._data = [mujoco.MjData(model) for _ in range(0 if self.use_rollout else n)]
         if self.use_rollout:
-            self._nthread = max(1, min(n, 2) if nthread is None else int(nthread))
+            self._nthread = max(
+                1, min(n, os.cpu_count() or 1) if nthread is None else int(nthread)
+            )
             self._rollout = mujoco.rollout.Rollout(nthread=self._nthread)
             self._rollout_data = [mujoco.MjData(model) for _ in range(self._nthread)]
             self._nstep = nstep = r * s + 1
