@@ -232,8 +232,8 @@ class IsolationEnv(gym.Env):
 
     ## Observation Space
     ``Box(low, high, (n,), float64)``, the readings ``y_{k+1}`` of the signal chain; the
-    bounds are the ADC range times the anti-alias FIR's peak gain (piezo 10.5 V, triad
-    51 m/s^2), ``plant.max_excursion`` for ``qpos`` and none for ``qvel``:
+    bounds are the ADC range times the anti-alias FIR's peak gain (piezo 12.5 V, triad
+    61 m/s^2), ``plant.max_excursion`` for ``qpos`` and none for ``qvel``:
 
     | observation | n | content |
     |-------------|---|---------|

@@ -270,3 +270,10 @@ def test_default_episode_is_ten_seconds(plant):
     assert env.core.max_steps == 10_000
     assert env.disturbance_record.shape == (10_000, 3)
     assert env.spec is None or env.spec.max_episode_steps is None  # the env truncates itself
+
+
+def test_observation_bounds_are_the_documented_adc_ranges(plant):
+    env = make(plant, observation="piezo_triad")
+    np.testing.assert_allclose(env.observation_space.high[:3], 12.5, atol=0.05)
+    np.testing.assert_allclose(env.observation_space.high[3:], 61.2, atol=0.1)
+    assert env.core.voltage_scale == pytest.approx(50.0 / 1.217, rel=1e-3)
