@@ -80,3 +80,34 @@ def test_butterworth_chain_halves_the_piezo_timestep_error():
     assert np.all(pz[3:] < 0.14), pz  # achieved 0.08-0.13
     assert np.all(vc[3:] < 0.12), vc  # achieved 0.074-0.112, in-band resonance warp
     assert np.all(vc[:3] < 0.06), vc  # achieved 0.054-0.056
+
+
+def _piezo_response(timestep: float, freqs: np.ndarray) -> tuple[np.ndarray, float]:
+    """pz_1 -> piezo_1 of the Butterworth chain's 1 kHz model, and the blocked-force gain."""
+    from cvip_sim.linearize import linearize
+
+    p = PlatformParams()
+    chain = SignalChainConfig.butterworth(charge_amplifier=False)
+    plant = Plant(replace(p, simulation=replace(p.simulation, timestep=timestep)), chain=chain)
+    sys = linearize(plant, outputs=["piezo_1"])
+    h = np.array([sys(np.exp(2j * np.pi * f / chain.control_rate))[0, 3] for f in freqs])
+    blocked = abs(plant.channels[0].gain * plant._force_jc[3, 0])
+    return h, blocked
+
+
+def test_remaining_piezo_error_is_in_band_residue_of_the_blocked_force():
+    """Why filtering stops at ~75 %: the in-band reading is a small residue.
+
+    Below 400 Hz the collocated piezo sensor reads 0.1-10 % of the blocked force
+    ``k d V`` (the stack extends almost freely against the soft structure), so a
+    relative error of 1e-3 in the stack's computed extension is an error of order 1
+    in the reading. At dt = 1e-4 s the 1 kHz model's response there is off by 100 %
+    (below 200 Hz) to 53 % (480 Hz) from dt = 2.5e-5 s, whose magnitude is itself still
+    9-14 % below that at dt = 1.25e-5 s (roughly first-order convergence).
+    """
+    freqs = np.array([20.0, 100.0, 300.0])
+    ref, blocked = _piezo_response(2.5e-5, freqs)
+    coarse, _ = _piezo_response(1e-4, freqs)
+    assert np.all(np.abs(ref) / blocked < 0.1)  # 0.5 %, 2.4 %, 7.6 %
+    err = np.abs(coarse - ref) / np.abs(ref)
+    assert np.all(err > 0.5), err  # 1.00, 1.00, 0.88: in the passband, not aliasing
