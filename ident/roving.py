@@ -245,6 +245,22 @@ def _signal(name: str) -> str:
     return name.replace(".", "_")
 
 
+def roving_labels(experiments: Sequence[RovingExperiment]) -> tuple[str, ...]:
+    """Channel labels the roving outputs of all ``experiments`` share.
+
+    Lab data name the roving triad the same in every experiment (``"x", "y", "z"``);
+    the simulator names it after its mount (``"acc_3_x"`` at position 3), so the shared
+    part is the suffix after the last ``_``. Failing both, ``rov1..``.
+    """
+    names = {tuple(e.rov_names) for e in experiments}
+    if len(names) == 1:
+        return names.pop()
+    suffixes = {tuple(n.rsplit("_", 1)[-1] for n in e.rov_names) for e in experiments}
+    if len(suffixes) == 1:
+        return suffixes.pop()
+    return tuple(f"rov{i + 1}" for i in range(experiments[0].lj))
+
+
 def identify_roving(
     experiments: Sequence[RovingExperiment],
     *,
@@ -378,8 +394,9 @@ def identify_roving(
         warnings.warn(msg, ReferenceObservabilityWarning, stacklevel=2)
 
     # python-control reserves '.' in signal names (subsystem.signal), hence "pos3_x".
+    rov_labels = roving_labels(experiments)
     out_names = [_signal(r) for r in first.ref_names]
-    out_names += [f"pos{p}_{_signal(r)}" for p in positions for r in first.rov_names]
+    out_names += [f"pos{p}_{_signal(r)}" for p in positions for r in rov_labels]
     # python-control pulls in scipy.signal (seconds on a loaded machine): import it only
     # when a model is built, so that ``import ident`` stays fast.
     import control
@@ -411,7 +428,7 @@ def identify_roving(
         l0=l0,
         lj=lj,
         ref_names=tuple(first.ref_names),
-        rov_names=tuple(first.rov_names),
+        rov_names=rov_labels,
         unexplained=merged.unexplained,
         unobservable_positions=flagged,
         x0_train=x0,

@@ -256,3 +256,37 @@ def test_singular_values_for_order_selection():
         np.testing.assert_allclose(model.singular_values, sv)
     with pytest.raises(ValueError, match="merge"):
         roving_singular_values(exps, s=6, merge="X")
+
+
+def test_position_specific_roving_names_become_shared_labels():
+    # The simulator names the roving triad after its mount (acc_3_x at position 3); the
+    # model's virtual outputs must name each position's own sensor, not the first one's.
+    from ident.roving import roving_labels
+
+    def exp(p, names):
+        y = np.zeros((50, 3))
+        return RovingExperiment(np.zeros((50, 1)), y, y, position=p, rov_names=names)
+
+    sim = [exp(p, tuple(f"acc_{p}_{a}" for a in "xyz")) for p in (3, 4)]
+    assert roving_labels(sim) == ("x", "y", "z")
+    lab = [exp(p, ("ax", "ay", "az")) for p in (3, 4)]
+    assert roving_labels(lab) == ("ax", "ay", "az")
+    odd = [exp(3, ("a", "b", "c")), exp(4, ("d", "e", "f"))]
+    assert roving_labels(odd) == ("rov1", "rov2", "rov3")
+
+
+def test_model_outputs_name_each_positions_own_sensor():
+    rng = np.random.default_rng(3)
+    _, exps = campaign(4, 2, 3, 3, 2, 600, rng)
+    exps = [
+        RovingExperiment(
+            e.u, e.y_ref, e.y_rov, position=p, rov_names=tuple(f"acc_{p}_{a}" for a in "xyz")
+        )
+        for p, e in zip((5, 9), exps, strict=True)
+    ]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = identify_roving(exps, order=4, s=6)
+    roving = list(model.system.output_labels)[3:]
+    assert roving == ["pos5_x", "pos5_y", "pos5_z", "pos9_x", "pos9_y", "pos9_z"]
+    assert "roving x" in model.vaf_table(exps)
