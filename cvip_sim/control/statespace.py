@@ -19,6 +19,7 @@ import numpy as np
 from scipy import linalg
 
 __all__ = [
+    "balance_states",
     "block_diag",
     "close_loop",
     "closed_loop_poles",
@@ -361,8 +362,9 @@ def require_stable(sys: control.StateSpace, name: str = "sys") -> None:
 def freqresp(sys: control.StateSpace, freqs_hz: np.ndarray) -> np.ndarray:
     """Frequency response ``G(e^{j 2 pi f dt})`` as an array of shape ``(nf, p, m)``.
 
-    Uses a Hessenberg reduction of ``A`` once and one linear solve per frequency, so it is
-    accurate for lightly damped systems and cheap for a few hundred states.
+    Balances ``A`` (exact power-of-two diagonal scaling), reduces it to Hessenberg form
+    once and does one linear solve per frequency, so it is accurate for lightly damped
+    and badly scaled systems and cheap for a few hundred states.
     """
     dt = sampling_time(sys)
     f = np.asarray(freqs_hz, dtype=float).ravel()
@@ -370,6 +372,12 @@ def freqresp(sys: control.StateSpace, freqs_hz: np.ndarray) -> np.ndarray:
     z = np.exp(2j * np.pi * f * dt)
     if A.shape[0] == 0:
         return np.broadcast_to(D, (f.size, *D.shape)).astype(complex)
+    # An exact power-of-two balancing first: realisations of IMC controllers can have
+    # ||A|| ~ 1e9 with O(1) poles, where an orthogonal reduction alone loses the response.
+    _, (scale, _) = linalg.matrix_balance(A, permute=False, separate=True)
+    A = A * (1 / scale)[:, None] * scale[None, :]
+    B = B / scale[:, None]
+    C = C * scale[None, :]
     H, Q = linalg.hessenberg(A, calc_q=True)
     Bq = Q.T @ B
     Cq = C @ Q
@@ -678,8 +686,9 @@ def minimal_realization(sys: control.StateSpace, rtol: float = 1e-10) -> control
         Discrete-time system.
     rtol : float
         Rank threshold of the staircase steps, relative to ``max(||A||, ||B||)``
-        (``||C||`` for the observability step) after an exact power-of-two balancing of
-        ``A``.
+        (``||C||`` for the observability step). A stable system is first rescaled with
+        :func:`diagonal_scaling`, so that the threshold does not depend on the units of
+        the states (an unscaled position state in metres would otherwise look negligible).
 
     Returns
     -------
@@ -702,8 +711,8 @@ def minimal_realization(sys: control.StateSpace, rtol: float = 1e-10) -> control
     names = {"inputs": list(sys.input_labels), "outputs": list(sys.output_labels)}
     if A.shape[0] == 0:
         return sys
-    _, (s, _) = linalg.matrix_balance(A, permute=False, separate=True)
-    A, B, C = A * (1 / s)[:, None] * s[None, :], B / s[:, None], C * s[None, :]
+    if is_stable(sys):
+        A, B, C, D = matrices(diagonal_scaling(sys))
     A, B, C = _controllable_part(A, B, C, rtol)
     if A.shape[0]:
         At, Ct, Bt = _controllable_part(A.T, C.T, B.T, rtol)
@@ -712,3 +721,25 @@ def minimal_realization(sys: control.StateSpace, rtol: float = 1e-10) -> control
         # python-control needs a realisation; one decoupled state keeps it a system.
         A, B, C = np.zeros((1, 1)), np.zeros((1, D.shape[1])), np.zeros((D.shape[0], 1))
     return make_ss(A, B, C, D, dt, **names)
+
+
+def balance_states(sys: control.StateSpace) -> control.StateSpace:
+    """Equivalent realisation with ``A`` balanced by an exact power-of-two diagonal scaling.
+
+    Unlike :func:`diagonal_scaling` it needs no Gramians, so it also applies to unstable
+    systems (IMC controllers may be unstable).
+    """
+    dt = sampling_time(sys, "balance_states: sys")
+    A, B, C, D = matrices(sys)
+    if A.shape[0] == 0:
+        return sys
+    _, (s, _) = linalg.matrix_balance(A, permute=False, separate=True)
+    return make_ss(
+        A * (1 / s)[:, None] * s[None, :],
+        B / s[:, None],
+        C * s[None, :],
+        D,
+        dt,
+        inputs=list(sys.input_labels),
+        outputs=list(sys.output_labels),
+    )

@@ -35,6 +35,7 @@ from cvip_sim.control.statespace import (
     h2_norm_squared,
     make_ss,
     matrices,
+    minimal_realization,
     negate,
     parallel,
     require_discrete,
@@ -257,8 +258,10 @@ def _multiply(left: TwoSided, right: TwoSided) -> TwoSided:
     p2, n2 = right.causal, right.anticausal
     a = split_adright(p1, n2)
     b = split_adleft(n1, p2)
-    causal = parallel(series(p1, p2), a.causal, b.causal)
-    anti = parallel(series(n2, n1), a.anticausal, b.anticausal)
+    # The four terms share the states of the factors; dropping the duplicates keeps chains
+    # of products (non-causal Wiener filters) from growing geometrically.
+    causal = minimal_realization(parallel(series(p1, p2), a.causal, b.causal))
+    anti = minimal_realization(parallel(series(n2, n1), a.anticausal, b.anticausal))
     return TwoSided(
         _rename(causal, right.input_labels, left.output_labels),
         _rename(anti, left.output_labels, right.input_labels),
