@@ -241,6 +241,8 @@ def test_custom_disturbance_is_applied(plant):
     assert np.all(env.disturbance_record == 0.0)
 
 
+@pytest.mark.filterwarnings("ignore:.*DISPLAY environment variable:UserWarning")
+@pytest.mark.filterwarnings("ignore:.*GLFW library is not initialized:UserWarning")
 def test_render_rgb_array_magnifies_motion(plant):
     env = make(plant, render_mode="rgb_array", width=64, height=64)
     env.reset(seed=0)
