@@ -174,6 +174,13 @@ class SignalChainConfig:
     Bessel filter of the same delay attenuates 1246 Hz by only 5 dB. With the 2 kHz
     second-order analogue filters (0.1 ms each) the chain's delay is 1.99 control
     samples (:meth:`delay_samples`), the thesis' 2 samples.
+
+    What it achieves: the piezo -> piezo-sensor timestep error drops from 170 % to 75 %
+    (23 % at 5e-5 s); voice coils -> accelerometers stay at 7-11 %. The rest lies in the
+    passband (the collocated reading is a 0.1-10 % residue of the blocked stack force,
+    so the integrator's error on the stack extension shows at order 1; the voice-coil
+    error sits at the lightly damped 228 and 400 Hz resonances), which no anti-alias
+    filter removes (tests/test_plant_timestep.py). Hence ``"fir"`` stays the default.
     """
 
     control_rate: float = 1000.0
