@@ -38,15 +38,15 @@ with a zero-order hold (the 1 kHz staircase, readings at ``t_k``: the "no chain"
 
 - FIR design: reconstruction FIR 8 + DA latency 1 + DA hold of the smoothed command 0.5 +
   anti-alias FIR 10 = 19.5, i.e. 1.95 ms;
-- :meth:`SignalChainConfig.butterworth`: reconstruction Butterworth 8.21 + analogue 1.00 +
-  DA latency 1 + DA hold 0.5 + analogue 1.00 + anti-alias Butterworth 8.21 = 19.9, i.e.
+- :meth:`SignalChainConfig.butterworth`: reconstruction Butterworth 8.25 + analogue 0.97 +
+  DA latency 1 + DA hold 0.5 + analogue 0.97 + anti-alias Butterworth 8.25 = 19.9, i.e.
   1.99 ms (without the analogue filters 1.80 ms);
 
 both the "input-output delay of 2 samples" the thesis found (2-2-9).
 
 The analogue filters (about 2 kHz) are off by default (``analog=False``): with the FIRs
 their group delay (0.1 ms each for a second-order Butterworth) would push the delay to
-2.15 samples, and the FIRs alone dominate the attenuation above 1.5 kHz. They are
+2.14 samples, and the FIRs alone dominate the attenuation above 1.5 kHz. They are
 discretised at the converter rate (:func:`analog_lowpass`), since the plant has no signal
 between converter samples.
 """
@@ -299,10 +299,10 @@ class SignalChainConfig:
 
         At the defaults (FIRs of 17 and 21 taps): (8 + 1 + 0.5 + 10) / 10 = 1.95.
         :meth:`butterworth` (4th order at 500 Hz, 2nd-order analogue filters at 2 kHz):
-        (8.21 + 1.00 + 1 + 0.5 + 1.00 + 8.21) / 10 = 1.99.
+        (8.25 + 0.97 + 1 + 0.5 + 0.97 + 8.25) / 10 = 1.99.
         """
         delay = 1.0
-        if self.reconstruction:
+        if self.reconstruction or self.analog:
             delay += 0.5
         delay += stage_filter(self, "reconstruction").dc_delay
         delay += stage_filter(self, "anti_alias").dc_delay
@@ -408,7 +408,7 @@ def butterworth_lowpass(order: int, corner: float, rate: float) -> np.ndarray:
     transform (zeros at ``z = -1``). Maximally flat passband, monotone magnitude,
     ``-20 N log10(f / f_c)`` dB far above the corner. At 10 kHz, N = 4, 500 Hz:
     -0.02 dB at 200 Hz, -33 dB at 1246 Hz, -49 dB at 1833 Hz, -62 dB at 2.4 kHz; group
-    delay at DC 8.2 converter samples (0.82 ms).
+    delay at DC 8.25 converter samples (0.82 ms).
     """
     sos = np.asarray(signal.butter(order, corner, fs=rate, output="sos"), dtype=float)
     dc = np.prod(sos[:, :3].sum(axis=1) / sos[:, 3:].sum(axis=1))
@@ -440,7 +440,7 @@ def analog_lowpass(order: int, corner: float, rate: float) -> np.ndarray:
     bilinear (Tustin) discretisation with the corner pre-warped, which keeps the
     magnitude at the corner and the DC gain. That is the same arithmetic as the digital
     design :func:`butterworth_lowpass` at ``corner``. A second-order filter at 2 kHz:
-    -0.0 dB at 500 Hz, -0.4 dB at 1246 Hz, group delay at DC one converter sample
+    -0.0 dB at 500 Hz, -0.4 dB at 1246 Hz, group delay at DC 0.97 converter sample
     (0.1 ms; the continuous filter has ``sqrt(2) / w_c`` = 0.11 ms).
     """
     return butterworth_lowpass(order, corner, rate)

@@ -56,7 +56,7 @@ def test_passband_flat_to_200_hz_and_corner_at_the_passband():
 
 def test_delay_budget_is_about_two_control_samples():
     assert BUTTER.delay_samples() == pytest.approx(1.99, abs=0.01)
-    # The analogue filters add one converter sample each.
+    # The analogue filters add 0.97 converter samples each.
     digital = SignalChainConfig(filter_design="butterworth")
     assert BUTTER.delay_samples() - digital.delay_samples() == pytest.approx(0.2, abs=0.01)
     assert SignalChainConfig().delay_samples() == pytest.approx(1.95)  # FIR unchanged
@@ -159,3 +159,13 @@ def test_acquisition_puts_the_analogue_filter_before_the_converter_noise():
     out = quiet.process(x[:200])
     np.testing.assert_allclose(out[:, 0], 9.81, rtol=1e-12)
     np.testing.assert_allclose(out[:, 1], 0.0, atol=1e-12)
+
+
+def test_analogue_filter_alone_smooths_the_command_and_counts_the_hold():
+    cfg = SignalChainConfig(reconstruction=False, analog=True)
+    # Analogue filters (0.97 converter samples each), DA latency 1, DA hold 0.5, FIR 10.
+    analog = dc_group_delay(stage_filter(cfg, "reconstruction").analog_sos)
+    assert analog == pytest.approx(0.973, abs=1e-3)
+    assert cfg.delay_samples() == pytest.approx((2 * analog + 1.0 + 0.5 + 10.0) / 10)
+    w = ReconstructionStage(cfg, np.zeros(1)).process(np.ones((3, 1)))
+    assert 0.0 < w[0, 0] < 1.0 and w[-1, 0] == pytest.approx(1.0, abs=0.05)
