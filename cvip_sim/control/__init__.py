@@ -1,1 +1,90 @@
-"""Controller synthesis for the CVIP 2 and its shaker table (thesis chapter 3)."""
+"""Controller synthesis for the CVIP 2 and its shaker table (thesis chapter 3).
+
+Every model and controller is a discrete-time ``control.StateSpace`` with named ports.
+Sign convention of every feedback controller: ``u = C y`` (the controller output is the
+actuator command as it is; no minus sign is implied by the closed loop).
+
+Modules
+-------
+statespace      algebra on named discrete systems, frequency response, H2 norm, loops
+twosided        two-sided systems, adjoints, causal parts (Listings B.14, B.15)
+factorization   inner-outer, outer-inner, pseudo-inverse (Listings B.16 .. B.18)
+wiener          causal / non-causal Wiener filters, IMC conversion (Eqs. 3-6, 3-9)
+feedforward     shaker-table feedforward C_vc (Eq. 3-2)
+feedback        CVIP feedback C_pa: nominal and cautious Wiener (Eqs. 3-3 .. 3-22)
+weighting       the objective weighting J (band emphasis, 10-40 Hz by default)
+baselines       integral force feedback and direct velocity feedback
+"""
+
+from cvip_sim.control.baselines import (
+    GainTuning,
+    iff_controller,
+    leaky_integrator,
+    tune_dvf,
+    tune_iff,
+    velocity_feedback_controller,
+)
+from cvip_sim.control.factorization import inner_outer, outer_inner, pinv
+from cvip_sim.control.feedback import (
+    AugmentedProblem,
+    CvipProblem,
+    Uncertainty,
+    augmented_problem,
+    cautious_wiener,
+    cvip_problem,
+    nominal_wiener,
+    uncertainty_from_models,
+)
+from cvip_sim.control.feedforward import (
+    delay_line,
+    shaker_feedforward,
+    shaker_feedforward_noncausal,
+)
+from cvip_sim.control.statespace import close_loop, closed_loop_poles, freqresp, h2_norm_squared
+from cvip_sim.control.twosided import TwoSided, adjoint, causal_adleft, causal_adright, causal_part
+from cvip_sim.control.weighting import band_weighting
+from cvip_sim.control.wiener import (
+    causal_wiener,
+    imc_controller,
+    noncausal_wiener,
+    wiener_error,
+    youla_parameter,
+)
+
+__all__ = [
+    "AugmentedProblem",
+    "CvipProblem",
+    "GainTuning",
+    "TwoSided",
+    "Uncertainty",
+    "adjoint",
+    "augmented_problem",
+    "band_weighting",
+    "causal_adleft",
+    "causal_adright",
+    "causal_part",
+    "causal_wiener",
+    "cautious_wiener",
+    "close_loop",
+    "closed_loop_poles",
+    "cvip_problem",
+    "delay_line",
+    "freqresp",
+    "h2_norm_squared",
+    "iff_controller",
+    "imc_controller",
+    "inner_outer",
+    "leaky_integrator",
+    "nominal_wiener",
+    "noncausal_wiener",
+    "outer_inner",
+    "pinv",
+    "shaker_feedforward",
+    "shaker_feedforward_noncausal",
+    "tune_dvf",
+    "tune_iff",
+    "uncertainty_from_models",
+    "velocity_feedback_controller",
+    "wiener_error",
+    "youla_parameter",
+]
