@@ -17,7 +17,7 @@ import multiprocessing
 import os
 import sys
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -41,15 +41,16 @@ __all__ = ["ExperimentResult", "campaign_meta", "chain_config", "run_campaign", 
 def chain_config(spec: CampaignSpec):
     """The :class:`~cvip_sim.signal_chain.SignalChainConfig` a spec asks for.
 
-    ``signal_chain=False`` removes the converter filters, range and quantisation but keeps
-    the sensors themselves (charge amplifier, gains); ``sensor_noise`` switches the noise.
+    ``signal_chain=False`` removes the converter and analogue filters, range and
+    quantisation but keeps the sensors themselves (charge amplifier, gains);
+    ``sensor_noise`` switches the noise.
     """
     from cvip_sim.signal_chain import SignalChainConfig
 
     chain = SignalChainConfig(control_rate=spec.sample_rate, noise=spec.sensor_noise)
     if not spec.signal_chain:
-        chain = replace(
-            chain, reconstruction=False, anti_alias=False, adc_range=False, quantisation=False
+        chain = chain.without(
+            "reconstruction", "anti_alias", "analog", "adc_range", "quantisation"
         )
     return chain
 

@@ -168,3 +168,14 @@ def test_refuses_to_clobber_or_mix(tmp_path):
         run_campaign(different, other, workers=1)
     with pytest.raises(KeyError, match="not part of the campaign"):
         run_experiment(spec, 7, "piezo")
+
+
+def test_spec_switches_reach_the_signal_chain():
+    chain = chain_config(CampaignSpec(signal_chain=False, sensor_noise=False))
+    assert not any(
+        getattr(chain, s)
+        for s in ("reconstruction", "anti_alias", "analog", "adc_range", "quantisation", "noise")
+    )
+    assert chain.charge_amplifier  # the sensor itself stays
+    full = chain_config(CampaignSpec())
+    assert full.reconstruction and full.anti_alias and full.noise and full.quantisation
