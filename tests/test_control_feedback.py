@@ -121,6 +121,7 @@ def test_imc_conversion_and_youla_parameter_are_inverse(plant, cvc):
     assert np.max(np.abs(freqresp(again, f) - ref)) < 1e-6 * np.max(np.abs(ref))
 
 
+@pytest.mark.slow
 def test_cautious_wiener_keeps_a_robust_stability_margin_for_payload_mass(plant, cvc):
     # uncertainty learnt from +-15 % payload models, checked at +-20 %
     variants = [cvip_test_plant(0.85), cvip_test_plant(1.15)]
@@ -133,14 +134,17 @@ def test_cautious_wiener_keeps_a_robust_stability_margin_for_payload_mass(plant,
     )
     p_nom = freqresp(select(plant, inputs=LOOP["u"], outputs=LOOP["y"]), f)[:, 0, 0]
 
+    p_true = {
+        sc: freqresp(select(cvip_test_plant(sc), inputs=LOOP["u"], outputs=LOOP["y"]), f)[:, 0, 0]
+        for sc in (0.8, 1.2)
+    }
+    c_resp = {id(c): freqresp(c, f)[:, 0, 0] for c in (c_nom, c_cau)}
+
     def small_gain(controller, scale):
         # ||W dP||_inf with W = C (1 - P C)^-1, evaluated on the grid
-        c = freqresp(controller, f)[:, 0, 0]
+        c = c_resp[id(controller)]
         w = c / (1 - p_nom * c)
-        p_true = freqresp(select(cvip_test_plant(scale), inputs=LOOP["u"], outputs=LOOP["y"]), f)[
-            :, 0, 0
-        ]
-        return np.max(np.abs(w * (p_true - p_nom)))
+        return np.max(np.abs(w * (p_true[scale] - p_nom)))
 
     for scale in (0.8, 1.2):
         true = cvip_test_plant(scale)
