@@ -155,7 +155,8 @@ class Transmissibility:
     h : ndarray, shape (F, ny, nx)
         ``y = H x`` in the least-squares sense at each frequency.
     input_singular_values : ndarray, shape (F, nx)
-        Singular values of the input cross-spectral matrix ``S_xx`` (descending): how many
+        Singular values of the input cross-spectral matrix ``S_xx`` of the inputs scaled
+        to unit RMS (descending, (unit RMS)^2/Hz): how many
         independent directions the excitation had. Directions below ``rcond`` times the
         largest are not identified (the estimate is the minimum-norm one there).
     rank : ndarray of int, shape (F,)
@@ -223,7 +224,9 @@ def transmissibility_h1(
     fewer independent directions than ``nx`` (three voice coils moving a 6-DOF pedestal:
     ``S_xx`` has rank 3) the system is underdetermined; singular values below
     ``rcond * s_max`` are dropped and ``H`` is the minimum-norm solution, exact on the
-    excited subspace. The multiple coherence is
+    excited subspace. That minimum norm is taken with every input channel scaled to unit
+    RMS (and ``H`` scaled back), so it does not depend on the inputs' units. The multiple
+    coherence is
     ``gamma_i^2 = (S_yx S_xx^+ S_xy)_ii / S_yy,ii``.
 
     References
@@ -244,6 +247,13 @@ def transmissibility_h1(
         )
     xa = xa - xa.mean(axis=0)
     ya = ya - ya.mean(axis=0)
+    # Solve in input channels of unit RMS, so that the minimum-norm solution of a
+    # rank-deficient S_xx does not depend on the units of the inputs (m/s^2 against
+    # rad/s^2 in a 6-DOF record); H is scaled back afterwards.
+    scale = np.sqrt(np.mean(xa**2, axis=0))
+    if np.any(scale == 0):
+        raise ValueError(f"x has constant columns {np.flatnonzero(scale == 0).tolist()}")
+    xa = xa / scale
     f, s_yx, s_xx, s_yy = _cross_spectra(xa, ya, fs, nper)
     nf, ny, nx = s_yx.shape
     h = np.empty((nf, ny, nx), dtype=complex)
@@ -252,11 +262,11 @@ def transmissibility_h1(
     coh = np.empty((nf, ny))
     for k in range(nf):
         sol, _, r, s = np.linalg.lstsq(s_xx[k].T, s_yx[k].T, rcond=rcond)
-        h[k] = sol.T
         sv[k] = s
         rank[k] = r
-        explained = np.real(np.einsum("ij,ij->i", h[k] @ s_xx[k], h[k].conj()))
+        explained = np.real(np.einsum("ij,ij->i", sol.T @ s_xx[k], sol.T.conj()))
         coh[k] = np.clip(explained / np.maximum(s_yy[k], 1e-300), 0.0, 1.0)
+        h[k] = sol.T / scale
     return Transmissibility(freqs=f, h=h, input_singular_values=sv, rank=rank, coherence=coh)
 
 

@@ -130,3 +130,17 @@ def test_band_peak_and_actuator_usage():
     np.testing.assert_allclose(usage.range_fraction, [4 / 45, 1.0])
     with pytest.raises(ValueError, match="low < high"):
         metrics.actuator_usage(u, [1.0, 1.0], [1.0, 2.0])
+
+
+def test_h1_does_not_depend_on_the_units_of_rank_deficient_inputs():
+    rng = np.random.default_rng(5)
+    mix = rng.standard_normal((4, 2))
+    x = rng.standard_normal((20_000, 2)) @ mix.T
+    y = x @ rng.standard_normal((1, 4)).T + 0.01 * rng.standard_normal((20_000, 1))
+    units = np.array([1.0, 1e3, 1e-3, 10.0])  # e.g. one channel in mm/s^2, one in km/s^2
+    t1 = metrics.transmissibility_h1(x, y, FS, nperseg=256)
+    t2 = metrics.transmissibility_h1(x * units, y, FS, nperseg=256)
+    # The same physical response, expressed per new unit.
+    np.testing.assert_allclose(t2.h * units, t1.h, rtol=1e-6, atol=1e-9)
+    with pytest.raises(ValueError, match="constant"):
+        metrics.transmissibility_h1(np.column_stack([x[:, 0], np.zeros(20_000)]), y, FS)
