@@ -84,6 +84,8 @@ class DemoConfig:
         Model order and PO-MOESP block rows.
     closed_loop_seconds : float
         Length of each closed-loop run.
+    controllers : tuple of str
+        Closed-loop recipes, from ``"iff"`` and ``"wiener"``.
     seed : int
         Campaign and closed-loop seed.
     workers : int or None
@@ -98,6 +100,7 @@ class DemoConfig:
     order: int = 11
     s: int = 75
     closed_loop_seconds: float = 10.0
+    controllers: tuple[str, ...] = ("iff", "wiener")
     seed: int = 0
     workers: int | None = None
     magnification: float = 1000.0
@@ -120,6 +123,13 @@ class DemoConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        controllers = tuple(self.controllers)
+        unknown = [c for c in controllers if c not in ("iff", "wiener")]
+        if unknown or len(set(controllers)) != len(controllers):
+            raise ValueError(
+                f"controllers must be distinct names from ('iff', 'wiener'), got {controllers}"
+            )
+        object.__setattr__(self, "controllers", controllers)
         if self.workers is not None and self.workers < 1:
             raise ValueError(f"workers must be None or >= 1, got {self.workers}")
 
@@ -159,6 +169,8 @@ class DemoResult:
         dB; empty if the closed-loop stage was skipped.
     skipped : dict of str to str
         Stages that did not run, with the reason.
+    failed : dict of str to str
+        Parts that ran and failed (e.g. a controller whose loop diverged), with the error.
     timings : dict of str to float
         Wall seconds per stage.
     """
@@ -172,6 +184,7 @@ class DemoResult:
     warnings: tuple[str, ...]
     reductions_db: dict[str, dict[str, float]] = field(default_factory=dict)
     skipped: dict[str, str] = field(default_factory=dict)
+    failed: dict[str, str] = field(default_factory=dict)
     timings: dict[str, float] = field(default_factory=dict)
 
 
@@ -285,6 +298,7 @@ def run_demo(
     plot_dir.mkdir(parents=True, exist_ok=True)
     files: dict[str, Path] = {}
     skipped: dict[str, str] = {}
+    failed: dict[str, str] = {}
     stages = _Stages(5, say)
     spec = config.campaign_spec()
 
@@ -335,14 +349,18 @@ def run_demo(
 
         # -------------------------------------------------------- closed loop
         t = stages.begin("closed loop", "IFF and Wiener controllers against cold-plate vibration")
-        loop, reason = closed_loop_stage(config, recorder, say)
+        # Closed-loop series follow the campaign's on the time line.
+        t_end = len(spec.experiment_keys()) * (spec.duration + logger.gap)
+        loop, reason = closed_loop_stage(config, recorder, say, t0=t_end)
         if loop is None:
             skipped["closed loop"] = reason
             stages.skip("closed loop", reason)
             reductions: dict[str, dict[str, float]] = {}
         else:
-            files["closed_loop"] = loop.save(out / DEMO_FILES["closed_loop"])
+            if loop.reports:
+                files["closed_loop"] = loop.save(out / DEMO_FILES["closed_loop"])
             reductions = loop.reductions_db
+            failed.update({f"closed loop, {k}": v for k, v in loop.failures.items()})
             stages.end("closed loop", t)
 
         # ---------------------------------------------------------- recording
@@ -365,10 +383,12 @@ def run_demo(
             files[f"plot:{p.stem}"] = p
     stages.end("plots", t, f"{sum(k.startswith('plot:') for k in files)} figures")
 
-    if skipped:
-        say("demo INCOMPLETE: stages skipped:")
+    if skipped or failed:
+        say("demo INCOMPLETE:")
         for name, reason in skipped.items():
-            say(f"  - {name}: {reason}")
+            say(f"  - skipped {name}: {reason}")
+        for name, reason in failed.items():
+            say(f"  - FAILED {name}: {reason}")
     else:
         say(f"demo complete: outputs in {out}")
     return DemoResult(
@@ -381,24 +401,30 @@ def run_demo(
         warnings=ident.warnings,
         reductions_db=reductions,
         skipped=skipped,
+        failed=failed,
         timings=dict(stages.timings),
     )
 
 
-def closed_loop_stage(config: DemoConfig, recorder, say: Callable[[str], None]):
+def closed_loop_stage(
+    config: DemoConfig, recorder, say: Callable[[str], None], *, t0: float = 0.0
+):
     """Run the closed-loop comparison of :mod:`cvip_sim.demo_loop` if it can run here.
 
     Returns
     -------
     (loop, None) or (None, reason)
-        ``loop`` has ``reductions_db``, ``save(path)`` and ``plots(dir)``; it has logged
-        its runs to ``recorder``. ``reason`` says which module is missing.
+        ``loop`` (:class:`cvip_sim.demo_loop.DemoLoop`) has ``reductions_db``,
+        ``save(path)`` and ``plots(dir)``; it has logged its runs to ``recorder`` from
+        ``t0`` s on. ``reason`` says which module is missing.
 
     Notes
     -----
     Only a missing module counts as "not available in this version"; any other error
     (a bug, an unstable loop) propagates.
     """
+    if not config.controllers:
+        return None, "no controller asked for (DemoConfig.controllers is empty)"
     try:
         demo_loop = importlib.import_module("cvip_sim.demo_loop")
     except ModuleNotFoundError as exc:
@@ -406,8 +432,10 @@ def closed_loop_stage(config: DemoConfig, recorder, say: Callable[[str], None]):
             f"module {exc.name!r} is not in this installation, so the closed-loop runner "
             "or the controllers are not available in this version"
         )
-    loop = demo_loop.run(config.closed_loop_seconds, seed=config.seed, say=say)
-    loop.log(recorder)
+    loop = demo_loop.run(
+        config.closed_loop_seconds, controllers=config.controllers, seed=config.seed, say=say
+    )
+    loop.log(recorder, t0=t0)
     return loop, None
 
 

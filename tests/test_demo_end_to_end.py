@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -23,7 +24,8 @@ SMALL = DemoConfig(
     train_seconds=3.0,
     order=8,
     s=20,
-    closed_loop_seconds=1.0,
+    closed_loop_seconds=2.0,
+    controllers=("iff",),
     workers=2,
 )
 
@@ -112,19 +114,33 @@ def test_demo_recording_holds_the_campaign_and_the_identification(demo_run):
 
 
 @pytest.mark.slow
-def test_demo_names_every_skipped_stage(demo_run):
+def test_demo_closed_loop_is_printed_saved_and_recorded(demo_run):
+    from cvip_sim.closed_loop import load_runs
+
     out, result, lines = demo_run
     text = "\n".join(lines)
-    if "closed loop" in result.skipped:
-        reason = result.skipped["closed loop"]
-        assert "not available in this version" in reason
-        assert f"closed loop: SKIPPED: {reason}" in text
-        assert "demo INCOMPLETE" in text
-        assert not (out / DEMO_FILES["closed_loop"]).exists()
-    else:
-        assert set(result.reductions_db) >= {"IFF", "Wiener"}
-        assert (out / DEMO_FILES["closed_loop"]).is_file()
-        assert "demo complete" in text
+    assert not result.skipped
+    assert set(result.reductions_db) | {k.split(", ")[-1] for k in result.failed} == {"IFF"}
+    if result.failed:
+        assert "demo INCOMPLETE" in text and "FAILED closed loop, IFF" in text
+        return
+    red = result.reductions_db["IFF"]
+    assert f"IFF: weighted POI acceleration reduction {red['weighted']:+.1f} dB" in text
+    runs = load_runs(out / DEMO_FILES["closed_loop"])
+    assert set(runs) == {"open_loop", "iff"}
+    rec = read_rrd(out / DEMO_FILES["recording"])
+    t_end = len(SMALL.positions) * (SMALL.duration + 1.0)
+    t, cmd = scalars(rec, L.series_path("controller", "iff"))
+    np.testing.assert_array_equal(cmd, runs["iff"].u[:, 3:])
+    np.testing.assert_array_equal(t, np.round((t_end + runs["iff"].time) * 1e9).astype(np.int64))
+    for key in ("open_loop", "iff"):
+        _, poi = scalars(rec, L.series_path("ground_truth", f"poi_{key}"))
+        np.testing.assert_array_equal(poi, runs[key].poi_acc)
+    f, ol = scalars(rec, L.transmissibility_path("open_loop"), L.FREQUENCY)
+    _, clo = scalars(rec, L.transmissibility_path("closed_loop"), L.FREQUENCY)
+    assert ol.shape == clo.shape and ol.shape[1] == 3 and np.all(np.diff(f) > 0)
+    assert (out / DEMO_FILES["plots"] / "transmissibility_iff.png").is_file()
+    assert "demo complete" in text
 
 
 def test_missing_closed_loop_module_is_reported_not_hidden(monkeypatch):
@@ -141,6 +157,11 @@ def test_missing_closed_loop_module_is_reported_not_hidden(monkeypatch):
     loop, reason = demo_mod.closed_loop_stage(SMALL, None, print)
     assert loop is None
     assert "'cvip_sim.closed_loop'" in reason and "not available in this version" in reason
+
+
+def test_no_controller_is_a_named_skip():
+    loop, reason = demo_mod.closed_loop_stage(replace(SMALL, controllers=()), None, print)
+    assert loop is None and "no controller" in reason
 
 
 def test_other_errors_of_the_closed_loop_stage_propagate(monkeypatch):
@@ -165,6 +186,8 @@ def test_config_validates_its_fields():
         DemoConfig(positions=())
     with pytest.raises(ValueError, match="workers"):
         DemoConfig(workers=0)
+    with pytest.raises(ValueError, match="controllers"):
+        DemoConfig(controllers=("lqg",))
     with pytest.raises(TypeError, match="DemoConfig"):
         run_demo("x", config={"order": 3})
 

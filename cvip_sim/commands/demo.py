@@ -41,8 +41,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the demo; 0 when every stage ran, 3 when a stage was skipped."""
+    """Run the demo; 0 when every stage ran, 3 when a stage was skipped or failed."""
     from cvip_sim.demo import DemoConfig, run_demo
 
     result = run_demo(args.out, DemoConfig(workers=args.workers, seed=args.seed))
-    return 3 if result.skipped else 0
+    return 3 if result.skipped or result.failed else 0

@@ -1,0 +1,245 @@
+"""The closed-loop stage of ``cvip-sim demo``: IFF and Wiener against cold-plate vibration.
+
+The recipes are those of ``cvip-sim closed-loop`` (:mod:`cvip_sim.commands.closed_loop`),
+run once for both controllers on one disturbance realisation:
+
+1. the plant (tightened table, no roving sensor) and its linearisation with the signal
+   chain (:func:`cvip_sim.linearize.linearize`);
+2. the cold-plate noise model ``G_n`` identified from the reference process (thesis 2-1,
+   :func:`~cvip_sim.commands.closed_loop.coldplate_noise_model`) and the shaker
+   feedforward ``C_vc`` (Eq. 3-2) so the table replicates it; the voice coils get ``C_vc s``;
+3. the passive run, then IFF (:func:`cvip_sim.closed_loop.tune_leaky_iff`) and the nominal
+   Wiener/IMC controller (Eqs. 3-3 .. 3-9) in closed loop, each scored by
+   :func:`cvip_sim.closed_loop.evaluate` against the passive run: the reduction of the
+   weighted POI acceleration ``e = J a_poi`` and of each POI component, in dB.
+
+The controllers are designed on the linearised true plant, not on the demo's identified
+model: the demo's campaign excites the voice coils only, so its model has no piezo inputs.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import control
+import numpy as np
+
+from cvip_sim import closed_loop as cl
+from cvip_sim.commands.closed_loop import (
+    COLD_PLATE_OUTPUTS,
+    OBJECTIVE,
+    coldplate_noise_model,
+    design_controller,
+    linear_outputs,
+)
+from cvip_sim.control.feedforward import shaker_feedforward
+from cvip_sim.control.weighting import band_weighting
+from cvip_sim.errors import PlantDivergedError
+
+__all__ = ["CONTROLLERS", "DemoLoop", "run"]
+
+#: Controllers of the demo: recipe name -> label printed.
+CONTROLLERS: dict[str, str] = {"iff": "IFF", "wiener": "Wiener"}
+
+#: Transmissibility paths shown: pedestal bottom -> POI, same component.
+PATHS: tuple[str, ...] = ("a_z", "alpha_x", "alpha_y")
+
+
+@dataclass(frozen=True)
+class DemoLoop:
+    """The closed-loop runs of the demo and their figures.
+
+    Attributes
+    ----------
+    runs : dict of str to LoopRecord
+        ``"open_loop"`` and one per controller label.
+    reports : dict of str to LoopReport
+        Per controller label, against the open loop.
+    transient : float
+        Seconds dropped from the figures.
+    failures : dict of str to str
+        Controllers whose loop diverged on the plant, with the error.
+    """
+
+    runs: dict
+    reports: dict
+    transient: float
+    failures: dict
+
+    @property
+    def reductions_db(self) -> dict[str, dict[str, float]]:
+        """Per controller: ``"weighted"`` (``J a_poi``) and each POI component, dB."""
+        out = {}
+        for label, rep in self.reports.items():
+            d = {"weighted": float(rep.weighted_reduction_db)}
+            d.update(
+                {n: float(v) for n, v in zip(rep.truth_names, rep.poi_reduction_db, strict=True)}
+            )
+            out[label] = d
+        return out
+
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Write the runs with :func:`cvip_sim.closed_loop.save_runs` (atomic)."""
+        return cl.save_runs(path, {k.lower(): v for k, v in self.runs.items()})
+
+    def log(self, recorder, t0: float = 0.0) -> None:
+        """Log the runs from ``t0`` on: piezo commands per controller, POI per run, and
+        the pedestal -> POI transmissibilities open against closed loop."""
+        for label, rec in self.runs.items():
+            t = t0 + rec.time
+            key = label.lower()
+            rec_names = tuple(rec.truth_names)
+            recorder.log_series(
+                "ground_truth", t, rec.poi_acc, rec_names, rec.truth_units, label=f"poi_{key}"
+            )
+            if rec.controller is not None:
+                recorder.log_series(
+                    "controller",
+                    t,
+                    rec.piezo_commands,
+                    rec.input_names[3:],
+                    rec.input_units[3:],
+                    label=key,
+                )
+        for label, rep in self.reports.items():
+            f, ol, clo, names = self._paths(rep)
+            recorder.log_transmissibility(f, ol, clo, [f"{n} ({label})" for n in names])
+
+    def plots(self, out_dir: str | os.PathLike[str]) -> list[Path]:
+        """``transmissibility_<controller>.png`` per controller."""
+        import matplotlib.pyplot as plt
+
+        from cvip_sim.plots import plot_transmissibility, save
+
+        written = []
+        for label, rep in self.reports.items():
+            f, ol, clo, names = self._paths(rep)
+            fig = plot_transmissibility(
+                f, ol, clo, names, title=f"Pedestal -> POI transmissibility, {label}"
+            )
+            written.append(save(fig, Path(out_dir) / f"transmissibility_{label.lower()}.png"))
+            plt.close(fig)
+        return written
+
+    @staticmethod
+    def _paths(rep):
+        t_o, t_c = rep.transmissibility_open, rep.transmissibility_closed
+        idx = [rep.truth_names.index(c) for c in PATHS]
+        keep = t_o.freqs > 0
+        ol = np.stack([t_o.h[keep, i, i] for i in idx], axis=1)
+        clo = np.stack([t_c.h[keep, i, i] for i in idx], axis=1)
+        # The H1 estimate can be exactly zero where the excitation has no power; the
+        # recorder and the plot show dB, so those bins are left out rather than clipped.
+        ok = np.all(np.abs(ol) > 0, axis=1) & np.all(np.abs(clo) > 0, axis=1)
+        names = [f"pedestal {c} -> POI {c}" for c in PATHS]
+        return t_o.freqs[keep][ok], ol[ok], clo[ok], names
+
+
+def run(
+    duration: float,
+    *,
+    controllers: tuple[str, ...] = tuple(CONTROLLERS),
+    seed: int = 0,
+    say: Callable[[str], None] = print,
+    transient: float = 0.5,
+) -> DemoLoop:
+    """Design IFF and Wiener, run them and the passive loop ``duration`` s each.
+
+    Parameters
+    ----------
+    duration : float
+        Seconds per run; must exceed ``transient + 1``.
+    controllers : tuple of str
+        Recipes to run, from :data:`CONTROLLERS`.
+    seed : int
+        Seed of the cold-plate recording, the feedforward noise and the sensor noise.
+    say : callable
+        Receives the progress and result lines.
+    transient : float
+        Seconds dropped from the figures.
+
+    Returns
+    -------
+    DemoLoop
+
+    Raises
+    ------
+    ValueError
+        If ``duration <= transient + 1`` or a controller is not in :data:`CONTROLLERS`.
+
+    Notes
+    -----
+    A controller whose loop diverges on the MuJoCo plant (runaway motion, or a command the
+    piezo range refuses: :class:`cvip_sim.errors.PlantDivergedError`) is a result, not a
+    crash of the demo: it is listed in :attr:`DemoLoop.failures` with the error, and the
+    other controllers still run.
+    """
+    import time
+
+    from cvip_sim.linearize import linearize
+    from cvip_sim.plant import Plant
+
+    unknown = [c for c in controllers if c not in CONTROLLERS]
+    if unknown or not controllers:
+        raise ValueError(f"controllers must be a non-empty subset of {tuple(CONTROLLERS)}")
+    if not (np.isfinite(duration) and duration > transient + 1.0):
+        raise ValueError(f"duration must exceed transient + 1 s, got {duration} and {transient}")
+    start = time.perf_counter()
+
+    def step(msg: str) -> None:
+        say(f"      {msg} ({time.perf_counter() - start:.1f} s)")
+
+    plant = Plant(table="tightened")
+    rate = plant.control_rate
+    lin = linearize(plant, outputs=linear_outputs())
+    step(f"linearised plant: {lin.nstates} states")
+    g_n = coldplate_noise_model(seed=seed, sample_rate=rate)
+    c_vc = shaker_feedforward(lin, g_n, u=list(cl.VOICE_COIL_NAMES), y=list(COLD_PLATE_OUTPUTS))
+    c_vc = control.ss(
+        c_vc.A,
+        c_vc.B,
+        c_vc.C,
+        c_vc.D,
+        c_vc.dt,
+        inputs=list(c_vc.input_labels),
+        outputs=list(c_vc.output_labels),
+    )
+    step(f"cold-plate model G_n ({g_n.nstates} states) and shaker feedforward C_vc")
+    dist = cl.feedforward_disturbance(c_vc, duration, sample_rate=rate, seed=seed)
+    runs = {"open_loop": cl.run_open_loop(plant, dist, seed=seed + 1)}
+    weighting = band_weighting([f"poi_{c}" for c in OBJECTIVE], 1.0 / rate)
+    reports, failures = {}, {}
+    for kind in controllers:
+        label = CONTROLLERS[kind]
+        k = design_controller(kind, lin, c_vc)
+        step(f"{label} designed ({k.nstates} states)")
+        try:
+            runs[label] = cl.run_closed_loop(plant, k, dist, seed=seed + 1)
+        except PlantDivergedError as exc:
+            failures[label] = f"closed loop diverged: {exc}"
+            step(f"{label}: FAILED: {failures[label]}")
+            continue
+        reports[label] = cl.evaluate(
+            runs[label],
+            runs["open_loop"],
+            weighting=weighting,
+            linear_plant=lin,
+            objective=OBJECTIVE,
+            transient=transient,
+        )
+        rep = reports[label]
+        comps = ", ".join(
+            f"{n} {v:+.1f}"
+            for n, v in zip(rep.truth_names, rep.poi_reduction_db, strict=True)
+            if n in OBJECTIVE
+        )
+        # A negative reduction is printed as such: the controller made the payload worse.
+        verdict = "" if rep.weighted_reduction_db > 0 else ", WORSE than the passive platform"
+        step(
+            f"{label}: weighted POI acceleration reduction {rep.weighted_reduction_db:+.1f} dB "
+            f"(POI {comps} dB{verdict})"
+        )
+    return DemoLoop(runs=runs, reports=reports, transient=transient, failures=failures)
