@@ -30,11 +30,13 @@ Timing: at control sample ``k`` the controller reads ``y_k`` (the plant's readin
 direct feedthrough ``D`` is allowed and adds no algebraic loop.
 
 Saturation: each piezo command is clipped to ``(1 - saturation_margin)`` times the
-actuator range before it is applied (the reconstruction filter overshoots steps by a few
-percent, and the plant refuses a reconstructed command beyond the range); the record counts
-the clipped samples per channel. The controller state is updated with the unclipped
-output's input ``y_k`` as usual (no anti-windup: a run that saturates a lot is reported,
-not rescued).
+actuator range before it is applied, because the plant refuses a reconstructed command
+beyond the range and the reconstruction filter overshoots a step by up to 11 % of its
+size (6 % with the FIR design): a rail-to-rail step of ``2 (1 - m) L`` then peaks at
+``(1 - m)(1 + 2 * 0.11) L``, which stays inside ``L`` for ``m >= 0.18``; the default
+``m = 0.2`` covers it. The record counts the clipped samples per channel. The controller
+state evolves on the readings ``y_k`` whatever the clipping (no anti-windup: a run that
+saturates a lot is reported, not rescued).
 
 Why not the roving-campaign schema of :mod:`ident.data`: that file is keyed by roving
 position ``pos02..pos14`` and phase, has no place for a controller or for the pairing of a
@@ -51,7 +53,8 @@ path                                   kind      content
                                                  ``labels`` (str[R], the runs in order)
 ``/runs/<label>``                      attrs     ``sample_rate`` (Hz), ``seed`` (JSON),
                                                  ``saturation_limits`` (3, 2) (V),
-                                                 ``saturated`` (int[3]), ``has_controller``
+                                                 ``saturated`` (int[3]), ``has_controller``,
+                                                 ``divergence`` (str, "" if complete)
 ``/runs/<label>/<array>``              (N, 6)    ``u``, ``y_ref``, ``cold_plate_acc``,
                                                  ``poi_acc``; attrs ``names``, ``units``
 ``/runs/<label>/disturbance``          attrs     ``kind``, ``description``, ``seed`` (JSON);
@@ -72,13 +75,14 @@ import os
 import re
 import tempfile
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import control
 import numpy as np
 from scipy import signal
 
+from cvip_sim.errors import PlantDivergedError
 from cvip_sim.plant import INPUT_NAMES, INPUT_UNITS, TRUTH_COMPONENTS, TRUTH_UNITS, Plant
 
 __all__ = [
@@ -458,6 +462,10 @@ class LoopRecord:
     sample_rate : float
     seed : object
         Seed of the plant's sensor noise.
+    divergence : str or None
+        Why a closed-loop run stopped early (``run_closed_loop(..., stop_on_divergence=
+        True)``): the plant's message with the time; the arrays then end at the last good
+        sample. None for a complete run.
     """
 
     time: np.ndarray
@@ -471,6 +479,7 @@ class LoopRecord:
     controller: DiscreteController | None
     sample_rate: float
     seed: object = None
+    divergence: str | None = None
     input_names: tuple[str, ...] = INPUT_NAMES
     input_units: tuple[str, ...] = INPUT_UNITS
     ref_names: tuple[str, ...] = (*SENSOR_NAMES, "acc_1_x", "acc_1_y", "acc_1_z")
@@ -529,7 +538,8 @@ def run_closed_loop(
     disturbance: Disturbance,
     *,
     seed: int | np.random.Generator | None = None,
-    saturation_margin: float = 0.1,
+    saturation_margin: float = 0.2,
+    stop_on_divergence: bool = False,
 ) -> LoopRecord:
     """Run ``controller`` in feedback from the piezo sensors to the piezo stacks.
 
@@ -545,6 +555,9 @@ def run_closed_loop(
         Seed of the plant's sensor noise.
     saturation_margin : float
         Piezo commands are clipped to ``(1 - margin)`` times the actuator range.
+    stop_on_divergence : bool
+        If the plant diverges (an unstable loop): False raises; True returns the record up
+        to the last good sample with :attr:`LoopRecord.divergence` set.
 
     Returns
     -------
@@ -594,6 +607,7 @@ def run_closed_loop(
     xy = np.zeros(n_x + 3)  # [controller state; piezo readings]
     u_k = np.zeros(len(INPUT_NAMES))
     pz = u_k[3:]
+    divergence = None
     sample = plant.reset(seed=seed)
     # The piezo readings are the first three reference outputs (Plant docstring).
     for k in range(n):
@@ -608,7 +622,15 @@ def run_closed_loop(
         np.clip(out[n_x:], lo, hi, out=pz)
         u_k[:3] = vc[k]
         if k + 1 < n:
-            sample = plant.step(u_k)
+            try:
+                sample = plant.step(u_k)
+            except PlantDivergedError as exc:
+                if not stop_on_divergence:
+                    raise
+                divergence = str(exc)
+                n = k + 1
+                break
+    y_ref, cold, poi, cmds, vc = y_ref[:n], cold[:n], poi[:n], cmds[:n], vc[:n]
     u = np.empty((n, len(INPUT_NAMES)))
     u[:, :3] = vc
     np.clip(cmds, lo, hi, out=u[:, 3:])
@@ -621,10 +643,13 @@ def run_closed_loop(
         poi_acc=_readonly(poi),
         saturated=saturated,
         saturation_limits=_readonly(limits),
-        disturbance=disturbance,
+        disturbance=disturbance
+        if divergence is None
+        else replace(disturbance, vc=disturbance.vc[:n]),
         controller=controller,
         sample_rate=rate,
         seed=seed,
+        divergence=divergence,
         ref_names=tuple(plant.ref_names),
         ref_units=tuple(plant.ref_units),
     )
@@ -635,7 +660,7 @@ def run_open_loop(
     disturbance: Disturbance,
     *,
     seed: int | np.random.Generator | None = None,
-    saturation_margin: float = 0.1,
+    saturation_margin: float = 0.2,
 ) -> LoopRecord:
     """The passive reference: the same disturbance with ``pz_1..3 = 0``.
 
@@ -726,6 +751,7 @@ def save_runs(path: str | os.PathLike, runs: Mapping[str, LoopRecord]) -> Path:
                 g.attrs["saturation_limits"] = rec.saturation_limits
                 g.attrs["saturated"] = rec.saturated
                 g.attrs["has_controller"] = rec.controller is not None
+                g.attrs["divergence"] = rec.divergence or ""
                 for key in _ARRAYS:
                     ds = g.create_dataset(key, data=getattr(rec, key), compression="gzip")
                     names, units = _names_units(rec, key)
@@ -845,6 +871,7 @@ def load_runs(path: str | os.PathLike) -> dict[str, LoopRecord]:
                 controller=ctrl,
                 sample_rate=rate,
                 seed=json.loads(g.attrs["seed"]),
+                divergence=str(g.attrs.get("divergence", "")) or None,
                 ref_names=_strs(g["y_ref"].attrs["names"]),
                 ref_units=_strs(g["y_ref"].attrs["units"]),
                 truth_names=_strs(g["poi_acc"].attrs["names"]),
@@ -1268,6 +1295,8 @@ def evaluate(
 
     if closed.controller is None:
         raise ValueError("closed has no controller: pass the open-loop run as open_loop")
+    if closed.divergence is not None:
+        raise ValueError(f"closed did not complete: {closed.divergence}")
     if closed.n_samples != open_loop.n_samples or closed.sample_rate != open_loop.sample_rate:
         raise ValueError(
             f"closed ({closed.n_samples} samples at {closed.sample_rate} Hz) and open_loop "

@@ -270,3 +270,27 @@ def test_tuned_iff_damps_the_passive_modes_in_a_stable_loop():
         cl.evaluate(closed, cl.run_open_loop(p, cl.noise_disturbance(2.0, seed=1), seed=14))
     with pytest.raises(ValueError, match="no controller"):
         cl.evaluate(open_, open_)
+
+
+def test_an_unstable_loop_raises_or_stops_with_the_reason(plant, tmp_path):
+    from cvip_sim.errors import PlantDivergedError
+
+    d = cl.noise_disturbance(0.5, rms=0.1, seed=15)
+    # A huge static gain drives the stacks rail to rail from sample to sample; without a
+    # clipping margin the reconstruction filter's overshoot leaves the actuator range.
+    bang = _static(1e4 * np.eye(3))
+    with pytest.raises(PlantDivergedError, match="range"):
+        cl.run_closed_loop(plant, bang, d, seed=16, saturation_margin=0.0)
+    rec = cl.run_closed_loop(
+        plant, bang, d, seed=16, saturation_margin=0.0, stop_on_divergence=True
+    )
+    # The default margin covers the overshoot of a full swing: the same loop completes.
+    assert cl.run_closed_loop(plant, bang, d, seed=16).divergence is None
+    assert rec.divergence is not None and "diverged" in rec.divergence
+    assert 0 < rec.n_samples < d.n_samples
+    assert rec.u.shape[0] == rec.poi_acc.shape[0] == rec.disturbance.n_samples == rec.n_samples
+    assert np.all(np.isfinite(rec.poi_acc))
+    back = cl.load_runs(cl.save_runs(tmp_path / "bad.h5", {"unstable": rec}))["unstable"]
+    assert back.divergence == rec.divergence
+    with pytest.raises(ValueError, match="did not complete"):
+        cl.evaluate(rec, cl.run_open_loop(plant, d, seed=16))

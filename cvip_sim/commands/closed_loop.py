@@ -334,8 +334,23 @@ def run(args: argparse.Namespace) -> int:
                 varied = Plant(payload_variant(params, scale), table=args.table, chain=chain)
                 variants.append(linearize(varied, outputs=linear_outputs()))
         k = design_controller(kind, lin, dist_model, variants=variants)
-    closed = cl.run_closed_loop(plant, k, dist, seed=args.seed + 1)
+    closed = cl.run_closed_loop(plant, k, dist, seed=args.seed + 1, stop_on_divergence=True)
     open_ = cl.run_open_loop(plant, dist, seed=args.seed + 1)
+    print(f"disturbance: {dist.description}; {args.duration:g} s, seed {args.seed}")
+    if closed.divergence is not None:
+        from cvip_sim import metrics
+
+        loop = metrics.feedback_interconnection(lin, closed.controller.to_statespace())
+        st = metrics.stability(np.linalg.eigvals(np.asarray(loop.A)), float(loop.dt))
+        print(f"closed loop {closed.controller.name} stopped: {closed.divergence}")
+        print(
+            f"linear-model loop: {'stable' if st.stable else 'UNSTABLE'}, spectral radius "
+            f"{st.spectral_radius:.6f}; piezo commands clipped on "
+            f"{', '.join(str(int(x)) for x in closed.saturated)} samples"
+        )
+        if args.out is not None:
+            cl.save_runs(args.out, {"open_loop": open_, "closed_loop": closed})
+        return 1
     from cvip_sim.control.weighting import band_weighting
 
     weighting = band_weighting([f"poi_{c}" for c in OBJECTIVE], 1.0 / rate)
@@ -347,7 +362,6 @@ def run(args: argparse.Namespace) -> int:
         objective=OBJECTIVE,
         transient=args.transient,
     )
-    print(f"disturbance: {dist.description}; {args.duration:g} s, seed {args.seed}")
     print(report.format())
     if args.out is not None:
         cl.save_runs(args.out, {"open_loop": open_, "closed_loop": closed})
