@@ -294,3 +294,45 @@ def test_an_unstable_loop_raises_or_stops_with_the_reason(plant, tmp_path):
     assert back.divergence == rec.divergence
     with pytest.raises(ValueError, match="did not complete"):
         cl.evaluate(rec, cl.run_open_loop(plant, d, seed=16))
+
+
+def _synthetic(poi: np.ndarray, controller) -> cl.LoopRecord:
+    n = poi.shape[0]
+    rng = np.random.default_rng(0)
+    cold = rng.standard_normal((n, 6))
+    dist = cl.Disturbance(vc=np.zeros((n, 3)), sample_rate=1000.0, kind="noise")
+    u = np.zeros((n, 6))
+    u[:, 3] = 10.0  # a constant pz_1 command
+    return cl.LoopRecord(
+        time=np.arange(n) / 1000.0,
+        u=u,
+        y_ref=np.zeros((n, 6)),
+        cold_plate_acc=cold,
+        poi_acc=poi,
+        saturated=np.zeros(3, dtype=np.int64),
+        saturation_limits=np.array([[-40.0, 40.0]] * 3),
+        disturbance=dist,
+        controller=controller,
+        sample_rate=1000.0,
+    )
+
+
+def test_evaluate_figures_on_known_signals():
+    n = 4000
+    t = np.arange(n) / 1000.0
+    base = np.sin(2 * np.pi * 30 * t)[:, None] * np.ones(6) + 9.81 * (np.arange(6) == 5)
+    ctl = cl.DiscreteController.from_statespace(_static(np.zeros((3, 3))), name="half")
+    closed = _synthetic(0.5 * base, ctl)
+    open_ = _synthetic(base, None)
+    j = control.ss([], [], [], 0.1 * np.eye(2), DT)
+    rep = cl.evaluate(closed, open_, weighting=j, objective=("a_x", "a_z"), transient=0.5)
+    np.testing.assert_allclose(rep.poi_reduction_db, 20 * np.log10(2), atol=1e-9)
+    # Gravity is removed before J; J = 0.1 on two unit-amplitude sines.
+    assert rep.weighted_rms_open == pytest.approx(0.1 * np.sqrt(2 * 0.5), rel=1e-3)
+    assert rep.weighted_reduction_db == pytest.approx(20 * np.log10(2), abs=1e-6)
+    np.testing.assert_allclose(rep.actuator.rms, [10.0, 0.0, 0.0])
+    assert rep.stability is None and rep.modes_closed == []
+    with pytest.raises(KeyError, match="objective"):
+        cl.evaluate(closed, open_, objective=("a_w",))
+    with pytest.raises(ValueError, match="transient"):
+        cl.evaluate(closed, open_, transient=10.0)
