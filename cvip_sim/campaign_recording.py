@@ -23,6 +23,7 @@ import os
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy import signal
@@ -31,6 +32,11 @@ from cvip_sim.campaign import ExperimentResult
 from cvip_sim.campaign_spec import CampaignSpec
 from ident.experiment import RovingExperiment
 from ident.rigid_body import DOF_NAMES
+
+if TYPE_CHECKING:
+    from cvip_sim.params import PlatformParams
+    from cvip_sim.recording import Recorder
+    from ident.data import ExperimentTruth
 
 __all__ = [
     "TRUTH_UNITS",
@@ -166,7 +172,7 @@ class CampaignLogger:
     def __init__(
         self,
         spec: CampaignSpec,
-        recorder=None,
+        recorder: Recorder | None = None,
         *,
         gap: float = 1.0,
         nperseg: int = 1024,
@@ -202,7 +208,7 @@ class CampaignLogger:
             raise TypeError(f"result must be an ExperimentResult, got {type(result).__name__}")
         self.log(result.experiment, result.truth if self.truth else None)
 
-    def log(self, experiment: RovingExperiment, truth=None) -> None:
+    def log(self, experiment: RovingExperiment, truth: ExperimentTruth | None = None) -> None:
         """Log an experiment (and optionally its :class:`ident.data.ExperimentTruth`)."""
         key = (int(experiment.position), experiment.phase)
         t0 = self.t0(*key)
@@ -347,7 +353,7 @@ def run_recorded_campaign(
     *,
     rrd: str | os.PathLike[str] | None = None,
     plots: str | os.PathLike[str] | None = None,
-    params=None,
+    params: PlatformParams | None = None,
     workers: int | None = None,
     progress: bool | None = None,
     overwrite: bool = False,

@@ -296,6 +296,10 @@ def run_demo(
         raise NotADirectoryError(f"out_dir exists and is not a directory: {out}")
     plot_dir = out / DEMO_FILES["plots"]
     plot_dir.mkdir(parents=True, exist_ok=True)
+    # Closed-loop outputs of an earlier run must not pass for this run's if it skips them.
+    (out / DEMO_FILES["closed_loop"]).unlink(missing_ok=True)
+    for old in plot_dir.glob("transmissibility_*.png"):
+        old.unlink()
     files: dict[str, Path] = {}
     skipped: dict[str, str] = {}
     failed: dict[str, str] = {}
@@ -348,7 +352,10 @@ def run_demo(
         stages.end("identification", t)
 
         # -------------------------------------------------------- closed loop
-        t = stages.begin("closed loop", "IFF and Wiener controllers against cold-plate vibration")
+        names = " and ".join(c.upper() if c == "iff" else c.title() for c in config.controllers)
+        t = stages.begin(
+            "closed loop", f"{names or 'no'} controllers against cold-plate vibration"
+        )
         # Closed-loop series follow the campaign's on the time line.
         t_end = len(spec.experiment_keys()) * (spec.duration + logger.gap)
         loop, reason = closed_loop_stage(config, recorder, say, t0=t_end)
@@ -505,15 +512,16 @@ def _identification_plots(ident: _Identified, campaign_path: Path, plot_dir: Pat
 
 
 def _write_text(path: Path, text: str) -> Path:
-    import tempfile
+    import uuid
 
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    # open(..., "x") rather than mkstemp: the file gets the umask's mode like the others.
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:12]}.tmp")
     try:
-        with os.fdopen(fd, "w") as f:
+        with open(tmp, "x") as f:
             f.write(text)
         os.replace(tmp, path)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
     return path
 

@@ -37,6 +37,10 @@ def _refuse_viewer(*args, **kwargs):
 @pytest.fixture(scope="module")
 def demo_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("demo") / "out"
+    # Leftovers of an earlier run with other controllers must not survive this one.
+    (out / DEMO_FILES["plots"]).mkdir(parents=True)
+    (out / DEMO_FILES["closed_loop"]).write_bytes(b"stale")
+    (out / DEMO_FILES["plots"] / "transmissibility_wiener.png").write_bytes(b"stale")
     lines: list[str] = []
     with pytest.MonkeyPatch.context() as mp:
         for name in ("spawn", "GrpcServerSink", "serve_grpc"):
@@ -140,6 +144,7 @@ def test_demo_closed_loop_is_printed_saved_and_recorded(demo_run):
     _, clo = scalars(rec, L.transmissibility_path("closed_loop"), L.FREQUENCY)
     assert ol.shape == clo.shape and ol.shape[1] == 3 and np.all(np.diff(f) > 0)
     assert (out / DEMO_FILES["plots"] / "transmissibility_iff.png").is_file()
+    assert not (out / DEMO_FILES["plots"] / "transmissibility_wiener.png").exists()
     assert "demo complete" in text
 
 
