@@ -50,6 +50,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import mujoco
 import mujoco.rollout
@@ -62,6 +63,9 @@ from cvip_sim.signal_chain import (
     ReconstructionStage,
     SignalChainConfig,
 )
+
+if TYPE_CHECKING:
+    from cvip_sim.batch import PlantBatch
 
 __all__ = [
     "INPUT_NAMES",
@@ -502,7 +506,12 @@ class Plant:
         self._force_js_used = np.ascontiguousarray(j_s[:, self._force_cols].T)
         self._used_cols = np.concatenate([self._force_cols, self._acc_index])
         self._physical_eq = self._physical(self._sensor_eq[None], np.zeros((1, model.nu)))[0]
-        self._data = mujoco.MjData(model)  # closed-loop stepping
+        self._stepper = None  # PlantBatch of one copy, made by reset()
+        self._data: mujoco.MjData | None = None  # its MjData
+        # The tightest actuator range: a reconstructed command inside it needs no per-
+        # actuator check.
+        self._input_min = float(np.max(lo))
+        self._input_max = float(np.min(hi))
         self._rollout_data = mujoco.MjData(model)  # scratch of mujoco.rollout
         self._rollout = mujoco.rollout.Rollout(nthread=0)
         self._closed: dict | None = None
@@ -766,19 +775,27 @@ class Plant:
         ``seed`` seeds the sensor noise as in :meth:`run`; the same seed and the same
         inputs give the same readings as :meth:`run`.
         """
-        model, d = self.model, self._data
-        mujoco.mj_setState(model, d, self._x0, _STATE_SPEC)
-        d.ctrl[:] = 0.0
-        mujoco.mj_forward(model, d)
-        rng = np.random.default_rng(seed)
-        self._closed = {
-            "recon": ReconstructionStage(self.chain, np.zeros(model.nu)),
-            "acq": AcquisitionStage(self.chain, self.channels, self._physical_eq, rng),
-            "w_prev": np.zeros(model.nu),
-            "k": 0,
-        }
-        y = self._closed["acq"].process(self._physical(d.sensordata[None], d.ctrl[None]))
-        return self._sample(y[0], d.sensordata.copy())
+        if self._stepper is None:
+            from cvip_sim.batch import PlantBatch
+
+            # One copy on the Python-loop physics path, every converter sample traced
+            # for the divergence checks of step().
+            self._stepper = PlantBatch(self, 1, use_rollout=False, trace=True)
+            self._data = self._stepper._data[0]
+        res = self._stepper.reset([seed])
+        self._closed = {"k": 0}
+        return self._sample(res.y[0], res.sensordata[0])
+
+    def batch(self, n: int, **kwargs) -> PlantBatch:
+        """``n`` independent copies of this plant stepped together (:class:`PlantBatch`).
+
+        Keyword arguments go to :class:`cvip_sim.batch.PlantBatch` (``nthread``,
+        ``use_rollout``, ``trace``). Copy ``i`` reset with seed ``s`` and driven by
+        ``u[:, i]`` gives what :meth:`reset` / :meth:`step` give, bit for bit.
+        """
+        from cvip_sim.batch import PlantBatch
+
+        return PlantBatch(self, n, **kwargs)
 
     def step(self, u_k: np.ndarray) -> PlantSample:
         """Apply ``u_k`` over one control period and read ``y_{k+1}``.
@@ -799,55 +816,43 @@ class Plant:
             Called before :meth:`reset`.
         ValueError, PlantDivergedError
             As in :meth:`run`.
+
+        Notes
+        -----
+        The single-copy case of :class:`cvip_sim.batch.PlantBatch` (``mj_forward`` and
+        the integrator per physics step, the chain in a few numpy calls), with the
+        checks of :meth:`run`: inputs, the reconstructed command's range, and NaN,
+        runaway or a MuJoCo reset at every converter sample.
         """
         if self._closed is None:
             raise RuntimeError("call Plant.reset() before Plant.step()")
         u_k = np.asarray(u_k, dtype=float)
         if u_k.shape != (self.model.nu,):
             raise ValueError(f"u_k must have shape ({self.model.nu},), got {u_k.shape}")
-        cl = self._closed
+        cl, b = self._closed, self._stepper
         t0 = cl["k"] / self.control_rate
         u_row = self._check_inputs(u_k[None], name="u_k", first=cl["k"])
-        model, d, r, s = self.model, self._data, self.decimation, self.substeps
-        w = cl["recon"].process(u_row)
-        ctrl_conv = np.concatenate([cl["w_prev"][None], w[:-1]])
-        self._check_ctrl(ctrl_conv, t0)
-        sensed = np.empty((r, model.nsensordata))
-        qpos = np.empty((r, model.nq))
-        sim_times = np.empty(r)
-        for i in range(r):
-            d.ctrl[:] = ctrl_conv[i]
-            mujoco.mj_step(model, d)
-            if i:
-                # mj_step leaves the sensors of the state before the step: converter
-                # sample kR + i under its ctrl.
-                sensed[i - 1] = d.sensordata
-            if s > 1:
-                mujoco.mj_step(model, d, nstep=s - 1)
-            qpos[i] = d.qpos
-            sim_times[i] = d.time
-        # The reading at t_{k+1} sees the state there under the ctrl then applied.
-        cl["w_prev"] = w[-1].copy()
-        d.ctrl[:] = w[-1]
-        mujoco.mj_forward(model, d)
-        sensed[-1] = d.sensordata
-        times = t0 + np.arange(1, r + 1) / self.chain.converter_rate
-        self._check_physics(qpos, sensed, times, sim_times)
-        # Converter samples kR + 1 .. (k + 1)R ran under ctrl w[kR .. kR + R - 1].
-        y = cl["acq"].process(self._physical(sensed, w))
+        w = b.reconstruct(u_row)
+        ctrl = b.command(w)[0]
+        if ctrl.min() < self._input_min or ctrl.max() > self._input_max:
+            self._check_ctrl(ctrl, t0)
+        b.simulate(w)
+        times = t0 + np.arange(1, self.decimation + 1) / self.chain.converter_rate
+        self._check_physics(b.qpos_trace[0], b.sensed[0], times, b.time_trace[0])
+        res = b.read(w)
         cl["k"] += 1
-        return self._sample(y[0], sensed[-1])
+        return self._sample(res.y[0], res.sensordata[0])
 
     def _sample(self, y: np.ndarray, sensordata: np.ndarray) -> PlantSample:
-        d = self._data
+        b = self._stepper
         return PlantSample(
             time=float(self._closed["k"]) / self.control_rate,
             y_ref=_readonly(y[:6].copy()),
             y_rov=_readonly(y[6:].copy()),
             cold_plate_acc=_readonly(sensordata[self._truth_index["cold_plate"]]),
             poi_acc=_readonly(sensordata[self._truth_index["poi"]]),
-            qpos=_readonly(d.qpos.copy()),
-            qvel=_readonly(d.qvel.copy()),
+            qpos=_readonly(b.qpos[0].copy()),
+            qvel=_readonly(b.qvel[0].copy()),
         )
 
 

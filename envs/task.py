@@ -479,10 +479,8 @@ def stationary_power(
     A_p^i B_p`` and ``K_m = [m >= 1] A_c^{R-1} B_c G[R-1, m-1] + sum_{j=1}^{R-1} A_c^{R-1-j}
     B_c G[j-1, m]``; the POI reading at ``t_{k+1}`` is ``C_poi x_{k+1} + D_poi w[(k+1)R-1]``.
     """
-    from scipy.linalg import solve_discrete_lyapunov
-
     from cvip_sim.model import physics_jacobians, sensor_slices
-    from envs.physics import reconstruction_matrix
+    from cvip_sim.signal_chain import stage_filter
 
     model = plant.model
     a_p, b_p, c_p, d_p = physics_jacobians(model)
@@ -491,6 +489,49 @@ def stationary_power(
     idx = np.arange(model.nsensordata)
     poi = np.concatenate([idx[slices["poi_angacc"]], idx[slices["poi_linacc"]]])
     c_poi, d_poi = c_p[poi], d_p[poi, :3]
+    stage = stage_filter(plant.chain, "reconstruction")
+    if stage.sos.size:
+        lifted = _lifted_iir(plant, stage, a_p, b_p, c_poi, d_poi)
+    else:
+        lifted = _lifted_fir(plant, a_p, b_p, c_poi, d_poi)
+    a_f, b_f, c_f, d_f = shaping
+    shaper = control.ss(a_f, b_f, c_f, d_f, 1.0 / plant.control_rate)
+    total = control.series(shaper, lifted, weighting)
+    matrices = (total.A, total.B, total.C, total.D)
+    a_t, b_t, c_t, d_t = (np.asarray(m_, dtype=float) for m_ in matrices)
+    p = _gramian(a_t, b_t)
+    return float(np.trace(c_t @ p @ c_t.T + d_t @ d_t.T))
+
+
+def _gramian(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``P = sum_k A^k B B^T A^kT`` (``P = A P A^T + B B^T``) by squared Smith doubling.
+
+    ``P <- P + A P A^T``, ``A <- A^2``: after ``m`` rounds ``2^m`` terms are summed. Unlike
+    ``solve_discrete_lyapunov``'s bilinear method (its default above 10 states), which
+    loses everything on this plant's poles at ``|z| = 0.999`` next to the filters' many
+    poles at 0 (rcond 1e-33), it only multiplies stable matrices.
+
+    Raises
+    ------
+    ValueError
+        ``A`` has a pole on or outside the unit circle (no stationary power).
+    """
+    if np.max(np.abs(np.linalg.eigvals(a))) >= 1.0:
+        raise ValueError("the lifted plant is not stable: no stationary power")
+    p = b @ b.T
+    for _ in range(64):
+        step = a @ p @ a.T
+        p = p + step
+        if np.max(np.abs(step)) <= 1e-16 * np.max(np.abs(p)):
+            break
+        a = a @ a
+    return 0.5 * (p + p.T)
+
+
+def _lifted_fir(plant, a_p, b_p, c_poi, d_poi) -> control.StateSpace:
+    """Control-rate model ``u_k -> a_poi(t_{k+1})`` on the FIR reconstruction's ``G``."""
+    from envs.physics import reconstruction_matrix
+
     r, s = plant.decimation, plant.substeps
     g = reconstruction_matrix(plant.chain)
     nc = g.shape[1]
@@ -521,10 +562,39 @@ def stationary_power(
     for c in range(1, nc):
         c_l[:, nx + (c - 1) * nu : nx + c * nu] += d_poi * g[r - 1, c]
     lifted = control.ss(a_l, b_l, c_l, d_l, 1.0 / plant.control_rate)
-    a_f, b_f, c_f, d_f = shaping
-    shaper = control.ss(a_f, b_f, c_f, d_f, 1.0 / plant.control_rate)
-    total = control.series(shaper, lifted, weighting)
-    matrices = (total.A, total.B, total.C, total.D)
-    a_t, b_t, c_t, d_t = (np.asarray(m_, dtype=float) for m_ in matrices)
-    p = solve_discrete_lyapunov(a_t, b_t @ b_t.T)
-    return float(np.trace(c_t @ p @ c_t.T + d_t @ d_t.T))
+    return lifted
+
+
+def _lifted_iir(plant, stage, a_p, b_p, c_poi, d_poi) -> control.StateSpace:
+    """Control-rate model ``u_k -> a_poi(t_{k+1})`` through a reconstruction with sections.
+
+    Notes
+    -----
+    At the converter rate the state is ``[x, z, w_prev]``: physics ``x+ = A_c x + B_c
+    w_prev`` (the DA latency: sample ``n`` runs with ``w[n - 1]``), the filter ``(A_f, B_f,
+    C_f, D_f)`` of :meth:`StageFilter.state_space` on the held command ``v = u_k``, and
+    ``w_prev+ = C_f z + D_f v``. ``R`` such steps with ``v`` constant give ``A_l =
+    A^R``, ``B_l = sum_{i<R} A^i B``; the POI reading at ``t_{k+1}`` is ``C_poi x + D_poi
+    w_prev`` (the ctrl then applied). Exact: no truncation of the IIR response.
+    """
+    r, s = plant.decimation, plant.substeps
+    nu = b_p.shape[1]
+    a_c = np.linalg.matrix_power(a_p, s)
+    b_c = sum(np.linalg.matrix_power(a_p, i) @ b_p for i in range(s))
+    a_f, b_f, c_f, d_f = stage.state_space(nu)
+    nx, nz = a_p.shape[0], a_f.shape[0]
+    n = nx + nz + nu
+    a = np.zeros((n, n))
+    b = np.zeros((n, nu))
+    a[:nx, :nx] = a_c
+    a[:nx, nx + nz :] = b_c
+    a[nx : nx + nz, nx : nx + nz] = a_f
+    b[nx : nx + nz] = b_f
+    a[nx + nz :, nx : nx + nz] = c_f
+    b[nx + nz :] = d_f
+    a_l = np.linalg.matrix_power(a, r)
+    b_l = sum(np.linalg.matrix_power(a, i) @ b for i in range(r))
+    c = np.zeros((c_poi.shape[0], n))
+    c[:, :nx] = c_poi
+    c[:, nx + nz :] = d_poi
+    return control.ss(a_l, b_l, c @ a_l, c @ b_l, 1.0 / plant.control_rate)

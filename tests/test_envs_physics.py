@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from cvip_sim.plant import Plant
+from cvip_sim.signal_chain import ReconstructionStage, SignalChainConfig
 from envs.physics import PlantBatch, reconstruction_matrix
 
 
@@ -44,6 +45,37 @@ def test_batch_equals_plant_step_and_run_bit_for_bit(plant, use_rollout):
     np.testing.assert_array_equal(pois[:, 1], pois[:, 0])  # same physics
 
 
+CHAINS = {
+    "fir+analog": SignalChainConfig(analog=True),
+    "butterworth": SignalChainConfig.butterworth(),
+    "butterworth-digital": SignalChainConfig.butterworth(analog=False),
+}
+
+
+@pytest.mark.parametrize("use_rollout", [False, True])
+@pytest.mark.parametrize("name", list(CHAINS))
+def test_iir_and_analog_chains_batch_equals_plant_bit_for_bit(name, use_rollout):
+    plant = Plant(chain=CHAINS[name])
+    steps = 40
+    u = inputs(steps, 6)
+    rec = plant.run(u, seed=2)
+    stepped = [plant.reset(seed=2)] + [plant.step(u[k]) for k in range(steps - 1)]
+    batch = plant.batch(2, use_rollout=use_rollout)
+    first = batch.reset([2, 2])
+    ys, pois = [first.y.copy()], [first.poi_acc.copy()]
+    for k in range(steps - 1):
+        res = batch.step(np.repeat(u[k][None], 2, axis=0))
+        ys.append(res.y.copy())
+        pois.append(res.poi_acc.copy())
+    ys, pois = np.array(ys), np.array(pois)
+    want = np.concatenate([rec.y_ref, rec.y_rov], axis=1)
+    np.testing.assert_array_equal(np.array([s.y_ref for s in stepped]), rec.y_ref)
+    np.testing.assert_array_equal(np.array([s.poi_acc for s in stepped]), rec.poi_acc)
+    for copy in (0, 1):
+        np.testing.assert_array_equal(ys[:, copy], want)
+        np.testing.assert_array_equal(pois[:, copy], rec.poi_acc)
+
+
 def test_partial_reset_keeps_other_copies(plant):
     batch = PlantBatch(plant, 2, use_rollout=True)
     u = inputs(20, 4)
@@ -62,18 +94,20 @@ def test_partial_reset_keeps_other_copies(plant):
         batch.reset([1, 2], index=[0, 0])
 
 
-def test_reconstruction_matrix_reproduces_the_fir(plant):
-    from cvip_sim.signal_chain import ReconstructionStage
-
-    g = reconstruction_matrix(plant.chain)
-    u = inputs(8, 5)
-    w = ReconstructionStage(plant.chain, np.zeros(6)).process(u).reshape(8, -1, 6)
+@pytest.mark.parametrize("chain", [SignalChainConfig(), *CHAINS.values()], ids=["fir", *CHAINS])
+def test_reconstruction_matrix_reproduces_the_stage(chain):
+    g = reconstruction_matrix(chain)
     _r, nc = g.shape
-    for k in range(nc, 8):
+    n = nc + 8
+    u = inputs(n, 5)
+    w = ReconstructionStage(chain, np.zeros(6)).process(u).reshape(n, -1, 6)
+    for k in range(nc, n):
         expected = sum(g[:, c, None] * u[k - c][None] for c in range(nc))
-        np.testing.assert_allclose(w[k], expected, rtol=0, atol=1e-12)
-    # no command sequence in [-1, 1] drives the output beyond the peak gain
-    assert np.max(np.abs(g).sum(axis=1)) == pytest.approx(1.217, abs=0.01)
+        np.testing.assert_allclose(w[k], expected, rtol=0, atol=1e-11)
+    if chain == SignalChainConfig():
+        # no command sequence in [-1, 1] drives the output beyond the peak gain
+        assert np.max(np.abs(g).sum(axis=1)) == pytest.approx(1.217, abs=0.01)
+        assert nc == 3  # exact and finite for the FIR
 
 
 def test_rejects_bad_arguments(plant):
@@ -81,10 +115,18 @@ def test_rejects_bad_arguments(plant):
         PlantBatch(plant, 0)
 
 
-def test_rejects_a_chain_it_does_not_reproduce():
-    from cvip_sim.signal_chain import SignalChainConfig
+def test_env_steps_behind_the_butterworth_chain():
+    from envs.isolation import IsolationEnv
 
-    if not hasattr(SignalChainConfig, "butterworth"):
-        pytest.skip("this signal chain has no Butterworth design")
-    with pytest.raises(ValueError, match="filter_design='butterworth'"):
-        PlantBatch(Plant(chain=SignalChainConfig.butterworth()))
+    plant = Plant(chain=SignalChainConfig.butterworth())
+    env = IsolationEnv(plant=plant, duration=0.05)  # calibrates on the IIR chain
+    obs, _ = env.reset(seed=3)
+    assert env.observation_space.contains(obs)
+    for _ in range(20):
+        obs, reward, term, _, _ = env.step(env.action_space.sample())
+        assert np.isfinite(reward) and not term
+        assert env.observation_space.contains(obs)
+    # The env's physics is the plant's: its first readings are Plant.reset's.
+    np.testing.assert_array_equal(
+        env.unwrapped.core.physics.reset([3]).y[0, :6], plant.reset(seed=3).y_ref
+    )

@@ -11,6 +11,7 @@ from scipy import signal
 
 from cvip_sim import coldplate
 from cvip_sim.plant import Plant
+from cvip_sim.signal_chain import SignalChainConfig
 from envs.isolation import IsolationEnv
 from envs.task import (
     JFilter,
@@ -113,7 +114,10 @@ def test_env_runs_on_the_shaker_feedforward(plant):
 
 
 @pytest.mark.slow
-def test_stationary_power_matches_a_long_open_loop_run(plant):
+@pytest.mark.parametrize("design", ["fir", "butterworth"])
+def test_stationary_power_matches_a_long_open_loop_run(plant, design):
+    if design == "butterworth":  # the lifted model on the IIR reconstruction's G
+        plant = Plant(chain=SignalChainConfig.butterworth())
     j = band_weighting(1e-3)
     noise = VoiceCoilNoise()
     exact = stationary_power(plant, noise.shaping(1000.0), j)
