@@ -104,9 +104,12 @@ class DemoLoop:
                     rec.input_units[3:],
                     label=key,
                 )
-        for label, rep in self.reports.items():
-            f, ol, clo, names = self._paths(rep)
-            recorder.log_transmissibility(f, ol, clo, [f"{n} ({label})" for n in names])
+        if self.reports:
+            # One call for every controller: the recorder keeps one entity per loop kind,
+            # whose channel names are fixed by the first block logged to it.
+            f, ol, clo, names = self._paths(*self.reports.values())
+            labels = [f"{n} ({label})" for label in self.reports for n in names]
+            recorder.log_transmissibility(f, np.hstack(ol), np.hstack(clo), labels)
 
     def plots(self, out_dir: str | os.PathLike[str]) -> list[Path]:
         """``transmissibility_<controller>.png`` per controller."""
@@ -114,9 +117,11 @@ class DemoLoop:
 
         from cvip_sim.plots import plot_transmissibility, save
 
+        if not self.reports:
+            return []
         written = []
-        for label, rep in self.reports.items():
-            f, ol, clo, names = self._paths(rep)
+        f, ols, clos, names = self._paths(*self.reports.values())
+        for label, ol, clo in zip(self.reports, ols, clos, strict=True):
             fig = plot_transmissibility(
                 f, ol, clo, names, title=f"Pedestal -> POI transmissibility, {label}"
             )
@@ -125,17 +130,23 @@ class DemoLoop:
         return written
 
     @staticmethod
-    def _paths(rep):
-        t_o, t_c = rep.transmissibility_open, rep.transmissibility_closed
-        idx = [rep.truth_names.index(c) for c in PATHS]
-        keep = t_o.freqs > 0
-        ol = np.stack([t_o.h[keep, i, i] for i in idx], axis=1)
-        clo = np.stack([t_c.h[keep, i, i] for i in idx], axis=1)
-        # The H1 estimate can be exactly zero where the excitation has no power; the
-        # recorder and the plot show dB, so those bins are left out rather than clipped.
-        ok = np.all(np.abs(ol) > 0, axis=1) & np.all(np.abs(clo) > 0, axis=1)
+    def _paths(*reports):
+        """Diagonal pedestal -> POI transmissibilities of :data:`PATHS` per report, on the
+        frequency bins where every estimate is nonzero (they are shown in dB)."""
+        ols, clos = [], []
+        for rep in reports:
+            t_o, t_c = rep.transmissibility_open, rep.transmissibility_closed
+            idx = [rep.truth_names.index(c) for c in PATHS]
+            ols.append(np.stack([t_o.h[:, i, i] for i in idx], axis=1))
+            clos.append(np.stack([t_c.h[:, i, i] for i in idx], axis=1))
+        freqs = reports[0].transmissibility_open.freqs
+        # The H1 estimate is exactly zero where the excitation has no power (and at 0 Hz
+        # after the mean is removed): those bins are left out rather than clipped.
+        ok = freqs > 0
+        for h in (*ols, *clos):
+            ok &= np.all(np.abs(h) > 0, axis=1)
         names = [f"pedestal {c} -> POI {c}" for c in PATHS]
-        return t_o.freqs[keep][ok], ol[ok], clo[ok], names
+        return freqs[ok], [h[ok] for h in ols], [h[ok] for h in clos], names
 
 
 def run(
@@ -172,10 +183,10 @@ def run(
 
     Notes
     -----
-    A controller whose loop diverges on the MuJoCo plant (runaway motion, or a command the
-    piezo range refuses: :class:`cvip_sim.errors.PlantDivergedError`) is a result, not a
-    crash of the demo: it is listed in :attr:`DemoLoop.failures` with the error, and the
-    other controllers still run.
+    A controller whose loop diverges on the MuJoCo plant (runaway motion or a command the
+    piezo range refuses, :class:`cvip_sim.errors.PlantDivergedError`; a non-finite command,
+    ``ValueError`` from the plant) is a result, not a crash of the demo: it is listed in
+    :attr:`DemoLoop.failures` with the error, and the other controllers still run.
     """
     import time
 
@@ -218,7 +229,10 @@ def run(
         step(f"{label} designed ({k.nstates} states)")
         try:
             runs[label] = cl.run_closed_loop(plant, k, dist, seed=seed + 1)
-        except PlantDivergedError as exc:
+        except (PlantDivergedError, ValueError) as exc:
+            # The disturbance and the controller were checked before the run, so an error
+            # inside it is the loop's: runaway motion, a command beyond the piezo range, or
+            # a non-finite command (the plant refuses NaN input) from a growing state.
             failures[label] = f"closed loop diverged: {exc}"
             step(f"{label}: FAILED: {failures[label]}")
             continue

@@ -1,0 +1,130 @@
+"""The demo's closed-loop results (cvip_sim.demo_loop.DemoLoop): figures and recording."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from test_demo_campaign_rrd import read_rrd, scalars, static
+
+from cvip_sim.demo_loop import PATHS, DemoLoop
+from cvip_sim.plant import TRUTH_COMPONENTS, TRUTH_UNITS
+from cvip_sim.recording import Recorder
+from cvip_sim.recording import layout as L
+
+N, FS, F = 300, 1000.0, 33
+
+
+def fake_run(rng, controller):
+    return SimpleNamespace(
+        time=np.arange(N) / FS,
+        poi_acc=rng.standard_normal((N, 6)),
+        piezo_commands=rng.standard_normal((N, 3)),
+        truth_names=TRUTH_COMPONENTS,
+        truth_units=TRUTH_UNITS,
+        input_names=("vc_1", "vc_2", "vc_3", "pz_1", "pz_2", "pz_3"),
+        input_units=("A",) * 3 + ("V",) * 3,
+        controller=controller,
+    )
+
+
+def fake_report(rng, open_h):
+    freqs = np.linspace(0, 500, F)
+    h = rng.standard_normal((F, 6, 6)) + 1j * rng.standard_normal((F, 6, 6))
+    h[5, 5, 5] = 0  # a_z -> a_z without excitation at bin 5: left out, not clipped
+    h[7, 2, 2] = 0  # alpha_z is not shown: its zero removes nothing
+    return SimpleNamespace(
+        truth_names=TRUTH_COMPONENTS,
+        transmissibility_open=SimpleNamespace(freqs=freqs, h=open_h),
+        transmissibility_closed=SimpleNamespace(freqs=freqs, h=h),
+        weighted_reduction_db=-3.5,
+        poi_reduction_db=np.arange(6.0),
+    )
+
+
+@pytest.fixture
+def loop():
+    rng = np.random.default_rng(7)
+    open_h = rng.standard_normal((F, 6, 6)) + 1j * rng.standard_normal((F, 6, 6))
+    runs = {
+        "open_loop": fake_run(rng, None),
+        "IFF": fake_run(rng, "k1"),
+        "Wiener": fake_run(rng, "k2"),
+    }
+    reports = {"IFF": fake_report(rng, open_h), "Wiener": fake_report(rng, open_h)}
+    return DemoLoop(runs=runs, reports=reports, transient=0.5, failures={})
+
+
+def test_reductions_name_the_weighted_objective_and_every_component(loop):
+    red = loop.reductions_db
+    assert set(red) == {"IFF", "Wiener"}
+    assert red["IFF"]["weighted"] == -3.5
+    assert [red["IFF"][c] for c in TRUTH_COMPONENTS] == list(np.arange(6.0))
+
+
+def test_both_controllers_are_recorded_with_their_values(loop, tmp_path):
+    path = tmp_path / "loop.rrd"
+    with Recorder(path) as rec:
+        loop.log(rec, t0=12.0)
+    data = read_rrd(path)
+    for label in ("IFF", "Wiener"):
+        t, cmd = scalars(data, L.series_path("controller", label.lower()))
+        np.testing.assert_array_equal(cmd, loop.runs[label].piezo_commands)
+        np.testing.assert_array_equal(
+            t, np.round((12.0 + np.arange(N) / FS) * 1e9).astype(np.int64)
+        )
+    _, poi = scalars(data, L.series_path("ground_truth", "poi_open_loop"))
+    np.testing.assert_array_equal(poi, loop.runs["open_loop"].poi_acc)
+    assert L.series_path("controller", "open_loop") not in {e.lstrip("/") for e in data}
+    # Transmissibility: one entity per loop kind with a column per (controller, path); the
+    # bin where an estimate is zero is gone.
+    f, closed = scalars(data, L.transmissibility_path("closed_loop"), L.FREQUENCY)
+    freqs = np.linspace(0, 500, F)
+    keep = np.ones(F, bool)
+    keep[[0, 5]] = False
+    np.testing.assert_array_equal(f, np.round(freqs[keep] * 1000).astype(np.int64))
+    idx = [TRUTH_COMPONENTS.index(c) for c in PATHS]
+    want = np.hstack(
+        [20 * np.log10(np.abs(loop.reports[k].transmissibility_closed.h[keep][:, idx, idx]))
+         for k in ("IFF", "Wiener")]
+    )  # fmt: skip
+    np.testing.assert_allclose(closed, want, rtol=1e-12)
+    names = static(data, L.transmissibility_path("closed_loop"), "SeriesLines:names")
+    assert names[0] == f"pedestal {PATHS[0]} -> POI {PATHS[0]} (IFF) (closed loop) [dB]"
+    assert names[-1].startswith(f"pedestal {PATHS[-1]} -> POI {PATHS[-1]} (Wiener)")
+
+
+def test_no_report_no_transmissibility(tmp_path):
+    rng = np.random.default_rng(1)
+    loop = DemoLoop(
+        runs={"open_loop": fake_run(rng, None)}, reports={}, transient=0.5,
+        failures={"Wiener": "closed loop diverged"},
+    )  # fmt: skip
+    assert loop.reductions_db == {} and loop.plots(tmp_path) == []
+    path = tmp_path / "loop.rrd"
+    with Recorder(path) as rec:
+        loop.log(rec)
+    assert "/" + L.transmissibility_path("closed_loop") not in read_rrd(path)
+
+
+@pytest.mark.slow
+def test_a_diverging_loop_is_a_named_failure_not_a_crash(monkeypatch):
+    from cvip_sim import closed_loop, demo_loop
+    from cvip_sim.errors import PlantDivergedError
+
+    def diverge(*args, **kwargs):
+        raise PlantDivergedError(0.1, "qpos", "runaway motion")
+
+    monkeypatch.setattr(closed_loop, "run_closed_loop", diverge)
+    lines: list[str] = []
+    loop = demo_loop.run(2.0, controllers=("iff",), say=lines.append)
+    assert loop.reports == {} and set(loop.runs) == {"open_loop"}
+    assert loop.failures == {
+        "IFF": "closed loop diverged: plant diverged at t = 0.100000 s: qpos: runaway motion"
+    }
+    assert any(line.strip().startswith("IFF: FAILED: closed loop diverged") for line in lines)
+    with pytest.raises(ValueError, match="controllers"):
+        demo_loop.run(2.0, controllers=("lqg",))
+    with pytest.raises(ValueError, match="duration"):
+        demo_loop.run(1.0)
