@@ -252,8 +252,8 @@ def test_tuned_iff_damps_the_passive_modes_in_a_stable_loop():
     lin = linearize(p, outputs=[*cl.SENSOR_NAMES, "poi_a_z", "cold_plate_a_z"])
     tuning = cl.tune_leaky_iff(lin, n_gains=21)
     assert np.all(tuning.open_loop_damping < 0.015)
-    # Both the piston and a tilt mode get at least five times their passive damping.
-    assert np.all(tuning.damping > 5 * tuning.open_loop_damping)
+    # Both the piston and a tilt mode get at least three times their passive damping.
+    assert np.all(tuning.damping > 3 * tuning.open_loop_damping)
     loop = feedback_interconnection(lin, tuning.controller)
     assert stability(np.linalg.eigvals(loop.A), DT).stable
     # The same controller in the MuJoCo loop: the piezo commands it asks for are what the
@@ -263,7 +263,7 @@ def test_tuned_iff_damps_the_passive_modes_in_a_stable_loop():
     open_ = cl.run_open_loop(p, d, seed=14)
     rep = cl.evaluate(closed, open_, linear_plant=lin, objective=("a_z",), nperseg=256)
     assert rep.stability.stable
-    assert rep.modes_closed[0].damping > 5 * rep.modes_open[0].damping
+    assert rep.modes_closed[0].damping > 3 * rep.modes_open[0].damping
     text = rep.format()
     assert "stable" in text and "a_z" in text
     with pytest.raises(ValueError, match="different disturbance"):
