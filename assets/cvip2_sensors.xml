@@ -4,6 +4,11 @@
      cvip_sim.model for whether gravity is included). stack_j_length / stack_j_velocity:
      what cvip_sim.model.stack_forces needs for the piezo sensor elements. -->
 <mujoco>
+  <custom>
+    <!-- 1: cvip_sim.model.stack_forces adds the zero-order-hold term k dt / 2 dL/dt (see
+         SimulationParams.piezo_hold_correction); 0: plain tendon force. Set by the builder. -->
+    <numeric name="piezo_hold_correction" data="0"/>
+  </custom>
   <sensor>
     <accelerometer name="acc_1" site="mount_1"/>
     <accelerometer name="acc_2" site="mount_2"/>

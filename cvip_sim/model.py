@@ -143,6 +143,7 @@ def build_spec(
         "rk4": mujoco.mjtIntegrator.mjINT_RK4,
     }[p.simulation.integrator]
     spec.option.gravity = [0.0, 0.0, -g]
+    spec.numeric(HOLD_CORRECTION_NUMERIC).data = [float(p.simulation.piezo_hold_correction)]
 
     # --- table top: body frame = sensor plane centre (mount_1), elastic centre at mid-plane
     tb = p.table
@@ -314,6 +315,24 @@ def sensor_slices(model: mujoco.MjModel) -> dict[str, slice]:
     return out
 
 
+#: Name of the model's custom numeric that switches the hold term of :func:`stack_forces`.
+HOLD_CORRECTION_NUMERIC = "piezo_hold_correction"
+
+
+def _hold_lead_damping(model: mujoco.MjModel, stiffness: float) -> float:
+    """k dt / 2 when the model asks for the hold term, else 0 (see :func:`stack_forces`)."""
+    i = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_NUMERIC, HOLD_CORRECTION_NUMERIC)
+    if i < 0:
+        raise KeyError(
+            f"model has no custom numeric {HOLD_CORRECTION_NUMERIC!r}: build it with "
+            "cvip_sim.model.build_model"
+        )
+    on = model.numeric_data[model.numeric_adr[i]] != 0.0
+    if not on or model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4:
+        return 0.0
+    return 0.5 * float(stiffness) * float(model.opt.timestep)
+
+
 def _stack_constants(model: mujoco.MjModel) -> tuple[np.ndarray, ...]:
     slices = sensor_slices(model)
     idx_len, idx_vel, k, c, l0, gear = [], [], [], [], [], []
@@ -325,7 +344,7 @@ def _stack_constants(model: mujoco.MjModel) -> tuple[np.ndarray, ...]:
         idx_len.append(slices[f"stack_{j}_length"].start)
         idx_vel.append(slices[f"stack_{j}_velocity"].start)
         k.append(model.tendon_stiffness[t])
-        c.append(model.tendon_damping[t])
+        c.append(model.tendon_damping[t] - _hold_lead_damping(model, model.tendon_stiffness[t]))
         l0.append(model.tendon_lengthspring[t, 0])
         gear.append(model.actuator_gear[a, 0])
     return tuple(np.asarray(v) for v in (idx_len, idx_vel, k, c, l0, gear))
@@ -347,15 +366,52 @@ def stack_forces(model: mujoco.MjModel, sensordata, ctrl) -> np.ndarray:
     Returns
     -------
     ndarray, shape (..., 3)
-        F_j = k (L0 - L_j) - c dL_j/dt + k d V_j, static preload included (about
-        m_p g / 3 = 7.8 N per stack at rest).
+        F_j = k (L0 - L_j) - (c - h) dL_j/dt + k d V_j, static preload included (about
+        m_p g / 3 = 7.8 N per stack at rest). The hold term h = k dt / 2 (dt =
+        ``model.opt.timestep``) is there when the model was built with
+        ``SimulationParams(piezo_hold_correction=True)`` and a semi-implicit integrator
+        ("implicitfast", "implicit", "euler"); else h = 0 (the default, and "rk4").
+
+    Raises
+    ------
+    ValueError
+        ``sensordata`` or ``ctrl`` of the wrong last dimension.
+    KeyError
+        The model lacks the stack tendons, pz actuators or the ``piezo_hold_correction``
+        numeric (not from :func:`build_model`).
 
     Notes
     -----
     Actuator and sensor element are massless and in series, so they carry the same force;
     the stack's spring, damper and the actuator's k d V (the tendon's passive force plus
-    the pz actuator force) are exactly that force. Ctrl values outside the actuator's
-    ctrlrange are clipped, as MuJoCo does.
+    the pz actuator force) are exactly that force in continuous time. Ctrl values outside
+    the actuator's ctrlrange are clipped, as MuJoCo does.
+
+    Why the hold term ``+ k dt / 2 dL/dt``. ``ctrl`` is held over each step (a zero-order
+    hold, ZOH) and ``sensordata`` is read at the start of the step, right after the new
+    ``V_k`` is applied. MuJoCo's semi-implicit Euler (springs explicit, q_{k+1} = q_k +
+    dt v_{k+1}) turns a force held over [t_k, t_k+1) into the position sequence of the
+    *unheld* force: for a free mass its transfer is dt^2 / m z / (z - 1)^2, where the
+    exact ZOH discretisation is dt^2 / (2 m) (z + 1) / (z - 1)^2, i.e. the same times
+    (1 + z^-1) / 2. The ZOH's half-step lag of the extension is missing: the model's
+    L_k is where the exact stack is at t_k + dt / 2. The exact extension at t_k is
+    therefore (L_k + L_{k-1}) / 2 = L_k - (dt / 2) dL_k/dt (semi-implicit Euler's
+    velocity is exactly (L_k - L_{k-1}) / dt), which gives the term above. It matters
+    only where the reading is the small difference k d V - k (L - L0): below 400 Hz the
+    collocated sensor reads 0.03-15 % of the blocked force k d V, and the uncorrected
+    reading misses the exact ZOH response by 89-99 % (1-500 Hz, ``physics_jacobians``
+    at 1e-4 s against the exact ZOH discretisation of the (M, C, K) model); with the
+    term it is within 0.6 % at 1-20 Hz, 1.1 % at 100 Hz, 4.3 % at 500 Hz (second-order
+    in dt). The model's dynamics are unchanged (the term is in the reading only, not a
+    damper in the simulation), so modes and damping stay as they were. Plant readings
+    (2 s white noise on the piezos, dt = 1e-4 s vs 2.5e-5 s) go from 75 % to 3.0 % RMS
+    error with the Butterworth chain and from 169 % to 2.5 % with the FIR chain;
+    5e-5 s gives 0.5 % (tests/test_model_timestep.py). What the converged reading holds
+    below ~200 Hz is mostly the stiff stack's response to each 10 kHz DA step of the
+    voltage (the ZOH sample right after the step reads 0.64 % of k d V at 20 Hz where
+    the continuous, unheld response is 0.01 %); the term is opt-in until the tests that
+    rely on the uncorrected reading follow (see
+    :class:`cvip_sim.params.SimulationParams`).
     """
     data = np.asarray(sensordata, dtype=float)
     u = np.asarray(ctrl, dtype=float)

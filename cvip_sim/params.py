@@ -811,13 +811,34 @@ class SimulationParams:
         anti-alias passband). Stability needs omega dt < 2, i.e. every mode below
         3.2 kHz; the highest here is 2.4 kHz. At 2.5e-4 s the 400 Hz modes already miss
         the budget and the stack modes go unstable (tests/test_model_modes.py).
+    piezo_hold_correction : bool
+        False (default, the reading as before): the piezo sensors read the tendon force
+        k (L0 - L) - c dL/dt + k d V. True: :func:`cvip_sim.model.stack_forces` adds
+        k dt / 2 dL/dt, the zero-order hold's half-step lag of the stack extension that
+        the semi-implicit step misses (derivation there). Only the reading changes, not
+        the dynamics. With it the plant's piezo -> piezo readings converge: RMS error at
+        1e-4 s vs 2.5e-5 s 3.0 % (Butterworth chain) and 2.5 % (FIR chain) instead of
+        75 % and 169 %; the 2.5e-5 s reference is then 0.08 % from 1.25e-5 s (9-14 %
+        before). Why it is not the default yet: the converged reading holds the stiff
+        stack's response to each 10 kHz DA step, which makes the collocated path less
+        "collocated"; the tuned leaky IFF of tests/test_closed_loop_runner.py then adds
+        3.4-3.9x the passive damping at both 1e-4 s and 2.5e-5 s, where that test asks
+        for 5x. Without the term it gets 7.3-8.3x at 1e-4 s but only 4.0-4.3x at 2.5e-5
+        s: the 5x is the timestep error's. Switch the default once that test's bound
+        and the defect-documenting bounds of tests/test_plant_timestep.py follow.
     """
 
     timestep: float = 1.0e-4
     integrator: str = "implicitfast"
+    piezo_hold_correction: bool = False
 
     def __post_init__(self) -> None:
         _check_positive(self, "timestep")
+        if not isinstance(self.piezo_hold_correction, bool):
+            raise TypeError(
+                f"SimulationParams.piezo_hold_correction must be a bool, got "
+                f"{self.piezo_hold_correction!r}"
+            )
         allowed = ("euler", "implicit", "implicitfast", "rk4")
         if self.integrator not in allowed:
             raise ValueError(
