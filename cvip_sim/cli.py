@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 
@@ -39,8 +40,19 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _limit_blas_threads() -> None:
+    # Set before numpy is first imported (the command modules import it). The pipeline's
+    # linear algebra is many mid-sized problems next to MuJoCo threads and worker
+    # processes; a multi-threaded OpenBLAS spends more time handing work between threads
+    # than it saves (measured on 2 cores: identification 35 s -> 7.9 s, feedforward
+    # design 8.8 s -> 1.3 s with one thread). An explicit setting in the environment wins.
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script; returns the process exit code."""
+    _limit_blas_threads()
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
