@@ -819,13 +819,13 @@ class SimulationParams:
         the dynamics. With it the plant's piezo -> piezo readings converge: RMS error at
         1e-4 s vs 2.5e-5 s 3.0 % (Butterworth chain) and 2.5 % (FIR chain) instead of
         75 % and 169 %; the 2.5e-5 s reference is then 0.08 % from 1.25e-5 s (9-14 %
-        before). Why it is not the default yet: the converged reading holds the stiff
-        stack's response to each 10 kHz DA step, which makes the collocated path less
-        "collocated"; the tuned leaky IFF of tests/test_closed_loop_runner.py then adds
-        3.4-3.9x the passive damping at both 1e-4 s and 2.5e-5 s, where that test asks
-        for 5x. Without the term it gets 7.3-8.3x at 1e-4 s but only 4.0-4.3x at 2.5e-5
-        s: the 5x is the timestep error's. Switch the default once that test's bound
-        and the defect-documenting bounds of tests/test_plant_timestep.py follow.
+        before). The converged reading holds the stiff stack's response to each 10 kHz
+        DA step, which makes the collocated path less "collocated": the tuned leaky IFF
+        (tests/test_closed_loop_runner.py) adds 3.4-3.9x the passive damping with the
+        term at both 1e-4 s and 2.5e-5 s; without it 7.3-8.3x at 1e-4 s but only
+        4.0-4.3x at 2.5e-5 s (that surplus is the timestep error's). Not the default
+        yet only because tests/test_plant_timestep.py asserts the uncorrected errors
+        (FIR > 150 %, in-band > 50 %); switch it once those bounds follow.
     """
 
     timestep: float = 1.0e-4
