@@ -8,8 +8,10 @@ numbers for the same inputs and seed:
 - :meth:`Plant.run`: a whole open-loop record, ``u`` of shape ``(N, 6)`` at 1 kHz, through
   ``mujoco.rollout`` in chunks of about 60 000 physics steps, with every filter applied to
   whole arrays (their state carried from chunk to chunk). No Python loop over physics steps.
-- :meth:`Plant.reset` / :meth:`Plant.step`: closed loop, one control sample per call
-  (``mj_step`` with ``nstep``), the filters streaming.
+- :meth:`Plant.reset` / :meth:`Plant.step`: closed loop, one control sample per call:
+  the one-copy case of :class:`cvip_sim.batch.PlantBatch` (``mj_forward`` and the
+  integrator per physics step, the chain in a few numpy calls), with :meth:`run`'s checks.
+  :meth:`Plant.batch` steps ``n`` copies together (what the Gymnasium envs use).
 
 Timing (thesis 2-2-9, footnote 5). Control sample ``k`` lasts ``[t_k, t_{k+1})``,
 ``t_k = k T``. Converter sample ``n`` (``R = 10`` per control sample) lasts
@@ -511,6 +513,9 @@ class Plant:
         # The tightest actuator range: a reconstructed command inside it needs no per-
         # actuator check.
         self._input_min = float(np.max(lo))
+        # Finite stand-ins for open ranges: inf and NaN inputs fail the comparison.
+        self._input_floor = np.nan_to_num(lo)
+        self._input_ceiling = np.nan_to_num(hi)
         self._input_max = float(np.min(hi))
         self._rollout_data = mujoco.MjData(model)  # scratch of mujoco.rollout
         self._rollout = mujoco.rollout.Rollout(nthread=0)
@@ -831,14 +836,25 @@ class Plant:
             raise ValueError(f"u_k must have shape ({self.model.nu},), got {u_k.shape}")
         cl, b = self._closed, self._stepper
         t0 = cl["k"] / self.control_rate
-        u_row = self._check_inputs(u_k[None], name="u_k", first=cl["k"])
-        w = b.reconstruct(u_row)
+        # One comparison per side decides; NaN and inf fail it (the bounds are finite).
+        if not ((u_k >= self._input_floor).all() and (u_k <= self._input_ceiling).all()):
+            self._check_inputs(u_k[None], name="u_k", first=cl["k"])
+        w = b.reconstruct(u_k[None])
         ctrl = b.command(w)[0]
         if ctrl.min() < self._input_min or ctrl.max() > self._input_max:
             self._check_ctrl(ctrl, t0)
         b.simulate(w)
-        times = t0 + np.arange(1, self.decimation + 1) / self.chain.converter_rate
-        self._check_physics(b.qpos_trace[0], b.sensed[0], times, b.time_trace[0])
+        # The same fast path as _check_physics: NaN propagates through the sum and the
+        # max; a MuJoCo reset restarts the clock, which then misses the period's end.
+        t1 = (cl["k"] + 1) / self.control_rate
+        trace, sensed, clock = b.qpos_trace[0], b.sensed[0], b.time_trace[0]
+        if not (
+            np.abs(trace - self._qpos_eq).max() <= self.max_excursion
+            and np.isfinite(sensed.sum())
+            and abs(clock[-1] - t1) <= 1e-6 * max(1.0, t1)
+        ):
+            times = t0 + np.arange(1, self.decimation + 1) / self.chain.converter_rate
+            self._check_physics(trace, sensed, times, clock)
         res = b.read(w)
         cl["k"] += 1
         return self._sample(res.y[0], res.sensordata[0])

@@ -467,17 +467,24 @@ def stationary_power(
     -------
     float
         ``trace(C P C^T + D D^T)`` of the cascade shaping -> plant -> ``J``, ``P`` from the
-        discrete Lyapunov equation ``P = A P A^T + B B^T``.
+        discrete Lyapunov equation ``P = A P A^T + B B^T`` (summed by doubling).
+
+    Raises
+    ------
+    ValueError
+        The lifted cascade is not stable.
 
     Notes
     -----
     The plant is :func:`cvip_sim.model.physics_jacobians` (physics step ``A_p, B_p``,
     sensors ``C_p, D_p``) lifted to the control rate with the signal chain's input side:
     converter sample ``j`` of period ``k`` holds ``w[kR + j - 1]`` (DA latency), ``w[kR + j]
-    = sum_c G[j, c] u_{k-c}`` (reconstruction, see :class:`envs.physics.PlantBatch`), so
+    = sum_c G[j, c] u_{k-c}`` (:func:`cvip_sim.batch.reconstruction_matrix`), so
     ``x_{k+1} = A_c^R x_k + sum_m K_m u_{k-m}`` with ``A_c = A_p^S``, ``B_c = sum_{i<S}
     A_p^i B_p`` and ``K_m = [m >= 1] A_c^{R-1} B_c G[R-1, m-1] + sum_{j=1}^{R-1} A_c^{R-1-j}
     B_c G[j-1, m]``; the POI reading at ``t_{k+1}`` is ``C_poi x_{k+1} + D_poi w[(k+1)R-1]``.
+    ``G`` is finite for the FIR reconstruction; with IIR sections (Butterworth design,
+    analogue filter) the filter's state is carried instead (:func:`_lifted_iir`), exactly.
     """
     from cvip_sim.model import physics_jacobians, sensor_slices
     from cvip_sim.signal_chain import stage_filter

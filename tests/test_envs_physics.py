@@ -113,6 +113,10 @@ def test_reconstruction_matrix_reproduces_the_stage(chain):
 def test_rejects_bad_arguments(plant):
     with pytest.raises(ValueError, match="n must be"):
         PlantBatch(plant, 0)
+    with pytest.raises(ValueError, match="tol"):
+        reconstruction_matrix(plant.chain, tol=0.0)
+    with pytest.raises(TypeError, match="SignalChainConfig"):
+        reconstruction_matrix({"decimation": 10})
 
 
 def test_env_steps_behind_the_butterworth_chain():

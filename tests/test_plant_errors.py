@@ -58,6 +58,12 @@ def test_step_checks(plant):
     plant.reset(seed=0)
     with pytest.raises(ValueError, match=r"u_k must have shape \(6,\)"):
         plant.step(np.zeros((1, 6)))
+    with pytest.raises(ValueError, match=r"u_k contains NaN or inf.*input vc_2"):
+        plant.step(np.array([0.0, np.nan, 0, 0, 0, 0]))
+    with pytest.raises(ValueError, match=r"u_k contains NaN or inf.*input pz_1"):
+        plant.step(np.array([0.0, 0, 0, np.inf, 0, 0]))
+    with pytest.raises(ValueError, match=r"u_k\[0, 5\] = 1000 V is above the range.*pz_3"):
+        plant.step(np.array([0.0, 0, 0, 0, 0, 1e3]))
 
 
 def test_reconstruction_overshoot_beyond_range_raises_with_time(plant):
