@@ -510,13 +510,9 @@ class Plant:
         self._physical_eq = self._physical(self._sensor_eq[None], np.zeros((1, model.nu)))[0]
         self._stepper = None  # PlantBatch of one copy, made by reset()
         self._data: mujoco.MjData | None = None  # its MjData
-        # The tightest actuator range: a reconstructed command inside it needs no per-
-        # actuator check.
-        self._input_min = float(np.max(lo))
         # Finite stand-ins for open ranges: inf and NaN inputs fail the comparison.
         self._input_floor = np.nan_to_num(lo)
         self._input_ceiling = np.nan_to_num(hi)
-        self._input_max = float(np.min(hi))
         self._rollout_data = mujoco.MjData(model)  # scratch of mujoco.rollout
         self._rollout = mujoco.rollout.Rollout(nthread=0)
         self._closed: dict | None = None
@@ -841,7 +837,7 @@ class Plant:
             self._check_inputs(u_k[None], name="u_k", first=cl["k"])
         w = b.reconstruct(u_k[None])
         ctrl = b.command(w)[0]
-        if ctrl.min() < self._input_min or ctrl.max() > self._input_max:
+        if (ctrl < self.input_low).any() or (ctrl > self.input_high).any():
             self._check_ctrl(ctrl, t0)
         b.simulate(w)
         # The same fast path as _check_physics: NaN propagates through the sum and the
