@@ -617,6 +617,20 @@ def run_closed_loop(
         poi[k] = sample.poi_acc
         xy[n_x:] = y[:3]
         out = m_ctrl @ xy
+        if not np.isfinite(out.sum()):
+            # An internal-model controller whose commands were clipped (windup) or an
+            # unstable controller: its state overflows before the plant sees anything.
+            exc = PlantDivergedError(
+                k / rate,
+                "controller state",
+                "the controller's state or output overflowed to inf/NaN (an unstable "
+                "controller, or windup of one that relies on its internal model while "
+                "its commands are clipped)",
+            )
+            if not stop_on_divergence:
+                raise exc
+            divergence, n = str(exc), k
+            break
         xy[:n_x] = out[:n_x]
         cmds[k] = out[n_x:]
         np.clip(out[n_x:], lo, hi, out=pz)

@@ -336,3 +336,23 @@ def test_evaluate_figures_on_known_signals():
         cl.evaluate(closed, open_, objective=("a_w",))
     with pytest.raises(ValueError, match="transient"):
         cl.evaluate(closed, open_, transient=10.0)
+
+
+def test_a_controller_that_overflows_stops_the_run_with_its_reason(plant):
+    from cvip_sim.errors import PlantDivergedError
+
+    d = cl.noise_disturbance(0.5, rms=0.1, seed=17)
+    runaway = control.ss(
+        [[10.0]],
+        [[1.0, 0.0, 0.0]],
+        [[0.0]] * 3,
+        np.zeros((3, 3)),
+        DT,
+        inputs=list(cl.SENSOR_NAMES),
+        outputs=list(cl.ACTUATOR_NAMES),
+    )
+    with pytest.raises(PlantDivergedError, match="controller state"):
+        cl.run_closed_loop(plant, runaway, d, seed=18)
+    rec = cl.run_closed_loop(plant, runaway, d, seed=18, stop_on_divergence=True)
+    assert "controller state" in rec.divergence
+    assert 0 < rec.n_samples < d.n_samples and np.all(np.isfinite(rec.u))
