@@ -13,7 +13,9 @@ Prints simulated seconds per wall second (and per CPU second) for
 - raw ``mujoco.rollout`` of the same model with the same held inputs, in the same chunks
   (the baseline: target ratio plant / raw <= 1.25);
 - a raw Python loop over ``mj_step`` (what the rollout saves);
-- closed-loop ``Plant.step`` (one control sample per call), on a shorter record.
+- closed-loop ``Plant.step`` (one control sample per call), on a shorter record, and
+  ``Plant.batch(1).step`` (the same stepping without ``step``'s input, range and
+  divergence checks), with their ratio to ``mj_step(nstep=R S)`` per control sample.
 
 Each figure is the best of ``--repeat`` runs, interleaved, because the machine is shared.
 ``--filter-design butterworth`` times the chain of ``SignalChainConfig.butterworth()``
@@ -117,7 +119,8 @@ def main() -> int:
             state, _ = runner.rollout(model, data, x[None], ctrl[None])
             x = state[0, -1].copy()
 
-    n_loop = round(args.loop_seconds * plant.control_rate)
+    # The loop and the closed loop reuse the record's inputs: no longer than the record.
+    n_loop = min(n, round(args.loop_seconds * plant.control_rate))
 
     def raw_loop() -> None:
         d = mujoco.MjData(model)
@@ -127,12 +130,26 @@ def main() -> int:
             for _ in range(steps_per_sample):
                 mujoco.mj_step(model, d)
 
-    n_step = round(args.step_seconds * plant.control_rate)
+    n_step = min(n, round(args.step_seconds * plant.control_rate))
 
     def closed_loop() -> None:
         plant.reset(seed=1)
         for k in range(n_step):
             plant.step(u[k])
+
+    one = plant.batch(1)
+
+    def batch_loop() -> None:
+        one.reset([1])
+        for k in range(n_step):
+            one.step(u[k : k + 1])
+
+    def nstep_loop() -> None:
+        d = mujoco.MjData(model)
+        mujoco.mj_setState(model, d, x0, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+        for k in range(n_step):
+            d.ctrl[:] = u[k]
+            mujoco.mj_step(model, d, nstep=steps_per_sample)
 
     best: dict[str, tuple[float, float]] = {}
     for _ in range(args.repeat):
@@ -145,13 +162,23 @@ def main() -> int:
             old = best.get(name, (np.inf, np.inf))
             best[name] = (min(old[0], wall), min(old[1], cpu))
     best["raw mj_step loop"] = _timed(raw_loop)
-    best["Plant.step (closed loop)"] = _timed(closed_loop)
+    for _ in range(args.repeat):
+        for name, fn in (
+            ("mj_step(nstep=R S) loop", nstep_loop),
+            ("Plant.step (closed loop)", closed_loop),
+            ("Plant.batch(1).step", batch_loop),
+        ):
+            wall, cpu = _timed(fn)
+            old = best.get(name, (np.inf, np.inf))
+            best[name] = (min(old[0], wall), min(old[1], cpu))
     lengths = {
         "raw mujoco.rollout": args.seconds,
         "Plant.run (full chain)": args.seconds,
         "Plant.run serial": args.seconds,
-        "raw mj_step loop": args.loop_seconds,
-        "Plant.step (closed loop)": args.step_seconds,
+        "raw mj_step loop": n_loop / plant.control_rate,
+        "mj_step(nstep=R S) loop": n_step / plant.control_rate,
+        "Plant.step (closed loop)": n_step / plant.control_rate,
+        "Plant.batch(1).step": n_step / plant.control_rate,
     }
     print(f"{'path':28s} {'sim s / wall s':>15s} {'sim s / CPU s':>15s} {'us / step':>10s}")
     for name, (wall, cpu) in best.items():
@@ -164,6 +191,13 @@ def main() -> int:
         print(
             f"{name} / raw rollout: {wall / raw_wall:.3f} (wall), {cpu / raw_cpu:.3f} (CPU); "
             f"target <= 1.25 (wall): {'met' if wall / raw_wall <= 1.25 else 'NOT met'}"
+        )
+    base_wall, base_cpu = best["mj_step(nstep=R S) loop"]
+    for name in ("Plant.step (closed loop)", "Plant.batch(1).step"):
+        wall, cpu = best[name]
+        print(
+            f"{name} / mj_step(nstep=R S): {wall / base_wall:.2f} (wall), "
+            f"{cpu / base_cpu:.2f} (CPU); {1e6 * wall / n_step:.0f} us per control sample"
         )
     total, roll = min(inside, key=lambda x: x[0] / x[1])
     print(
