@@ -185,20 +185,20 @@ def main() -> int:
         sim = lengths[name]
         per_step = 1e6 * wall / (sim * plant.control_rate * steps_per_sample)
         print(f"{name:28s} {sim / wall:15.2f} {sim / cpu:15.2f} {per_step:10.2f}")
-    raw_wall, raw_cpu = best["raw mujoco.rollout"]
-    for name in ("Plant.run (full chain)", "Plant.run serial"):
-        wall, cpu = best[name]
-        print(
-            f"{name} / raw rollout: {wall / raw_wall:.3f} (wall), {cpu / raw_cpu:.3f} (CPU); "
-            f"target <= 1.25 (wall): {'met' if wall / raw_wall <= 1.25 else 'NOT met'}"
-        )
-    base_wall, base_cpu = best["mj_step(nstep=R S) loop"]
-    for name in ("Plant.step (closed loop)", "Plant.batch(1).step"):
-        wall, cpu = best[name]
-        print(
-            f"{name} / mj_step(nstep=R S): {wall / base_wall:.2f} (wall), "
-            f"{cpu / base_cpu:.2f} (CPU); {1e6 * wall / n_step:.0f} us per control sample"
-        )
+    ratios = (
+        ("raw mujoco.rollout", ("Plant.run (full chain)", "Plant.run serial"), 1.25),
+        ("mj_step(nstep=R S) loop", ("Plant.step (closed loop)", "Plant.batch(1).step"), 1.25),
+    )
+    for base, names, target in ratios:
+        base_wall, base_cpu = best[base]
+        for name in names:
+            wall, cpu = best[name]
+            verdict = "met" if wall / base_wall <= target else "NOT met"
+            print(
+                f"{name} / {base}: {wall / base_wall:.3f} (wall), {cpu / base_cpu:.3f} (CPU); "
+                f"target <= {target} (wall): {verdict}"
+            )
+    print(f"Plant.step: {1e6 * best['Plant.step (closed loop)'][0] / n_step:.0f} us per sample")
     total, roll = min(inside, key=lambda x: x[0] / x[1])
     print(
         f"inside Plant.run serial: rollout {roll:.2f} s, chain and checks {total - roll:.2f} s, "
