@@ -812,25 +812,24 @@ class SimulationParams:
         3.2 kHz; the highest here is 2.4 kHz. At 2.5e-4 s the 400 Hz modes already miss
         the budget and the stack modes go unstable (tests/test_model_modes.py).
     piezo_hold_correction : bool
-        False (default, the reading as before): the piezo sensors read the tendon force
-        k (L0 - L) - c dL/dt + k d V. True: :func:`cvip_sim.model.stack_forces` adds
-        k dt / 2 dL/dt, the zero-order hold's half-step lag of the stack extension that
-        the semi-implicit step misses (derivation there). Only the reading changes, not
-        the dynamics. With it the plant's piezo -> piezo readings converge: RMS error at
-        1e-4 s vs 2.5e-5 s 3.0 % (Butterworth chain) and 2.5 % (FIR chain) instead of
-        75 % and 169 %; the 2.5e-5 s reference is then 0.08 % from 1.25e-5 s (9-14 %
-        before). The converged reading holds the stiff stack's response to each 10 kHz
-        DA step, which makes the collocated path less "collocated": the tuned leaky IFF
+        True (default): :func:`cvip_sim.model.stack_forces` adds k dt / 2 dL/dt to the
+        tendon force k (L0 - L) - c dL/dt + k d V, the zero-order hold's half-step lag of
+        the stack extension that the semi-implicit step misses (derivation there). Only
+        the reading changes, not the dynamics. Why: below 400 Hz the collocated sensor
+        reads 0.1-10 % of the blocked force, a small difference of two large terms, so
+        the half-step lead of the computed extension was a reading error of order 1. With
+        the term the piezo -> piezo readings converge: RMS error at 1e-4 s vs 2.5e-5 s
+        3.0 % (Butterworth chain) and 2.5 % (FIR chain) instead of 75 % and 169 %; the
+        2.5e-5 s reference is 0.08 % from 1.25e-5 s (9-14 % without). The tuned leaky IFF
         (tests/test_closed_loop_runner.py) adds 3.4-3.9x the passive damping with the
         term at both 1e-4 s and 2.5e-5 s; without it 7.3-8.3x at 1e-4 s but only
-        4.0-4.3x at 2.5e-5 s (that surplus is the timestep error's). Not the default
-        yet only because tests/test_plant_timestep.py asserts the uncorrected errors
-        (FIR > 150 %, in-band > 50 %); switch it once those bounds follow.
+        4.0-4.3x at 2.5e-5 s: that surplus was the timestep error's. False gives the
+        uncorrected reading (kept to reproduce older datasets).
     """
 
     timestep: float = 1.0e-4
     integrator: str = "implicitfast"
-    piezo_hold_correction: bool = False
+    piezo_hold_correction: bool = True
 
     def __post_init__(self) -> None:
         _check_positive(self, "timestep")

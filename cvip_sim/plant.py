@@ -26,11 +26,13 @@ on: the chain adds 1.95 samples of delay to the zero-order-hold sampled physics 
 default FIRs, 1.99 with :meth:`SignalChainConfig.butterworth` (Butterworth and analogue
 filters), the "2-sample delay" of the thesis (:meth:`SignalChainConfig.delay_samples`).
 
-Timestep. With the FIR chain the piezo-stack modes (1.2-2.4 kHz) alias into the readings
-and the collocated piezo -> piezo-sensor response differs by 170 % RMS between dt = 1e-4 s
-and 2.5e-5 s; the Butterworth chain suppresses them (>= 67 dB) and leaves 75 %, all of it
-in the passband (the stiff stack's response within a converter period); voice coils ->
-accelerometers 7-11 % either way (tests/test_plant_timestep.py). ``run(u)``
+Timestep. The collocated piezo sensors read a small residue of the blocked force, so the
+semi-implicit step's half-step lead of the stack extension under a held voltage used to
+make the piezo -> piezo-sensor response differ by 170 % RMS between dt = 1e-4 s and
+2.5e-5 s; the hold term of :func:`cvip_sim.model.stack_forces` (on by default) brings that
+to 2.5-3 %. Voice coils -> accelerometers differ by 7-11 % (the same half-step lead of
+the triads plus the frequency warp at the lightly damped table modes;
+tests/test_plant_timestep.py). ``run(u)``
 returns ``y_0 .. y_{N-1}``; ``reset()`` returns ``y_0`` and ``step(u_k)`` returns
 ``y_{k+1}``.
 

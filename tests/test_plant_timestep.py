@@ -1,8 +1,11 @@
 """Convergence of the plant's 1 kHz readings in the physics timestep (dt vs dt / 4).
 
-The piezo -> piezo-sensor path is the hard one: at the FIR chain the stack modes
-(1.2-2.4 kHz, warped +2..9 % by implicitfast at 1e-4 s) alias into the data; the
-Butterworth chain removes that part, what is left is in-band (see the bounds below).
+The piezo -> piezo-sensor path is the hard one: the collocated sensor reads a small
+residue of the blocked force, so the semi-implicit step's half-step lead of the stack
+extension under a held voltage was a reading error of order 1 (168 % with the FIR chain,
+75 % with the Butterworth chain). ``stack_forces``' hold term
+(``SimulationParams.piezo_hold_correction``, on by default) removes it; these tests hold
+the plant to the converged figures.
 """
 
 from __future__ import annotations
@@ -51,32 +54,29 @@ def timestep_convergence(
 
 
 @pytest.mark.slow
-def test_butterworth_chain_halves_the_piezo_timestep_error():
-    """Measured (2 s, dt = 1e-4 s vs 2.5e-5 s), RMS error of the 1 kHz readings:
+def test_readings_converge_in_the_timestep():
+    """Measured (2 s, dt = 1e-4 s vs 2.5e-5 s), RMS error of the 1 kHz readings.
 
-    ========================  ==========  ===========  ======================
-    path                      FIR chain   Butterworth  Butterworth, 5e-5 s
-    ========================  ==========  ===========  ======================
-    piezo -> piezo_1..3       168-170 %   74-75 %      23 %
-    piezo -> acc_1 x/y/z      11-16 %     8-13 %       3.5-3.9 %
-    voice coil -> acc_1 x/y/z 7-11 %      7-11 %       2-3 %
-    ========================  ==========  ===========  ======================
+    ========================  =================  ==================
+    path                      with hold term     without (before)
+    ========================  =================  ==================
+    piezo -> piezo_1..3       3.0 % (FIR 2.5 %)  75 % (FIR 168 %)
+    piezo -> acc_1 x/y/z      8-13 %             8-13 %
+    voice coil -> acc_1 x/y/z 7-11 %             7-11 %
+    ========================  =================  ==================
 
-    The ~10 % target for piezo -> piezo is not met by filtering: what remains lies in
-    the passband (20-500 Hz; below 200 Hz the error is as large as the response itself,
-    a response proportional to frequency that the 1e-4 s implicit step nearly cancels),
-    i.e. the stiff stack's response within one converter period, computed with
-    omega dt ~ 1.3 rad at the stack modes. The voice-coil error sits at the 228 Hz and
-    400 Hz resonances (a 0.09 % frequency warp through light damping). Both shrink with
-    the timestep (5e-5 s column), which these filters do not change.
+    The accelerometers keep the same half-step lead (the triads pass from sensordata
+    to the chain unchanged) plus the 0.09 % frequency warp at the lightly damped 228 Hz
+    and 400 Hz modes; a plant-side read at the hold's mid-point would remove most of it.
     """
     butter = SignalChainConfig.butterworth()
     pz = timestep_convergence(butter, 1e-4, inputs="pz")
     vc = timestep_convergence(butter, 1e-4, inputs="vc")
     fir_pz = timestep_convergence(SignalChainConfig(), 1e-4, inputs="pz")
-    assert np.all(pz[:3] < 0.80), pz  # achieved 0.74-0.75
-    assert np.all(fir_pz[:3] > 1.5), fir_pz  # the aliasing defect: 1.68-1.70
-    assert np.all(pz[:3] < 0.5 * fir_pz[:3])
+    # With SimulationParams.piezo_hold_correction (cvip_sim.model.stack_forces): 0.030
+    # and 0.025; without it 0.74-0.75 and 1.68-1.70 (the half-step hold lead).
+    assert np.all(pz[:3] < 0.05), pz
+    assert np.all(fir_pz[:3] < 0.05), fir_pz
     assert np.all(pz[3:] < 0.14), pz  # achieved 0.08-0.13
     assert np.all(vc[3:] < 0.12), vc  # achieved 0.074-0.112, in-band resonance warp
     assert np.all(vc[:3] < 0.06), vc  # achieved 0.054-0.056
@@ -95,19 +95,20 @@ def _piezo_response(timestep: float, freqs: np.ndarray) -> tuple[np.ndarray, flo
     return h, blocked
 
 
-def test_remaining_piezo_error_is_in_band_residue_of_the_blocked_force():
-    """Why filtering stops at ~75 %: the in-band reading is a small residue.
+def test_in_band_piezo_reading_converges():
+    """The in-band reading is a small residue of the blocked force, and it converges.
 
     Below 400 Hz the collocated piezo sensor reads 0.1-10 % of the blocked force
     ``k d V`` (the stack extends almost freely against the soft structure), so a
     relative error of 1e-3 in the stack's computed extension is an error of order 1
-    in the reading. At dt = 1e-4 s the 1 kHz model's response there is off by 100 %
-    (below 200 Hz) to 53 % (480 Hz) from dt = 2.5e-5 s, whose magnitude is itself still
-    9-14 % below that at dt = 1.25e-5 s (roughly first-order convergence).
+    in the reading: without the hold term the 1 kHz model at dt = 1e-4 s was off by
+    100 % (below 200 Hz) to 53 % (480 Hz) from dt = 2.5e-5 s.
     """
     freqs = np.array([20.0, 100.0, 300.0])
     ref, blocked = _piezo_response(2.5e-5, freqs)
     coarse, _ = _piezo_response(1e-4, freqs)
     assert np.all(np.abs(ref) / blocked < 0.1)  # 0.5 %, 2.4 %, 7.6 %
     err = np.abs(coarse - ref) / np.abs(ref)
-    assert np.all(err > 0.5), err  # 1.00, 1.00, 0.88: in the passband, not aliasing
+    # 1.00, 1.00, 0.88 without the hold term of stack_forces: the error was in the
+    # passband, a residue of the blocked force, not aliasing of the stack modes.
+    assert np.all(err < 0.05), err
