@@ -18,7 +18,6 @@ sees every finished experiment) and, for each :class:`~cvip_sim.campaign.Experim
 
 from __future__ import annotations
 
-import dataclasses
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -217,22 +216,7 @@ class CampaignLogger:
         psd = psd_of_experiment(experiment, nperseg=self.nperseg)
         if self.recorder is not None:
             rec = self.recorder
-            # Recorder.log_experiment puts every roving triad on one entity, which refuses
-            # the next position's channel names (acc_3_* after acc_2_*): it logs inputs,
-            # reference and the site here, the roving triad goes to one entity per position.
-            shared = dataclasses.replace(
-                experiment, y_rov=np.zeros((experiment.n_samples, 0)), rov_names=(), rov_units=()
-            )
-            t = rec.log_experiment(shared, t0=t0, site=roving_site(key[0]))
-            if experiment.lj:
-                rec.log_series(
-                    "roving",
-                    t,
-                    experiment.y_rov,
-                    experiment.rov_names,
-                    experiment.rov_units,
-                    label=roving_label(key[0]),
-                )
+            t = rec.log_experiment(experiment, t0=t0, site=roving_site(key[0]))
             if truth is not None:
                 rec.log_series("ground_truth", t, truth.poi, DOF_NAMES, TRUTH_UNITS, label="poi")
                 rec.log_series(

@@ -428,7 +428,6 @@ def test_log_experiment_places_campaign_experiments_in_sequence(tmp_path, model,
         "input_units": ("V", "A"),
         "ref_names": ("acc_1 z",),
         "ref_units": ("m/s^2",),
-        "rov_names": ("rov x", "rov y", "rov z"),
         "rov_units": ("m/s^2",) * 3,
         "sample_rate": 1000.0,
     }
@@ -438,6 +437,7 @@ def test_log_experiment_places_campaign_experiments_in_sequence(tmp_path, model,
             y_ref=rng.standard_normal(200),
             y_rov=rng.standard_normal((200, 3)),
             position=pos,
+            rov_names=tuple(f"acc_{pos}_{a}" for a in "xyz"),  # named after the mount
             **kw,
         )
         for pos in (2, 8)
@@ -453,9 +453,11 @@ def test_log_experiment_places_campaign_experiments_in_sequence(tmp_path, model,
             rec.log_experiment(exps[0], site="mount_99")
     np.testing.assert_allclose(t_b, 0.5 + np.arange(200) / 1000.0)
     got = read(path)
-    idx, rov = temporal(got, "/series/roving", "Scalars:scalars")
-    np.testing.assert_array_equal(idx, ns(np.concatenate([t_a, t_b])))
-    np.testing.assert_array_equal(np.array(rov), np.vstack([e.y_rov for e in exps]))
+    # One entity per position: each mounted triad keeps its own channel names.
+    for e, t in zip(exps, (t_a, t_b), strict=True):
+        idx, rov = temporal(got, f"/series/roving/pos{e.position:02d}", "Scalars:scalars")
+        np.testing.assert_array_equal(idx, ns(t))
+        np.testing.assert_array_equal(np.array(rov), e.y_rov)
     assert static(got, "/series/inputs", "SeriesLines:names") == ["pz_1 [V]", "vc_1 [A]"]
     _, ref = temporal(got, "/series/reference", "Scalars:scalars")
     np.testing.assert_array_equal(

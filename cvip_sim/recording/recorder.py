@@ -636,7 +636,9 @@ class Recorder:
             self.log_series("inputs", t, e.u, e.input_names, e.input_units)
         self.log_series("reference", t, e.y_ref, e.ref_names, e.ref_units)
         if e.lj:
-            self.log_series("roving", t, e.y_rov, e.rov_names, e.rov_units)
+            # One entity per position: each mounted triad has its own channel names.
+            label = f"pos{e.position:02d}"
+            self.log_series("roving", t, e.y_rov, e.rov_names, e.rov_units, label=label)
         if site is not None:
             self.log_active_site([t0], [site])
         return t
