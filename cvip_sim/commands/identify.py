@@ -1,8 +1,10 @@
 """``cvip-sim identify``: PO-MOESP with sensor roving on a campaign file (thesis 2-2-9).
 
 Loads a dataset written by ``cvip-sim roving`` (or lab data in the same layout,
-:func:`ident.data.load_campaign`), splits every experiment into a training part (the first
-``--train-fraction``, thesis: 40 s of 60 s) and a validation part, identifies one model of
+:func:`ident.data.load_campaign`), preprocesses it as the thesis did (detrend, 3 Hz
+high-pass, removal of the 2-sample delay; ``--preprocess none`` skips it), splits every
+experiment into a training part (the first ``--train-fraction``, thesis: 40 s of 60 s) and
+a validation part, identifies one model of
 all virtual sensors with :func:`ident.identify_roving`, and prints the leading singular
 values and the validation VAF in the layout of thesis Tables 2-1 .. 2-10.
 
@@ -57,6 +59,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="F",
         help="leading fraction of every experiment used for training (default 2/3)",
     )
+    p.add_argument(
+        "--preprocess",
+        choices=["thesis", "none"],
+        default="thesis",
+        help="thesis (default): detrend, high-pass, remove the known delay (2-2-9); none: raw",
+    )
+    p.add_argument("--highpass", type=float, default=3.0, metavar="HZ", help="high-pass corner")
+    p.add_argument("--delay", type=int, default=2, metavar="N", help="known delay, samples")
     p.add_argument("--weights", choices=["none", "rms"], default="none", help="output weights")
     p.add_argument("--stabilize", action="store_true", help="stabilise an unstable A")
     p.add_argument("--out", metavar="FILE", help="write the model to this .npz file")
@@ -98,6 +108,17 @@ def run(args: argparse.Namespace) -> int:
     phase = args.phase or campaign.meta.phases[0]
     positions = parse_positions(args.positions) if args.positions else None
     experiments = campaign.experiments(phase, positions)
+    if args.preprocess == "thesis":
+        from ident.preprocess import preprocess
+
+        steps = [
+            ("detrend", {"type": "linear"}),
+            ("highpass", {"cutoff": args.highpass}),
+            ("remove_delay", {"delay": args.delay}),
+        ]
+        done = preprocess(experiments, steps)
+        experiments = list(done.experiments)
+        print("preprocessed: " + ", ".join(f"{r.name} {dict(r.parameters)}" for r in done.history))
     n_train = round(experiments[0].n_samples * args.train_fraction)
     train = [e.segment(0, n_train) for e in experiments]
     valid = [e.segment(n_train, e.n_samples) for e in experiments]
