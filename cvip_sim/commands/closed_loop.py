@@ -45,7 +45,9 @@ __all__ = [
     "OBJECTIVE",
     "coldplate_noise_model",
     "design_controller",
+    "identify_coldplate_model",
     "linear_outputs",
+    "noise_model_statespace",
     "noise_shaping_filter",
     "payload_variant",
     "register",
@@ -69,22 +71,44 @@ def linear_outputs() -> list[str]:
     ]
 
 
-def coldplate_noise_model(*, seed: int = 0, sample_rate: float = 1000.0) -> control.StateSpace:
-    """``G_n`` at ``sample_rate``, identified from a reference cold-plate recording (2-1).
+def identify_coldplate_model(*, seed: int = 0, sample_rate: float = 1000.0):
+    """The noise-generating model (thesis 2-1) at ``sample_rate``, as an ``ident`` NoiseModel.
 
-    Inputs ``s1..s3`` (unit white noise), outputs :data:`COLD_PLATE_OUTPUTS` (m/s^2).
-    PO-MOESP with 100 block rows (the 10 s recording at 1 kHz is too short for the
-    default 250); the envelope found on the way is not used here (``s`` is stationary).
+    Identified from a 10 s reference cold-plate recording (:func:`cvip_sim.coldplate.record`)
+    with PO-MOESP on 100 block rows (the recording at 1 kHz is too short for the default
+    250). Save it with :func:`ident.noise_model.save_noise_model` and pass the file to
+    ``--noise-model`` to reuse it.
     """
     from cvip_sim import coldplate
     from ident.noise_model import NoiseModelSettings, identify_noise_model
 
     rec = coldplate.record(seed=seed)
-    model = identify_noise_model(
+    return identify_noise_model(
         rec.acceleration,
         rec.sample_rate,
         NoiseModelSettings(target_rate=sample_rate, block_rows=100),
     )
+
+
+def noise_model_statespace(model, sample_rate: float) -> control.StateSpace:
+    """``G_n`` of a NoiseModel as a StateSpace: inputs ``s1..s3``, outputs cold-plate a_x..z.
+
+    Raises
+    ------
+    ValueError
+        If the model's sample rate is not the loop's ``sample_rate`` (a model identified at
+        the thesis' 5 kHz cannot drive a 1 kHz loop; identify one at the loop's rate).
+    """
+    if not np.isclose(model.sample_rate, sample_rate):
+        raise ValueError(
+            f"noise model is at {model.sample_rate:g} Hz but the loop runs at {sample_rate:g} Hz: "
+            "identify it at the loop's rate (cvip-sim closed-loop --save-noise-model FILE)"
+        )
+    if model.c.shape[0] != 3 or model.b.shape[1] != 3:
+        raise ValueError(
+            f"noise model must have 3 inputs and 3 outputs (x, y, z), got "
+            f"{model.b.shape[1]} and {model.c.shape[0]}"
+        )
     return control.ss(
         model.a,
         model.b,
@@ -95,6 +119,17 @@ def coldplate_noise_model(*, seed: int = 0, sample_rate: float = 1000.0) -> cont
         outputs=list(COLD_PLATE_OUTPUTS),
         name="G_n",
     )
+
+
+def coldplate_noise_model(*, seed: int = 0, sample_rate: float = 1000.0) -> control.StateSpace:
+    """``G_n`` at ``sample_rate``, identified from a reference cold-plate recording (2-1).
+
+    Inputs ``s1..s3`` (unit white noise), outputs :data:`COLD_PLATE_OUTPUTS` (m/s^2); see
+    :func:`identify_coldplate_model`. The envelope found on the way is not used here
+    (``s`` is stationary).
+    """
+    model = identify_coldplate_model(seed=seed, sample_rate=sample_rate)
+    return noise_model_statespace(model, sample_rate)
 
 
 def noise_shaping_filter(
@@ -270,6 +305,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="switch sensor noise and quantisation off",
     )
     parser.add_argument(
+        "--noise-model",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="cold-plate noise model (.npz) to use instead of identifying one",
+    )
+    parser.add_argument(
+        "--save-noise-model",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="write the cold-plate noise model used (.npz) for later --noise-model runs",
+    )
+    parser.add_argument(
         "--transient",
         type=float,
         default=0.5,
@@ -305,8 +354,15 @@ def run(args: argparse.Namespace) -> int:
     band = tuple(args.noise_band) if args.noise_band is not None else None
     if args.disturbance == "coldplate":
         from cvip_sim.control.feedforward import shaker_feedforward
+        from ident.noise_model import load_noise_model, save_noise_model
 
-        g_n = coldplate_noise_model(seed=args.seed, sample_rate=rate)
+        if args.noise_model is not None:
+            noise_model = load_noise_model(args.noise_model)
+        else:
+            noise_model = identify_coldplate_model(seed=args.seed, sample_rate=rate)
+        if args.save_noise_model is not None:
+            print(f"wrote {save_noise_model(noise_model, args.save_noise_model)}")
+        g_n = noise_model_statespace(noise_model, rate)
         c_vc = shaker_feedforward(lin, g_n, u=list(VOICE_COIL_NAMES), y=list(COLD_PLATE_OUTPUTS))
         dist_model = control.ss(
             c_vc.A,
