@@ -215,7 +215,9 @@ class StepResult:
         NaN, runaway motion (``|qpos - qpos_eq| > plant.max_excursion``) or a MuJoCo
         state reset during the period.
     sensordata : ndarray, shape (n, nsensordata)
-        All sensor values at ``t_{k+1}`` (under the ctrl then applied).
+        All sensor values at ``t_{k+1}`` (under the ctrl then applied); the acceleration
+        sensors (triads, ground truth) as the mean of the physics steps either side of
+        ``t_{k+1}``, as :class:`~cvip_sim.plant.Plant` reads them.
     """
 
     y: np.ndarray
@@ -417,6 +419,9 @@ class PlantBatch:
         self._aa_ext = np.zeros((n, self.na - 1 + r, p))
         self._aa_gather_period = r - 1 + self._aa_gather
         self._sensed = np.empty((n, r, model.nsensordata))
+        self._acc_cols = plant._acc_cols.copy()
+        # Acceleration sensors of the physics step before each converter sample.
+        self._acc_prev = np.empty((n, r, self._acc_cols.size))
         self._sim_time = np.empty(n)
         self._rngs: list[np.random.Generator] = []
         self._noise_buf = np.empty((n, r, p))
@@ -625,6 +630,7 @@ class PlantBatch:
                 sensordata=self._sens_out,
             )
             sensed[:] = self._sens_out[:, s::s]
+            self._acc_prev[:] = self._sens_out[:, s - 1 : r * s : s][:, :, self._acc_cols]
             final = self._state_out[:, r * s - 1]
             self._state[:] = final
             nq, nv = model.nq, model.nv
@@ -633,7 +639,7 @@ class PlantBatch:
             self._sim_time[:] = final[:, 0]
         else:
             fwd, integrate, stp = mujoco.mj_forward, self._advance, mujoco.mj_step
-            trace = self.trace
+            trace, acc, acc_prev = self.trace, self._acc_cols, self._acc_prev
             for b, d in enumerate(self._data):
                 # d holds the state at t_k with mj_forward done under w[kR - 1]: the first
                 # half of the first physics step.
@@ -648,6 +654,9 @@ class PlantBatch:
                     integrate(model, d)
                     if s > 1:
                         stp(model, d, nstep=s - 1)
+                    # The integrators leave sensordata alone: it is now the last physics
+                    # step's before converter sample kR + i + 1.
+                    acc_prev[b, i] = sd[acc]
                     if trace:
                         self.qpos_trace[b, i] = d.qpos
                         self.time_trace[b, i] = d.time
@@ -657,6 +666,10 @@ class PlantBatch:
                 self.qpos[b] = d.qpos
                 self.qvel[b] = d.qvel
                 self._sim_time[b] = d.time
+        # The triads and the truth at t_n: (s_n + s_{n-1}) / 2 over the physics steps, as
+        # Plant.run reads them.
+        acc = self._acc_cols
+        sensed[:, :, acc] = 0.5 * (sensed[:, :, acc] + self._acc_prev)
         self._w_prev[:] = w[:, -1]  # the first converter sample of the next period
         self.k += 1
 
@@ -695,7 +708,10 @@ class PlantBatch:
 
     @property
     def sensed(self) -> np.ndarray:
-        """Sensors at the converter samples ``kR + 1 .. (k + 1)R`` of the last period."""
+        """Sensors at the converter samples ``kR + 1 .. (k + 1)R`` of the last period.
+
+        The acceleration columns are ``(s_n + s_{n-1}) / 2`` over the physics steps.
+        """
         return self._sensed
 
     def data(self, index: int = 0) -> mujoco.MjData:

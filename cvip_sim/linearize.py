@@ -83,7 +83,8 @@ def linearize(
         latency, physics, charge amplifier, anti-alias filters, decimation, as switched in
         ``plant.chain``). False: the physics alone, inputs held over each control period and
         outputs sampled at its start, ``y_k = C x_k + D u_k`` (the piezo outputs are the
-        stack force times the charge-amplifier gain, without its high-pass).
+        stack force times the charge-amplifier gain, without its high-pass; the
+        accelerations the mean of the physics steps either side of ``t_k``).
     outputs : sequence of str, optional
         Output names to keep, from :func:`output_names` (default: all of them). Fewer
         outputs give fewer anti-alias filter states.
@@ -105,6 +106,9 @@ def linearize(
     From the physics Jacobians at the timestep ``dt`` (``mjd_transitionFD`` via
     :func:`cvip_sim.model.physics_jacobians`), ``x+ = A x + B c``, ``s = C x + D c``:
 
+    0. the acceleration rows read ``(s_n + s_{n-1}) / 2`` over physics steps, as the
+       plant reads them: one delay state per such row, ``q+ = C_a x + D_a c``, with
+       ``s_a = (C_a x + D_a c + q) / 2`` (``q = 0``: the equilibrium's reading);
     1. converter rate (``S = T_c / dt`` steps, ctrl held): ``(A^S, sum A^i B)``;
     2. chain at the converter rate, input ``v[n] = u[floor(n / R)]``, state
        ``[reconstruction filters; w[n-1]; x; high-pass; anti-alias filters]``:
@@ -162,19 +166,33 @@ def linearize(
     r, s = cfg.decimation, plant.substeps
     dt = 1.0 / cfg.control_rate
 
+    # The acceleration rows read (s_n + s_{n-1}) / 2 over physics steps (Plant.run's
+    # reading at the hold's mid-point): a delay state q_n = s_{n-1} per such row, updated
+    # at the physics rate, before any lifting.
+    sens_x, sens_c = g_s @ c_p, g_s @ d_p + g_c
+    avg = np.array([i for i, k in enumerate(kinds) if k != "piezo"], dtype=int)
+    nq = avg.size
+    a_p = np.block([[a_p, np.zeros((nx, nq))], [sens_x[avg], np.zeros((nq, nq))]])
+    b_p = np.vstack([b_p, sens_c[avg]])
+    sens_x = np.hstack([sens_x, np.zeros((p, nq))])
+    sens_x[avg] *= 0.5
+    sens_x[avg, nx + np.arange(nq)] = 0.5
+    sens_c = sens_c.copy()
+    sens_c[avg] *= 0.5
+    nx += nq
+
     if not signal_chain:
         a_l, b_l = lift(a_p, b_p, r * s)
-        c = g_s @ c_p
-        d = g_s @ d_p + g_c
-        return control.ss(a_l, b_l, c, d, dt, inputs=list(INPUT_NAMES), outputs=list(wanted))
+        return control.ss(
+            a_l, b_l, sens_x, sens_c, dt, inputs=list(INPUT_NAMES), outputs=list(wanted)
+        )
 
     a_ps, b_ps = lift(a_p, b_p, s)
     # Reconstruction filters (per input: FIR or IIR sections, then the analogue filter),
     # the identity when switched off.
     ar, br, cr, dr = stage_filter(cfg, "reconstruction").state_space(nu)
     # Sensed quantity a = Ma_x x + Ma_c cp (cp = w[n-1], the DA latency register).
-    ma_x = g_s @ c_p
-    ma_c = g_s @ d_p + g_c
+    ma_x, ma_c = sens_x, sens_c
     # Charge amplifier high-pass on the piezo rows.
     hp_rows = [i for i, k in enumerate(kinds) if k == "piezo" and cfg.charge_amplifier]
     nh = len(hp_rows)

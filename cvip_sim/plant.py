@@ -30,9 +30,17 @@ Timestep. The collocated piezo sensors read a small residue of the blocked force
 semi-implicit step's half-step lead of the stack extension under a held voltage used to
 make the piezo -> piezo-sensor response differ by 170 % RMS between dt = 1e-4 s and
 2.5e-5 s; the hold term of :func:`cvip_sim.model.stack_forces` (on by default) brings that
-to 2.5-3 %. Voice coils -> accelerometers differ by 7-11 % (the same half-step lead of
-the triads plus the frequency warp at the lightly damped table modes;
-tests/test_plant_timestep.py). ``run(u)``
+to 2.5-3 %. The acceleration sensors had the same half-step lead: ``sensordata`` of
+physics step ``n`` (the state before it, under its ctrl) holds, with semi-implicit
+Euler, the step's average acceleration over ``[t_n, t_n + dt]``, the converter's force
+step ``dF / m`` included. The plant therefore reads every acceleration channel (the 14
+triads and the ground truth) as ``(s_n + s_{n-1}) / 2``, the mean of the two steps either
+side of ``t_n`` (``s_{-1}``: the equilibrium's reading), in :meth:`Plant.run`,
+:class:`cvip_sim.batch.PlantBatch` and :func:`cvip_sim.linearize.linearize` alike; the
+stack forces are not averaged (their hold term does that job). Voice coils -> acc_1 then
+differ by 0.9-2.0 % between dt = 1e-4 s and 2.5e-5 s (7-11 % read at ``s_n``), what is
+left being mostly the frequency warp at the lightly damped table modes
+(tests/test_plant_timestep.py). ``run(u)``
 returns ``y_0 .. y_{N-1}``; ``reset()`` returns ``y_0`` and ``step(u_k)`` returns
 ``y_{k+1}``.
 
@@ -46,7 +54,11 @@ through the charge amplifier (static preload blocked). Ground truth, sampled at 
 without any chain: the 6-DOF acceleration ``[alpha_x, alpha_y, alpha_z, a_x, a_y, a_z]``
 (thesis Eq. 2-102 order) of the cold plate (pedestal bottom) and of the POI in world axes
 (the linear part is proper acceleration, reading +9.81 m/s^2 on z at rest, see
-:mod:`cvip_sim.model`), and ``qpos``, ``qvel``.
+:mod:`cvip_sim.model`), read at the hold's mid-point like the triads, and ``qpos``,
+``qvel``. These are point samples of a stiff table driven by the converter's staircase:
+under a 0.2 A common-mode 2 Hz coil sine the cold plate's a_z reads 1.6e-3 m/s^2 at dt =
+1e-4 s and 2.5e-5 s alike, against 2.2e-5 m/s^2 for the period-averaged (kinematic)
+acceleration from ``qvel`` differences.
 """
 
 from __future__ import annotations
@@ -479,6 +491,17 @@ class Plant:
             ),
             "poi": np.concatenate([sl[slices["poi_angacc"]], sl[slices["poi_linacc"]]]),
         }
+        # Every acceleration column (the 14 triads and the ground truth): read as the
+        # mean of the current and previous physics step (see the module's "Timestep").
+        self._acc_cols = np.sort(
+            np.concatenate(
+                [
+                    sl[slices[key]]
+                    for key in slices
+                    if key.startswith("acc_") or key.endswith(("_linacc", "_angacc"))
+                ]
+            )
+        )
         self.channels = tuple(sensor_channels(params, chain, positions))
         self.ref_names = tuple(c.name for c in self.channels[:6])
         self.ref_units = tuple(c.unit for c in self.channels[:6])
@@ -684,6 +707,10 @@ class Plant:
             for k0 in range(0, n_total, self.chunk_samples)
         ]
         w_prev = np.zeros((1, model.nu))
+        acc = self._acc_cols
+        # Acceleration sensors of the physics step before the next chunk's first one
+        # (s_{-1}: the equilibrium's).
+        acc_prev = self._sensor_eq[acc]
 
         def prepare(k0: int, k1: int):
             """Commands of one chunk; a range violation is returned, raised in time order."""
@@ -739,7 +766,12 @@ class Plant:
                 times = t0 + np.arange(nstep) * dt
                 sim_times = np.concatenate([x_start[:1], state[:-1, 0]])
                 self._check_physics(qpos_before, sens, times, sim_times)
-                sens_conv = sens[::s]
+                # The triads and the truth at t_n: the mean of the steps either side of
+                # it, (s_n + s_{n-1}) / 2 (row n S - 1 is the step before row n S).
+                sens_conv = sens[::s].copy()
+                prev = np.concatenate([acc_prev[None], sens[s - 1 :: s][:-1][:, acc]])
+                sens_conv[:, acc] = 0.5 * (sens_conv[:, acc] + prev)
+                acc_prev = sens[-1, acc]
                 y[k0:k1] = acq.process(self._physical(sens_conv, ctrl_conv))
                 at_k = sens_conv[::r]
                 truth[k0:k1, :6] = at_k[:, self._truth_index["cold_plate"]]

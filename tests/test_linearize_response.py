@@ -43,7 +43,8 @@ def test_names_rate_and_strict_properness(plant):
     assert len(output_names()) == 3 + 42 + 12
     np.testing.assert_array_equal(sys.D, 0.0)  # DA latency: y_k does not see u_k
     raw = linearize(plant, signal_chain=False)
-    assert raw.nstates == 2 * plant.model.nv
+    # The physics plus one physics-step delay per acceleration row (42 triad, 12 truth).
+    assert raw.nstates == 2 * plant.model.nv + 42 + 12
     assert np.abs(raw.D).max() > 0  # the sampled physics has acceleration feedthrough
     with pytest.raises(KeyError, match="acc_15_x"):
         linearize(plant, outputs=["acc_15_x"])
@@ -78,7 +79,11 @@ def test_chain_stages_switched_off_are_left_out_of_the_model():
 
 
 def test_unchained_model_is_the_sampled_physics(plant):
-    """Without the chain: inputs held over each period, sensors read at its start."""
+    """Without the chain: inputs held over each period, sensors read at its start.
+
+    The accelerations there are the mean of the physics steps either side of ``t_k``,
+    ``(s_n + s_{n-1}) / 2`` with ``s_{-1}`` the reading at rest.
+    """
     model = plant.model
     u = _small_input(100, seed=2)
     steps = plant.steps_per_sample
@@ -86,10 +91,11 @@ def test_unchained_model_is_the_sampled_physics(plant):
     _, sens = mujoco.rollout.rollout(
         model, data, plant._x0[None], np.repeat(u, steps, axis=0)[None]
     )
-    sens = sens[0, ::steps]
     rest_data = mujoco.MjData(model)
     mujoco.mj_setState(model, rest_data, plant._x0, mujoco.mjtState.mjSTATE_FULLPHYSICS)
     mujoco.mj_forward(model, rest_data)
+    sens = 0.5 * (sens[0] + np.vstack([rest_data.sensordata[None], sens[0, :-1]]))
+    sens = sens[::steps]
     names = ["acc_8_x", "acc_8_z", "acc_3_y", "poi_alpha_y", "cold_plate_a_x"]
     slices = plant._slices
     idx = np.arange(model.nsensordata)

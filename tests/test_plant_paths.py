@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import control
+import mujoco
+import mujoco.rollout
 import numpy as np
 import pytest
 
 from cvip_sim.linearize import linearize
 from cvip_sim.params import PlatformParams, SimulationParams
 from cvip_sim.plant import INPUT_NAMES, Plant
-from cvip_sim.signal_chain import SignalChainConfig
+from cvip_sim.signal_chain import ReconstructionStage, SignalChainConfig
 
 
 @pytest.fixture(scope="module")
@@ -120,7 +122,9 @@ def test_chain_delays_the_response_by_two_samples():
         # Lags 0 and 1 hold only the estimate's scatter (a few percent at N = 3000).
         assert c[0] < 0.15 and c[1] < 0.15 and c[2] > 0.3, (channel, c)
         c_ideal = np.abs(_xcorr(ideal[:, channel], u[:, 0], 8))
-        assert c_ideal[1] > 0.2 * c_ideal.max(), (channel, c_ideal / c_ideal.max())
+        # 0.195 for acc_1_x since the triads read the hold's mid-point (half the force
+        # step of u_k lands at t_{k+1}); lag 0 holds 0.016.
+        assert c_ideal[1] > 0.1 * c_ideal.max(), (channel, c_ideal / c_ideal.max())
     # The same with an impulse and no noise: y_0 is untouched (strictly proper).
     cfg = SignalChainConfig(noise=False, quantisation=False)
     imp = np.zeros((6, 6))
@@ -164,3 +168,40 @@ def test_table_and_roving_mass_reach_the_model():
     assert not np.allclose(loose.run(u).y_ref, Plant(chain=quiet).run(u).y_ref)
     rigid = Plant(table="rigid", chain=quiet).run(u)
     np.testing.assert_allclose(rigid.y_ref[:, 3:5], 0.0, atol=1e-9)  # table top held
+
+
+def test_accelerations_read_at_the_hold_midpoint_on_every_path():
+    """Triads and truth read ``(s_n + s_{n-1}) / 2`` over physics steps, bit-equal on all
+    paths, with 4 physics steps per converter sample and rollout chunks of 10 samples."""
+    params = PlatformParams(simulation=SimulationParams(timestep=2.5e-5))
+    plant = Plant(params, roving_position=5, chunk_steps=400)
+    assert plant.substeps == 4 and plant.chunk_samples == 10
+    u = _white(30, seed=8, vc=0.05, pz=1.0)
+    rec = plant.run(u, seed=3)
+    steps = [plant.reset(seed=3)] + [plant.step(u[k]) for k in range(u.shape[0] - 1)]
+    np.testing.assert_array_equal(np.array([_readings(s) for s in steps]), _readings(rec))
+    truth = np.hstack([rec.cold_plate_acc, rec.poi_acc])
+    stepped = np.array([np.r_[s.cold_plate_acc, s.poi_acc] for s in steps])
+    np.testing.assert_array_equal(stepped, truth)
+    batch = plant.batch(4, use_rollout=True)
+    first = batch.reset([3] * 4)
+    got = [np.hstack([first.cold_plate_acc, first.poi_acc])]
+    for k in range(u.shape[0] - 1):
+        res = batch.step(np.repeat(u[k][None], 4, axis=0))
+        got.append(np.hstack([res.cold_plate_acc, res.poi_acc]))
+    for i in range(4):
+        np.testing.assert_array_equal(np.array(got)[:, i], truth)
+    # By hand: a raw rollout under the plant's commands (reconstruction, one converter
+    # clock of DA latency, S steps per converter sample), averaged over physics steps.
+    model = plant.model
+    recon = ReconstructionStage(plant.chain, np.zeros(model.nu))
+    w = recon.process(u)
+    ctrl = np.repeat(np.concatenate([np.zeros((1, model.nu)), w[:-1]]), plant.substeps, axis=0)
+    _, sens = mujoco.rollout.rollout(model, mujoco.MjData(model), plant._x0[None], ctrl[None])
+    sens = sens[0]
+    mid = 0.5 * (sens + np.vstack([plant._sensor_eq[None], sens[:-1]]))
+    at_k = mid[:: plant.steps_per_sample]
+    cold = plant._truth_index["cold_plate"]
+    np.testing.assert_allclose(rec.cold_plate_acc, at_k[:, cold], rtol=1e-12, atol=1e-12)
+    # ... which is not the step's own reading s_n.
+    assert not np.allclose(rec.cold_plate_acc, sens[:: plant.steps_per_sample][:, cold])

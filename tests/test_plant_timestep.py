@@ -57,17 +57,18 @@ def timestep_convergence(
 def test_readings_converge_in_the_timestep():
     """Measured (2 s, dt = 1e-4 s vs 2.5e-5 s), RMS error of the 1 kHz readings.
 
-    ========================  =================  ==================
-    path                      with hold term     without (before)
-    ========================  =================  ==================
-    piezo -> piezo_1..3       3.0 % (FIR 2.5 %)  75 % (FIR 168 %)
-    piezo -> acc_1 x/y/z      8-13 %             8-13 %
-    voice coil -> acc_1 x/y/z 7-11 %             7-11 %
-    ========================  =================  ==================
+    ========================  ==================  ============================
+    path                      now                 before
+    ========================  ==================  ============================
+    piezo -> piezo_1..3       3.0 % (FIR 2.5 %)   75 % (FIR 168 %), no hold term
+    piezo -> acc_1 x/y/z      0.6 / 0.6 / 4.8 %   7-13 %, triads at s_n
+    voice coil -> acc_1 x/y/z 0.9 / 0.9 / 2.0 %   7.4 / 7.5 / 11.2 %, triads at s_n
+    ========================  ==================  ============================
 
-    The accelerometers keep the same half-step lead (the triads pass from sensordata
-    to the chain unchanged) plus the 0.09 % frequency warp at the lightly damped 228 Hz
-    and 400 Hz modes; a plant-side read at the hold's mid-point would remove most of it.
+    The piezo readings converge through the hold term of ``stack_forces``, the triads
+    through the plant's read at the hold's mid-point, ``(s_n + s_{n-1}) / 2`` over the
+    physics steps; what is left on acc_1_z is mostly the frequency warp of the lightly
+    damped 228 Hz and 400 Hz modes.
     """
     butter = SignalChainConfig.butterworth()
     pz = timestep_convergence(butter, 1e-4, inputs="pz")
@@ -77,9 +78,41 @@ def test_readings_converge_in_the_timestep():
     # and 0.025; without it 0.74-0.75 and 1.68-1.70 (the half-step hold lead).
     assert np.all(pz[:3] < 0.05), pz
     assert np.all(fir_pz[:3] < 0.05), fir_pz
-    assert np.all(pz[3:] < 0.14), pz  # achieved 0.08-0.13
-    assert np.all(vc[3:] < 0.12), vc  # achieved 0.074-0.112, in-band resonance warp
-    assert np.all(vc[:3] < 0.06), vc  # achieved 0.054-0.056
+    assert np.all(pz[3:] < 0.07), pz  # achieved 0.006-0.048 (0.08-0.13 at s_n)
+    assert np.all(vc[3:] < 0.03), vc  # achieved 0.009-0.020 (0.074-0.112 at s_n)
+    assert np.all(vc[:3] < 0.06), vc  # achieved 0.006
+
+
+def _two_hertz_cold_plate_az(timestep: float) -> float:
+    """2 Hz amplitude of the cold plate's a_z under a 0.2 A common-mode coil sine."""
+    p = PlatformParams()
+    plant = Plant(
+        replace(p, simulation=replace(p.simulation, timestep=timestep)),
+        chain=SignalChainConfig(noise=False, quantisation=False),
+    )
+    n = 2000
+    t = np.arange(n) / plant.control_rate
+    u = np.zeros((n, 6))
+    u[:, :3] = 0.2 * np.sin(2 * np.pi * 2.0 * t)[:, None]
+    a_z = plant.run(u).cold_plate_acc[n // 2 :, 5]
+    tt = t[n // 2 :]
+    basis = np.column_stack([np.ones(tt.size), np.sin(4 * np.pi * tt), np.cos(4 * np.pi * tt)])
+    coef = np.linalg.lstsq(basis, a_z, rcond=None)[0]
+    return float(np.hypot(coef[1], coef[2]))
+
+
+def test_truth_acceleration_converges_at_low_frequency():
+    """The ground-truth a_z under a 2 Hz coil sine: the hold's mid-point converges.
+
+    Read at ``s_n`` (the step's own acceleration, after the converter's force step) the
+    amplitude was 2.33e-3 m/s^2 at dt = 1e-4 s and 2.74e-3 at 2.5e-5 s (15 %); read as
+    ``(s_n + s_{n-1}) / 2``, 1.617e-3 and 1.614e-3 (0.2 %). Both are far above the
+    period-averaged (kinematic, from qvel differences) 2.2e-5 m/s^2, and the gap does not
+    shrink with the timestep: it belongs to the staircase drive, not to the integrator
+    (with the ideal chain's 1 kHz staircase the reading is 5.9e-3 against 1.9e-5).
+    """
+    coarse, fine = _two_hertz_cold_plate_az(1e-4), _two_hertz_cold_plate_az(2.5e-5)
+    assert abs(coarse - fine) / fine < 0.01, (coarse, fine)
 
 
 def _piezo_response(timestep: float, freqs: np.ndarray) -> tuple[np.ndarray, float]:
