@@ -65,6 +65,19 @@ def _reorder_truth(values: np.ndarray, names: tuple[str, ...]) -> np.ndarray:
     return np.ascontiguousarray(values[:, index])
 
 
+def _plant(spec: CampaignSpec, position: int, params):
+    """The plant of the experiments at ``position``: roving mass there, the spec's chain."""
+    from cvip_sim.plant import Plant
+
+    return Plant(
+        params,
+        table=spec.table,
+        roving_position=position,
+        roving_mass=spec.roving_mass,
+        chain=chain_config(spec),
+    )
+
+
 @dataclass(frozen=True)
 class ExperimentResult:
     """What a worker returns for one experiment (picklable)."""
@@ -81,34 +94,13 @@ def run_experiment(spec: CampaignSpec, position: int, phase: str, params=None) -
     The first ``spec.n_settle`` samples are simulated and dropped so that filter and
     charge-amplifier transients are gone from the stored record.
     """
-    from cvip_sim.plant import Plant
-
     if (position, phase) not in spec.experiment_keys():
         raise KeyError(f"experiment ({position}, {phase!r}) is not part of the campaign spec")
-    plant = Plant(
-        params,
-        table=spec.table,
-        roving_position=position,
-        roving_mass=spec.roving_mass,
-        chain=chain_config(spec),
-    )
+    plant = _plant(spec, position, params)
     u = spec.input_record(phase)
     record = plant.run(u, seed=np.random.default_rng(_experiment_seed(spec, position, phase)))
     keep = slice(spec.n_settle, None)
-    experiment = RovingExperiment(
-        u=record.u[keep],
-        y_ref=record.y_ref[keep],
-        y_rov=record.y_rov[keep],
-        position=position,
-        phase=phase,
-        sample_rate=record.sample_rate,
-        input_names=record.input_names,
-        ref_names=record.ref_names,
-        rov_names=record.rov_names,
-        input_units=record.input_units,
-        ref_units=record.ref_units,
-        rov_units=record.rov_units,
-    )
+    experiment = record.to_experiment(phase).segment(spec.n_settle, len(record.time))
     truth = ExperimentTruth(
         pedestal_bottom=_reorder_truth(record.cold_plate_acc[keep], record.truth_names),
         poi=_reorder_truth(record.poi_acc[keep], record.truth_names),
@@ -123,15 +115,8 @@ def true_model(spec: CampaignSpec, position: int, params=None) -> TrueModel:
     6-DOF accelerations, with the signal chain the spec uses (:func:`cvip_sim.linearize`).
     """
     from cvip_sim.linearize import linearize
-    from cvip_sim.plant import Plant
 
-    plant = Plant(
-        params,
-        table=spec.table,
-        roving_position=position,
-        roving_mass=spec.roving_mass,
-        chain=chain_config(spec),
-    )
+    plant = _plant(spec, position, params)
     outputs = [f"piezo_{i}" for i in (1, 2, 3)]
     outputs += [f"acc_{j}_{a}" for j in (1, position) for a in "xyz"]
     outputs += [f"{b}_{c}" for b in ("cold_plate", "poi") for c in DOF_NAMES]
