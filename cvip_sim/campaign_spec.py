@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 import tomllib
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
@@ -18,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from cvip_sim.atomic import atomic_target
 from cvip_sim.excitation import PHASE_KINDS, WhiteNoiseExcitation
 
 #: Roving positions of the rig (Figure 2-7): 2..7 on the table top, 8..14 on the payload.
@@ -197,14 +197,8 @@ class CampaignSpec:
             text = json.dumps(self.to_dict(), indent=2) + "\n"
         else:
             raise ValueError(f"path must end in .toml or .json, got {path.name!r}")
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent or ".")
-        try:
-            with os.fdopen(fd, "w") as fh:
-                fh.write(text)
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        with atomic_target(path) as tmp:
+            tmp.write_text(text)
         return path
 
     @classmethod

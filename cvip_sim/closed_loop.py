@@ -73,7 +73,6 @@ from __future__ import annotations
 import json
 import os
 import re
-import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -82,6 +81,7 @@ import control
 import numpy as np
 from scipy import signal
 
+from cvip_sim.atomic import atomic_target
 from cvip_sim.errors import PlantDivergedError
 from cvip_sim.plant import INPUT_NAMES, INPUT_UNITS, TRUTH_COMPONENTS, TRUTH_UNITS, Plant
 
@@ -751,42 +751,35 @@ def save_runs(path: str | os.PathLike, runs: Mapping[str, LoopRecord]) -> Path:
         if not isinstance(rec, LoopRecord):
             raise TypeError(f"runs[{label!r}] must be a LoopRecord, got {type(rec).__name__}")
     target = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    os.close(fd)
-    try:
-        with h5py.File(tmp, "w") as f:
-            f.attrs["format"] = FORMAT
-            f.attrs["format_version"] = FORMAT_VERSION
-            f.attrs["labels"] = np.array(list(runs), dtype=h5py.string_dtype())
-            for label, rec in runs.items():
-                g = f.create_group(f"runs/{label}")
-                g.attrs["sample_rate"] = rec.sample_rate
-                g.attrs["seed"] = _seed_json(rec.seed)
-                g.attrs["saturation_limits"] = rec.saturation_limits
-                g.attrs["saturated"] = rec.saturated
-                g.attrs["has_controller"] = rec.controller is not None
-                g.attrs["divergence"] = rec.divergence or ""
-                for key in _ARRAYS:
-                    ds = g.create_dataset(key, data=getattr(rec, key), compression="gzip")
-                    names, units = _names_units(rec, key)
-                    ds.attrs["names"] = np.array(names, dtype=h5py.string_dtype())
-                    ds.attrs["units"] = np.array(units, dtype=h5py.string_dtype())
-                dg = g.create_group("disturbance")
-                dg.attrs["kind"] = rec.disturbance.kind
-                dg.attrs["description"] = rec.disturbance.description
-                dg.attrs["seed"] = _seed_json(rec.disturbance.seed)
-                if rec.controller is not None:
-                    cg = g.create_group("controller")
-                    for key in ("a", "b", "c", "d"):
-                        cg.create_dataset(key.upper(), data=getattr(rec.controller, key))
-                    cg.attrs["dt"] = rec.controller.dt
-                    cg.attrs["name"] = rec.controller.name
-                    cg.attrs["input_names"] = np.array(SENSOR_NAMES, dtype=h5py.string_dtype())
-                    cg.attrs["output_names"] = np.array(ACTUATOR_NAMES, dtype=h5py.string_dtype())
-        os.replace(tmp, target)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_target(target) as tmp, h5py.File(tmp, "w") as f:
+        f.attrs["format"] = FORMAT
+        f.attrs["format_version"] = FORMAT_VERSION
+        f.attrs["labels"] = np.array(list(runs), dtype=h5py.string_dtype())
+        for label, rec in runs.items():
+            g = f.create_group(f"runs/{label}")
+            g.attrs["sample_rate"] = rec.sample_rate
+            g.attrs["seed"] = _seed_json(rec.seed)
+            g.attrs["saturation_limits"] = rec.saturation_limits
+            g.attrs["saturated"] = rec.saturated
+            g.attrs["has_controller"] = rec.controller is not None
+            g.attrs["divergence"] = rec.divergence or ""
+            for key in _ARRAYS:
+                ds = g.create_dataset(key, data=getattr(rec, key), compression="gzip")
+                names, units = _names_units(rec, key)
+                ds.attrs["names"] = np.array(names, dtype=h5py.string_dtype())
+                ds.attrs["units"] = np.array(units, dtype=h5py.string_dtype())
+            dg = g.create_group("disturbance")
+            dg.attrs["kind"] = rec.disturbance.kind
+            dg.attrs["description"] = rec.disturbance.description
+            dg.attrs["seed"] = _seed_json(rec.disturbance.seed)
+            if rec.controller is not None:
+                cg = g.create_group("controller")
+                for key in ("a", "b", "c", "d"):
+                    cg.create_dataset(key.upper(), data=getattr(rec.controller, key))
+                cg.attrs["dt"] = rec.controller.dt
+                cg.attrs["name"] = rec.controller.name
+                cg.attrs["input_names"] = np.array(SENSOR_NAMES, dtype=h5py.string_dtype())
+                cg.attrs["output_names"] = np.array(ACTUATOR_NAMES, dtype=h5py.string_dtype())
     return target
 
 
@@ -905,9 +898,7 @@ def save_controller(path: str | os.PathLike, controller: control.StateSpace) -> 
     target = Path(path)
     if target.suffix != ".npz":
         raise ValueError(f"controller file must end in .npz, got {target.name!r}")
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".npz", dir=target.parent)
-    os.close(fd)
-    try:
+    with atomic_target(target, suffix=".npz") as tmp:
         np.savez(
             tmp,
             A=np.asarray(controller.A, dtype=float),
@@ -919,10 +910,6 @@ def save_controller(path: str | os.PathLike, controller: control.StateSpace) -> 
             outputs=np.array(controller.output_labels, dtype=str),
             name=np.array(controller.name or "controller"),
         )
-        os.replace(tmp, target)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     return target
 
 

@@ -21,12 +21,12 @@ from __future__ import annotations
 
 import argparse
 import os
-import tempfile
 import warnings
 from pathlib import Path
 
 import numpy as np
 
+from cvip_sim.atomic import atomic_target
 from cvip_sim.campaign_spec import parse_positions
 
 __all__ = ["register", "run", "save_model"]
@@ -77,24 +77,18 @@ def save_model(path: str | os.PathLike[str], model) -> None:
     """Write ``A, B, C, D, dt`` and the signal names to ``path`` (.npz), atomically."""
     path = Path(path)
     ss = model.system
-    fd, tmp = tempfile.mkstemp(dir=path.parent or ".", prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(
-                f,
-                A=model.A,
-                B=model.B,
-                C=model.C,
-                D=model.D,
-                dt=float(ss.dt),
-                inputs=np.array(ss.input_labels),
-                outputs=np.array(ss.output_labels),
-                singular_values=model.singular_values,
-            )
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_target(path) as tmp, tmp.open("wb") as f:
+        np.savez(
+            f,
+            A=model.A,
+            B=model.B,
+            C=model.C,
+            D=model.D,
+            dt=float(ss.dt),
+            inputs=np.array(ss.input_labels),
+            outputs=np.array(ss.output_labels),
+            singular_values=model.singular_values,
+        )
 
 
 def run(args: argparse.Namespace) -> int:
