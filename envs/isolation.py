@@ -17,10 +17,11 @@ from envs.task import (
     OBSERVATIONS,
     Disturbance,
     JFilter,
+    ShakerFeedforward,
     VoiceCoilNoise,
-    band_weighting,
     calibrate_reward_scale,
     check_disturbance,
+    poi_weighting,
 )
 
 __all__ = ["IsolationCore", "IsolationEnv"]
@@ -50,6 +51,7 @@ class IsolationCore:
         stroke_margin: float,
         clip_actions: bool,
         physics_kwargs: dict[str, Any] | None = None,
+        noise_model: object = None,
     ) -> None:
         if observation not in OBSERVATIONS:
             raise ValueError(
@@ -79,12 +81,21 @@ class IsolationCore:
         half_range = np.minimum(-lo, hi)
         self.voltage_scale = half_range[_PIEZO] / ph.recon_gain
         self.coil_limit = float(np.min(half_range[_COILS]) / ph.recon_gain)
+        if noise_model is not None:
+            if disturbance is not None:
+                raise ValueError(
+                    "pass either disturbance or noise_model (which builds the "
+                    "ShakerFeedforward disturbance), not both"
+                )
+            disturbance = ShakerFeedforward.from_noise_model(
+                self.plant, noise_model, limit=self.coil_limit
+            )
         self.disturbance = (
             VoiceCoilNoise(limit=self.coil_limit) if disturbance is None else disturbance
         )
         if not callable(self.disturbance):
             raise TypeError("disturbance must be callable(rng, n, sample_rate) -> (n, 3) currents")
-        self.weighting = band_weighting(self.dt) if weighting is None else weighting
+        self.weighting = poi_weighting(self.dt) if weighting is None else weighting
         self.j_filter = JFilter(self.weighting, self.dt, n)
         if reward_scale is None:
             reward_scale = calibrate_reward_scale(self.plant, self.disturbance, self.weighting)
@@ -250,7 +261,8 @@ class IsolationEnv(gym.Env):
     | ``reward_ctrl`` | ``-ctrl_cost_weight * ||action||^2`` (0 by default) |
 
     ``a_poi`` is the true 6-DOF POI acceleration minus its static value, ``J`` the
-    weighting (default :func:`envs.task.band_weighting`, 10-40 Hz emphasis).
+    weighting (default :func:`envs.task.poi_weighting`: the designs' and the runner's
+    band weighting, 10-40 Hz emphasis, on all six components).
 
     ``reward_scale`` defaults to the mean weighted power of the uncontrolled platform under
     the same disturbance (:func:`envs.task.calibrate_reward_scale`: for the default noise
@@ -286,13 +298,14 @@ class IsolationEnv(gym.Env):
     |----------|---------|---------|
     | ``observation`` | ``"piezo"`` | see Observation Space |
     | ``disturbance`` | ``None`` | coil currents per episode, see below |
-    | ``weighting`` | ``None`` | ``J``: discrete ``control.StateSpace``, 6 POI inputs |
+    | ``weighting`` | ``None`` | ``J``: discrete ``control.StateSpace`` on POI inputs |
     | ``duration`` | ``10.0`` | episode length, s |
     | ``reward_scale`` | ``None`` | power that scores -1; None: calibrated |
     | ``ctrl_cost_weight`` | ``0.0`` | weight of ``reward_ctrl`` |
     | ``stroke_margin`` | ``0.5`` | see Episode End; > -1 |
     | ``clip_actions`` | ``False`` | clip actions outside [-1, 1] instead of raising |
     | ``plant`` | ``None`` | a :class:`cvip_sim.plant.Plant`; None: ``Plant()`` |
+    | ``noise_model`` | ``None`` | saved cold-plate noise model (path or ``NoiseModel``) |
     | ``render_mode`` | ``None`` | ``"rgb_array"``: ``mujoco.Renderer``, magnified |
     | ``magnification`` | ``1e4`` | displacement gain of the image (1 um -> 1 cm) |
     | ``width``, ``height`` | 480, 480 | image size |
@@ -303,6 +316,12 @@ class IsolationEnv(gym.Env):
     :class:`envs.task.ShakerFeedforward`: white noise (with the pulse-tube envelope)
     through a feedforward ``C_vc`` you synthesise (``disturbance=ShakerFeedforward(C_vc,
     limit=...)``); the reward scale is then again the exact stationary value.
+    ``noise_model`` does that synthesis for you, as ``cvip-sim closed-loop --noise-model
+    FILE`` does: a file written by :func:`ident.noise_model.save_noise_model` (or the
+    ``NoiseModel`` itself) at the control rate gives ``disturbance =
+    ShakerFeedforward.from_noise_model(plant, noise_model, limit=...)`` (``C_vc`` of Eq.
+    3-2 on the linearised plant, the model's own envelope; a few seconds at construction).
+    A missing or corrupt file, another sample rate, or passing ``disturbance`` too raise.
 
     ## Version History
     * v0: initial version (voice-coil noise or shaker-feedforward disturbance,
@@ -323,6 +342,7 @@ class IsolationEnv(gym.Env):
         stroke_margin: float = 0.5,
         clip_actions: bool = False,
         plant: Plant | None = None,
+        noise_model: object = None,
         render_mode: str | None = None,
         magnification: float = 1e4,
         width: int = 480,
@@ -346,6 +366,7 @@ class IsolationEnv(gym.Env):
             ctrl_cost_weight=ctrl_cost_weight,
             stroke_margin=stroke_margin,
             clip_actions=clip_actions,
+            noise_model=noise_model,
         )
         self.plant = self.core.plant
         self.action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float64)

@@ -18,6 +18,7 @@ chain; this module knows the task on top of it (it never steps MuJoCo itself).
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -32,11 +33,13 @@ __all__ = [
     "JFilter",
     "ShakerFeedforward",
     "VoiceCoilNoise",
-    "band_weighting",
     "calibrate_reward_scale",
     "check_disturbance",
+    "load_coldplate_noise_model",
     "measured_power",
+    "poi_weighting",
     "stationary_power",
+    "weighting_inputs",
 ]
 
 #: Observation choices: name -> what the vector holds.
@@ -164,11 +167,17 @@ class ShakerFeedforward:
     limit : float
         Currents are clipped to ``+-limit`` A (the env passes the range divided by the
         reconstruction filter's peak gain; a feedforward that reaches it is overdriven).
+    envelope_model : ident.envelope.PeriodicEnvelope or None
+        An identified envelope, one channel per input of ``C_vc`` (the ``envelope`` of an
+        ``ident.noise_model.NoiseModel``), used instead of the pulse-tube envelope of
+        :mod:`cvip_sim.coldplate` when ``envelope`` is True. :meth:`from_noise_model`
+        passes the noise model's own.
 
     Raises
     ------
     TypeError, ValueError
-        Not a discrete ``control.StateSpace`` with 3 outputs; negative ``burn_in``.
+        Not a discrete ``control.StateSpace`` with 3 outputs; negative ``burn_in``; an
+        ``envelope_model`` that is not a PeriodicEnvelope with one channel per input.
 
     Notes
     -----
@@ -176,6 +185,10 @@ class ShakerFeedforward:
     epsilon(t_k) s_k``, ``i = C_vc s`` from rest, the first ``burn_in`` dropped. Because
     the envelope's mean square is 1, the time-averaged power equals that of the stationary
     process ``C_vc s``: :meth:`shaping` gives ``C_vc`` for the env's exact reward scale.
+    With ``envelope_model`` channel ``j`` has the mean square ``m_j = Re(alpha_j0)^2 +
+    sum_{k>=1} |alpha_jk|^2 / 2`` of its Fourier series (1 if it was normalised), and the
+    time-averaged covariance of ``C_vc (epsilon s)`` for white ``s`` is exactly that of
+    ``C_vc diag(sqrt(m)) s``, which :meth:`shaping` then returns.
     """
 
     def __init__(
@@ -186,6 +199,7 @@ class ShakerFeedforward:
         coldplate=None,
         burn_in: float = 2.0,
         limit: float = math.inf,
+        envelope_model=None,
     ) -> None:
         if not isinstance(feedforward, control.StateSpace):
             raise TypeError(
@@ -201,6 +215,21 @@ class ShakerFeedforward:
             raise ValueError(f"burn_in must be finite and >= 0 s, got {burn_in!r}")
         if not limit > 0:
             raise ValueError(f"limit must be > 0 A, got {limit!r}")
+        if envelope_model is not None:
+            from ident.envelope import PeriodicEnvelope
+
+            if not isinstance(envelope_model, PeriodicEnvelope):
+                raise TypeError(
+                    "envelope_model must be an ident.envelope.PeriodicEnvelope, got "
+                    f"{type(envelope_model).__name__}"
+                )
+            channels = envelope_model.coefficients.shape[0]
+            if channels != feedforward.ninputs:
+                raise ValueError(
+                    f"envelope_model has {channels} channels, the feedforward "
+                    f"{feedforward.ninputs} noise inputs"
+                )
+        self.envelope_model = envelope_model
         self.feedforward = feedforward
         self.envelope = bool(envelope)
         self.coldplate = coldplate
@@ -214,25 +243,138 @@ class ShakerFeedforward:
                 f"{1.0 / sample_rate} s"
             )
 
+    @classmethod
+    def from_noise_model(
+        cls,
+        plant,
+        noise_model,
+        *,
+        effort_weight: float = 1e-4,
+        delay: int = 0,
+        envelope: bool = True,
+        burn_in: float = 2.0,
+        limit: float = math.inf,
+    ) -> ShakerFeedforward:
+        """The replication of a saved cold-plate noise model ``G_n`` on ``plant``'s table.
+
+        Parameters
+        ----------
+        plant : cvip_sim.plant.Plant
+            The plant whose voice coils replay the vibration.
+        noise_model : str, os.PathLike or ident.noise_model.NoiseModel
+            ``G_n`` and its envelope (thesis 2-1): a file written by
+            :func:`ident.noise_model.save_noise_model` (``cvip-sim closed-loop
+            --save-noise-model FILE``) or the model itself, at the plant's control rate.
+        effort_weight, delay
+            As :func:`cvip_sim.control.feedforward.shaker_feedforward`.
+        envelope, burn_in, limit
+            As the class; the envelope is the noise model's identified one.
+
+        Returns
+        -------
+        ShakerFeedforward
+            ``C_vc`` synthesised as ``cvip-sim closed-loop --noise-model`` does (Eq. 3-2 on
+            :func:`cvip_sim.linearize.linearize` of ``plant``, voice coils to the cold-plate
+            acceleration), modulated by the model's envelope.
+
+        Raises
+        ------
+        TypeError
+            ``noise_model`` neither a path nor a NoiseModel.
+        FileNotFoundError, ValueError
+            A missing or corrupt file (:func:`ident.noise_model.load_noise_model`); a model
+            at another sample rate than the plant's control rate, or not 3 x 3.
+        """
+        from cvip_sim.closed_loop import VOICE_COIL_NAMES
+        from cvip_sim.commands.closed_loop import COLD_PLATE_OUTPUTS, noise_model_statespace
+        from cvip_sim.control.feedforward import shaker_feedforward
+        from cvip_sim.linearize import linearize
+
+        model = load_coldplate_noise_model(noise_model)
+        g_n = noise_model_statespace(model, plant.control_rate)
+        lin = linearize(plant, outputs=list(COLD_PLATE_OUTPUTS))
+        c_vc = shaker_feedforward(
+            lin,
+            g_n,
+            u=list(VOICE_COIL_NAMES),
+            y=list(COLD_PLATE_OUTPUTS),
+            effort_weight=effort_weight,
+            delay=delay,
+        )
+        return cls(
+            c_vc,
+            envelope=envelope,
+            burn_in=burn_in,
+            limit=limit,
+            envelope_model=model.envelope,
+        )
+
     def shaping(self, sample_rate: float) -> tuple[np.ndarray, ...]:
-        """``(A, B, C, D)`` of ``C_vc``: unit white noise to the coil currents."""
+        """``(A, B, C, D)`` of ``C_vc``: unit white noise to the coil currents.
+
+        With an ``envelope_model`` the input columns carry the root mean square of its
+        channels (see Notes of the class).
+        """
         self._check_rate(sample_rate)
         ff = self.feedforward
-        return tuple(np.asarray(m, dtype=float) for m in (ff.A, ff.B, ff.C, ff.D))
+        a, b, c, d = (np.asarray(m, dtype=float) for m in (ff.A, ff.B, ff.C, ff.D))
+        if self.envelope and self.envelope_model is not None:
+            coef = self.envelope_model.coefficients
+            mean_sq = np.real(coef[:, 0]) ** 2 + 0.5 * np.sum(np.abs(coef[:, 1:]) ** 2, axis=1)
+            rms = np.sqrt(mean_sq)
+            b, d = b * rms, d * rms
+        return a, b, c, d
 
     def __call__(self, rng: np.random.Generator, n: int, sample_rate: float) -> np.ndarray:
         """Currents ``(n, 3)`` in A for one episode, drawn from ``rng``."""
         from cvip_sim import coldplate
 
-        a, b, c, d = self.shaping(sample_rate)
+        self._check_rate(sample_rate)
+        ff = self.feedforward
+        a, b, c, d = (np.asarray(m, dtype=float) for m in (ff.A, ff.B, ff.C, ff.D))
         burn = round(self.burn_in * sample_rate)
         s = rng.standard_normal((burn + n, b.shape[1]))
         if self.envelope:
-            params = coldplate.DEFAULT_PARAMS if self.coldplate is None else self.coldplate
             t = (np.arange(burn + n) - burn) / sample_rate
-            s *= coldplate.true_envelope(t, params)[:, None]
+            if self.envelope_model is not None:
+                s *= self.envelope_model(t)
+            else:
+                params = coldplate.DEFAULT_PARAMS if self.coldplate is None else self.coldplate
+                s *= coldplate.true_envelope(t, params)[:, None]
         _, out, _ = signal.dlsim((a, b, c, d, 1.0 / sample_rate), s)
         return np.clip(np.atleast_2d(out)[burn:], -self.limit, self.limit)
+
+
+def load_coldplate_noise_model(noise_model: object):
+    """A cold-plate noise model given as a file or as the model itself, checked.
+
+    Parameters
+    ----------
+    noise_model : str, os.PathLike or ident.noise_model.NoiseModel
+        A file written by :func:`ident.noise_model.save_noise_model`, or the model.
+
+    Returns
+    -------
+    ident.noise_model.NoiseModel
+
+    Raises
+    ------
+    TypeError
+        Neither a path nor a NoiseModel.
+    FileNotFoundError, ValueError
+        From :func:`ident.noise_model.load_noise_model`: no such file, not a noise-model
+        file, corrupt, another format version.
+    """
+    from ident.noise_model import NoiseModel, load_noise_model
+
+    if isinstance(noise_model, NoiseModel):
+        return noise_model
+    if isinstance(noise_model, (str, os.PathLike)):
+        return load_noise_model(noise_model)
+    raise TypeError(
+        "noise_model must be a path to a saved noise model (.npz) or an "
+        f"ident.noise_model.NoiseModel, got {type(noise_model).__name__}"
+    )
 
 
 def check_disturbance(currents: object, n: int, limit: float) -> np.ndarray:
@@ -253,7 +395,7 @@ def check_disturbance(currents: object, n: int, limit: float) -> np.ndarray:
     return arr
 
 
-def band_weighting(
+def poi_weighting(
     dt: float,
     *,
     low_hz: float = 10.0,
@@ -263,14 +405,18 @@ def band_weighting(
 ) -> control.StateSpace:
     """Default objective weighting ``J`` on the 6-DOF POI acceleration (thesis 3-2).
 
+    The band weighting of the controller designs and the closed-loop runner
+    (:func:`cvip_sim.control.weighting.band_weighting`) on the six :data:`POI_NAMES`, with
+    the angular inputs scaled by ``lever_arm``.
+
     Parameters
     ----------
     dt : float
         Sampling time, s (the control period).
-    low_hz, high_hz : float
-        -3 dB edges of the emphasised band, Hz (around the passive modes, 16 and 30 Hz).
-    floor : float
-        Broadband gain outside the band relative to the peak gain 1.
+    low_hz, high_hz, floor : float
+        As :func:`cvip_sim.control.weighting.band_weighting`: the -3 dB edges of the
+        emphasised band (around the passive modes, 16 and 30 Hz) and the broadband gain
+        outside it relative to the peak gain 1.
     lever_arm : float
         Length, m, that turns the angular accelerations into m/s^2 (a tilt of the payload
         seen at ``lever_arm`` from the POI), so that the six outputs share one unit.
@@ -280,37 +426,55 @@ def band_weighting(
     control.StateSpace
         Discrete, 6 inputs :data:`POI_NAMES`, 6 outputs ``"J:<name>"``.
 
+    Raises
+    ------
+    ValueError
+        ``lever_arm`` not a positive finite length; the band weighting's own checks
+        (``dt``, band edges, ``floor``).
+
     Notes
     -----
-    Per channel ``J(s) = f + (1 - f) w_b s / (s^2 + w_b s + w_0^2)`` with ``w_0 = 2 pi
-    sqrt(f_l f_h)``, ``w_b = 2 pi (f_h - f_l)``, Tustin with prewarping at ``w_0``: the
-    same form as ``cvip_sim.control.weighting.band_weighting`` (kept here until that module
-    is committed), times ``lever_arm`` on the angular channels.
+    ``J = diag(J_b, .., J_b) diag(l, l, l, 1, 1, 1)`` with ``J_b(s) = f + (1 - f) w_b s /
+    (s^2 + w_b s + w_0^2)`` (Tustin, prewarped at ``w_0 = 2 pi sqrt(f_l f_h)``).
     """
-    if not (math.isfinite(dt) and dt > 0):
-        raise ValueError(f"dt must be a positive sampling time, got {dt!r}")
-    if not 0 < low_hz < high_hz < 0.5 / dt:
-        raise ValueError(f"need 0 < low_hz < high_hz < Nyquist, got {low_hz!r}, {high_hz!r}")
-    if not 0 <= floor < 1:
-        raise ValueError(f"floor must be in [0, 1), got {floor!r}")
-    if not lever_arm > 0:
-        raise ValueError(f"lever_arm must be > 0 m, got {lever_arm!r}")
-    w0 = 2 * math.pi * math.sqrt(low_hz * high_hz)
-    wb = 2 * math.pi * (high_hz - low_hz)
-    num = [floor, wb, floor * w0**2]
-    den = [1.0, wb, w0**2]
-    zb, za = signal.bilinear(num, den, fs=1.0 / dt * (w0 * dt / 2) / math.tan(w0 * dt / 2))
-    a1, b1, c1, d1 = signal.tf2ss(zb, za)
+    from cvip_sim.control.statespace import make_ss, matrices
+    from cvip_sim.control.weighting import band_weighting
+
+    if not (math.isfinite(lever_arm) and lever_arm > 0):
+        raise ValueError(f"lever_arm must be a positive length in m, got {lever_arm!r}")
+    j = band_weighting(POI_NAMES, dt, low_hz=low_hz, high_hz=high_hz, floor=floor)
+    a, b, c, d = matrices(j)
     scale = np.array([lever_arm] * 3 + [1.0] * 3)
-    eye = np.eye(6)
-    return control.ss(
-        np.kron(eye, a1),
-        np.kron(np.diag(scale), b1),
-        np.kron(eye, c1),
-        np.kron(np.diag(scale), d1),
+    return make_ss(
+        a,
+        b * scale,
+        c,
+        d * scale,
         dt,
         inputs=list(POI_NAMES),
         outputs=[f"J:{n}" for n in POI_NAMES],
+    )
+
+
+def weighting_inputs(weighting: control.StateSpace) -> np.ndarray | None:
+    """The POI components a weighting ``J`` takes: indices into :data:`POI_NAMES`.
+
+    Returns None when ``J`` takes all six in :data:`POI_NAMES` order (named so, or six
+    inputs with names that are not POI components, taken positionally).
+
+    Raises
+    ------
+    ValueError
+        Inputs named neither as distinct POI components nor six unnamed ones.
+    """
+    labels = list(weighting.input_labels)
+    if labels == list(POI_NAMES) or (weighting.ninputs == 6 and not set(labels) & set(POI_NAMES)):
+        return None
+    if set(labels) <= set(POI_NAMES) and len(set(labels)) == len(labels):
+        return np.array([POI_NAMES.index(name) for name in labels])
+    raise ValueError(
+        f"weighting inputs must be POI components {POI_NAMES} (any subset, by name) "
+        f"or six unnamed inputs in that order, got {labels}"
     )
 
 
@@ -320,7 +484,10 @@ class JFilter:
     Parameters
     ----------
     weighting : control.StateSpace
-        Discrete, sampling time ``dt``, 6 inputs (:data:`POI_NAMES` order).
+        Discrete, sampling time ``dt``. Its inputs are POI components: named from
+        :data:`POI_NAMES` (any subset, any order: e.g. the runner's
+        ``band_weighting(["poi_a_x", "poi_a_y", "poi_a_z"], dt)``), or, unnamed, all six
+        in :data:`POI_NAMES` order.
     dt : float
         Expected sampling time (the control period).
     n : int
@@ -329,7 +496,8 @@ class JFilter:
     Raises
     ------
     TypeError, ValueError
-        Not a StateSpace; continuous or a different sampling time; not 6 inputs.
+        Not a StateSpace; continuous or a different sampling time; inputs neither POI
+        names nor six.
     """
 
     def __init__(self, weighting: control.StateSpace, dt: float, n: int = 1) -> None:
@@ -342,21 +510,18 @@ class JFilter:
                 f"weighting must be discrete with dt = {dt} s (the control period), "
                 f"got dt = {weighting.dt!r}"
             )
-        if weighting.ninputs != 6:
-            raise ValueError(
-                f"weighting must take the 6 POI accelerations {POI_NAMES}, "
-                f"got {weighting.ninputs} inputs"
-            )
+        #: Columns of the 6-DOF POI acceleration ``J`` takes; None: all six in order.
+        self.inputs = weighting_inputs(weighting)
         self.a = np.asarray(weighting.A, dtype=float)
         self.b = np.asarray(weighting.B, dtype=float)
         self.c = np.asarray(weighting.C, dtype=float)
         self.d = np.asarray(weighting.D, dtype=float)
         self.x = np.zeros((n, self.a.shape[0]))
-        nx = self.a.shape[0]
+        nx, m = self.a.shape[0], self.b.shape[1]
         # [e; x'] = [[C, D], [A, B]] [x; a], one product per step.
         self._m = np.block([[self.c, self.d], [self.a, self.b]])
         self._p = self.c.shape[0]
-        self._xa = np.zeros((n, nx + 6))
+        self._xa = np.zeros((n, nx + m))
         self._nx = nx
 
     def reset(self, index: np.ndarray | slice = slice(None)) -> None:
@@ -369,13 +534,15 @@ class JFilter:
         # the batch size): a copy gets the same bits alone or in a batch.
         xa = self._xa
         xa[:, : self._nx] = self.x
-        xa[:, self._nx :] = a
+        xa[:, self._nx :] = a if self.inputs is None else a[:, self.inputs]
         out = np.add.reduce(self._m * xa[:, None, :], axis=-1)
         self.x = out[:, self._p :]
         return out[:, : self._p]
 
     def filter(self, a: np.ndarray) -> np.ndarray:
         """Filter a whole record ``a`` (N, 6) from rest (state untouched); ``e`` (N, p)."""
+        if self.inputs is not None:
+            a = np.asarray(a)[:, self.inputs]
         _, e, _ = signal.dlsim((self.a, self.b, self.c, self.d, 1.0), a)
         return np.atleast_2d(e)
 
@@ -501,6 +668,9 @@ def stationary_power(
         lifted = _lifted_iir(plant, stage, a_p, b_p, c_poi, d_poi)
     else:
         lifted = _lifted_fir(plant, a_p, b_p, c_poi, d_poi)
+    columns = weighting_inputs(weighting)
+    if columns is not None:
+        lifted = control.ss(lifted.A, lifted.B, lifted.C[columns], lifted.D[columns], lifted.dt)
     a_f, b_f, c_f, d_f = shaping
     shaper = control.ss(a_f, b_f, c_f, d_f, 1.0 / plant.control_rate)
     total = control.series(shaper, lifted, weighting)

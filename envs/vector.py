@@ -38,7 +38,7 @@ class IsolationVectorEnv(VectorEnv):
     **kwargs
         As :class:`envs.isolation.IsolationEnv` (``observation``, ``disturbance``,
         ``weighting``, ``duration``, ``reward_scale``, ``ctrl_cost_weight``,
-        ``stroke_margin``, ``clip_actions``, ``plant``); no rendering.
+        ``stroke_margin``, ``clip_actions``, ``plant``, ``noise_model``); no rendering.
 
     Notes
     -----
@@ -67,6 +67,7 @@ class IsolationVectorEnv(VectorEnv):
         stroke_margin: float = 0.5,
         clip_actions: bool = False,
         plant: Plant | None = None,
+        noise_model: object = None,
         render_mode: str | None = None,
     ) -> None:
         if not (isinstance(num_envs, int) and num_envs >= 1):
@@ -86,6 +87,7 @@ class IsolationVectorEnv(VectorEnv):
             stroke_margin=stroke_margin,
             clip_actions=clip_actions,
             physics_kwargs={"nthread": nthread},
+            noise_model=noise_model,
         )
         self.render_mode = None
         self.single_action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float64)

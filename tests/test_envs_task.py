@@ -9,16 +9,20 @@ import numpy as np
 import pytest
 from scipy import signal
 
+import envs.task
 from cvip_sim import coldplate
+from cvip_sim.commands.closed_loop import OBJECTIVE
+from cvip_sim.control.weighting import band_weighting
 from cvip_sim.plant import Plant
 from cvip_sim.signal_chain import SignalChainConfig
 from envs.isolation import IsolationEnv
 from envs.task import (
+    POI_NAMES,
     JFilter,
     ShakerFeedforward,
     VoiceCoilNoise,
-    band_weighting,
     measured_power,
+    poi_weighting,
     stationary_power,
 )
 
@@ -58,8 +62,8 @@ def test_voice_coil_shaping_matches_the_generator():
     np.testing.assert_allclose(ss_out, direct, atol=1e-9 * np.max(np.abs(direct)))
 
 
-def test_band_weighting_shape():
-    j = band_weighting(1e-3)
+def test_poi_weighting_shape():
+    j = poi_weighting(1e-3)
     assert j.ninputs == 6 and j.noutputs == 6 and j.dt == 1e-3
     f = np.array([1.0, 20.0, 400.0])
     mag = np.abs(j(np.exp(2j * np.pi * f * 1e-3)))[3, 3]
@@ -68,16 +72,31 @@ def test_band_weighting_shape():
     ang = np.abs(j(np.exp(2j * np.pi * 20.0 * 1e-3)))[0, 0]
     assert ang == pytest.approx(0.1, rel=0.01)  # the 0.1 m lever arm
     with pytest.raises(ValueError, match="Nyquist"):
-        band_weighting(1e-3, high_hz=600.0)
+        poi_weighting(1e-3, high_hz=600.0)
+    with pytest.raises(ValueError, match="lever_arm"):
+        poi_weighting(1e-3, lever_arm=0.0)
+
+
+def test_poi_weighting_is_the_designs_band_weighting_times_the_lever_arm():
+    j = poi_weighting(1e-3, low_hz=8.0, floor=0.02, lever_arm=0.25)
+    ref = band_weighting(list(POI_NAMES), 1e-3, low_hz=8.0, floor=0.02)
+    z = np.exp(2j * np.pi * np.array([0.5, 8.0, 16.0, 30.0, 200.0, 499.0]) * 1e-3)
+    scale = np.array([0.25] * 3 + [1.0] * 3)
+    np.testing.assert_allclose(j(z), ref(z) * scale[None, :, None], rtol=1e-12, atol=1e-15)
+    assert list(j.input_labels) == list(POI_NAMES)
+    assert list(j.output_labels) == [f"J:{n}" for n in POI_NAMES]
+    assert not hasattr(envs.task, "band_weighting")  # one definition, in cvip_sim.control
 
 
 def test_j_filter_streams_like_a_record_filter():
-    j = JFilter(band_weighting(1e-3), 1e-3, n=2)
+    j = JFilter(poi_weighting(1e-3), 1e-3, n=2)
     a = np.random.default_rng(2).standard_normal((200, 6))
     streamed = np.array([j(np.stack([row, 2 * row]))[0] for row in a])
     np.testing.assert_allclose(streamed, j.filter(a), atol=1e-12)
     with pytest.raises(ValueError, match="dt"):
-        JFilter(band_weighting(1e-4), 1e-3)
+        JFilter(poi_weighting(1e-4), 1e-3)
+    with pytest.raises(ValueError, match="POI components"):
+        JFilter(band_weighting(["poi_a_x", "table_a_x"], 1e-3), 1e-3)
 
 
 def test_shaker_feedforward_is_the_filtered_enveloped_noise():
@@ -113,12 +132,34 @@ def test_env_runs_on_the_shaker_feedforward(plant):
         assert not term and r <= 0.0
 
 
+def test_env_takes_the_runners_weighting_on_the_linear_poi(plant):
+    """The runner's J (band weighting on poi_a_x..z) scores the env as it scores a run."""
+    j = band_weighting([f"poi_{c}" for c in OBJECTIVE], 1e-3)
+    env = IsolationEnv(plant=plant, weighting=j, duration=0.2)
+    exact = stationary_power(plant, env.core.disturbance.shaping(1000.0), j)
+    assert env.reward_scale == pytest.approx(exact, rel=1e-12)
+    env.reset(seed=4)
+    poi, reward = [], []
+    for _ in range(200):
+        _, r, _, _, info = env.step(np.zeros(3))
+        poi.append(info["poi_acc"])
+        reward.append(r)
+    _, e, _ = signal.dlsim((j.A, j.B, j.C, j.D, 1e-3), np.array(poi)[:, 3:])
+    want = -np.sum(e**2, axis=1) / env.reward_scale
+    np.testing.assert_allclose(reward, want, rtol=1e-9, atol=1e-12 * np.max(np.abs(want)))
+    # Only the linear components count: an angular-only J scores the same run differently.
+    angular = IsolationEnv(
+        plant=plant, weighting=band_weighting(["poi_alpha_x"], 1e-3), duration=0.2
+    )
+    assert angular.reward_scale != pytest.approx(env.reward_scale, rel=0.1)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("design", ["fir", "butterworth"])
 def test_stationary_power_matches_a_long_open_loop_run(plant, design):
     if design == "butterworth":  # the lifted model on the IIR reconstruction's G
         plant = Plant(chain=SignalChainConfig.butterworth())
-    j = band_weighting(1e-3)
+    j = poi_weighting(1e-3)
     noise = VoiceCoilNoise()
     exact = stationary_power(plant, noise.shaping(1000.0), j)
     runs = [measured_power(plant, noise, j, duration=4.0, seed=s) for s in (0, 1)]
