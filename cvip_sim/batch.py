@@ -5,10 +5,11 @@ one control sample at a time; :meth:`Plant.step` is its single-copy case. A cont
 period costs:
 
 - physics, few copies: ``mj_forward`` then the integrator (``mj_implicit`` for the
-  implicit integrators; what ``mj_step`` does minus its NaN checks) per physics step, so
-  the forward pass that gives the reading at the end of a period is also the first half
-  of the next period's first step: exactly ``R S`` forward passes and integrations, as
-  ``mj_step(nstep=R S)``;
+  implicit integrators; what ``mj_step`` does minus its NaN checks) per converter
+  sample, then ``mj_step`` for its other ``S - 1`` physics steps, one call each (the
+  ground truth needs every step's sensors), so the forward pass that gives the reading
+  at the end of a period is also the first half of the next period's first step:
+  exactly ``R S`` forward passes and integrations, as ``mj_step(nstep=R S)``;
 - physics, from :data:`ROLLOUT_MIN_COPIES` copies on: one ``mujoco.rollout`` call over
   all copies on ``nthread`` threads with ``R S + 1`` steps (the last step's sensors are
   the end-of-period reading, its state is discarded);
@@ -43,6 +44,7 @@ import mujoco.rollout
 import numpy as np
 from scipy import signal
 
+from cvip_sim.plant import truth_from_moments, truth_moments
 from cvip_sim.signal_chain import (
     SignalChainConfig,
     StageFilter,
@@ -206,7 +208,9 @@ class StepResult:
         Readings ``[piezo_1..3 (V), acc_1_x/y/z (m/s^2), roving triad]`` at ``t_{k+1}``.
     poi_acc, cold_plate_acc : ndarray, shape (n, 6)
         Ground-truth ``[alpha (rad/s^2), a (m/s^2)]`` at ``t_{k+1}`` (gravity included,
-        the accelerometer convention of the model).
+        the accelerometer convention of the model): the triangular mean over the
+        physics steps of the periods ending at ``t_k`` and ``t_{k+1}``, the difference
+        of their mean velocities over ``T`` (see :mod:`cvip_sim.plant`, "Ground truth").
     stroke : ndarray, shape (n, 3)
         Piezo stack length minus its equilibrium length, m (extension positive).
     ctrl_peak : ndarray, shape (n, 6)
@@ -215,9 +219,9 @@ class StepResult:
         NaN, runaway motion (``|qpos - qpos_eq| > plant.max_excursion``) or a MuJoCo
         state reset during the period.
     sensordata : ndarray, shape (n, nsensordata)
-        All sensor values at ``t_{k+1}`` (under the ctrl then applied); the acceleration
-        sensors (triads, ground truth) as the mean of the physics steps either side of
-        ``t_{k+1}``, as :class:`~cvip_sim.plant.Plant` reads them.
+        All sensor values at ``t_{k+1}`` (under the ctrl then applied); the triads as the
+        mean of the physics steps either side of ``t_{k+1}``, the ground-truth columns
+        as ``poi_acc`` / ``cold_plate_acc``, as :class:`~cvip_sim.plant.Plant` reads them.
     """
 
     y: np.ndarray
@@ -420,8 +424,14 @@ class PlantBatch:
         self._aa_gather_period = r - 1 + self._aa_gather
         self._sensed = np.empty((n, r, model.nsensordata))
         self._acc_cols = plant._acc_cols.copy()
-        # Acceleration sensors of the physics step before each converter sample.
+        # Triad sensors of the physics step before each converter sample.
         self._acc_prev = np.empty((n, r, self._acc_cols.size))
+        self._truth_cols = plant._truth_cols.copy()
+        # Ground-truth sensors of every physics step of the period, the equilibrium's,
+        # and Q of the period before (see cvip_sim.plant.truth_moments).
+        self._truth_steps = np.empty((n, r * self.substeps, self._truth_cols.size))
+        self._truth_rest = sensor_eq[self._truth_cols].copy()
+        self._truth_q = np.zeros((n, self._truth_cols.size))
         self._sim_time = np.empty(n)
         self._rngs: list[np.random.Generator] = []
         self._noise_buf = np.empty((n, r, p))
@@ -574,6 +584,7 @@ class PlantBatch:
             if zi is not None:
                 zi[:, idx] = zi_eq[:, None]
         self._aa_ext[idx] = self._aa_eq
+        self._truth_q[idx] = 0.0  # at rest before t_0
         self.clipped[idx] = 0
         self.k[idx] = 0
         self.qpos[idx] = self.qpos_eq
@@ -631,6 +642,7 @@ class PlantBatch:
             )
             sensed[:] = self._sens_out[:, s::s]
             self._acc_prev[:] = self._sens_out[:, s - 1 : r * s : s][:, :, self._acc_cols]
+            self._truth_steps[:] = self._sens_out[:, : r * s][:, :, self._truth_cols]
             final = self._state_out[:, r * s - 1]
             self._state[:] = final
             nq, nv = model.nq, model.nv
@@ -640,10 +652,12 @@ class PlantBatch:
         else:
             fwd, integrate, stp = mujoco.mj_forward, self._advance, mujoco.mj_step
             trace, acc, acc_prev = self.trace, self._acc_cols, self._acc_prev
+            tc = self._truth_cols
             for b, d in enumerate(self._data):
                 # d holds the state at t_k with mj_forward done under w[kR - 1]: the first
                 # half of the first physics step.
                 ctrl_d, sd, sens_b, w_b = d.ctrl, d.sensordata, sensed[b], w[b]
+                steps_b = self._truth_steps[b]
                 for i in range(r):
                     if i:
                         ctrl_d[:] = w_b[i - 1]
@@ -651,11 +665,14 @@ class PlantBatch:
                         # The sensors of the state at converter sample kR + i under its
                         # ctrl.
                         sens_b[i - 1] = sd
+                    steps_b[i * s] = sd[tc]
                     integrate(model, d)
-                    if s > 1:
-                        stp(model, d, nstep=s - 1)
-                    # The integrators leave sensordata alone: it is now the last physics
-                    # step's before converter sample kR + i + 1.
+                    # The integrators leave sensordata alone: after each mj_step it holds
+                    # the sensors of the state before that step.
+                    for j in range(1, s):
+                        stp(model, d)
+                        steps_b[i * s + j] = sd[tc]
+                    # Now the last physics step's before converter sample kR + i + 1.
                     acc_prev[b, i] = sd[acc]
                     if trace:
                         self.qpos_trace[b, i] = d.qpos
@@ -666,10 +683,15 @@ class PlantBatch:
                 self.qpos[b] = d.qpos
                 self.qvel[b] = d.qvel
                 self._sim_time[b] = d.time
-        # The triads and the truth at t_n: (s_n + s_{n-1}) / 2 over the physics steps, as
-        # Plant.run reads them.
+        # The triads at t_n: (s_n + s_{n-1}) / 2 over the physics steps; the truth at
+        # t_{k+1} (in the last row): the triangular mean over this period's and the last
+        # one's physics steps. As Plant.run reads them.
         acc = self._acc_cols
         sensed[:, :, acc] = 0.5 * (sensed[:, :, acc] + self._acc_prev)
+        rest, steps = self._truth_rest, self._truth_steps.shape[1]
+        p_k, q_k = truth_moments(self._truth_steps, rest)
+        sensed[:, -1, self._truth_cols] = truth_from_moments(self._truth_q, p_k, q_k, rest, steps)
+        self._truth_q[:] = q_k
         self._w_prev[:] = w[:, -1]  # the first converter sample of the next period
         self.k += 1
 
@@ -710,7 +732,9 @@ class PlantBatch:
     def sensed(self) -> np.ndarray:
         """Sensors at the converter samples ``kR + 1 .. (k + 1)R`` of the last period.
 
-        The acceleration columns are ``(s_n + s_{n-1}) / 2`` over the physics steps.
+        The triad columns are ``(s_n + s_{n-1}) / 2`` over the physics steps; the
+        ground-truth columns of the last row hold the truth at ``t_{k+1}``, of the other
+        rows the raw reading ``s_n`` of the step.
         """
         return self._sensed
 

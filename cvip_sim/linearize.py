@@ -166,25 +166,44 @@ def linearize(
     r, s = cfg.decimation, plant.substeps
     dt = 1.0 / cfg.control_rate
 
-    # The acceleration rows read (s_n + s_{n-1}) / 2 over physics steps (Plant.run's
-    # reading at the hold's mid-point): a delay state q_n = s_{n-1} per such row, updated
-    # at the physics rate, before any lifting.
+    # The triad rows read (s_n + s_{n-1}) / 2 over physics steps (Plant.run's reading at
+    # the hold's mid-point): a delay state q_n = s_{n-1} per such row, at the physics
+    # rate. The truth rows: two accumulators per row at the physics rate, c+ = c + s and
+    # d+ = d + c + s, emptied at every control instant (after L = R S steps c = P_k and
+    # d = L P_k - Q_k of cvip_sim.plant.truth_moments), and e_{k+1} = L c - d = Q_k kept
+    # for one period at the control rate; the truth is (e + d) / L^2.
     sens_x, sens_c = g_s @ c_p, g_s @ d_p + g_c
-    avg = np.array([i for i, k in enumerate(kinds) if k != "piezo"], dtype=int)
-    nq = avg.size
-    a_p = np.block([[a_p, np.zeros((nx, nq))], [sens_x[avg], np.zeros((nq, nq))]])
-    b_p = np.vstack([b_p, sens_c[avg]])
-    sens_x = np.hstack([sens_x, np.zeros((p, nq))])
+    avg = np.array([i for i, k in enumerate(kinds) if k == "acc"], dtype=int)
+    tru = np.array([i for i, k in enumerate(kinds) if k == "truth"], dtype=int)
+    nq, nz = avg.size, tru.size
+    eye, zq = np.eye(nz), np.zeros((nz, nq))
+    a_p = np.block(
+        [
+            [a_p, np.zeros((nx, nq + 2 * nz))],
+            [sens_x[avg], np.zeros((nq, nq + 2 * nz))],
+            [sens_x[tru], zq, eye, 0 * eye],
+            [sens_x[tru], zq, eye, eye],
+        ]
+    )
+    b_p = np.vstack([b_p, sens_c[avg], sens_c[tru], sens_c[tru]])
+    sens_x = np.hstack([sens_x, np.zeros((p, nq + 2 * nz))])
     sens_x[avg] *= 0.5
     sens_x[avg, nx + np.arange(nq)] = 0.5
+    cols_c = nx + nq + np.arange(nz)  # the accumulators, in the physics block
+    cols_d = cols_c + nz
+    steps = r * s
+    sens_x[tru] = 0.0
+    sens_x[tru, cols_d] = 1.0 / steps**2
     sens_c = sens_c.copy()
     sens_c[avg] *= 0.5
-    nx += nq
+    sens_c[tru] = 0.0
+    nx += nq + 2 * nz
 
     if not signal_chain:
-        a_l, b_l = lift(a_p, b_p, r * s)
+        a_l, b_l = lift(a_p, b_p, steps)
+        a_l, b_l, c_l = _hold_truth(a_l, b_l, sens_x, cols_c, cols_d, tru, steps)
         return control.ss(
-            a_l, b_l, sens_x, sens_c, dt, inputs=list(INPUT_NAMES), outputs=list(wanted)
+            a_l, b_l, c_l, sens_c, dt, inputs=list(INPUT_NAMES), outputs=list(wanted)
         )
 
     a_ps, b_ps = lift(a_p, b_p, s)
@@ -245,5 +264,35 @@ def linearize(
     c_c[np.ix_(acq_rows, np.arange(offs[4], offs[5]))] += ca
     c_c[truth_rows] = a_x[truth_rows]
     a_l, b_l = lift(a_c, b_c, r)
+    a_l, b_l, c_c = _hold_truth(a_l, b_l, c_c, offs[2] + cols_c, offs[2] + cols_d, tru, steps)
     d = np.zeros((p, nu))
     return control.ss(a_l, b_l, c_c, d, dt, inputs=list(INPUT_NAMES), outputs=list(wanted))
+
+
+def _hold_truth(
+    a: np.ndarray,
+    b: np.ndarray,
+    c: np.ndarray,
+    cols_c: np.ndarray,
+    cols_d: np.ndarray,
+    rows: np.ndarray,
+    steps: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Control-rate part of the truth: empty the accumulators, keep ``e = L c - d``.
+
+    The accumulators (state columns ``cols_c``, ``cols_d``) feed nothing but themselves,
+    so dropping their carry-over empties them at every control instant, after the truth
+    at ``t_k`` has been read; the appended states ``e`` hold the last period's ``Q``,
+    and the truth rows ``rows`` of ``c`` read ``(e + d) / L^2``.
+    """
+    n, nz = a.shape[0], cols_c.size
+    a_e = np.zeros((n + nz, n + nz))
+    a_e[:n, :n] = a
+    a_e[:n, cols_c] = 0.0
+    a_e[:n, cols_d] = 0.0
+    a_e[n + np.arange(nz), cols_c] = steps
+    a_e[n + np.arange(nz), cols_d] = -1.0
+    b_e = np.vstack([b, np.zeros((nz, b.shape[1]))])
+    c_e = np.hstack([c, np.zeros((c.shape[0], nz))])
+    c_e[rows, n + np.arange(nz)] = 1.0 / steps**2
+    return a_e, b_e, c_e

@@ -221,6 +221,48 @@ def stack_force_map(
     return f0, j_s, j_c
 
 
+def truth_moments(steps: np.ndarray, rest: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-period sums of the ground-truth readings of the physics steps.
+
+    Parameters
+    ----------
+    steps : ndarray, shape (m, L, c)
+        The readings ``s_{kL + i}`` of the ``L = R S`` physics steps of ``m`` control
+        periods (the state before step ``kL + i`` under its ctrl).
+    rest : ndarray, shape (c,)
+        The equilibrium's reading (removed first: the sums hold small deviations).
+
+    Returns
+    -------
+    P, Q : ndarray, shape (m, c)
+        ``P_k = sum_i (s_{kL+i} - rest)``, ``Q_k = sum_i i (s_{kL+i} - rest)``.
+
+    Notes
+    -----
+    Every path (:meth:`Plant.run`, :class:`cvip_sim.batch.PlantBatch`) forms the truth
+    from these and :func:`truth_from_moments`, so they agree bit for bit: a cumulative sum
+    adds the ``L`` rows strictly in order whatever the array's shape (``np.sum`` switches
+    between sequential and pairwise order with the layout: measured, the paths then
+    differed by 1 ulp).
+    """
+    dev = steps - rest
+    ramp = np.arange(steps.shape[1], dtype=float)[None, :, None]
+    return np.cumsum(dev, axis=1)[:, -1], np.cumsum(dev * ramp, axis=1)[:, -1]
+
+
+def truth_from_moments(
+    q_prev: np.ndarray, p: np.ndarray, q: np.ndarray, rest: np.ndarray, steps: int
+) -> np.ndarray:
+    """The truth at the end of period ``k`` from :func:`truth_moments` of periods k-1, k.
+
+    ``rest + (Q_{k-1} + L P_k - Q_k) / L^2``: the triangular mean of the ``2L - 1``
+    physics steps ``s_{(k-1)L+1} .. s_{kL+L-1}`` (weight ``i`` for step ``i`` of period
+    ``k - 1``, ``L - i`` for step ``i`` of period ``k``), i.e. the difference of the two
+    periods' mean velocities over ``T`` (see the module's "Ground truth").
+    """
+    return rest + ((q_prev + steps * p) - q) / (steps * steps)
+
+
 def _readonly(a: np.ndarray) -> np.ndarray:
     a = np.ascontiguousarray(a)
     a.setflags(write=False)
@@ -491,16 +533,14 @@ class Plant:
             ),
             "poi": np.concatenate([sl[slices["poi_angacc"]], sl[slices["poi_linacc"]]]),
         }
-        # Every acceleration column (the 14 triads and the ground truth): read as the
-        # mean of the current and previous physics step (see the module's "Timestep").
+        # The 14 triads' columns: read as the mean of the current and previous physics
+        # step (the module's "Timestep"). The ground truth's: the mean over the control
+        # period (the module's "Ground truth").
         self._acc_cols = np.sort(
-            np.concatenate(
-                [
-                    sl[slices[key]]
-                    for key in slices
-                    if key.startswith("acc_") or key.endswith(("_linacc", "_angacc"))
-                ]
-            )
+            np.concatenate([sl[slices[key]] for key in slices if key.startswith("acc_")])
+        )
+        self._truth_cols = np.concatenate(
+            [self._truth_index["cold_plate"], self._truth_index["poi"]]
         )
         self.channels = tuple(sensor_channels(params, chain, positions))
         self.ref_names = tuple(c.name for c in self.channels[:6])
@@ -687,7 +727,7 @@ class Plant:
         """
         u = self._check_inputs(u)
         rng = np.random.default_rng(seed)
-        model, r, s = self.model, self.decimation, self.substeps
+        model, s = self.model, self.substeps
         n_total = u.shape[0]
         recon = ReconstructionStage(self.chain, np.zeros(model.nu))
         acq = AcquisitionStage(self.chain, self.channels, self._physical_eq, rng)
@@ -707,10 +747,14 @@ class Plant:
             for k0 in range(0, n_total, self.chunk_samples)
         ]
         w_prev = np.zeros((1, model.nu))
-        acc = self._acc_cols
-        # Acceleration sensors of the physics step before the next chunk's first one
-        # (s_{-1}: the equilibrium's).
+        acc, tc = self._acc_cols, self._truth_cols
+        # Triad sensors of the physics step before the next chunk's first one (s_{-1}:
+        # the equilibrium's); the truth at the next chunk's first sample (at t_0 the
+        # equilibrium's) and Q of this chunk's last period (before t_0: at rest).
         acc_prev = self._sensor_eq[acc]
+        rest = self._sensor_eq[tc]
+        truth_next = rest.copy()
+        q_last = np.zeros(tc.size)
 
         def prepare(k0: int, k1: int):
             """Commands of one chunk; a range violation is returned, raised in time order."""
@@ -766,16 +810,20 @@ class Plant:
                 times = t0 + np.arange(nstep) * dt
                 sim_times = np.concatenate([x_start[:1], state[:-1, 0]])
                 self._check_physics(qpos_before, sens, times, sim_times)
-                # The triads and the truth at t_n: the mean of the steps either side of
-                # it, (s_n + s_{n-1}) / 2 (row n S - 1 is the step before row n S).
+                # The triads at t_n: the mean of the steps either side of it,
+                # (s_n + s_{n-1}) / 2 (row n S - 1 is the step before row n S).
                 sens_conv = sens[::s].copy()
                 prev = np.concatenate([acc_prev[None], sens[s - 1 :: s][:-1][:, acc]])
                 sens_conv[:, acc] = 0.5 * (sens_conv[:, acc] + prev)
                 acc_prev = sens[-1, acc]
                 y[k0:k1] = acq.process(self._physical(sens_conv, ctrl_conv))
-                at_k = sens_conv[::r]
-                truth[k0:k1, :6] = at_k[:, self._truth_index["cold_plate"]]
-                truth[k0:k1, 6:] = at_k[:, self._truth_index["poi"]]
+                # The truth at t_{k+1}: from the steps of periods k - 1 and k.
+                p_k, q_k = truth_moments(sens[:, tc].reshape(k1 - k0, rs, tc.size), rest)
+                q_prev = np.concatenate([q_last[None], q_k[:-1]])
+                after = truth_from_moments(q_prev, p_k, q_k, rest, rs)
+                truth[k0] = truth_next
+                truth[k0 + 1 : k1] = after[:-1]
+                truth_next, q_last = after[-1], q_k[-1]
                 starts = np.concatenate([x_start[None], state[rs - 1 : -1 : rs]])
                 qpos[k0:k1] = starts[:, q]
                 qvel[k0:k1] = starts[:, v]

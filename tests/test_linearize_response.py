@@ -43,8 +43,9 @@ def test_names_rate_and_strict_properness(plant):
     assert len(output_names()) == 3 + 42 + 12
     np.testing.assert_array_equal(sys.D, 0.0)  # DA latency: y_k does not see u_k
     raw = linearize(plant, signal_chain=False)
-    # The physics plus one physics-step delay per acceleration row (42 triad, 12 truth).
-    assert raw.nstates == 2 * plant.model.nv + 42 + 12
+    # The physics, one physics-step delay per triad row (42) and per truth row (12) two
+    # accumulators and the last period's weighted sum.
+    assert raw.nstates == 2 * plant.model.nv + 42 + 3 * 12
     assert np.abs(raw.D).max() > 0  # the sampled physics has acceleration feedthrough
     with pytest.raises(KeyError, match="acc_15_x"):
         linearize(plant, outputs=["acc_15_x"])
@@ -81,8 +82,11 @@ def test_chain_stages_switched_off_are_left_out_of_the_model():
 def test_unchained_model_is_the_sampled_physics(plant):
     """Without the chain: inputs held over each period, sensors read at its start.
 
-    The accelerations there are the mean of the physics steps either side of ``t_k``,
-    ``(s_n + s_{n-1}) / 2`` with ``s_{-1}`` the reading at rest.
+    The triads there read the mean of the physics steps either side of ``t_k``,
+    ``(s_n + s_{n-1}) / 2`` with ``s_{-1}`` the reading at rest; the truth the mean of
+    the triangular mean of the steps of the two periods before ``t_k``, weights
+    ``(0, 1, .., L - 1, L, .., 1) / L^2`` with ``L = R S`` (the rest reading before
+    ``t_0``; at ``t_0`` itself the rest reading).
     """
     model = plant.model
     u = _small_input(100, seed=2)
@@ -94,7 +98,8 @@ def test_unchained_model_is_the_sampled_physics(plant):
     rest_data = mujoco.MjData(model)
     mujoco.mj_setState(model, rest_data, plant._x0, mujoco.mjtState.mjSTATE_FULLPHYSICS)
     mujoco.mj_forward(model, rest_data)
-    sens = 0.5 * (sens[0] + np.vstack([rest_data.sensordata[None], sens[0, :-1]]))
+    raw = sens[0]
+    sens = 0.5 * (raw + np.vstack([rest_data.sensordata[None], raw[:-1]]))
     sens = sens[::steps]
     names = ["acc_8_x", "acc_8_z", "acc_3_y", "poi_alpha_y", "cold_plate_a_x"]
     slices = plant._slices
@@ -106,8 +111,16 @@ def test_unchained_model_is_the_sampled_physics(plant):
         idx[slices["poi_angacc"]][1],
         idx[slices["cold_plate_linacc"]][0],
     ]
+    truth_cols = cols[3:]
+    rest = rest_data.sensordata[truth_cols]
+    ext = np.vstack([np.repeat(rest[None], steps, axis=0), raw[:, truth_cols]])
+    weights = np.r_[np.arange(steps), steps - np.arange(steps)] / steps**2
+    windows = ext[np.arange(u.shape[0] - 1)[:, None] * steps + np.arange(2 * steps)]
+    sens[1:, truth_cols] = np.einsum("kjc,j->kc", windows, weights)
+    sens[0, truth_cols] = rest
     dev = sens[:, cols] - rest_data.sensordata[cols]
     sys = linearize(plant, signal_chain=False, outputs=names)
+    np.testing.assert_array_equal(sys.D[3:], 0.0)  # the truth at t_k does not see u_k
     lin = control.forced_response(sys, U=u.T).outputs.T
     err = np.abs(lin - dev).max(axis=0) / np.abs(dev).max(axis=0)
     assert err.max() < 1e-4, err

@@ -170,9 +170,10 @@ def test_table_and_roving_mass_reach_the_model():
     np.testing.assert_allclose(rigid.y_ref[:, 3:5], 0.0, atol=1e-9)  # table top held
 
 
-def test_accelerations_read_at_the_hold_midpoint_on_every_path():
-    """Triads and truth read ``(s_n + s_{n-1}) / 2`` over physics steps, bit-equal on all
-    paths, with 4 physics steps per converter sample and rollout chunks of 10 samples."""
+def test_accelerations_read_alike_on_every_path():
+    """Triads read ``(s_n + s_{n-1}) / 2`` over physics steps, the truth the triangular
+    mean over two control periods; bit-equal on all paths, with 4 physics steps per
+    converter sample and rollout chunks of 10 samples."""
     params = PlatformParams(simulation=SimulationParams(timestep=2.5e-5))
     plant = Plant(params, roving_position=5, chunk_steps=400)
     assert plant.substeps == 4 and plant.chunk_samples == 10
@@ -192,16 +193,28 @@ def test_accelerations_read_at_the_hold_midpoint_on_every_path():
     for i in range(4):
         np.testing.assert_array_equal(np.array(got)[:, i], truth)
     # By hand: a raw rollout under the plant's commands (reconstruction, one converter
-    # clock of DA latency, S steps per converter sample), averaged over physics steps.
+    # clock of DA latency, S steps per converter sample); row n is the state before step
+    # n under its ctrl. The truth at t_{k+1} is the triangular mean of rows (k - 1) L ..
+    # (k + 1) L - 1, weights (0, 1, .., L - 1, L, L - 1, .., 1) / L^2 with L = R S, the
+    # rest reading before t_0; at t_0 it is the equilibrium's.
     model = plant.model
     recon = ReconstructionStage(plant.chain, np.zeros(model.nu))
     w = recon.process(u)
     ctrl = np.repeat(np.concatenate([np.zeros((1, model.nu)), w[:-1]]), plant.substeps, axis=0)
     _, sens = mujoco.rollout.rollout(model, mujoco.MjData(model), plant._x0[None], ctrl[None])
     sens = sens[0]
-    mid = 0.5 * (sens + np.vstack([plant._sensor_eq[None], sens[:-1]]))
-    at_k = mid[:: plant.steps_per_sample]
+    rs = plant.steps_per_sample
     cold = plant._truth_index["cold_plate"]
-    np.testing.assert_allclose(rec.cold_plate_acc, at_k[:, cold], rtol=1e-12, atol=1e-12)
-    # ... which is not the step's own reading s_n.
-    assert not np.allclose(rec.cold_plate_acc, sens[:: plant.steps_per_sample][:, cold])
+    rest = plant._sensor_eq[cold]
+    ext = np.vstack([np.repeat(rest[None], rs, axis=0), sens[:, cold]])
+    weights = np.r_[np.arange(rs), rs - np.arange(rs)] / rs**2
+    windows = ext[np.arange(u.shape[0] - 1)[:, None] * rs + np.arange(2 * rs)]
+    want = np.vstack([rest[None], np.einsum("kjc,j->kc", windows, weights)])
+    np.testing.assert_allclose(rec.cold_plate_acc, want, rtol=1e-12, atol=1e-12)
+    # ... which is neither the point reading s_n at t_k, the hold's mid-point, nor the
+    # plain mean of the period.
+    mid = 0.5 * (sens + np.vstack([plant._sensor_eq[None], sens[:-1]]))
+    box = np.vstack([rest[None], sens[:, cold].reshape(-1, rs, 6).mean(axis=1)[:-1]])
+    scale = np.abs(want[1:] - want[0]).max()
+    for other in (sens[::rs, cold], mid[::rs, cold], box):
+        assert np.abs(other[1:] - want[1:]).max() > 0.1 * scale

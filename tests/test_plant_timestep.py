@@ -83,38 +83,6 @@ def test_readings_converge_in_the_timestep():
     assert np.all(vc[:3] < 0.06), vc  # achieved 0.006
 
 
-def _two_hertz_cold_plate_az(timestep: float) -> float:
-    """2 Hz amplitude of the cold plate's a_z under a 0.2 A common-mode coil sine."""
-    p = PlatformParams()
-    plant = Plant(
-        replace(p, simulation=replace(p.simulation, timestep=timestep)),
-        chain=SignalChainConfig(noise=False, quantisation=False),
-    )
-    n = 2000
-    t = np.arange(n) / plant.control_rate
-    u = np.zeros((n, 6))
-    u[:, :3] = 0.2 * np.sin(2 * np.pi * 2.0 * t)[:, None]
-    a_z = plant.run(u).cold_plate_acc[n // 2 :, 5]
-    tt = t[n // 2 :]
-    basis = np.column_stack([np.ones(tt.size), np.sin(4 * np.pi * tt), np.cos(4 * np.pi * tt)])
-    coef = np.linalg.lstsq(basis, a_z, rcond=None)[0]
-    return float(np.hypot(coef[1], coef[2]))
-
-
-def test_truth_acceleration_converges_at_low_frequency():
-    """The ground-truth a_z under a 2 Hz coil sine: the hold's mid-point converges.
-
-    Read at ``s_n`` (the step's own acceleration, after the converter's force step) the
-    amplitude was 2.33e-3 m/s^2 at dt = 1e-4 s and 2.74e-3 at 2.5e-5 s (15 %); read as
-    ``(s_n + s_{n-1}) / 2``, 1.617e-3 and 1.614e-3 (0.2 %). Both are far above the
-    period-averaged (kinematic, from qvel differences) 2.2e-5 m/s^2, and the gap does not
-    shrink with the timestep: it belongs to the staircase drive, not to the integrator
-    (with the ideal chain's 1 kHz staircase the reading is 5.9e-3 against 1.9e-5).
-    """
-    coarse, fine = _two_hertz_cold_plate_az(1e-4), _two_hertz_cold_plate_az(2.5e-5)
-    assert abs(coarse - fine) / fine < 0.01, (coarse, fine)
-
-
 def _piezo_response(timestep: float, freqs: np.ndarray) -> tuple[np.ndarray, float]:
     """pz_1 -> piezo_1 of the Butterworth chain's 1 kHz model, and the blocked-force gain."""
     from cvip_sim.linearize import linearize
