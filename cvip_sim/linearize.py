@@ -6,6 +6,10 @@ reconstruction filter, one converter clock of DA latency, the physics, the charg
 amplifier, the anti-alias filter and the decimation), made linear and lifted to 1 kHz.
 Noise, clipping and quantisation are not linear and are left out; with those stages off
 the model reproduces :meth:`Plant.run` to the accuracy of the finite-difference Jacobians.
+The ground-truth outputs are the plant's: the difference of the mean velocities of the
+two control periods before ``t_k``, over ``T`` (a triangular mean of the physics-step
+accelerations, see :mod:`cvip_sim.plant`, "Ground truth"), lifted into the 1 kHz model
+with three states per truth output.
 """
 
 from __future__ import annotations
@@ -83,8 +87,10 @@ def linearize(
         latency, physics, charge amplifier, anti-alias filters, decimation, as switched in
         ``plant.chain``). False: the physics alone, inputs held over each control period and
         outputs sampled at its start, ``y_k = C x_k + D u_k`` (the piezo outputs are the
-        stack force times the charge-amplifier gain, without its high-pass; the
-        accelerations the mean of the physics steps either side of ``t_k``).
+        stack force times the charge-amplifier gain, without its high-pass; the triads
+        the mean of the physics steps either side of ``t_k``; the truth, as with the
+        chain, the triangular mean over the two periods before ``t_k``, so ``D = 0`` on
+        its rows).
     outputs : sequence of str, optional
         Output names to keep, from :func:`output_names` (default: all of them). Fewer
         outputs give fewer anti-alias filter states.
@@ -106,9 +112,12 @@ def linearize(
     From the physics Jacobians at the timestep ``dt`` (``mjd_transitionFD`` via
     :func:`cvip_sim.model.physics_jacobians`), ``x+ = A x + B c``, ``s = C x + D c``:
 
-    0. the acceleration rows read ``(s_n + s_{n-1}) / 2`` over physics steps, as the
-       plant reads them: one delay state per such row, ``q+ = C_a x + D_a c``, with
-       ``s_a = (C_a x + D_a c + q) / 2`` (``q = 0``: the equilibrium's reading);
+    0. the triad rows read ``(s_n + s_{n-1}) / 2`` over physics steps, as the plant
+       reads them: one delay state per such row, ``q+ = C_a x + D_a c``, with
+       ``s_a = (C_a x + D_a c + q) / 2`` (``q = 0``: the equilibrium's reading). Each
+       truth row ``s_t = C_t x + D_t c`` gets two accumulators, ``c+ = c + s_t`` and
+       ``d+ = d + c + s_t``: over the ``L = R S`` steps of period ``k`` from zero they
+       end at ``c = P_k = sum_i s_{kL+i}`` and ``d = sum_i (L - i) s_{kL+i}``;
     1. converter rate (``S = T_c / dt`` steps, ctrl held): ``(A^S, sum A^i B)``;
     2. chain at the converter rate, input ``v[n] = u[floor(n / R)]``, state
        ``[reconstruction filters; w[n-1]; x; high-pass; anti-alias filters]``:
@@ -119,8 +128,11 @@ def linearize(
        state-space forms of :func:`cvip_sim.signal_chain.stage_filter` (FIR delay lines or
        second-order sections, plus the analogue filters when switched on);
     3. control rate: :func:`lift` over ``R`` converter samples (the hold of ``u_k``), and
-       ``y_k`` the output at converter sample ``kR`` (the decimation).
-    The ground-truth outputs are sampled at ``t_k`` without any filter.
+       ``y_k`` the output at converter sample ``kR`` (the decimation). The accumulators
+       feed nothing but themselves: their columns of the lifted ``A`` are dropped (they
+       restart from zero every period) and one state per truth row keeps the last
+       period's ``Q_{k-1} = L c - d = sum_i i s_{(k-1)L+i}``; the truth is
+       ``(Q_{k-1} + d) / L^2``, no anti-alias filter, no feedthrough.
     """
     from cvip_sim.model import physics_jacobians
 

@@ -31,18 +31,16 @@ semi-implicit step's half-step lead of the stack extension under a held voltage 
 make the piezo -> piezo-sensor response differ by 170 % RMS between dt = 1e-4 s and
 2.5e-5 s; the hold term of :func:`cvip_sim.model.stack_forces` (on by default) brings that
 to 2.5-3 %. The acceleration sensors had the same half-step lead: ``sensordata`` of
-physics step ``n`` (the state before it, under its ctrl) holds, with semi-implicit
-Euler, the step's average acceleration over ``[t_n, t_n + dt]``, the converter's force
-step ``dF / m`` included. The plant therefore reads every acceleration channel (the 14
-triads and the ground truth) as ``(s_n + s_{n-1}) / 2``, the mean of the two steps either
-side of ``t_n`` (``s_{-1}``: the equilibrium's reading), in :meth:`Plant.run`,
-:class:`cvip_sim.batch.PlantBatch` and :func:`cvip_sim.linearize.linearize` alike; the
-stack forces are not averaged (their hold term does that job). Voice coils -> acc_1 then
-differ by 0.9-2.0 % between dt = 1e-4 s and 2.5e-5 s (7-11 % read at ``s_n``), what is
-left being mostly the frequency warp at the lightly damped table modes
-(tests/test_plant_timestep.py). ``run(u)``
-returns ``y_0 .. y_{N-1}``; ``reset()`` returns ``y_0`` and ``step(u_k)`` returns
-``y_{k+1}``.
+physics step ``n`` (the state before it, under its ctrl), ``s_n``, holds, with
+semi-implicit Euler, the step's average acceleration over ``[t_n, t_n + dt]``, the
+converter's force step ``dF / m`` included. The plant therefore reads the 14 triads as
+``(s_n + s_{n-1}) / 2``, the mean of the two steps either side of ``t_n`` (``s_{-1}``: the
+equilibrium's reading), in :meth:`Plant.run`, :class:`cvip_sim.batch.PlantBatch` and
+:func:`cvip_sim.linearize.linearize` alike; the stack forces are not averaged (their hold
+term does that job). Voice coils -> acc_1 then differ by 0.9-2.0 % between dt = 1e-4 s and
+2.5e-5 s (7-11 % read at ``s_n``), what is left being mostly the frequency warp at the
+lightly damped table modes (tests/test_plant_timestep.py). ``run(u)`` returns
+``y_0 .. y_{N-1}``; ``reset()`` returns ``y_0`` and ``step(u_k)`` returns ``y_{k+1}``.
 
 Outputs (CONTRACT_MODEL.md): ``y_ref = [piezo_1, piezo_2, piezo_3, acc_1_x, acc_1_y,
 acc_1_z]`` (the reference pool, l0 = 6, thesis Table 2-1 order) and ``y_rov =
@@ -50,15 +48,42 @@ acc_1_z]`` (the reference pool, l0 = 6, thesis Table 2-1 order) and ``y_rov =
 acceleration in their mount frames, gravity included (a DC-coupled MEMS-like triad, as the
 project issue asks; the Kistler 8688A5 of the rig is an IEPE, AC-coupled device with a
 sub-Hz lower corner, which this plant does not model). Piezo sensors read the stack force
-through the charge amplifier (static preload blocked). Ground truth, sampled at ``t_k``
-without any chain: the 6-DOF acceleration ``[alpha_x, alpha_y, alpha_z, a_x, a_y, a_z]``
-(thesis Eq. 2-102 order) of the cold plate (pedestal bottom) and of the POI in world axes
-(the linear part is proper acceleration, reading +9.81 m/s^2 on z at rest, see
-:mod:`cvip_sim.model`), read at the hold's mid-point like the triads, and ``qpos``,
-``qvel``. These are point samples of a stiff table driven by the converter's staircase:
-under a 0.2 A common-mode 2 Hz coil sine the cold plate's a_z reads 1.6e-3 m/s^2 at dt =
-1e-4 s and 2.5e-5 s alike, against 2.2e-5 m/s^2 for the period-averaged (kinematic)
-acceleration from ``qvel`` differences.
+through the charge amplifier (static preload blocked). Ground truth, without any chain:
+the 6-DOF acceleration ``[alpha_x, alpha_y, alpha_z, a_x, a_y, a_z]`` (thesis Eq. 2-102
+order) of the cold plate (pedestal bottom) and of the POI in world axes (the linear part
+is proper acceleration, reading +9.81 m/s^2 on z at rest, see :mod:`cvip_sim.model`), and
+``qpos``, ``qvel`` at ``t_k``.
+
+Ground truth. With ``L = R S`` physics steps per control period and ``vbar_k`` the mean
+velocity over the period ending at ``t_k`` (of the states after its ``L`` steps), the
+truth at ``t_k`` is
+
+    ``a_k = (vbar_k - vbar_{k-1}) / T = sum_j w_j s_{(k-2) L + j} / L^2``,
+    ``w_j = j`` for ``j = 0 .. L - 1`` (the period ending at ``t_{k-1}``),
+    ``w_{L+i} = L - i`` for ``i = 0 .. L - 1`` (the period ending at ``t_k``),
+
+a triangular mean of the ``2L - 1`` step readings of the two periods before ``t_k``:
+each ``s_n`` is the acceleration over ``[t_n, t_n + dt]`` and the velocity after step
+``n`` is ``v_{n+1} = v_n + dt s_n``, so those rows, with those weights, make the sum the
+difference of the mean velocities. At ``t_0`` the truth is the equilibrium's reading, and
+the steps before ``t_0`` count as at rest (``a_1`` weighs the rest reading in). The
+sensors' ``s_n`` keeps the full rigid-body acceleration (gravity, world axes) and is what
+the triads read; the price is implicitfast's detail: the sensors give the explicit
+``M^-1 f``, the velocity advances with ``(M - dt D)^-1 f``, and under a slow coil sine the
+truth reads 1.0 % above ``-w^2 x`` at dt = 1e-4 s (0.25 % at 2.5e-5 s), as the triads do.
+In frequency the weights are ``sinc^2(f T)`` with a delay of one period: 0.97 at 100 Hz,
+0.57 at 400 Hz, and :func:`cvip_sim.linearize.linearize` includes exactly that.
+
+Why two periods. The stiff table (modes 228-400 Hz) rings at every step of the
+converter's staircase, in step with it: the velocity sampled at ``t_k`` carries a ripple
+proportional to the drive's slope, which aliases to the drive frequency. The point sample
+(formerly at the hold's mid-point) read 1.6e-3 m/s^2 for the cold plate's a_z under a
+0.2 A common-mode 2 Hz coil sine, at dt = 1e-4 s and 2.5e-5 s alike; the plain period
+mean ``(v(t_k) - v(t_{k-1})) / T``, whose single zero at 1 kHz leaves the drive's
+sidebands at 1 kHz +- 2 Hz attenuated only by 2e-3, read 2.20e-5 (-17 %; z
+transmissibility 1.20 at 0.5 Hz); ``-w^2 x`` of the table is 2.65e-5, the triangular
+mean's double zero gives 2.68e-5 and a transmissibility of 0.99-1.006 at 0.5-2 Hz
+(tests/test_plant_truth.py).
 """
 
 from __future__ import annotations
@@ -282,7 +307,9 @@ class PlantSample:
     y_rov : ndarray, shape (3,) or (0,)
         Roving triad readings, m/s^2 (empty without a roving position).
     cold_plate_acc, poi_acc : ndarray, shape (6,)
-        Ground-truth 6-DOF accelerations, ``[alpha (rad/s^2), a (m/s^2)]``.
+        Ground-truth 6-DOF accelerations, ``[alpha (rad/s^2), a (m/s^2)]``: the
+        difference of the mean velocities of the two periods before ``t_k``, over ``T``
+        (the module's "Ground truth").
     qpos, qvel : ndarray
         Ground-truth generalised positions and velocities.
     """
@@ -310,7 +337,7 @@ class PlantRecord:
         Readings, see :class:`PlantSample`; ``y_rov`` has 0 columns without a roving
         position.
     cold_plate_acc, poi_acc : ndarray, shape (N, 6)
-        Ground truth, see :class:`PlantSample`.
+        Ground truth, see :class:`PlantSample` (row 0: the equilibrium's).
     qpos, qvel : ndarray, shape (N, nq), (N, nv)
         Ground-truth generalised coordinates at ``t_k``.
     clipped : dict
