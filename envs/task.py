@@ -643,31 +643,15 @@ def stationary_power(
 
     Notes
     -----
-    The plant is :func:`cvip_sim.model.physics_jacobians` (physics step ``A_p, B_p``,
-    sensors ``C_p, D_p``) lifted to the control rate with the signal chain's input side:
-    converter sample ``j`` of period ``k`` holds ``w[kR + j - 1]`` (DA latency), ``w[kR + j]
-    = sum_c G[j, c] u_{k-c}`` (:func:`cvip_sim.batch.reconstruction_matrix`), so
-    ``x_{k+1} = A_c^R x_k + sum_m K_m u_{k-m}`` with ``A_c = A_p^S``, ``B_c = sum_{i<S}
-    A_p^i B_p`` and ``K_m = [m >= 1] A_c^{R-1} B_c G[R-1, m-1] + sum_{j=1}^{R-1} A_c^{R-1-j}
-    B_c G[j-1, m]``; the POI reading at ``t_{k+1}`` is ``C_poi x_{k+1} + D_poi w[(k+1)R-1]``.
-    ``G`` is finite for the FIR reconstruction; with IIR sections (Butterworth design,
-    analogue filter) the filter's state is carried instead (:func:`_lifted_iir`), exactly.
+    The plant is :func:`cvip_sim.linearize.linearize` with the signal chain (the
+    reconstruction filter, the DA latency, the ground truth at ``t_{k+1}`` as the plant
+    reads it), from the coils to the POI outputs :data:`POI_NAMES`, deviations from the
+    equilibrium: the model of ``info["poi_acc"]`` under the coil currents.
     """
-    from cvip_sim.model import physics_jacobians, sensor_slices
-    from cvip_sim.signal_chain import stage_filter
+    from cvip_sim.linearize import linearize
 
-    model = plant.model
-    a_p, b_p, c_p, d_p = physics_jacobians(model)
-    b_p = b_p[:, :3]  # coils only: the piezo voltage is zero
-    slices = sensor_slices(model)
-    idx = np.arange(model.nsensordata)
-    poi = np.concatenate([idx[slices["poi_angacc"]], idx[slices["poi_linacc"]]])
-    c_poi, d_poi = c_p[poi], d_p[poi, :3]
-    stage = stage_filter(plant.chain, "reconstruction")
-    if stage.sos.size:
-        lifted = _lifted_iir(plant, stage, a_p, b_p, c_poi, d_poi)
-    else:
-        lifted = _lifted_fir(plant, a_p, b_p, c_poi, d_poi)
+    lin = linearize(plant, outputs=list(POI_NAMES))
+    lifted = control.ss(lin.A, lin.B[:, :3], lin.C, lin.D[:, :3], lin.dt)  # coils only
     columns = weighting_inputs(weighting)
     if columns is not None:
         lifted = control.ss(lifted.A, lifted.B, lifted.C[columns], lifted.D[columns], lifted.dt)
@@ -703,75 +687,3 @@ def _gramian(a: np.ndarray, b: np.ndarray) -> np.ndarray:
             break
         a = a @ a
     return 0.5 * (p + p.T)
-
-
-def _lifted_fir(plant, a_p, b_p, c_poi, d_poi) -> control.StateSpace:
-    """Control-rate model ``u_k -> a_poi(t_{k+1})`` on the FIR reconstruction's ``G``."""
-    from envs.physics import reconstruction_matrix
-
-    r, s = plant.decimation, plant.substeps
-    g = reconstruction_matrix(plant.chain)
-    nc = g.shape[1]
-    a_c = np.linalg.matrix_power(a_p, s)
-    b_c = sum(np.linalg.matrix_power(a_p, i) @ b_p for i in range(s))
-    pw = [np.linalg.matrix_power(a_c, i) for i in range(r + 1)]
-    nx, nu = a_p.shape[0], 3
-    k = [np.zeros((nx, nu)) for _ in range(nc + 1)]
-    for m in range(nc + 1):
-        if m >= 1:
-            k[m] += pw[r - 1] @ b_c * g[r - 1, m - 1]
-        if m < nc:
-            for j in range(1, r):
-                k[m] += pw[r - 1 - j] @ b_c * g[j - 1, m]
-    # State [x, u_{k-1}, .., u_{k-nc}], input u_k.
-    nh = nc * nu
-    a_l = np.zeros((nx + nh, nx + nh))
-    b_l = np.zeros((nx + nh, nu))
-    a_l[:nx, :nx] = pw[r]
-    b_l[:nx] = k[0]
-    for m in range(1, nc + 1):
-        a_l[:nx, nx + (m - 1) * nu : nx + m * nu] = k[m]
-    b_l[nx : nx + nu] = np.eye(nu)
-    for m in range(1, nc):
-        a_l[nx + m * nu : nx + (m + 1) * nu, nx + (m - 1) * nu : nx + m * nu] = np.eye(nu)
-    c_l = c_poi @ a_l[:nx]
-    d_l = c_poi @ b_l[:nx] + d_poi * g[r - 1, 0]
-    for c in range(1, nc):
-        c_l[:, nx + (c - 1) * nu : nx + c * nu] += d_poi * g[r - 1, c]
-    lifted = control.ss(a_l, b_l, c_l, d_l, 1.0 / plant.control_rate)
-    return lifted
-
-
-def _lifted_iir(plant, stage, a_p, b_p, c_poi, d_poi) -> control.StateSpace:
-    """Control-rate model ``u_k -> a_poi(t_{k+1})`` through a reconstruction with sections.
-
-    Notes
-    -----
-    At the converter rate the state is ``[x, z, w_prev]``: physics ``x+ = A_c x + B_c
-    w_prev`` (the DA latency: sample ``n`` runs with ``w[n - 1]``), the filter ``(A_f, B_f,
-    C_f, D_f)`` of :meth:`StageFilter.state_space` on the held command ``v = u_k``, and
-    ``w_prev+ = C_f z + D_f v``. ``R`` such steps with ``v`` constant give ``A_l =
-    A^R``, ``B_l = sum_{i<R} A^i B``; the POI reading at ``t_{k+1}`` is ``C_poi x + D_poi
-    w_prev`` (the ctrl then applied). Exact: no truncation of the IIR response.
-    """
-    r, s = plant.decimation, plant.substeps
-    nu = b_p.shape[1]
-    a_c = np.linalg.matrix_power(a_p, s)
-    b_c = sum(np.linalg.matrix_power(a_p, i) @ b_p for i in range(s))
-    a_f, b_f, c_f, d_f = stage.state_space(nu)
-    nx, nz = a_p.shape[0], a_f.shape[0]
-    n = nx + nz + nu
-    a = np.zeros((n, n))
-    b = np.zeros((n, nu))
-    a[:nx, :nx] = a_c
-    a[:nx, nx + nz :] = b_c
-    a[nx : nx + nz, nx : nx + nz] = a_f
-    b[nx : nx + nz] = b_f
-    a[nx + nz :, nx : nx + nz] = c_f
-    b[nx + nz :] = d_f
-    a_l = np.linalg.matrix_power(a, r)
-    b_l = sum(np.linalg.matrix_power(a, i) @ b for i in range(r))
-    c = np.zeros((c_poi.shape[0], n))
-    c[:, :nx] = c_poi
-    c[:, nx + nz :] = d_poi
-    return control.ss(a_l, b_l, c @ a_l, c @ b_l, 1.0 / plant.control_rate)
