@@ -7,7 +7,7 @@ rig and writes everything it shows into one directory:
 stage               what it does
 ==================  ==========================================================================
 campaign            an ideal roving campaign (massless roving triad), voice coils only,
-                    positions 2-7 by default, into ``campaign.h5`` (thesis 2-2-9)
+                    positions 2-7, 12 s per position, into ``campaign.h5`` (thesis 2-2-9)
 identification      the records reduced to the voice-coil inputs, detrended, high-passed at
                     3 Hz, the 2-sample delay removed, split into training and validation;
                     PO-MOESP with sensor roving (merge IIb, (B, D) from the compressed
@@ -23,7 +23,17 @@ plots               ``plots/*.png``: singular values, VAF heat map, data PSDs, B
 
 A stage that cannot run in this installation (a module missing) is reported by name with
 the reason, on the terminal and in :attr:`DemoResult.skipped`; it is never passed over in
-silence.
+silence. A controller whose loop diverges is reported in :attr:`DemoResult.failed`.
+
+Sizes
+-----
+The demo is the thesis' proof of concept made short enough to watch (under 3 minutes on
+two shared cores): 12 s per experiment (8 s training, 4 s validation) instead of 60 s and
+``s = 40`` block rows instead of 75 at the thesis' order ``n = 11``; on this rig the
+validation VAFs of the reference channels and of the roving x and z channels are within
+about 2 % of those of 30 s experiments with ``s = 75`` (the roving y channel is poor in
+both, which the identification's observability warning names). The closed-loop runs last
+6 s each (the first 0.5 s dropped), enough for Welch estimates with 1024-sample segments.
 """
 
 from __future__ import annotations
@@ -39,6 +49,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = [
+    "CONTROLLER_LABELS",
     "DEMO_FILES",
     "PREPROCESS_STEPS",
     "DemoConfig",
@@ -46,6 +57,8 @@ __all__ = [
     "closed_loop_stage",
     "identification_steps",
     "run_demo",
+    "structural_subsystem",
+    "summary_lines",
     "voice_coil_experiments",
 ]
 
@@ -67,10 +80,16 @@ PREPROCESS_STEPS: tuple[tuple[str, dict], ...] = (
 
 VOICE_COILS: tuple[str, ...] = ("vc_1", "vc_2", "vc_3")
 
+#: Closed-loop recipes of the demo and the labels it prints.
+CONTROLLER_LABELS: dict[str, str] = {"iff": "IFF", "wiener": "Wiener"}
+
 
 @dataclass(frozen=True)
 class DemoConfig:
     """Size and settings of a demo run (defaults: the full demo, under 3 minutes).
+
+    The defaults are the sizes of the module docstring (Sizes); :func:`run_demo` with a
+    smaller config is the reduced demo of the tests.
 
     Parameters
     ----------
@@ -89,20 +108,25 @@ class DemoConfig:
     seed : int
         Campaign and closed-loop seed.
     workers : int or None
-        Campaign worker processes (None: one per core).
+        Campaign worker processes (None: one per core). Default 1, the campaign in this
+        process: a spawned worker costs about 3 s of CPU to import MuJoCo, scipy and
+        python-control, as much as one of the demo's experiments, and the two shared
+        vCPUs of the reference machine give about one core (measured: 6 experiments of
+        12 s and their true models, 18.9 s CPU and 56 s wall with 1 worker, 24.2 s CPU
+        and 76 s wall with 2).
     magnification : float
         Motion magnification shown in the recording's 3D view.
     """
 
     positions: tuple[int, ...] = (2, 3, 4, 5, 6, 7)
-    duration: float = 30.0
-    train_seconds: float = 20.0
+    duration: float = 12.0
+    train_seconds: float = 8.0
     order: int = 11
-    s: int = 75
-    closed_loop_seconds: float = 10.0
+    s: int = 40
+    closed_loop_seconds: float = 6.0
     controllers: tuple[str, ...] = ("iff", "wiener")
     seed: int = 0
-    workers: int | None = None
+    workers: int | None = 1
     magnification: float = 1000.0
 
     def __post_init__(self) -> None:
@@ -124,7 +148,7 @@ class DemoConfig:
             if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
         controllers = tuple(self.controllers)
-        unknown = [c for c in controllers if c not in ("iff", "wiener")]
+        unknown = [c for c in controllers if c not in CONTROLLER_LABELS]
         if unknown or len(set(controllers)) != len(controllers):
             raise ValueError(
                 f"controllers must be distinct names from ('iff', 'wiener'), got {controllers}"
@@ -172,7 +196,11 @@ class DemoResult:
     failed : dict of str to str
         Parts that ran and failed (e.g. a controller whose loop diverged), with the error.
     timings : dict of str to float
-        Wall seconds per stage.
+        Wall seconds per stage, in the order run; ``"closed loop: <part>"`` entries are
+        the parts of the closed-loop stage (:attr:`cvip_sim.demo_loop.DemoLoop.timings`).
+    cpu_seconds : dict of str to float
+        CPU seconds (user + system, this process and its campaign workers) per stage: on
+        shared cores the wall time says more about the other load than about the demo.
     """
 
     out_dir: Path
@@ -186,6 +214,7 @@ class DemoResult:
     skipped: dict[str, str] = field(default_factory=dict)
     failed: dict[str, str] = field(default_factory=dict)
     timings: dict[str, float] = field(default_factory=dict)
+    cpu_seconds: dict[str, float] = field(default_factory=dict)
 
 
 def voice_coil_experiments(experiments):
@@ -226,24 +255,34 @@ def identification_steps(config: DemoConfig) -> list[tuple[str, dict]]:
     return [*PREPROCESS_STEPS, ("split", {"train_seconds": config.train_seconds})]
 
 
+def _cpu_seconds() -> float:
+    """User + system CPU of this process and of its finished children (campaign workers)."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
 class _Stages:
-    """Prints numbered stage lines with elapsed times and keeps the timings."""
+    """Prints numbered stage lines with elapsed times and keeps the wall and CPU timings."""
 
     def __init__(self, total: int, say: Callable[[str], None]) -> None:
         self.total = total
         self.say = say
         self.k = 0
         self.timings: dict[str, float] = {}
+        self.cpu: dict[str, float] = {}
         self._start = time.perf_counter()
+        self._cpu0: dict[str, float] = {}
 
     def begin(self, name: str, what: str) -> float:
         self.k += 1
         self.say(f"[{self.k}/{self.total}] {name}: {what}")
+        self._cpu0[name] = _cpu_seconds()
         return time.perf_counter()
 
     def end(self, name: str, started: float, note: str = "") -> None:
         dt = time.perf_counter() - started
         self.timings[name] = dt
+        self.cpu[name] = _cpu_seconds() - self._cpu0[name]
         total = time.perf_counter() - self._start
         extra = f", {note}" if note else ""
         self.say(f"      {name} done in {dt:.1f} s (total {total:.1f} s){extra}")
@@ -287,6 +326,7 @@ def run_demo(
     from cvip_sim.campaign_recording import CampaignLogger, plot_campaign_psds
     from cvip_sim.model import build_model
     from cvip_sim.recording import Recorder
+    from ident.data import load_campaign
 
     config = DemoConfig() if config is None else config
     if not isinstance(config, DemoConfig):
@@ -322,7 +362,7 @@ def run_demo(
             workers=config.workers,
             progress=progress,
             overwrite=True,
-            on_result=logger,
+            on_result=_announcing(logger, len(spec.experiment_keys()), say, t),
         )
         logger.finish()
         stages.end("campaign", t, f"wrote {files['campaign']}")
@@ -334,7 +374,8 @@ def run_demo(
             f"{config.train_seconds:g} s train / {spec.duration - config.train_seconds:g} s "
             "validation",
         )
-        ident = _identify(files["campaign"], config)
+        campaign = load_campaign(files["campaign"])
+        ident = _identify(campaign, config)
         say("")
         say("Validation VAF (thesis Table 2-1 layout):")
         say(ident.table)
@@ -352,7 +393,7 @@ def run_demo(
         stages.end("identification", t)
 
         # -------------------------------------------------------- closed loop
-        names = " and ".join(c.upper() if c == "iff" else c.title() for c in config.controllers)
+        names = " and ".join(CONTROLLER_LABELS[c] for c in config.controllers)
         t = stages.begin(
             "closed loop", f"{names or 'no'} controllers against cold-plate vibration"
         )
@@ -369,6 +410,7 @@ def run_demo(
             reductions = loop.reductions_db
             failed.update({f"closed loop, {k}": v for k, v in loop.failures.items()})
             stages.end("closed loop", t)
+            stages.timings.update({f"closed loop: {k}": v for k, v in loop.timings.items()})
 
         # ---------------------------------------------------------- recording
         t = stages.begin("recording", f"writing {out / DEMO_FILES['recording']}")
@@ -383,13 +425,15 @@ def run_demo(
     t = stages.begin("plots", f"writing figures into {plot_dir}")
     for p in plot_campaign_psds(logger.psds, plot_dir):
         files[f"plot:{p.stem}"] = p
-    for p in _identification_plots(ident, files["campaign"], plot_dir):
+    for p in _identification_plots(ident, campaign, plot_dir):
         files[f"plot:{p.stem}"] = p
     if loop is not None:
         for p in loop.plots(plot_dir):
             files[f"plot:{p.stem}"] = p
     stages.end("plots", t, f"{sum(k.startswith('plot:') for k in files)} figures")
 
+    for line in summary_lines(ident.vaf, ident.rows, reductions, stages.timings, stages.cpu):
+        say(line)
     if skipped or failed:
         say("demo INCOMPLETE:")
         for name, reason in skipped.items():
@@ -410,7 +454,76 @@ def run_demo(
         skipped=skipped,
         failed=failed,
         timings=dict(stages.timings),
+        cpu_seconds=dict(stages.cpu),
     )
+
+
+def summary_lines(
+    vaf: np.ndarray,
+    rows: tuple[str, ...],
+    reductions_db: dict[str, dict[str, float]],
+    timings: dict[str, float],
+    cpu_seconds: dict[str, float] | None = None,
+) -> list[str]:
+    """The closing block of the demo: worst VAF per row, reductions, wall time per stage.
+
+    Parameters
+    ----------
+    vaf : ndarray, shape (len(rows), J)
+        Validation VAF in percent.
+    rows : tuple of str
+        Output names of the VAF rows.
+    reductions_db : dict
+        :attr:`DemoResult.reductions_db` (controller label -> ``"weighted"`` and the POI
+        components, dB).
+    timings : dict of str to float
+        Wall seconds per stage; ``"closed loop: <part>"`` entries are its parts.
+    cpu_seconds : dict of str to float, optional
+        CPU seconds of the stages (not of the parts), printed next to the wall time.
+
+    Returns
+    -------
+    list of str
+    """
+    vaf = np.asarray(vaf, dtype=float)
+    if vaf.ndim != 2 or vaf.shape[0] != len(rows):
+        raise ValueError(f"vaf must have shape ({len(rows)}, J), got {vaf.shape}")
+    lines = ["", "Summary:"]
+    worst = ", ".join(f"{r} {v:.0f}%" for r, v in zip(rows, vaf.min(axis=1), strict=True))
+    lines.append(f"  lowest validation VAF per output: {worst}")
+    for label, red in reductions_db.items():
+        parts = ", ".join(f"{c} {red[c]:+.1f}" for c in ("a_x", "a_y", "a_z") if c in red)
+        lines.append(
+            f"  {label}: weighted POI acceleration {red['weighted']:+.1f} dB vs passive "
+            f"(POI {parts} dB)"
+        )
+    cpu = {} if cpu_seconds is None else cpu_seconds
+    lines.append("  time per stage [s wall" + (", s CPU]:" if cpu else "]:"))
+    for name, dt in timings.items():
+        indent = "      " if name.startswith("closed loop: ") else "    "
+        extra = f" ({cpu[name]:.1f} CPU)" if name in cpu else ""
+        lines.append(f"{indent}{name.removeprefix('closed loop: ')}: {dt:.1f}{extra}")
+    stages = [k for k in timings if not k.startswith("closed loop: ")]
+    total = f"    total: {sum(timings[k] for k in stages):.1f}"
+    if cpu:
+        total += f" ({sum(cpu.get(k, 0.0) for k in stages):.1f} CPU)"
+    lines.append(total)
+    return lines
+
+
+def _announcing(logger, total: int, say: Callable[[str], None], started: float):
+    """``on_result`` of the campaign: record the experiment, then print a progress line
+    (the progress bar only shows on a terminal, these lines everywhere)."""
+    done = 0
+
+    def on_result(result) -> None:
+        nonlocal done
+        logger(result)
+        done += 1
+        dt = time.perf_counter() - started
+        say(f"      position {result.experiment.position} simulated ({done}/{total}, {dt:.1f} s)")
+
+    return on_result
 
 
 def closed_loop_stage(
@@ -456,12 +569,11 @@ class _Identified:
     warnings: tuple[str, ...]
 
 
-def _identify(campaign_path: Path, config: DemoConfig) -> _Identified:
+def _identify(campaign, config: DemoConfig) -> _Identified:
     from ident import identify_roving
-    from ident.data import load_campaign
     from ident.preprocess import preprocess
+    from ident.simulate import vaf_table
 
-    campaign = load_campaign(campaign_path)
     experiments = voice_coil_experiments(campaign.experiments("voice_coil"))
     prep = preprocess(experiments, identification_steps(config))
     with warnings.catch_warnings(record=True) as caught:
@@ -470,23 +582,88 @@ def _identify(campaign_path: Path, config: DemoConfig) -> _Identified:
             list(prep.experiments), order=config.order, s=config.s, merge="IIb", bd="compressed"
         )
     valid = list(prep.validation)
+    # One simulation of the validation data: RovingModel.vaf_table would simulate again.
     vaf = model.vaf(valid)
     rows = (*model.ref_names, *(f"roving {r}" for r in model.rov_names))
+    positions = tuple(e.position for e in valid)
     return _Identified(
         model=model,
         vaf=vaf,
         rows=rows,
-        positions=tuple(e.position for e in valid),
-        table=model.vaf_table(valid),
+        positions=positions,
+        table=vaf_table(vaf, rows, positions),
         warnings=tuple(dict.fromkeys(str(w.message) for w in caught)),
     )
 
 
-def _identification_plots(ident: _Identified, campaign_path: Path, plot_dir: Path) -> list[Path]:
+def structural_subsystem(sys, inputs: list[str], outputs: list[str]):
+    """The ``inputs -> outputs`` block of ``sys`` without its structurally idle states.
+
+    A state is kept if the sparsity pattern of ``(A, B)`` lets some of ``inputs`` reach it
+    and that of ``(A, C)`` lets it reach some of ``outputs``; the others cannot take part
+    in the transfer, so the block's transfer function is unchanged (exactly, no
+    tolerance). The linearised rig carries a converter and anti-alias filter per output
+    channel: for one voice coil to the six reference channels this keeps about half of
+    its 333 states, and evaluating the frequency response (one LU per frequency) becomes
+    about 8 times cheaper.
+
+    Parameters
+    ----------
+    sys : control.StateSpace
+        With named inputs and outputs.
+    inputs, outputs : list of str
+        Names of the block's ports.
+
+    Returns
+    -------
+    control.StateSpace
+        Same ``dt``, ports ``inputs`` and ``outputs``.
+
+    Raises
+    ------
+    KeyError
+        On a name ``sys`` does not have.
+    """
+    import control
+
+    def index(names, have, what):
+        missing = [n for n in names if n not in have]
+        if missing:
+            raise KeyError(f"{what} {missing} not in the model's {what} {list(have)}")
+        return [list(have).index(n) for n in names]
+
+    i = index(inputs, sys.input_labels, "inputs")
+    o = index(outputs, sys.output_labels, "outputs")
+    a, b, c, d = (np.asarray(m) for m in (sys.A, sys.B, sys.C, sys.D))
+    coupled = a != 0
+
+    def closure(start: np.ndarray, step: np.ndarray) -> np.ndarray:
+        seen = start.copy()
+        while True:
+            grown = seen | np.any(step[:, seen], axis=1)
+            if np.array_equal(grown, seen):
+                return seen
+            seen = grown
+
+    # x_k reaches x_j if A[j, k] != 0; x_j is seen by x_k if A[j, k] != 0.
+    reached = closure(np.any(b[:, i] != 0, axis=1), coupled)
+    observed = closure(np.any(c[o] != 0, axis=0), coupled.T)
+    keep = np.flatnonzero(reached & observed)
+    return control.ss(
+        a[np.ix_(keep, keep)],
+        b[np.ix_(keep, i)],
+        c[np.ix_(o, keep)],
+        d[np.ix_(o, i)],
+        sys.dt,
+        inputs=list(inputs),
+        outputs=list(outputs),
+    )
+
+
+def _identification_plots(ident: _Identified, campaign, plot_dir: Path) -> list[Path]:
     import matplotlib.pyplot as plt
 
     from cvip_sim.plots import plot_bode, plot_singular_values, plot_vaf_heatmap, save
-    from ident.data import load_campaign
 
     written = []
     model = ident.model
@@ -500,9 +677,11 @@ def _identification_plots(ident: _Identified, campaign_path: Path, plot_dir: Pat
     plt.close(fig)
     # Bode of the reference-pool outputs, identified against the linearised rig at the
     # first position (the reference channels' names are the same in both models).
-    campaign = load_campaign(campaign_path)
-    true = campaign.truth.models[ident.positions[0]].to_statespace()
-    pairs = [("vc_1", name) for name in model.ref_names]
+    refs = list(model.ref_names)
+    true = structural_subsystem(
+        campaign.truth.models[ident.positions[0]].to_statespace(), ["vc_1"], refs
+    )
+    pairs = [("vc_1", name) for name in refs]
     fig = plot_bode(
         model.system, true, pairs, title="Voice coil 1 -> reference pool: identified vs true"
     )

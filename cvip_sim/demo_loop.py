@@ -15,13 +15,18 @@ run once for both controllers on one disturbance realisation:
 
 The controllers are designed on the linearised true plant, not on the demo's identified
 model: the demo's campaign excites the voice coils only, so its model has no piezo inputs.
+
+A controller fails the demo (:attr:`DemoLoop.failures`, :func:`verdict`) if its loop
+diverges on the MuJoCo plant, is unstable on the linearised plant, or does not reduce the
+weighted payload acceleration below the passive platform's.
 """
 
 from __future__ import annotations
 
 import os
+import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import control
@@ -37,12 +42,13 @@ from cvip_sim.commands.closed_loop import (
 )
 from cvip_sim.control.feedforward import shaker_feedforward
 from cvip_sim.control.weighting import band_weighting
+from cvip_sim.demo import CONTROLLER_LABELS
 from cvip_sim.errors import PlantDivergedError
 
-__all__ = ["CONTROLLERS", "DemoLoop", "run"]
+__all__ = ["CONTROLLERS", "DemoLoop", "run", "verdict"]
 
 #: Controllers of the demo: recipe name -> label printed.
-CONTROLLERS: dict[str, str] = {"iff": "IFF", "wiener": "Wiener"}
+CONTROLLERS: dict[str, str] = CONTROLLER_LABELS
 
 #: Transmissibility paths shown: pedestal bottom -> POI, same component.
 PATHS: tuple[str, ...] = ("a_z", "alpha_x", "alpha_y")
@@ -61,13 +67,19 @@ class DemoLoop:
     transient : float
         Seconds dropped from the figures.
     failures : dict of str to str
-        Controllers whose loop diverged on the plant, with the error.
+        Controllers that failed (:func:`verdict`): the loop diverged on the plant, is
+        unstable on the linear model, or made the payload worse; with the reason.
+    timings : dict of str to float
+        Wall seconds of each part, in the order run: ``linearisation``, ``C_vc design``
+        (the cold-plate model and the shaker feedforward), ``open-loop run``, then per
+        controller ``<label> design`` and ``<label> run`` (the run and its evaluation).
     """
 
     runs: dict
     reports: dict
     transient: float
     failures: dict
+    timings: dict = field(default_factory=dict)
 
     @property
     def reductions_db(self) -> dict[str, dict[str, float]]:
@@ -186,10 +198,10 @@ def run(
     A controller whose loop diverges on the MuJoCo plant (runaway motion or a command the
     piezo range refuses, :class:`cvip_sim.errors.PlantDivergedError`; a non-finite command,
     ``ValueError`` from the plant) is a result, not a crash of the demo: it is listed in
-    :attr:`DemoLoop.failures` with the error, and the other controllers still run.
+    :attr:`DemoLoop.failures` with the error, and the other controllers still run. A run
+    that completes but fails :func:`verdict` is kept (report, figures, recording) and
+    listed there too.
     """
-    import time
-
     from cvip_sim.linearize import linearize
     from cvip_sim.plant import Plant
 
@@ -199,14 +211,19 @@ def run(
     if not (np.isfinite(duration) and duration > transient + 1.0):
         raise ValueError(f"duration must exceed transient + 1 s, got {duration} and {transient}")
     start = time.perf_counter()
+    timings: dict[str, float] = {}
+    mark = [start]
 
-    def step(msg: str) -> None:
-        say(f"      {msg} ({time.perf_counter() - start:.1f} s)")
+    def step(msg: str, part: str) -> None:
+        now = time.perf_counter()
+        timings[part] = now - mark[0]
+        mark[0] = now
+        say(f"      {msg} ({now - start:.1f} s)")
 
     plant = Plant(table="tightened")
     rate = plant.control_rate
     lin = linearize(plant, outputs=linear_outputs())
-    step(f"linearised plant: {lin.nstates} states")
+    step(f"linearised plant: {lin.nstates} states", "linearisation")
     g_n = coldplate_noise_model(seed=seed, sample_rate=rate)
     c_vc = shaker_feedforward(lin, g_n, u=list(cl.VOICE_COIL_NAMES), y=list(COLD_PLATE_OUTPUTS))
     c_vc = control.ss(
@@ -218,15 +235,16 @@ def run(
         inputs=list(c_vc.input_labels),
         outputs=list(c_vc.output_labels),
     )
-    step(f"cold-plate model G_n ({g_n.nstates} states) and shaker feedforward C_vc")
+    step(f"cold-plate model G_n ({g_n.nstates} states) and shaker feedforward C_vc", "C_vc design")
     dist = cl.feedforward_disturbance(c_vc, duration, sample_rate=rate, seed=seed)
     runs = {"open_loop": cl.run_open_loop(plant, dist, seed=seed + 1)}
+    step(f"passive platform run ({duration:g} s)", "open-loop run")
     weighting = band_weighting([f"poi_{c}" for c in OBJECTIVE], 1.0 / rate)
     reports, failures = {}, {}
     for kind in controllers:
         label = CONTROLLERS[kind]
         k = design_controller(kind, lin, c_vc)
-        step(f"{label} designed ({k.nstates} states)")
+        step(f"{label} designed ({k.nstates} states)", f"{label} design")
         try:
             runs[label] = cl.run_closed_loop(plant, k, dist, seed=seed + 1)
         except (PlantDivergedError, ValueError) as exc:
@@ -234,7 +252,7 @@ def run(
             # inside it is the loop's: runaway motion, a command beyond the piezo range, or
             # a non-finite command (the plant refuses NaN input) from a growing state.
             failures[label] = f"closed loop diverged: {exc}"
-            step(f"{label}: FAILED: {failures[label]}")
+            step(f"{label}: FAILED: {failures[label]}", f"{label} run")
             continue
         reports[label] = cl.evaluate(
             runs[label],
@@ -250,10 +268,47 @@ def run(
             for n, v in zip(rep.truth_names, rep.poi_reduction_db, strict=True)
             if n in OBJECTIVE
         )
-        # A negative reduction is printed as such: the controller made the payload worse.
-        verdict = "" if rep.weighted_reduction_db > 0 else ", WORSE than the passive platform"
         step(
             f"{label}: weighted POI acceleration reduction {rep.weighted_reduction_db:+.1f} dB "
-            f"(POI {comps} dB{verdict})"
+            f"(POI {comps} dB)",
+            f"{label} run",
         )
-    return DemoLoop(runs=runs, reports=reports, transient=transient, failures=failures)
+        problem = verdict(rep)
+        if problem:
+            # The run is kept (figures, recording), but the demo must not call it a success.
+            failures[label] = problem
+            say(f"      {label}: FAILED: {problem}")
+    return DemoLoop(
+        runs=runs, reports=reports, transient=transient, failures=failures, timings=timings
+    )
+
+
+def verdict(report) -> str:
+    """Why a completed closed-loop run is not a working controller, or ``""`` if it is.
+
+    A controller fails the demo if its loop on the linearised plant is unstable (a 6 s
+    run may end before a slow divergence shows) or if it does not reduce the weighted
+    payload acceleration ``e = J a_poi`` below the passive platform's (a reduction of
+    0 dB or less).
+
+    Parameters
+    ----------
+    report : cvip_sim.closed_loop.LoopReport
+
+    Returns
+    -------
+    str
+    """
+    stab = report.stability
+    if stab is not None and not stab.stable:
+        return (
+            f"the loop on the linearised plant is unstable ({stab.unstable_poles} poles on or "
+            f"outside the unit circle, spectral radius {stab.spectral_radius:.6f} at "
+            f"{stab.worst_frequency_hz:.1f} Hz)"
+        )
+    if not report.weighted_reduction_db > 0:
+        return (
+            f"WORSE than the passive platform: weighted POI acceleration reduction "
+            f"{report.weighted_reduction_db:+.1f} dB"
+        )
+    return ""

@@ -17,7 +17,7 @@ from cvip_sim.recording import layout as L
 from cvip_sim.recording import vaf_markdown
 from ident.experiment import RovingExperiment
 
-#: The reduced demo of CI: 2 positions, 4 s (3 s train), order 8, s = 20.
+#: The reduced demo of CI: 2 positions, 4 s (3 s train), order 8, s = 20, IFF for 2 s.
 SMALL = DemoConfig(
     positions=(2, 3),
     duration=4.0,
@@ -26,7 +26,16 @@ SMALL = DemoConfig(
     s=20,
     closed_loop_seconds=2.0,
     controllers=("iff",),
-    workers=2,
+)
+
+#: Every figure of the reduced demo.
+PLOTS = (
+    "bode.png",
+    "psd_voice_coil_reference.png",
+    "psd_voice_coil_roving.png",
+    "singular_values.png",
+    "transmissibility_iff.png",
+    "vaf.png",
 )
 
 
@@ -51,23 +60,58 @@ def demo_run(tmp_path_factory):
 
 @pytest.mark.slow
 def test_demo_writes_every_output(demo_run):
+    from cvip_sim.closed_loop import load_runs
+    from ident.data import load_campaign
+
     out, result, _ = demo_run
-    assert (out / DEMO_FILES["campaign"]).is_file()
-    assert (out / DEMO_FILES["recording"]).is_file()
-    assert result.files["recording"] == out / DEMO_FILES["recording"]
-    pngs = sorted(p.name for p in (out / DEMO_FILES["plots"]).glob("*.png"))
-    for name in (
-        "psd_voice_coil_reference.png",
-        "psd_voice_coil_roving.png",
-        "singular_values.png",
-        "vaf.png",
-        "bode.png",
-    ):
-        assert name in pngs
-    for p in (out / DEMO_FILES["plots"]).glob("*.png"):
-        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not result.skipped and not result.failed
+    want = {k: out / v for k, v in DEMO_FILES.items() if k != "plots"}
+    want.update({f"plot:{p.removesuffix('.png')}": out / "plots" / p for p in PLOTS})
+    assert result.files == want
+    assert sorted(p.name for p in out.iterdir()) == sorted(DEMO_FILES.values())
+    assert sorted(p.name for p in (out / DEMO_FILES["plots"]).iterdir()) == list(PLOTS)
+    for p in (out / DEMO_FILES["plots"]).iterdir():
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 10_000
+    campaign = load_campaign(out / DEMO_FILES["campaign"])
+    experiments = campaign.experiments("voice_coil")
+    assert [e.position for e in experiments] == list(SMALL.positions)
+    assert all(e.n_samples == SMALL.duration * 1e3 for e in experiments)
+    assert set(campaign.truth.models) == set(SMALL.positions)
+    runs = load_runs(out / DEMO_FILES["closed_loop"])
+    assert set(runs) == {"open_loop", "iff"}
+    assert all(r.n_samples == SMALL.closed_loop_seconds * 1e3 for r in runs.values())
+    assert read_rrd(out / DEMO_FILES["recording"])  # readable, checked in detail below
     # No temporary file is left next to the outputs.
-    assert not [p for p in out.iterdir() if p.name.startswith(".")]
+    assert not [p for p in out.rglob(".*")]
+
+
+@pytest.mark.slow
+def test_demo_prints_its_progress_the_figures_and_the_times(demo_run):
+    _, result, lines = demo_run
+    text = "\n".join(lines)
+    for k, stage in enumerate(["campaign", "identification", "closed loop"], start=1):
+        assert any(line.startswith(f"[{k}/5] {stage}:") for line in lines)
+    for k, p in enumerate(SMALL.positions, start=1):
+        assert f"      position {p} simulated ({k}/{len(SMALL.positions)}, " in text
+    red = result.reductions_db["IFF"]
+    assert red["weighted"] > 0
+    assert f"IFF: weighted POI acceleration reduction {red['weighted']:+.1f} dB" in text
+    parts = ", ".join(f"{c} {red[c]:+.1f}" for c in ("a_x", "a_y", "a_z"))
+    assert (
+        f"  IFF: weighted POI acceleration {red['weighted']:+.1f} dB vs passive (POI {parts} dB)"
+        in lines
+    )
+    stages = ["campaign", "identification", "closed loop", "recording", "plots"]
+    parts = ["linearisation", "C_vc design", "open-loop run", "IFF design", "IFF run"]
+    loop_parts = [f"closed loop: {p}" for p in parts]
+    assert list(result.timings) == [*stages[:3], *loop_parts, *stages[3:]]
+    assert list(result.cpu_seconds) == stages
+    assert all(v >= 0 for v in (*result.timings.values(), *result.cpu_seconds.values()))
+    for name in stages:
+        want = f"    {name}: {result.timings[name]:.1f} ({result.cpu_seconds[name]:.1f} CPU)"
+        assert want in lines
+    assert lines[-1] == f"demo complete: outputs in {result.out_dir}"
+    assert "INCOMPLETE" not in text
 
 
 @pytest.mark.slow
@@ -82,10 +126,9 @@ def test_demo_prints_and_saves_the_vaf_table(demo_run):
     first_row = next(line for line in result.vaf_table.splitlines() if line.startswith("piezo_1"))
     cells = [float(c.rstrip("%")) for c in first_row.split("|")[1].split()]
     np.testing.assert_allclose(cells, np.round(result.vaf[0]), atol=0.5 + 1e-9)
-    # Progress: every stage announced and timed.
-    for k, stage in enumerate(["campaign", "identification", "closed loop"], start=1):
-        assert any(line.startswith(f"[{k}/5] {stage}:") for line in lines)
-    assert set(result.timings) >= {"campaign", "identification", "recording", "plots"}
+    lows = zip(result.vaf_rows, result.vaf.min(axis=1), strict=True)
+    worst = ", ".join(f"{r} {v:.0f}%" for r, v in lows)
+    assert f"  lowest validation VAF per output: {worst}" in lines
 
 
 @pytest.mark.slow
@@ -123,11 +166,8 @@ def test_demo_closed_loop_is_printed_saved_and_recorded(demo_run):
 
     out, result, lines = demo_run
     text = "\n".join(lines)
-    assert not result.skipped
-    assert set(result.reductions_db) | {k.split(", ")[-1] for k in result.failed} == {"IFF"}
-    if result.failed:
-        assert "demo INCOMPLETE" in text and "FAILED closed loop, IFF" in text
-        return
+    assert not result.skipped and not result.failed
+    assert set(result.reductions_db) == {"IFF"}
     red = result.reductions_db["IFF"]
     assert f"IFF: weighted POI acceleration reduction {red['weighted']:+.1f} dB" in text
     runs = load_runs(out / DEMO_FILES["closed_loop"])

@@ -108,6 +108,73 @@ def test_no_report_no_transmissibility(tmp_path):
     assert "/" + L.transmissibility_path("closed_loop") not in read_rrd(path)
 
 
+def stability(stable: bool):
+    return SimpleNamespace(
+        stable=stable, unstable_poles=0 if stable else 2, spectral_radius=1.0012,
+        worst_frequency_hz=61.25,
+    )  # fmt: skip
+
+
+def test_verdict_fails_unstable_and_worse_controllers():
+    from cvip_sim.demo_loop import verdict
+
+    good = SimpleNamespace(stability=stability(True), weighted_reduction_db=3.2)
+    assert verdict(good) == ""
+    assert verdict(SimpleNamespace(stability=None, weighted_reduction_db=0.1)) == ""
+    worse = SimpleNamespace(stability=stability(True), weighted_reduction_db=-5.06)
+    assert verdict(worse) == (
+        "WORSE than the passive platform: weighted POI acceleration reduction -5.1 dB"
+    )
+    assert "WORSE" in verdict(SimpleNamespace(stability=None, weighted_reduction_db=0.0))
+    unstable = SimpleNamespace(stability=stability(False), weighted_reduction_db=9.0)
+    assert verdict(unstable) == (
+        "the loop on the linearised plant is unstable (2 poles on or outside the unit "
+        "circle, spectral radius 1.001200 at 61.2 Hz)"
+    )
+
+
+@pytest.mark.slow
+def test_a_worse_controller_is_a_failure_with_its_run_kept(monkeypatch):
+    import control
+
+    from cvip_sim import closed_loop, demo_loop
+    from cvip_sim.errors import PlantDivergedError
+
+    def design(kind, lin, c_vc):
+        return control.ss(
+            [], [], [], np.zeros((3, 3)), 1e-3, inputs=[f"piezo_{i}" for i in (1, 2, 3)],
+            outputs=[f"pz_{i}" for i in (1, 2, 3)], name=kind,
+        )  # fmt: skip
+
+    def run_closed_loop(plant, k, dist, seed):
+        if k.name == "iff":
+            raise PlantDivergedError(0.25, "qpos", "runaway motion")
+        return SimpleNamespace(controller=k)
+
+    def evaluate(rec, open_loop, **kwargs):
+        return SimpleNamespace(
+            stability=stability(True), weighted_reduction_db=-2.0, truth_names=TRUTH_COMPONENTS,
+            poi_reduction_db=np.zeros(6),
+        )  # fmt: skip
+
+    monkeypatch.setattr(demo_loop, "design_controller", design)
+    monkeypatch.setattr(closed_loop, "run_closed_loop", run_closed_loop)
+    monkeypatch.setattr(closed_loop, "evaluate", evaluate)
+    lines: list[str] = []
+    loop = demo_loop.run(2.0, say=lines.append)
+    assert set(loop.runs) == {"open_loop", "Wiener"} and set(loop.reports) == {"Wiener"}
+    assert loop.failures["IFF"].startswith("closed loop diverged: plant diverged at t = 0.25")
+    assert loop.failures["Wiener"] == (
+        "WORSE than the passive platform: weighted POI acceleration reduction -2.0 dB"
+    )
+    assert "      Wiener: FAILED: WORSE than the passive platform" in "\n".join(lines)
+    assert list(loop.timings) == [
+        "linearisation", "C_vc design", "open-loop run", "IFF design", "IFF run",
+        "Wiener design", "Wiener run",
+    ]  # fmt: skip
+    assert all(v >= 0 for v in loop.timings.values())
+
+
 @pytest.mark.slow
 def test_a_diverging_loop_is_a_named_failure_not_a_crash(monkeypatch):
     from cvip_sim import closed_loop, demo_loop

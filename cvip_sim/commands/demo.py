@@ -25,23 +25,32 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``demo`` subcommand."""
     p = subparsers.add_parser(
         "demo",
-        help="run campaign, identification and closed loop end to end (about 3 minutes)",
+        help="run campaign, identification and closed loop end to end (under 3 minutes)",
         description=(
             "Simulate an ideal roving campaign (positions 2-7, voice coils only), identify "
             "a model by PO-MOESP with sensor roving and print its validation VAF, run IFF "
             "and Wiener controllers in closed loop against cold-plate vibration and print "
             "the reductions, and write a rerun recording (demo.rrd) and figures (plots/) "
-            "into OUT. Stages that this installation cannot run are named with the reason."
+            "into OUT. Stages that this installation cannot run are named with the reason. "
+            "Exit status 0 when every stage ran and every controller improved on the "
+            "passive platform, 3 otherwise."
         ),
     )
     p.add_argument("--out", default="cvip-demo", metavar="DIR", help="output directory")
-    p.add_argument("--workers", type=int, metavar="N", help="campaign workers (default: cores)")
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        metavar="N",
+        help="campaign worker processes (default 1: the campaign runs in this process)",
+    )
     p.add_argument("--seed", type=int, default=0, metavar="N", help="seed (default 0)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the demo; 0 when every stage ran, 3 when a stage was skipped or failed."""
+    """Run the demo; 0 when every stage ran, 3 when a stage was skipped or a controller
+    failed (its loop diverged, is unstable on the linear model, or made the payload worse)."""
     from cvip_sim.demo import DemoConfig, run_demo
 
     result = run_demo(args.out, DemoConfig(workers=args.workers, seed=args.seed))
