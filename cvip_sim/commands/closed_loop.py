@@ -42,6 +42,7 @@ from scipy import linalg, signal
 from cvip_sim.closed_loop import ACTUATOR_NAMES, SENSOR_NAMES, VOICE_COIL_NAMES
 
 __all__ = [
+    "DESIGN_RTOL",
     "OBJECTIVE",
     "coldplate_noise_model",
     "design_controller",
@@ -52,8 +53,13 @@ __all__ = [
     "payload_variant",
     "register",
     "run",
+    "sensor_noise_model",
 ]
 
+#: Relative error bound of the model reductions in the Wiener designs (``design_controller``):
+#: on the default plant the nominal filter has 84 states and loses 0.04 dB of the exact
+#: weighted-variance reduction against a design with 1e-3 (112 states).
+DESIGN_RTOL = 1e-2
 #: POI components weighted by ``J`` (the linear accelerations, m/s^2).
 OBJECTIVE: tuple[str, ...] = ("a_x", "a_y", "a_z")
 CONTROLLERS = ("iff", "wiener", "cautious")
@@ -188,6 +194,103 @@ def _sos_state_space(sos: np.ndarray) -> tuple[np.ndarray, ...]:
     return a, b, c, d
 
 
+def sensor_noise_model(plant=None, names: Sequence[str] = SENSOR_NAMES) -> control.StateSpace:
+    """The noise the plant's acquisition adds to the readings ``names``, at the control rate.
+
+    Parameters
+    ----------
+    plant : cvip_sim.plant.Plant, optional
+        Its signal-chain configuration and channel specs (noise density, ADC step);
+        default those of ``Plant()`` (default parameters and chain), without building it.
+    names : sequence of str
+        Reference channels (default the piezo sensors ``piezo_1..3``).
+
+    Returns
+    -------
+    control.StateSpace
+        From ``R`` unit white inputs per channel (``<name>:n0 .. :n{R-1}``, the noise of
+        the ``R = converter_rate / control_rate`` converter samples of one control period)
+        to outputs ``names`` in the readings' units; second moments exact for white noise.
+
+    Raises
+    ------
+    KeyError
+        A name that is not one of the plant's reference channels.
+
+    Notes
+    -----
+    :class:`cvip_sim.signal_chain.AcquisitionStage` adds ``sigma e[n]`` at the converter
+    rate after the charge amplifier (and analogue filter), with ``sigma^2 = rho^2 f_c / 2``
+    for the one-sided density ``rho`` (if ``chain.noise``), then rounds to the ADC step
+    ``q``, which adds ``q^2 / 12`` of white noise (if ``chain.quantisation``; the
+    quantisation noise is white and independent of the signal because the Gaussian noise
+    before it exceeds ``q``: 7.1e-4 V against 3.1e-4 V by default). The sum goes through
+    the digital anti-alias filter ``F = (a, b, c, d)`` and is decimated, ``y_k =
+    f[kR]``. Lifting the filter over one control period gives the exact 1 kHz model
+    with the period's ``R`` noise samples as inputs,
+
+    .. math::
+
+        x_{k+1} = a^R x_k + [a^{R-1} b, \\dots, a b, b]\\, \\sigma e_k, \\qquad
+        y_k = c\\, x_k + [d, 0, \\dots, 0]\\, \\sigma e_k .
+
+    With the default FIR chain this gives 2.9e-4 V RMS per piezo reading and a lag-one
+    correlation of -0.08 (a plant at rest measures 2.87-2.92e-4 V and -0.07..-0.09).
+    """
+    from cvip_sim.control.statespace import make_ss, series
+    from cvip_sim.signal_chain import fir_state_space, sos_state_space, stage_filter
+
+    if plant is None:
+        from cvip_sim.params import PlatformParams
+        from cvip_sim.plant import sensor_channels
+        from cvip_sim.signal_chain import SignalChainConfig
+
+        chain = SignalChainConfig()
+        channels = sensor_channels(PlatformParams(), chain, (1,))
+    else:
+        chain, channels = plant.chain, plant.channels
+    specs = {c.name: c for c in channels}
+    names = list(names)
+    for nm in names:
+        if nm not in specs:
+            raise KeyError(f"sensor_noise_model: unknown channel {nm!r}; channels: {list(specs)}")
+    stage = stage_filter(chain, "anti_alias")
+    fs = 1.0 / chain.converter_rate
+    fir = make_ss(*fir_state_space(stage.fir, 1), fs)
+    iir = make_ss(*sos_state_space(stage.digital_sos, 1), fs)
+    filt = series(iir, fir)
+    a, b, c, d = (np.asarray(m, dtype=float).copy() for m in (filt.A, filt.B, filt.C, filt.D))
+    a, b, c = a.reshape(filt.nstates, -1), b.reshape(filt.nstates, 1), c.reshape(1, -1)
+    r = chain.decimation
+    n = a.shape[0]
+    cols, power = [], np.eye(n)
+    for _ in range(r):
+        cols.append(power @ b)
+        power = a @ power
+    a_l = power
+    b_l = np.hstack(cols[::-1]) if n else np.zeros((0, r))
+    d_l = np.hstack([d, np.zeros((1, r - 1))])
+    sigma = []
+    for nm in names:
+        var = 0.0
+        if chain.noise:
+            var += specs[nm].noise_density ** 2 * chain.converter_rate / 2
+        if chain.quantisation:
+            var += specs[nm].lsb ** 2 / 12
+        sigma.append(np.sqrt(var))
+    k = len(names)
+    eye = np.eye(k)
+    return make_ss(
+        np.kron(eye, a_l),
+        np.kron(np.diag(sigma), b_l),
+        np.kron(eye, c),
+        np.kron(np.diag(sigma), d_l),
+        1.0 / chain.control_rate,
+        inputs=[f"{nm}:n{i}" for nm in names for i in range(r)],
+        outputs=names,
+    )
+
+
 def payload_variant(params, scale: float):
     """``params`` with the payload (top plate and both dummy masses) ``scale`` times as heavy."""
     if not (np.isfinite(scale) and scale > 0):
@@ -206,6 +309,8 @@ def design_controller(
     weighting: control.StateSpace | None = None,
     variants: Sequence[control.StateSpace] = (),
     rho: float = 1.0,
+    noise_model: control.StateSpace | None = None,
+    reduction_rtol: float | None = DESIGN_RTOL,
 ) -> control.StateSpace:
     """Synthesise ``iff``, ``wiener`` or ``cautious`` on a linear model (module docstring).
 
@@ -222,6 +327,15 @@ def design_controller(
         Alternative linear models (``cautious``: e.g. payload mass -20 %, +20 %).
     rho : float
         ``rho_pa`` of the artificial feedback-uncertainty path (Eq. 3-19), ``cautious`` only.
+    noise_model : control.StateSpace, optional
+        The piezo-sensor noise of the plant the controller will run on
+        (:func:`sensor_noise_model`); default that of the default plant and chain (noise
+        and ADC quantisation on). Pass ``sensor_noise_model(plant)`` for any other plant
+        (it is zero for ideal sensors).
+    reduction_rtol : float or None
+        Relative error bound of the balanced truncations of the design plant and of the
+        Youla parameter (:func:`cvip_sim.control.feedback.cautious_wiener`); ``None``
+        designs on the full model (several hundred controller states, minutes).
 
     Raises
     ------
@@ -242,14 +356,28 @@ def design_controller(
     z = [f"poi_{c}" for c in OBJECTIVE]
     dt = float(linear_plant.dt)
     j = band_weighting(z, dt) if weighting is None else weighting
-    ports = {"u": list(ACTUATOR_NAMES), "y": list(SENSOR_NAMES), "z": z, "weighting": j}
+    noise = sensor_noise_model() if noise_model is None else noise_model
+    ports = {
+        "u": list(ACTUATOR_NAMES),
+        "y": list(SENSOR_NAMES),
+        "z": z,
+        "weighting": j,
+        "reduction_rtol": reduction_rtol,
+    }
     if kind == "wiener":
-        k = nominal_wiener(linear_plant, disturbance_model, **ports)
+        k = nominal_wiener(linear_plant, disturbance_model, noise_model=noise, **ports)
     else:
         if not variants:
             raise ValueError("the cautious design needs at least one variant model")
         unc = uncertainty_from_models(linear_plant, list(variants), disturbance_model, **ports)
-        k = cautious_wiener(linear_plant, disturbance_model, uncertainty=unc, rho_pa=rho, **ports)
+        k = cautious_wiener(
+            linear_plant,
+            disturbance_model,
+            uncertainty=unc,
+            rho_pa=rho,
+            noise_model=noise,
+            **ports,
+        )
     return control.ss(
         k.A,
         k.B,
@@ -389,7 +517,9 @@ def run(args: argparse.Namespace) -> int:
             for scale in (0.8, 1.2):
                 varied = Plant(payload_variant(params, scale), table=args.table, chain=chain)
                 variants.append(linearize(varied, outputs=linear_outputs()))
-        k = design_controller(kind, lin, dist_model, variants=variants)
+        k = design_controller(
+            kind, lin, dist_model, variants=variants, noise_model=sensor_noise_model(plant)
+        )
     closed = cl.run_closed_loop(plant, k, dist, seed=args.seed + 1, stop_on_divergence=True)
     open_ = cl.run_open_loop(plant, dist, seed=args.seed + 1)
     print(f"disturbance: {dist.description}; {args.duration:g} s, seed {args.seed}")

@@ -40,11 +40,14 @@ from dataclasses import dataclass
 import control
 import numpy as np
 
+from cvip_sim.control.reduction import BalancedReduction, balanced_truncation
 from cvip_sim.control.statespace import (
+    block_diag,
     gain,
     hstack,
     make_ss,
     matrices,
+    minimal_realization,
     parallel,
     peak_gain,
     require_discrete,
@@ -110,6 +113,7 @@ class CvipProblem:
     h_eu: control.StateSpace
     p_yu: control.StateSpace
     weighting: control.StateSpace
+    reduction: BalancedReduction | None = None
 
 
 def cvip_problem(
@@ -120,6 +124,7 @@ def cvip_problem(
     y: Sequence[str],
     z: Sequence[str],
     weighting: control.StateSpace | None = None,
+    reduction_rtol: float | None = None,
 ) -> CvipProblem:
     """Assemble ``H_es, H_ys, H_eu, P_ps,pa`` (Eqs. 3-3 .. 3-5) from a plant with named ports.
 
@@ -135,13 +140,41 @@ def cvip_problem(
         Piezo actuator inputs, piezo sensor outputs, payload (performance) outputs.
     weighting : control.StateSpace, optional
         ``J`` with inputs named ``z``; default :func:`band_weighting` (10-40 Hz).
+    reduction_rtol : float, optional
+        Reduce the generalised plant (Notes) by balanced truncation with this relative
+        error bound (:func:`cvip_sim.control.reduction.balanced_truncation`); ``None``
+        keeps every state.
+
+    Returns
+    -------
+    CvipProblem
+        With ``reduction`` set to the :class:`BalancedReduction` of the scaled generalised
+        plant when ``reduction_rtol`` is given.
 
     Raises
     ------
     KeyError
         Unknown names, or a ``weighting`` whose inputs are not ``z``.
     ValueError
-        Continuous-time or unstable models, dt mismatch.
+        Continuous-time or unstable models, dt mismatch, a non-positive ``reduction_rtol``.
+
+    Notes
+    -----
+    The reduction acts on the generalised plant
+
+    .. math::
+
+        G = \\begin{bmatrix} S_e^{-1} & \\\\ & S_y^{-1} \\end{bmatrix}
+            \\begin{bmatrix} J P_{pl,vc} C_{vc} & J P_{pl,pa} \\\\
+                P_{ps,vc} C_{vc} & P_{ps,pa} \\end{bmatrix}
+            \\begin{bmatrix} I & \\\\ & S_u \\end{bmatrix},
+
+    one realisation whose four blocks share the states of ``J``, the plant and
+    ``C_vc`` (so the reduced blocks share theirs too, and the IMC controller carries
+    them once). The static scalings make each block's size comparable, so that the
+    bound ``2 sum_{i>r} sigma_i <= rtol sigma_1`` is relative for every block:
+    ``S_e = max sigma(H_es)``, ``S_y = max sigma(H_ys)`` and ``S_u = S_e / max
+    sigma(H_eu)`` (peak gains on a frequency grid). The reduced blocks are scaled back.
     """
     u, y, z = list(u), list(y), list(z)
     dt = require_discrete(plant, disturbance, names=["plant", "disturbance"])
@@ -162,12 +195,57 @@ def cvip_problem(
     p_yu = select(plant, inputs=u, outputs=y)
     for sys, label in ((p_zd, "P_pl,vc"), (p_zu, "P_pl,pa"), (p_yd, "P_ps,vc"), (p_yu, "P_ps,pa")):
         require_stable(sys, f"plant block {label}")
-    return CvipProblem(
+    full = CvipProblem(
         h_es=series(weighting, p_zd, disturbance),
         h_ys=series(p_yd, disturbance),
         h_eu=series(weighting, p_zu),
         p_yu=p_yu,
         weighting=weighting,
+    )
+    if reduction_rtol is None:
+        return full
+    if not (np.isfinite(reduction_rtol) and reduction_rtol > 0):
+        raise ValueError(f"reduction_rtol must be finite and > 0, got {reduction_rtol!r}")
+    return _reduced_problem(full, plant, disturbance, u=u, y=y, z=z, rtol=reduction_rtol)
+
+
+def _reduced_problem(full, plant, disturbance, *, u, y, z, rtol) -> CvipProblem:
+    dt = float(plant.dt)
+    d_names = list(disturbance.output_labels)
+    s_names = list(disturbance.input_labels)
+    weighting = full.weighting
+    e_names = list(weighting.output_labels)
+    s_e = peak_gain(full.h_es)
+    s_y = peak_gain(full.h_ys)
+    g_eu = peak_gain(full.h_eu)
+    if min(s_e, s_y, g_eu) <= 0:
+        raise ValueError(
+            "reduction: a block of the generalised plant is zero (H_es, H_ys or H_eu); "
+            "nothing to design"
+        )
+    s_u = s_e / g_eu
+    core = select(plant, inputs=[*d_names, *u], outputs=[*z, *y])
+    left = block_diag(
+        _scaled(weighting, 1.0 / s_e), gain(np.eye(len(y)) / s_y, dt, inputs=y, outputs=y)
+    )
+    right = block_diag(disturbance, gain(s_u * np.eye(len(u)), dt, inputs=u, outputs=u))
+    g = _named(series(left, core, right), inputs=[*s_names, *u], outputs=[*e_names, *y])
+    red = balanced_truncation(g, rtol=rtol)
+    g_r = red.system
+    unscale_e = gain(s_e * np.eye(len(e_names)), dt, inputs=e_names, outputs=e_names)
+    unscale_y = gain(s_y * np.eye(len(y)), dt, inputs=y, outputs=y)
+    unscale_u = gain(np.eye(len(u)) / s_u, dt, inputs=u, outputs=u)
+
+    def block(outs, ins):
+        return select(g_r, inputs=ins, outputs=outs)
+
+    return CvipProblem(
+        h_es=series(unscale_e, block(e_names, s_names)),
+        h_ys=series(unscale_y, block(y, s_names)),
+        h_eu=series(unscale_e, block(e_names, u), unscale_u),
+        p_yu=series(unscale_y, block(y, u), unscale_u),
+        weighting=weighting,
+        reduction=red,
     )
 
 
@@ -180,6 +258,7 @@ def uncertainty_from_models(
     y: Sequence[str],
     z: Sequence[str],
     weighting: control.StateSpace | None = None,
+    reduction_rtol: float | None = None,
 ) -> Uncertainty:
     """Uncertainty factors from a set of plausible plants (e.g. payload mass +-x %).
 
@@ -190,8 +269,9 @@ def uncertainty_from_models(
     variants : sequence of control.StateSpace
         ``K >= 1`` alternative models with the same ports (e.g. identified on other data
         or built with other parameters).
-    disturbance, u, y, z, weighting
-        As for :func:`cvip_problem`.
+    disturbance, u, y, z, weighting, reduction_rtol
+        As for :func:`cvip_problem`; with ``reduction_rtol`` every model is reduced
+        (with its own scaling) before the differences are taken.
 
     Returns
     -------
@@ -206,10 +286,9 @@ def uncertainty_from_models(
     """
     if len(variants) == 0:
         raise ValueError("uncertainty_from_models: variants is empty")
-    base = cvip_problem(nominal, disturbance, u=u, y=y, z=z, weighting=weighting)
-    probs = [
-        cvip_problem(v, disturbance, u=u, y=y, z=z, weighting=base.weighting) for v in variants
-    ]
+    opts = {"u": u, "y": y, "z": z, "reduction_rtol": reduction_rtol}
+    base = cvip_problem(nominal, disturbance, weighting=weighting, **opts)
+    probs = [cvip_problem(v, disturbance, weighting=base.weighting, **opts) for v in variants]
     k = len(probs)
     scale = 1.0 / np.sqrt(k)
 
@@ -254,13 +333,16 @@ def _scaled(sys: control.StateSpace, factor: float) -> control.StateSpace:
 class AugmentedProblem:
     """The stacked Wiener problem of Eq. 3-19 and the IMC feedback path.
 
-    ``W = argmin ||h_es + h_eu W h_ys||_2`` and ``C_pa = (I + W p_yu)^{-1} W``.
+    ``W = argmin ||h_es + h_eu W h_ys||_2`` and ``C_pa = (I + W p_yu)^{-1} W``;
+    ``reduction`` is the balanced truncation of the generalised plant, if one was asked
+    for (:func:`cvip_problem`).
     """
 
     h_es: control.StateSpace
     h_eu: control.StateSpace
     h_ys: control.StateSpace
     p_yu: control.StateSpace
+    reduction: BalancedReduction | None = None
 
     def cost(self, controller: control.StateSpace) -> float:
         """The design cost ``||h_es + h_eu W h_ys||_2^2`` reached by any controller.
@@ -286,6 +368,8 @@ def augmented_problem(
     rho_ps: float = 0.0,
     effort_weight: float = 1e-3,
     sensor_noise: float = 1e-3,
+    noise_model: control.StateSpace | None = None,
+    reduction_rtol: float | None = None,
 ) -> AugmentedProblem:
     """Stack the blocks of Eq. 3-19 (parameters as :func:`cautious_wiener`)."""
     u, y, z = list(u), list(y), list(z)
@@ -304,7 +388,12 @@ def augmented_problem(
         raise ValueError("cautious_wiener: rho_pa > 0 needs uncertainty.ps_pa_right")
     if rho_ps > 0 and unc.ps_pa_left is None:
         raise ValueError("cautious_wiener: rho_ps > 0 needs uncertainty.ps_pa_left")
-    prob = cvip_problem(plant, disturbance, u=u, y=y, z=z, weighting=weighting)
+    noise_block = None
+    if noise_model is not None:
+        noise_block = _noise_block(noise_model, y, float(plant.dt))
+    prob = cvip_problem(
+        plant, disturbance, u=u, y=y, z=z, weighting=weighting, reduction_rtol=reduction_rtol
+    )
     dt = float(plant.dt)
     m, l = len(u), len(y)
 
@@ -321,6 +410,8 @@ def augmented_problem(
         col_blocks.append(unc.ps_vc)
     if rho_ps > 0:
         col_blocks.append(_scaled(unc.ps_pa_left, np.sqrt(rho_ps)))
+    if noise_block is not None:
+        col_blocks.append(noise_block)
     eps_y = sensor_noise * peak_gain(prob.h_ys)
     if eps_y > 0:
         col_blocks.append(gain(eps_y * np.eye(l), dt, outputs=y))
@@ -347,7 +438,25 @@ def augmented_problem(
     if n_rows > ne:
         h_es = vstack(h_es, gain(np.zeros((n_rows - ne, n_cols)), dt), outputs=e_names)
     h_es = _named(h_es, inputs=s_names, outputs=e_names)
-    return AugmentedProblem(h_es=h_es, h_eu=h_eu, h_ys=h_ys, p_yu=prob.p_yu)
+    return AugmentedProblem(
+        h_es=h_es, h_eu=h_eu, h_ys=h_ys, p_yu=prob.p_yu, reduction=prob.reduction
+    )
+
+
+def _noise_block(noise_model, y, dt) -> control.StateSpace:
+    """The sensor-noise shaping filter with its outputs in the order of ``y``."""
+    if not isinstance(noise_model, control.StateSpace):
+        raise TypeError(
+            f"noise_model must be a control.StateSpace, got {type(noise_model).__name__}"
+        )
+    require_discrete(noise_model, names=["noise_model"])
+    if not np.isclose(float(noise_model.dt), dt):
+        raise ValueError(f"noise_model has dt {noise_model.dt}, the plant {dt}")
+    outs = list(noise_model.output_labels)
+    if sorted(outs) != sorted(y):
+        raise KeyError(f"noise_model outputs {outs} must be the sensor names y {list(y)}")
+    require_stable(noise_model, "noise_model")
+    return select(noise_model, outputs=list(y))
 
 
 def cautious_wiener(
@@ -363,6 +472,8 @@ def cautious_wiener(
     rho_ps: float = 0.0,
     effort_weight: float = 1e-3,
     sensor_noise: float = 1e-3,
+    noise_model: control.StateSpace | None = None,
+    reduction_rtol: float | None = None,
 ) -> control.StateSpace:
     """Cautious Wiener filter via IMC (thesis Eqs. 3-11/3-16, and 3-19 with ``rho``).
 
@@ -380,6 +491,18 @@ def cautious_wiener(
     effort_weight, sensor_noise : float
         Relative regularisation (module docstring): ``eps_u = effort_weight *
         max sigma(J P_pl,pa)``, ``eps_y = sensor_noise * max sigma(P_ps,vc C_vc)``.
+    noise_model : control.StateSpace, optional
+        The sensor noise the plant adds to ``y``: a stable filter from its own unit white
+        inputs to outputs named ``y`` (any order), in the units of ``y`` and per sample of
+        the control rate, like ``C_vc`` for the disturbance (e.g.
+        :func:`cvip_sim.commands.closed_loop.sensor_noise_model`). It is one more column
+        block of ``H_ys`` (Fraanje 2004, 2.2.4), so the filter weighs the disturbance
+        against the real measurement noise; ``sensor_noise`` then only regularises.
+    reduction_rtol : float, optional
+        Design on the balanced truncation of the generalised plant with this relative
+        error bound (:func:`cvip_problem`), then truncate the Youla parameter ``W`` with
+        the same relative bound; the controller's IMC model is the reduced ``P_ps,pa``.
+        The controller has the states of both.
 
     Returns
     -------
@@ -404,9 +527,17 @@ def cautious_wiener(
         rho_ps=rho_ps,
         effort_weight=effort_weight,
         sensor_noise=sensor_noise,
+        noise_model=noise_model,
+        reduction_rtol=reduction_rtol,
     )
     w = causal_wiener(prob.h_es, prob.h_eu, prob.h_ys)
-    return imc_controller(w, prob.p_yu)
+    p_yu = prob.p_yu
+    if reduction_rtol is not None:
+        # W is stable (a Youla parameter), so it is reduced like the plant; the IMC model
+        # keeps only the states of the reduced plant that P_ps,pa itself needs.
+        w = balanced_truncation(w, rtol=reduction_rtol).system
+        p_yu = minimal_realization(p_yu)
+    return imc_controller(w, p_yu)
 
 
 def _named(sys, *, inputs=None, outputs=None):
@@ -432,6 +563,8 @@ def nominal_wiener(
     weighting: control.StateSpace | None = None,
     effort_weight: float = 1e-3,
     sensor_noise: float = 1e-3,
+    noise_model: control.StateSpace | None = None,
+    reduction_rtol: float | None = None,
 ) -> control.StateSpace:
     """Nominal Wiener filter with IMC conversion, thesis Eqs. 3-3 .. 3-9.
 
@@ -450,4 +583,6 @@ def nominal_wiener(
         weighting=weighting,
         effort_weight=effort_weight,
         sensor_noise=sensor_noise,
+        noise_model=noise_model,
+        reduction_rtol=reduction_rtol,
     )

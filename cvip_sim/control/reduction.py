@@ -1,0 +1,245 @@
+"""Model reduction of stable discrete-time systems by square-root balanced truncation.
+
+The linearised plant has about 200 states (physics, converter filters, charge amplifiers)
+and the controllers synthesised on it (thesis 3-2) several hundred; most of those states
+barely couple the inputs to the outputs. Balanced truncation keeps the states with the
+largest Hankel singular values and comes with an a-priori bound on the error, which makes
+the order a choice with a known price.
+
+python-control's ``balred`` would do this, but it needs slycot, which this project does
+not ship; the Gramians here come from :func:`cvip_sim.control.statespace.stein` (complex
+Schur, backward stable for lightly damped poles), because scipy's
+``solve_discrete_lyapunov`` returned wrong Gramians for more than about 10 states of
+these models.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import control
+import numpy as np
+from scipy import linalg
+
+from cvip_sim.control.statespace import (
+    balance_states,
+    make_ss,
+    matrices,
+    require_stable,
+    sampling_time,
+    stein,
+)
+
+__all__ = [
+    "BalancedReduction",
+    "balanced_truncation",
+    "gramian_factors",
+    "hankel_order",
+    "hankel_singular_values",
+]
+
+
+@dataclass(frozen=True)
+class BalancedReduction:
+    """The result of :func:`balanced_truncation`.
+
+    Attributes
+    ----------
+    system : control.StateSpace
+        The reduced model (same ports and sampling time), in balanced coordinates.
+    hankel_singular_values : ndarray
+        All Hankel singular values of the original system, descending.
+    order : int
+        Number of states kept.
+    error_bound : float
+        ``2 sum_{i > order} sigma_i``: no frequency response error (largest singular
+        value of ``G - G_r``) exceeds it.
+    """
+
+    system: control.StateSpace
+    hankel_singular_values: np.ndarray
+    order: int
+    error_bound: float
+
+
+def _psd_factor(gram: np.ndarray) -> np.ndarray:
+    """``L`` with ``L L^T = gram`` for a symmetric positive semi-definite Gramian.
+
+    By the symmetric eigendecomposition, so that numerically singular Gramians (states
+    that are not controllable or not observable) need no Cholesky factorisation; rounding
+    makes their smallest eigenvalues slightly negative, which are set to zero.
+    """
+    sym = 0.5 * (gram + gram.T)
+    vals, vecs = linalg.eigh(sym)
+    return vecs * np.sqrt(np.clip(vals, 0.0, None))[None, :]
+
+
+def gramian_factors(sys: control.StateSpace) -> tuple[np.ndarray, np.ndarray]:
+    """Square-root factors of the controllability and observability Gramians.
+
+    Parameters
+    ----------
+    sys : control.StateSpace
+        Stable discrete-time system ``(A, B, C, D)``.
+
+    Returns
+    -------
+    lc, lo : ndarray, shape (n, n)
+        ``lc lc^T = P`` and ``lo lo^T = Q`` with ``P = A P A^T + B B^T`` and
+        ``Q = A^T Q A + C^T C``.
+
+    Raises
+    ------
+    ValueError
+        If ``sys`` is unstable or not discrete-time.
+    """
+    sampling_time(sys, "gramian_factors: sys")
+    require_stable(sys, "gramian_factors: sys")
+    A, B, C, _ = matrices(sys)
+    P = stein(A, A.T, B @ B.T)
+    Q = stein(A.T, A, C.T @ C)
+    return _psd_factor(P), _psd_factor(Q)
+
+
+def hankel_singular_values(sys: control.StateSpace) -> np.ndarray:
+    """Hankel singular values ``sigma_i = sqrt(lambda_i(P Q))``, descending.
+
+    Computed as the singular values of ``lo^T lc`` (:func:`gramian_factors`), which avoids
+    forming the product ``P Q``. ``sigma_1`` is the Hankel norm, a lower bound of the
+    H-infinity norm.
+
+    Raises
+    ------
+    ValueError
+        If ``sys`` is unstable or not discrete-time.
+    """
+    if sys.nstates == 0:
+        sampling_time(sys, "hankel_singular_values: sys")
+        return np.zeros(0)
+    lc, lo = gramian_factors(balance_states(sys))
+    return linalg.svd(lo.T @ lc, compute_uv=False)
+
+
+def hankel_order(hsv: np.ndarray, rtol: float) -> int:
+    """Smallest order whose truncation bound is at most ``rtol`` times the Hankel norm.
+
+    Parameters
+    ----------
+    hsv : array_like
+        Hankel singular values, descending (:func:`hankel_singular_values`).
+    rtol : float
+        Allowed bound ``2 sum_{i > r} sigma_i <= rtol sigma_1``, in ``(0, 2 n)``.
+
+    Returns
+    -------
+    int
+        The order ``r`` (0 for a system without states or with ``sigma_1 = 0``).
+
+    Raises
+    ------
+    ValueError
+        If ``hsv`` is not a descending 1-D array of finite non-negative values, or
+        ``rtol`` is not positive and finite.
+    """
+    s = np.asarray(hsv, dtype=float)
+    if s.ndim != 1 or not np.all(np.isfinite(s)) or np.any(s < 0):
+        raise ValueError("hankel_order: hsv must be a 1-D array of finite values >= 0")
+    if np.any(np.diff(s) > 1e-12 * max(s[0] if s.size else 0.0, 1e-300)):
+        raise ValueError("hankel_order: hsv must be in descending order")
+    if not (np.isfinite(rtol) and rtol > 0):
+        raise ValueError(f"hankel_order: rtol must be finite and > 0, got {rtol!r}")
+    if s.size == 0 or s[0] == 0:
+        return 0
+    # tail[r] = 2 sum_{i >= r} sigma_i (0-based), the bound when r states are kept.
+    tail = 2.0 * np.concatenate([np.cumsum(s[::-1])[::-1], [0.0]])
+    return int(np.argmax(tail <= rtol * s[0]))
+
+
+def balanced_truncation(
+    sys: control.StateSpace,
+    order: int | None = None,
+    *,
+    rtol: float | None = None,
+) -> BalancedReduction:
+    """Reduce a stable discrete-time system by square-root balanced truncation.
+
+    Parameters
+    ----------
+    sys : control.StateSpace
+        Stable discrete-time system.
+    order : int, optional
+        Number of states to keep, ``0 <= order <= n``.
+    rtol : float, optional
+        Instead of ``order``: keep the fewest states whose error bound is at most
+        ``rtol`` times the Hankel norm ``sigma_1`` (:func:`hankel_order`). Exactly one of
+        ``order`` and ``rtol`` must be given.
+
+    Returns
+    -------
+    BalancedReduction
+        The reduced system and the Hankel singular values, order and error bound.
+
+    Raises
+    ------
+    ValueError
+        Unstable or continuous-time ``sys``; neither or both of ``order`` and ``rtol``;
+        ``order`` outside ``[0, n]``.
+    TypeError
+        ``order`` not an int.
+
+    Notes
+    -----
+    With ``P = lc lc^T``, ``Q = lo lo^T`` and the SVD ``lo^T lc = U Sigma V^T``, the
+    projections ``T_r = lc V_r Sigma_r^{-1/2}`` and ``T_l = Sigma_r^{-1/2} U_r^T lo^T``
+    satisfy ``T_l T_r = I`` and give the balanced truncation
+    ``(T_l A T_r, T_l B, C T_r, D)`` without ever forming the balancing transformation
+    of the discarded part (Laub et al. 1987; Tombs and Sreedhar 1987). Its Gramians are
+    both ``Sigma_r``; it is stable when ``sigma_r > sigma_{r+1}``, and (Al-Saggaf and
+    Franklin 1987, Enns 1984)
+
+    .. math::
+
+        \\| G - G_r \\|_\\infty \\le 2 \\sum_{i > r} \\sigma_i .
+
+    ``A`` is first balanced by an exact power-of-two diagonal scaling so that states in
+    very different units (metres next to volts) do not spoil the Gramians.
+
+    References
+    ----------
+    K. Zhou, J. C. Doyle, K. Glover, *Robust and Optimal Control*, 1996, ch. 7.
+    U. M. Al-Saggaf, G. F. Franklin, "An error bound for a discrete reduced order model
+    of a linear multivariable system", IEEE TAC 32(9), 1987.
+    """
+    dt = sampling_time(sys, "balanced_truncation: sys")
+    require_stable(sys, "balanced_truncation: sys")
+    if (order is None) == (rtol is None):
+        raise ValueError("balanced_truncation: give exactly one of order and rtol")
+    n = sys.nstates
+    if order is not None:
+        if isinstance(order, bool) or not isinstance(order, (int, np.integer)):
+            raise TypeError(f"balanced_truncation: order must be an int, got {order!r}")
+        if not 0 <= order <= n:
+            raise ValueError(f"balanced_truncation: order must be in [0, {n}], got {order}")
+    names = {"inputs": list(sys.input_labels), "outputs": list(sys.output_labels)}
+    scaled = balance_states(sys)
+    A, B, C, D = matrices(scaled)
+    if n == 0:
+        return BalancedReduction(sys, np.zeros(0), 0, 0.0)
+    lc, lo = gramian_factors(scaled)
+    U, s, Vt = linalg.svd(lo.T @ lc)
+    r = int(order) if order is not None else hankel_order(s, rtol)
+    # A Hankel singular value at rounding level carries no state: dividing by its root
+    # would only amplify rounding noise.
+    r = min(r, int(np.sum(s > s[0] * 1e-14))) if s[0] > 0 else 0
+    bound = float(2.0 * np.sum(s[r:]))
+    if r == 0:
+        # No state left: the best constant model under the bound is the feedthrough.
+        red = make_ss(
+            np.zeros((0, 0)), np.zeros((0, B.shape[1])), np.zeros((C.shape[0], 0)), D, dt, **names
+        )
+        return BalancedReduction(red, s, 0, bound)
+    root = 1.0 / np.sqrt(s[:r])
+    t_r = (lc @ Vt[:r].T) * root[None, :]
+    t_l = (U[:, :r].T @ lo.T) * root[:, None]
+    red = make_ss(t_l @ A @ t_r, t_l @ B, C @ t_r, D, dt, **names)
+    return BalancedReduction(red, s, r, bound)

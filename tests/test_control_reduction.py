@@ -1,0 +1,148 @@
+"""Square-root balanced truncation of discrete systems (cvip_sim.control.reduction)."""
+
+from __future__ import annotations
+
+import control
+import numpy as np
+import pytest
+from test_control_models import cvip_test_plant
+
+from cvip_sim.control.reduction import (
+    balanced_truncation,
+    gramian_factors,
+    hankel_order,
+    hankel_singular_values,
+)
+from cvip_sim.control.statespace import freqresp, make_ss, matrices, stein
+
+DT = 1e-3
+
+
+def random_stable(n: int, m: int, p: int, seed: int) -> control.StateSpace:
+    """Lightly damped modes between 5 and 450 Hz, coupled by a random basis change."""
+    rng = np.random.default_rng(seed)
+    blocks = []
+    for f in np.geomspace(5.0, 450.0, n // 2):
+        zeta = rng.uniform(0.005, 0.1)
+        r = np.exp(-zeta * 2 * np.pi * f * DT)
+        th = 2 * np.pi * f * DT * np.sqrt(1 - zeta**2)
+        blocks.append(r * np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]]))
+    A = np.zeros((n, n))
+    for i, b in enumerate(blocks):
+        A[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = b
+    T = rng.standard_normal((n, n)) + 3 * np.eye(n)
+    A = np.linalg.solve(T, A @ T)
+    B = rng.standard_normal((n, m)) * np.geomspace(1, 1e-3, n)[:, None]
+    C = rng.standard_normal((p, n))
+    D = rng.standard_normal((p, m))
+    return make_ss(
+        A, B, C, D, DT, inputs=[f"u{i}" for i in range(m)], outputs=[f"y{i}" for i in range(p)]
+    )
+
+
+def worst_error(sys, red) -> float:
+    """Largest singular value of G - G_r on a grid dense around every pole."""
+    poles = np.linalg.eigvals(sys.A)
+    f_poles = np.abs(np.angle(poles)) / (2 * np.pi * DT)
+    grid = [np.linspace(0.0, 500.0, 1001)]
+    grid += [fp + np.linspace(-1.0, 1.0, 41) for fp in f_poles]
+    f = np.clip(np.concatenate(grid), 0.0, 500.0)
+    e = freqresp(sys, f) - freqresp(red, f)
+    return float(np.max(np.linalg.svd(e, compute_uv=False)))
+
+
+@pytest.fixture(scope="module")
+def system():
+    return random_stable(24, 2, 3, seed=1)
+
+
+def test_the_error_stays_between_the_lower_and_the_a_priori_bound(system):
+    hsv = hankel_singular_values(system)
+    for r in (4, 8, 14):
+        red = balanced_truncation(system, r)
+        assert red.order == r and red.system.nstates == r
+        assert red.error_bound == pytest.approx(2 * hsv[r:].sum(), rel=1e-12)
+        err = worst_error(system, red.system)
+        # ||G - G_r||_inf >= sigma_{r+1} for any order-r model; <= 2 sum of the tail
+        assert hsv[r] * (1 - 1e-6) <= err <= red.error_bound
+        assert np.max(np.abs(np.linalg.eigvals(red.system.A))) < 1
+        assert list(red.system.input_labels) == ["u0", "u1"]
+        assert list(red.system.output_labels) == ["y0", "y1", "y2"]
+
+
+def test_the_full_order_projection_balances_the_realisation(system):
+    # Discrete truncations are not balanced themselves (their Gramians differ from
+    # Sigma_r by A12 Sigma_2 A12^T); the full-order projection is, exactly.
+    full = balanced_truncation(system, system.nstates)
+    A, B, C, _ = matrices(full.system)
+    P = stein(A, A.T, B @ B.T)
+    Q = stein(A.T, A, C.T @ C)
+    s = full.hankel_singular_values
+    np.testing.assert_allclose(P, np.diag(s), atol=1e-8 * s[0])
+    np.testing.assert_allclose(Q, np.diag(s), atol=1e-8 * s[0])
+    assert full.error_bound == 0.0
+    f = np.linspace(0.0, 500.0, 301)
+    ref = freqresp(system, f)
+    assert np.abs(freqresp(full.system, f) - ref).max() < 1e-8 * np.abs(ref).max()
+
+
+def test_hankel_singular_values_do_not_depend_on_the_realisation(system):
+    rng = np.random.default_rng(3)
+    A, B, C, D = matrices(system)
+    T = rng.standard_normal((24, 24)) + 5 * np.eye(24)
+    T = T * np.geomspace(1e-3, 1e3, 24)[None, :]  # states in very different units
+    other = make_ss(np.linalg.solve(T, A @ T), np.linalg.solve(T, B), C @ T, D, DT)
+    a, b = hankel_singular_values(system), hankel_singular_values(other)
+    np.testing.assert_allclose(b[:16], a[:16], rtol=1e-6)
+
+
+def test_gramian_factors_solve_the_lyapunov_equations(system):
+    lc, lo = gramian_factors(system)
+    A, B, C, _ = matrices(system)
+    P, Q = lc @ lc.T, lo @ lo.T
+    assert np.linalg.norm(A @ P @ A.T + B @ B.T - P) < 1e-9 * np.linalg.norm(P)
+    assert np.linalg.norm(A.T @ Q @ A + C.T @ C - Q) < 1e-9 * np.linalg.norm(Q)
+
+
+def test_rtol_chooses_the_smallest_order_within_the_bound(system):
+    hsv = hankel_singular_values(system)
+    for rtol in (1e-1, 1e-3, 1e-6):
+        red = balanced_truncation(system, rtol=rtol)
+        r = red.order
+        assert red.error_bound <= rtol * hsv[0]
+        assert 2 * hsv[r - 1 :].sum() > rtol * hsv[0]
+        assert r == hankel_order(hsv, rtol)
+    assert hankel_order(np.array([2.0, 1.0, 0.5]), 10.0) == 0
+    assert hankel_order(np.array([2.0, 1.0, 0.5]), 0.9) == 2
+
+
+def test_the_cvip_plant_keeps_its_response_in_the_passband():
+    plant = cvip_test_plant()
+    red = balanced_truncation(plant, plant.nstates - 1)
+    f = np.linspace(1.0, 450.0, 2000)
+    err = np.abs(freqresp(plant, f) - freqresp(red.system, f)).max()
+    assert err <= red.error_bound
+
+
+def test_an_unstable_system_or_a_bad_order_is_refused(system):
+    unstable = make_ss(np.array([[1.01]]), [[1.0]], [[1.0]], [[0.0]], DT)
+    with pytest.raises(ValueError, match="stable"):
+        balanced_truncation(unstable, 1)
+    with pytest.raises(ValueError, match="stable"):
+        hankel_singular_values(unstable)
+    with pytest.raises(ValueError, match="exactly one"):
+        balanced_truncation(system)
+    with pytest.raises(ValueError, match="exactly one"):
+        balanced_truncation(system, 3, rtol=1e-3)
+    with pytest.raises(ValueError, match="order"):
+        balanced_truncation(system, 25)
+    with pytest.raises(TypeError, match="order"):
+        balanced_truncation(system, 2.5)
+    with pytest.raises(ValueError, match="rtol"):
+        balanced_truncation(system, rtol=0.0)
+    with pytest.raises(ValueError, match=r"discrete|continuous|sampling"):
+        balanced_truncation(control.ss([[-1.0]], [[1.0]], [[1.0]], [[0.0]]), 1)
+    with pytest.raises(ValueError, match="descending"):
+        hankel_order(np.array([1.0, 2.0]), 0.1)
+    with pytest.raises(ValueError, match="finite"):
+        hankel_order(np.array([1.0, np.nan]), 0.1)
