@@ -64,6 +64,13 @@ _STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
 ROLLOUT_MIN_COPIES = 4
 
 
+def _as_slice(index: np.ndarray) -> slice | np.ndarray:
+    """A run of consecutive column indices as a slice (a view, no gather), else itself."""
+    if index.size and np.array_equal(index, np.arange(index[0], index[0] + index.size)):
+        return slice(int(index[0]), int(index[0]) + index.size)
+    return index
+
+
 def _probe(kernel, reference, *args) -> bool:
     """True when a private scipy kernel returns exactly what its public wrapper returns."""
     try:
@@ -339,6 +346,7 @@ class PlantBatch:
         # ext rows: kr history samples then the R new ones; output j reads ext[kr + j - i].
         self._recon_gather = kr + np.arange(r)[None, :] - np.arange(h_r.size)[:, None]
         self._recon_ext = np.zeros((n, kr + r, model.nu))
+        self._recon_prod = np.empty((n, *self._recon_gather.shape, model.nu))
         self._kr = kr
         self._recon_sos = np.ascontiguousarray(recon.sos)
         self._sosfilt = _fast_sosfilt()
@@ -421,9 +429,18 @@ class PlantBatch:
         self._analog_zi = self._batched(self._analog_zi_eq)
         self._digital_zi = self._batched(self._digital_zi_eq)
         self._aa_ext = np.zeros((n, self.na - 1 + r, p))
-        self._aa_gather_period = r - 1 + self._aa_gather
-        self._sensed = np.empty((n, r, model.nsensordata))
+        # The same rows for a whole period as a reversed view (no gather).
+        self._aa_period = slice(r + self.na - 2, r - 2 if r >= 2 else None, -1)
+        # Raw sensors of the period before's last converter sample (row 0), then this
+        # period's (rows 1..R). With one physics step per converter sample, row i is what
+        # sensordata holds after the integration of step kR + i (the integrators leave it
+        # alone), so the triads' and the truth's step readings are rows 0..R-1: gathered
+        # once per period instead of per step.
+        self._sens_ext = np.empty((n, r + 1, model.nsensordata))
+        self._sensed = self._sens_ext[:, 1:]
+        self._fast_loop = not self.use_rollout and self.substeps == 1 and not self.trace
         self._acc_cols = plant._acc_cols.copy()
+        self._acc_sel = _as_slice(self._acc_cols)
         # Triad sensors of the physics step before each converter sample.
         self._acc_prev = np.empty((n, r, self._acc_cols.size))
         self._truth_cols = plant._truth_cols.copy()
@@ -475,7 +492,7 @@ class PlantBatch:
         ``idx`` selects the copies (their filter states, noise generators and counters).
         """
         m = x.shape[1]
-        g = x * self._gain
+        g = np.multiply(x, self._gain, out=x)  # x is the caller's fresh block
         for k, (ch, bb, aa) in enumerate(self._hp_groups):
             zi = self._hp_zi[k]
             g[:, :, ch], zi[idx] = self._lfilter(bb, aa, g[:, :, ch], 1, zi[idx])
@@ -497,7 +514,12 @@ class PlantBatch:
                 g = np.clip(g, -self._limit, self._limit)
         if self._quantise:
             # quantise() with every step > 0 is exactly this (its safe step is the step).
-            g = np.round(g / self._lsb) * self._lsb if self._all_lsb else quantise(g, self._lsb)
+            if self._all_lsb:
+                np.divide(g, self._lsb, out=g)
+                np.round(g, out=g)
+                np.multiply(g, self._lsb, out=g)
+            else:
+                g = quantise(g, self._lsb)
         if self._digital_zi is not None:
             # Every output feeds the recursion; the reading is the block's last one.
             return self._sos(self._digital_sos, g, self._digital_zi, idx)[:, -1]
@@ -507,7 +529,9 @@ class PlantBatch:
         if isinstance(idx, slice) and m == self.decimation:
             ext = self._aa_ext
             ext[:, keep:] = g
-            y = np.add.reduce(self._aa_taps * ext[:, self._aa_gather_period], axis=1)
+            # A C-ordered product, so the reduction adds the taps in StreamingFir's order.
+            prod = np.multiply(self._aa_taps, ext[:, self._aa_period], order="C")
+            y = np.add.reduce(prod, axis=1)
             ext[:, :keep] = ext[:, m:]
             return y
         ext = np.concatenate([self._aa_ext[idx, :keep], g], axis=1)
@@ -571,6 +595,7 @@ class PlantBatch:
                 mujoco.mj_setState(model, d, self._x0, _STATE_SPEC)
                 d.ctrl[:] = 0.0
                 mujoco.mj_forward(model, d)
+                self._sens_ext[i, 0] = d.sensordata
         if self.use_rollout:
             self._state[idx] = self._x0
         self._recon_ext[idx] = 0.0
@@ -605,7 +630,9 @@ class PlantBatch:
         ext, kr, r = self._recon_ext, self._kr, self.decimation
         ext[:, :kr] = ext[:, r:]
         ext[:, kr:] = u[:, None, :]
-        w = np.add.reduce(self._recon_taps * ext[:, self._recon_gather], axis=1)  # (n, R, nu)
+        prod = np.take(ext, self._recon_gather, axis=1, out=self._recon_prod)
+        np.multiply(self._recon_taps, prod, out=prod)
+        w = np.add.reduce(prod, axis=1)  # (n, R, nu)
         if self._recon_zi is not None:
             w = self._sos(self._recon_sos, w, self._recon_zi, slice(None))
         return w
@@ -649,6 +676,28 @@ class PlantBatch:
             self.qpos[:] = final[:, 1 : 1 + nq]
             self.qvel[:] = final[:, 1 + nq : 1 + nq + nv]
             self._sim_time[:] = final[:, 0]
+        elif self._fast_loop:
+            fwd, integrate, ext = mujoco.mj_forward, self._advance, self._sens_ext
+            for b, d in enumerate(self._data):
+                # d holds the state at t_k with mj_forward done under w[kR - 1] (its
+                # sensors in ext[b, 0]): the first half of the first physics step.
+                ctrl_d, sd, ext_b, w_b = d.ctrl, d.sensordata, ext[b], w[b]
+                integrate(model, d)
+                for i in range(1, r):
+                    ctrl_d[:] = w_b[i - 1]
+                    fwd(model, d)
+                    ext_b[i] = sd  # the state at converter sample kR + i under its ctrl
+                    integrate(model, d)
+                ctrl_d[:] = w_b[r - 1]
+                fwd(model, d)
+                ext_b[r] = sd
+                self.qpos[b] = d.qpos
+                self.qvel[b] = d.qvel
+                self._sim_time[b] = d.time
+            before = ext[:, :r]  # sensordata before each physics step of the period
+            self._acc_prev[:] = before[:, :, self._acc_sel]
+            np.take(before, self._truth_cols, axis=2, out=self._truth_steps)
+            ext[:, 0] = ext[:, r]  # raw, before the averaging below
         else:
             fwd, integrate, stp = mujoco.mj_forward, self._advance, mujoco.mj_step
             trace, acc, acc_prev = self.trace, self._acc_cols, self._acc_prev
@@ -686,8 +735,13 @@ class PlantBatch:
         # The triads at t_n: (s_n + s_{n-1}) / 2 over the physics steps; the truth at
         # t_{k+1} (in the last row): the triangular mean over this period's and the last
         # one's physics steps. As Plant.run reads them.
-        acc = self._acc_cols
-        sensed[:, :, acc] = 0.5 * (sensed[:, :, acc] + self._acc_prev)
+        acc = self._acc_sel
+        if isinstance(acc, slice):  # in place on the view: the same two operations
+            triads = sensed[:, :, acc]
+            np.add(triads, self._acc_prev, out=triads)
+            np.multiply(triads, 0.5, out=triads)
+        else:
+            sensed[:, :, acc] = 0.5 * (sensed[:, :, acc] + self._acc_prev)
         rest, steps = self._truth_rest, self._truth_steps.shape[1]
         p_k, q_k = truth_moments(self._truth_steps, rest)
         sensed[:, -1, self._truth_cols] = truth_from_moments(self._truth_q, p_k, q_k, rest, steps)

@@ -130,6 +130,12 @@ class IsolationCore:
 
     # ------------------------------------------------------------------ pieces
     def check_action(self, action: object) -> np.ndarray:
+        if self.n == 1 and type(action) is np.ndarray and action.shape == (3,):
+            # One env's hot path: three Python comparisons instead of two reductions.
+            a = action if action.dtype == np.float64 else action.astype(float)
+            a0, a1, a2 = a.tolist()
+            if -1.0 <= a0 <= 1.0 and -1.0 <= a1 <= 1.0 and -1.0 <= a2 <= 1.0:  # False for NaN
+                return a
         a = np.asarray(action, dtype=float)
         if a.shape != self._action_shape:
             raise ValueError(
@@ -414,20 +420,59 @@ class IsolationEnv(gym.Env):
     def step(self, action):
         if self._needs_reset:
             raise RuntimeError("call reset() before step() (and after an episode ended)")
+        # IsolationCore.plant_inputs / evaluate / observe for the one copy, written out:
+        # the same operations on the same operands (the batched env gives these bits,
+        # tests/test_envs_vector.py), without the batch axis's gathers and dict pass.
         core = self.core
+        ph = core.physics
         a = core.check_action(action)
-        res = core.physics.step(core.plant_inputs(a))
-        reward, terminated, truncated, info = core.evaluate(a, res)
-        obs = core.observe(res)[0]
-        info = {k: (v[0] if isinstance(v, np.ndarray) else v) for k, v in info.items()}
-        info["time"] = float(info["time"])
-        term, trunc = bool(terminated[0]), bool(truncated[0])
+        k = int(core.steps[0])
+        u = core._u
+        u[0, _COILS] = core.disturbance_record[0, min(k, core.max_steps - 1)]
+        np.multiply(a, core.voltage_scale, out=u[0, _PIEZO])
+        res = ph.step(u)
+        k += 1
+        core.steps[0] = k
+        poi = res.poi_acc - ph.poi_eq
+        e = core.j_filter(poi)
+        power = np.einsum("ij,ij->i", e, e)[0]
+        reward_poi = power * core._neg_inv_scale
+        if core.ctrl_cost_weight:
+            a2 = a.reshape(1, 3)
+            reward_ctrl = -core.ctrl_cost_weight * np.einsum("ij,ij->i", a2, a2)[0]
+        else:
+            reward_ctrl = np.float64(0.0)
+        stroke = res.stroke[0]
+        # |s|max > limit is (max > limit or min < -limit), NaN included (both False).
+        over_stroke = np.abs(stroke).max() > core.stroke_limit
+        diverged = res.diverged[0]
+        term = bool(over_stroke or diverged)
+        trunc = k >= core.max_steps
+        info = {
+            "reward_poi": reward_poi,
+            "reward_ctrl": reward_ctrl,
+            "poi_power": power,
+            "poi_acc": poi[0],
+            "table_acc": res.cold_plate_acc[0] - ph.cold_plate_eq,
+            "piezo_voltage": u[0, _PIEZO].copy(),
+            "piezo_stroke": stroke,  # fresh arrays: StepResult computes them per step
+            "saturation": np.abs(a) >= 1.0,
+            "ctrl_peak": res.ctrl_peak[0],
+            "disturbance": u[0, _COILS].copy(),
+            "stroke_violation": over_stroke,
+            "diverged": diverged,
+            "time": k * core.dt,
+        }
+        if core.observation == "full":
+            obs = core.observe(res)[0]
+        else:
+            obs = res.y[0, : core.obs_size].copy()
         if term or trunc:
             self._needs_reset = True
         if term:
             # A diverged state is not worth observing: keep the observation in its space.
             obs = np.clip(np.nan_to_num(obs, nan=0.0), core.obs_low, core.obs_high)
-        return obs, float(reward[0]), term, trunc, info
+        return obs, float(reward_poi + reward_ctrl), term, trunc, info
 
     def render(self):
         if self.render_mode is None:

@@ -516,13 +516,19 @@ class JFilter:
         self.b = np.asarray(weighting.B, dtype=float)
         self.c = np.asarray(weighting.C, dtype=float)
         self.d = np.asarray(weighting.D, dtype=float)
-        self.x = np.zeros((n, self.a.shape[0]))
         nx, m = self.a.shape[0], self.b.shape[1]
-        # [e; x'] = [[C, D], [A, B]] [x; a], one product per step.
+        # [e; x'] = [[C, D], [A, B]] [x; a], one product per step; the state lives in the
+        # first nx columns of the product's right-hand side.
         self._m = np.block([[self.c, self.d], [self.a, self.b]])
         self._p = self.c.shape[0]
         self._xa = np.zeros((n, nx + m))
+        self._prod = np.empty((n, *self._m.shape))
         self._nx = nx
+
+    @property
+    def x(self) -> np.ndarray:
+        """The filter state ``(n, nx)`` (a view)."""
+        return self._xa[:, : self._nx]
 
     def reset(self, index: np.ndarray | slice = slice(None)) -> None:
         """Zero the state of the selected batch members."""
@@ -533,10 +539,10 @@ class JFilter:
         # Products reduced row by row (not a BLAS product, whose summation order depends on
         # the batch size): a copy gets the same bits alone or in a batch.
         xa = self._xa
-        xa[:, : self._nx] = self.x
         xa[:, self._nx :] = a if self.inputs is None else a[:, self.inputs]
-        out = np.add.reduce(self._m * xa[:, None, :], axis=-1)
-        self.x = out[:, self._p :]
+        prod = np.multiply(self._m, xa[:, None, :], out=self._prod)
+        out = np.add.reduce(prod, axis=-1)
+        xa[:, : self._nx] = out[:, self._p :]
         return out[:, : self._p]
 
     def filter(self, a: np.ndarray) -> np.ndarray:
