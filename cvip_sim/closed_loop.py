@@ -1014,6 +1014,13 @@ class IffTuning:
         Their damping ratios without and with the controller.
     closed_loop_hz : ndarray
         Frequencies of the tracked closed-loop poles, Hz.
+    stability_limit : float
+        Smallest ``|gain|`` of the chosen sign at which a closed-loop pole reaches the
+        unit circle (bisected to 0.1 %); ``inf`` if none does inside ``gain_range``.
+    limit_hz : float
+        Frequency of that pole, Hz (nan without a limit).
+    gain_margin : float
+        The margin asked for: ``|gain| <= stability_limit / gain_margin``.
     """
 
     controller: control.StateSpace
@@ -1022,6 +1029,9 @@ class IffTuning:
     open_loop_damping: np.ndarray
     damping: np.ndarray
     closed_loop_hz: np.ndarray
+    stability_limit: float = float("inf")
+    limit_hz: float = float("nan")
+    gain_margin: float = 1.0
 
 
 def tune_leaky_iff(
@@ -1031,6 +1041,7 @@ def tune_leaky_iff(
     leak_hz: float = 1.6,
     gain_range: tuple[float, float] = (1e2, 1e7),
     n_gains: int = 41,
+    gain_margin: float = 1.5,
 ) -> IffTuning:
     """Pick the IFF gain that maximises the smallest damping of the passive modes.
 
@@ -1048,6 +1059,10 @@ def tune_leaky_iff(
         Smallest and largest ``|gain|`` of the log grid.
     n_gains : int
         Grid points per sign.
+    gain_margin : float
+        ``>= 1``: the chosen gain stays this factor below the gain at which the loop on
+        ``linear_plant`` goes unstable (1.5 = 3.5 dB), so that a model error (an
+        identified model, a payload change) does not turn the design unstable.
 
     Returns
     -------
@@ -1055,16 +1070,29 @@ def tune_leaky_iff(
 
     Raises
     ------
+    KeyError
+        ``linear_plant`` lacks a piezo port.
     ValueError
-        No gain of either sign raises the smallest damping while keeping the loop stable.
+        Bad ``gain_range``, ``n_gains`` or ``gain_margin``; no gain of either sign raises
+        the smallest damping within the margin.
 
     Notes
     -----
     For each sign the poles are followed along the root locus by continuation (nearest
-    closed-loop eigenvalue to the previous one, gains increasing, stopping at the first
-    unstable gain); the objective is ``min_i zeta_i`` of the tracked poles. Only
-    eigenvalues are computed, so the whole search costs about ``2 n_gains`` eigenvalue
-    problems of the loop.
+    closed-loop eigenvalue to the previous one, gains increasing); the first unstable grid
+    gain is bisected (in ``log |gain|``) against the last stable one to the stability
+    limit ``g_lim``, and the objective ``min_i zeta_i`` of the tracked poles is maximised
+    over the grid gains up to ``g_lim / gain_margin`` and that bound itself.
+
+    On the CVIP the passive-mode damping rises monotonically with the gain all the way to
+    ``g_lim``: the IFF locus of a stack in series with a soft spring ends in a zero at
+    DC, so it has no interior maximum, and the limit is set by a table mode near 230 Hz
+    that the two-sample delay of the signal chain (164 deg at 228 Hz) destabilises. The
+    margin therefore decides the damping. With the true linearisation (ideal sensors)
+    ``g_lim`` = 1.19e5 (a pole at 232 Hz); the piston / tilt damping is 0.041 / 0.036
+    there (passive 0.010), 0.034 / 0.030 at ``g_lim / 1.5`` and 0.030 / 0.026 at
+    ``g_lim / 2``, for exact 16 Hz a_z-transmissibility reductions of 12.3, 10.7 and
+    9.6 dB: -10 dB at 16 Hz needs a margin below about 1.7.
     """
     from cvip_sim.metrics import feedback_interconnection, pole_frequency_damping
 
@@ -1076,15 +1104,15 @@ def tune_leaky_iff(
     for nm in SENSOR_NAMES:
         if nm not in outs:
             raise KeyError(f"linear_plant has no output {nm!r}; outputs: {outs}")
+    if not (np.isfinite(gain_margin) and gain_margin >= 1.0):
+        raise ValueError(f"gain_margin must be a finite number >= 1, got {gain_margin!r}")
+    iu = [ins.index(nm) for nm in ACTUATOR_NAMES]
+    iy = [outs.index(nm) for nm in SENSOR_NAMES]
     loop = control.ss(
         linear_plant.A,
-        np.asarray(linear_plant.B)[:, [ins.index(nm) for nm in ACTUATOR_NAMES]],
-        np.asarray(linear_plant.C)[[outs.index(nm) for nm in SENSOR_NAMES]],
-        np.asarray(linear_plant.D)[
-            np.ix_(
-                [outs.index(nm) for nm in SENSOR_NAMES], [ins.index(nm) for nm in ACTUATOR_NAMES]
-            )
-        ],
+        np.asarray(linear_plant.B)[:, iu],
+        np.asarray(linear_plant.C)[iy],
+        np.asarray(linear_plant.D)[np.ix_(iy, iu)],
         dt,
         inputs=list(ACTUATOR_NAMES),
         outputs=list(SENSOR_NAMES),
@@ -1103,22 +1131,55 @@ def tune_leaky_iff(
         starts.append(ol[k])
     starts = np.array(starts)
     f_start, zeta_start = pole_frequency_damping(starts, dt)
+
+    def poles_at(g: float) -> np.ndarray:
+        k_ss = leaky_iff(g, leak_hz=leak_hz, dt=dt)
+        return np.linalg.eigvals(np.asarray(feedback_interconnection(loop, k_ss).A))
+
+    def follow(poles: np.ndarray, prev: np.ndarray) -> np.ndarray:
+        return np.array([poles[np.argmin(np.abs(poles - p))] for p in prev])
+
     best = None
     for sign in (1.0, -1.0):
-        cur = starts.copy()
+        # Scan up to the first unstable gain, keeping the tracked poles per grid gain.
+        tracked: list[tuple[float, np.ndarray]] = []
+        cur, g_bad = starts.copy(), None
         for g in np.geomspace(lo, hi, n_gains):
-            k_ss = leaky_iff(sign * g, leak_hz=leak_hz, dt=dt)
-            poles = np.linalg.eigvals(np.asarray(feedback_interconnection(loop, k_ss).A))
+            poles = poles_at(sign * g)
             if np.max(np.abs(poles)) >= 1.0:
+                g_bad = float(g)
                 break
-            cur = np.array([poles[np.argmin(np.abs(poles - p))] for p in cur])
+            cur = follow(poles, cur)
+            tracked.append((float(g), cur))
+        limit, limit_hz = float("inf"), float("nan")
+        if g_bad is not None:
+            g_ok = tracked[-1][0] if tracked else 0.0
+            a, b = (np.log(g_ok) if g_ok > 0 else np.log(lo) - 10.0), np.log(g_bad)
+            while b - a > 1e-3:
+                mid = 0.5 * (a + b)
+                if np.max(np.abs(poles_at(sign * np.exp(mid)))) >= 1.0:
+                    b = mid
+                else:
+                    a = mid
+            limit = float(np.exp(b))
+            poles = poles_at(sign * limit)
+            limit_hz = float(pole_frequency_damping(poles[[np.argmax(np.abs(poles))]], dt)[0][0])
+        allowed = limit / gain_margin
+        candidates = [(g, p) for g, p in tracked if g <= allowed]
+        if np.isfinite(allowed) and allowed >= lo:
+            prev = candidates[-1][1] if candidates else starts
+            candidates.append((allowed, follow(poles_at(sign * allowed), prev)))
+        for g, cur in candidates:
             freqs, zetas = pole_frequency_damping(cur, dt)
             score = float(np.min(zetas))
             if score > np.min(zeta_start) and (best is None or score > best[0]):
-                best = (score, sign * g, zetas, freqs)
+                best = (score, sign * g, zetas, freqs, limit, limit_hz)
     if best is None:
-        raise ValueError("no IFF gain in gain_range adds damping to the passive modes")
-    _, g, zetas, freqs = best
+        raise ValueError(
+            f"no IFF gain in gain_range adds damping to the passive modes within a gain "
+            f"margin of {gain_margin:g}"
+        )
+    _, g, zetas, freqs, limit, limit_hz = best
     return IffTuning(
         controller=leaky_iff(g, leak_hz=leak_hz, dt=dt),
         gain=float(g),
@@ -1126,6 +1187,9 @@ def tune_leaky_iff(
         open_loop_damping=zeta_start,
         damping=zetas,
         closed_loop_hz=freqs,
+        stability_limit=limit,
+        limit_hz=limit_hz,
+        gain_margin=float(gain_margin),
     )
 
 
@@ -1155,7 +1219,13 @@ class LoopReport:
     poi_psd_open, poi_psd_closed : ndarray, shape (F, 6)
         POI acceleration PSDs.
     transmissibility_open, transmissibility_closed : metrics.Transmissibility
-        H1 from the 6-DOF pedestal bottom to the 6-DOF POI.
+        H1 from the 6-DOF pedestal bottom to the 6-DOF POI (at most three directions:
+        the voice coils are the only independent sources).
+    exact_open, exact_closed : metrics.Transmissibility or None
+        The same quantity from the linear model on a fine grid
+        (:func:`cvip_sim.metrics.transmissibility_exact`, with each record's own input
+        scaling, so it is what the H1 estimate converges to); None without a linear
+        model.
     actuator : metrics.ActuatorUsage
         Piezo command RMS, peak, saturation (against the clipping bounds).
     stability : metrics.Stability or None
@@ -1188,16 +1258,34 @@ class LoopReport:
     modes_closed: list
     objective: tuple[str, ...]
     transient: float
+    exact_open: object = None
+    exact_closed: object = None
 
     def transmissibility_peak_db(
-        self, component: str, band: tuple[float, float]
+        self, component: str, band: tuple[float, float], *, exact: bool = False
     ) -> tuple[float, float]:
         """Peak ``|T|`` (dB) of the diagonal entry ``component -> component`` in ``band``,
-        open loop then closed loop."""
+        open loop then closed loop; ``exact=True`` from the linear model's
+        :attr:`exact_open` / :attr:`exact_closed` instead of the H1 estimate.
+
+        Raises
+        ------
+        KeyError
+            Unknown component.
+        ValueError
+            ``exact=True`` on a report made without a linear model.
+        """
         from cvip_sim.metrics import band_peak_db
 
+        if component not in self.truth_names:
+            raise KeyError(f"component must be one of {self.truth_names}, got {component!r}")
         i = self.truth_names.index(component)
-        t_o, t_c = self.transmissibility_open, self.transmissibility_closed
+        if exact:
+            if self.exact_open is None:
+                raise ValueError("this report has no exact transmissibility (no linear model)")
+            t_o, t_c = self.exact_open, self.exact_closed
+        else:
+            t_o, t_c = self.transmissibility_open, self.transmissibility_closed
         return (
             band_peak_db(t_o.freqs, t_o.h[:, i, i], band)[0],
             band_peak_db(t_c.freqs, t_c.h[:, i, i], band)[0],
@@ -1230,10 +1318,14 @@ class LoopReport:
             ("alpha_y", (22.0, 45.0)),
         ):
             o, c = self.transmissibility_peak_db(comp, band)
-            lines.append(
+            text = (
                 f"transmissibility {comp}->{comp} peak {band[0]:g}-{band[1]:g} Hz: "
                 f"open {o:.1f} dB, closed {c:.1f} dB ({o - c:+.1f} dB)"
             )
+            if self.exact_open is not None:
+                eo, ec = self.transmissibility_peak_db(comp, band, exact=True)
+                text += f"; linear model {eo:.1f} -> {ec:.1f} dB ({eo - ec:+.1f} dB)"
+            lines.append(text)
         for mo, mc in zip(self.modes_open, self.modes_closed, strict=True):
             lines.append(
                 f"passive band {mo.band[0]:g}-{mo.band[1]:g} Hz: open {mo.frequency_hz:.2f} Hz "
@@ -1261,6 +1353,7 @@ def evaluate(
     transient: float = 0.5,
     nperseg: int = 1024,
     passive_bands: Sequence[tuple[float, float]] = PASSIVE_BANDS,
+    exact_step_hz: float = 0.01,
 ) -> LoopReport:
     """Compute the figures of a closed-loop run against the open loop (same disturbance).
 
@@ -1282,9 +1375,16 @@ def evaluate(
         Seconds dropped at the start (the charge-amplifier high-pass and the controller
         settle).
     nperseg : int
-        Welch segment length of the PSDs and the transmissibility.
+        Welch segment length of the PSDs and the transmissibility. The H1 estimate
+        resolves a passive peak only if the segment is long against the mode's
+        half-power band ``2 zeta f`` (0.32 Hz for the piston mode at 16 Hz, zeta 0.01):
+        1024 samples at 1 kHz (Hann, 1.5 Hz noise bandwidth) lose most of the peak;
+        8192 or more are needed, and records of several such segments.
     passive_bands : sequence of (low, high)
         Bands of the passive modes, Hz.
+    exact_step_hz : float
+        Grid step of the exact transmissibility over the span of ``passive_bands``
+        (with ``linear_plant``); 0.01 Hz is 1/30 of the piston's half-power band.
 
     Raises
     ------
@@ -1327,11 +1427,16 @@ def evaluate(
     f, p_o = metrics.psd(poi_o, fs, nperseg=nperseg)
     _, p_c = metrics.psd(poi_c, fs, nperseg=nperseg)
     nper = int(min(nperseg, poi_o.shape[0] // 2))
-    t_o = metrics.transmissibility_h1(open_loop.cold_plate_acc[k0:], poi_o, fs, nperseg=nper)
-    t_c = metrics.transmissibility_h1(closed.cold_plate_acc[k0:], poi_c, fs, nperseg=nper)
+    n_src = len(VOICE_COIL_NAMES)
+    t_o = metrics.transmissibility_h1(
+        open_loop.cold_plate_acc[k0:], poi_o, fs, nperseg=nper, max_rank=n_src
+    )
+    t_c = metrics.transmissibility_h1(
+        closed.cold_plate_acc[k0:], poi_c, fs, nperseg=nper, max_rank=n_src
+    )
     limits = closed.saturation_limits
     usage = metrics.actuator_usage(closed.piezo_commands[k0:], limits[:, 0], limits[:, 1])
-    stab, modes_o, modes_c = None, [], []
+    stab, modes_o, modes_c, exact_o, exact_c = None, [], [], None, None
     if linear_plant is not None:
         k_ss = closed.controller.to_statespace()
         loop = metrics.feedback_interconnection(linear_plant, k_ss)
@@ -1344,6 +1449,9 @@ def evaluate(
         )
         modes_c = metrics.dominant_modes(
             loop, passive_bands, inputs=list(VOICE_COIL_NAMES), outputs=poi_names
+        )
+        exact_o, exact_c = _exact_transmissibilities(
+            linear_plant, loop, open_loop, closed, k0, passive_bands, exact_step_hz
         )
     return LoopReport(
         name=closed.controller.name,
@@ -1365,4 +1473,47 @@ def evaluate(
         modes_closed=modes_c,
         objective=tuple(objective),
         transient=float(transient),
+        exact_open=exact_o,
+        exact_closed=exact_c,
     )
+
+
+def _exact_transmissibilities(
+    linear_plant: control.StateSpace,
+    loop: control.StateSpace,
+    open_loop: LoopRecord,
+    closed: LoopRecord,
+    k0: int,
+    bands: Sequence[tuple[float, float]],
+    step_hz: float,
+):
+    """The exact pedestal-bottom -> POI transmissibility of open and closed loop on a grid
+    over ``bands``, each with its record's input scaling; None if the model lacks a port."""
+    from cvip_sim import metrics
+
+    if not (np.isfinite(step_hz) and step_hz > 0):
+        raise ValueError(f"exact_step_hz must be > 0 Hz, got {step_hz!r}")
+    x_names = [f"cold_plate_{c}" for c in closed.truth_names]
+    y_names = [f"poi_{c}" for c in closed.truth_names]
+    outs = set(linear_plant.output_labels)
+    if not all(nm in outs for nm in x_names + y_names):
+        return None, None
+    lo = min(b[0] for b in bands)
+    hi = min(max(b[1] for b in bands), 0.5 * closed.sample_rate)
+    freqs = np.arange(lo, hi + 0.5 * step_hz, step_hz)
+    freqs = freqs[freqs <= hi]
+    out = []
+    for sys_, rec in ((linear_plant, open_loop), (loop, closed)):
+        x = rec.cold_plate_acc[k0:]
+        scale = np.sqrt(np.mean((x - x.mean(axis=0)) ** 2, axis=0))
+        out.append(
+            metrics.transmissibility_exact(
+                sys_,
+                freqs,
+                inputs=list(VOICE_COIL_NAMES),
+                x_outputs=x_names,
+                y_outputs=y_names,
+                x_scale=np.where(scale > 0, scale, 1.0),
+            )
+        )
+    return out[0], out[1]

@@ -27,11 +27,13 @@ __all__ = [
     "band_peak_db",
     "dominant_modes",
     "feedback_interconnection",
+    "frequency_response",
     "pole_frequency_damping",
     "psd",
     "reduction_db",
     "rms",
     "stability",
+    "transmissibility_exact",
     "transmissibility_h1",
     "weighted_signal",
 ]
@@ -184,6 +186,22 @@ def _cross_spectra(x: np.ndarray, y: np.ndarray, fs: float, nperseg: int):
     return f, np.moveaxis(s_yx, -1, 0), np.moveaxis(s_xx, -1, 0), s_yy.T
 
 
+def _min_norm_solve(
+    a: np.ndarray, b: np.ndarray, rcond: float, max_rank: int | None
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """Minimum-norm least-squares ``a x = b`` on at most ``max_rank`` singular directions.
+
+    Returns ``(x, singular values of a, rank used)``; directions below ``rcond * s_max``
+    are dropped as well. Through the SVD (no explicit inverse).
+    """
+    u, sv, vh = np.linalg.svd(a, full_matrices=False)
+    keep = int(np.sum(sv > rcond * sv[0])) if sv.size and sv[0] > 0 else 0
+    if max_rank is not None:
+        keep = min(keep, int(max_rank))
+    x = vh[:keep].conj().T @ ((u[:, :keep].conj().T @ b) / sv[:keep, None])
+    return x, sv, keep
+
+
 def transmissibility_h1(
     x: np.ndarray,
     y: np.ndarray,
@@ -191,6 +209,7 @@ def transmissibility_h1(
     *,
     nperseg: int = 1024,
     rcond: float = 1e-6,
+    max_rank: int | None = None,
 ) -> Transmissibility:
     """H1 estimate ``H = S_yx S_xx^{-1}`` of the transmissibility from ``x`` to ``y``.
 
@@ -205,6 +224,13 @@ def transmissibility_h1(
         Welch segment length (Hann, 50 % overlap).
     rcond : float
         Relative cut-off of ``S_xx``'s singular values (see Notes).
+    max_rank : int, optional
+        At most this many directions of ``S_xx`` are used: the number of independent
+        sources that drive ``x`` (three voice coils), when it is known. Without it a
+        rank-deficient excitation is cut by ``rcond`` alone, and the spectral leakage of
+        a finite record leaves the unexcited directions well above any useful ``rcond``
+        (1e-4 .. 1e-3 of the largest for a lightly damped plant): their inverse then
+        dominates ``H``.
 
     Returns
     -------
@@ -213,7 +239,8 @@ def transmissibility_h1(
     Raises
     ------
     ValueError
-        Shapes, NaN, records shorter than two segments, ``rcond`` not in (0, 1).
+        Shapes, NaN, records shorter than two segments, ``rcond`` not in (0, 1),
+        ``max_rank`` not in ``1..nx``.
 
     Notes
     -----
@@ -239,6 +266,10 @@ def transmissibility_h1(
     fs = _rate(sample_rate)
     if not (0 < rcond < 1):
         raise ValueError(f"rcond must be in (0, 1), got {rcond!r}")
+    if max_rank is not None and not (
+        isinstance(max_rank, int | np.integer) and 1 <= max_rank <= xa.shape[1]
+    ):
+        raise ValueError(f"max_rank must be an int in 1..{xa.shape[1]} or None, got {max_rank!r}")
     nper = int(nperseg)
     if nper < 8 or xa.shape[0] < 2 * nper:
         raise ValueError(
@@ -261,9 +292,7 @@ def transmissibility_h1(
     rank = np.empty(nf, dtype=int)
     coh = np.empty((nf, ny))
     for k in range(nf):
-        sol, _, r, s = np.linalg.lstsq(s_xx[k].T, s_yx[k].T, rcond=rcond)
-        sv[k] = s
-        rank[k] = r
+        sol, sv[k], rank[k] = _min_norm_solve(s_xx[k].T, s_yx[k].T, rcond, max_rank)
         explained = np.real(np.einsum("ij,ij->i", sol.T @ s_xx[k], sol.T.conj()))
         coh[k] = np.clip(explained / np.maximum(s_yy[k], 1e-300), 0.0, 1.0)
         h[k] = sol.T / scale
@@ -418,6 +447,162 @@ def feedback_interconnection(
         dt,
         inputs=[p_in[i] for i in iw],
         outputs=p_out + [f"cmd:{nm}" for nm in k_out],
+    )
+
+
+def _port_indices(sys: control.StateSpace, names: Sequence[str] | None, kind: str) -> list[int]:
+    labels = list(sys.input_labels if kind == "input" else sys.output_labels)
+    if names is None:
+        return list(range(len(labels)))
+    names = list(names)
+    if not names:
+        raise ValueError(f"need at least one {kind} name")
+    missing = [nm for nm in names if nm not in labels]
+    if missing:
+        raise KeyError(f"unknown {kind}s {missing}; {kind}s: {labels}")
+    return [labels.index(nm) for nm in names]
+
+
+def frequency_response(
+    sys: control.StateSpace,
+    freqs_hz: np.ndarray,
+    *,
+    inputs: Sequence[str] | None = None,
+    outputs: Sequence[str] | None = None,
+) -> np.ndarray:
+    """``G(e^{j 2 pi f dt})`` of a discrete model on a frequency grid, shape ``(F, p, m)``.
+
+    Parameters
+    ----------
+    sys : control.StateSpace
+        Discrete model.
+    freqs_hz : array_like, shape (F,)
+        Frequencies in ``[0, Nyquist]``, Hz.
+    inputs, outputs : sequence of str, optional
+        The ports (default all), in the order of the result's axes.
+
+    Returns
+    -------
+    ndarray of complex, shape (F, len(outputs), len(inputs))
+
+    Raises
+    ------
+    KeyError
+        Unknown port names.
+    ValueError
+        Continuous time, frequencies outside ``[0, Nyquist]`` or not finite.
+
+    Notes
+    -----
+    ``A`` is balanced by an exact power-of-two diagonal scaling and brought to complex
+    Schur form ``A = Q T Q^H`` once; then ``G(z) = C Q (z I - T)^{-1} Q^H B + D`` needs one
+    triangular solve per frequency, ``O(n^2)`` instead of the ``O(n^3)`` of a dense solve.
+    Both steps are backward stable, so a fine grid over the lightly damped modes of a
+    200-state loop costs seconds, not minutes.
+    """
+    dt = _discrete(sys, "sys")
+    f = np.asarray(freqs_hz, dtype=float).ravel()
+    if f.size == 0 or not np.all(np.isfinite(f)) or f.min() < 0 or f.max() > 0.5 / dt:
+        raise ValueError(f"freqs_hz must be finite, non-empty and in [0, {0.5 / dt:g}] Hz")
+    iu = _port_indices(sys, inputs, "input")
+    iy = _port_indices(sys, outputs, "output")
+    a = np.asarray(sys.A, dtype=float)
+    b = np.asarray(sys.B, dtype=float).reshape(a.shape[0], -1)[:, iu]
+    c = np.asarray(sys.C, dtype=float).reshape(-1, a.shape[0])[iy]
+    d = np.asarray(sys.D, dtype=float)[np.ix_(iy, iu)]
+    if a.shape[0] == 0:
+        return np.broadcast_to(d, (f.size, *d.shape)).astype(complex)
+    _, (scale, _) = linalg.matrix_balance(a, permute=False, separate=True)
+    a = a / scale[:, None] * scale[None, :]
+    t, q = linalg.schur(a, output="complex")
+    bq = q.conj().T @ (b / scale[:, None])
+    cq = (c * scale[None, :]) @ q
+    z = np.exp(2j * np.pi * f * dt)
+    out = np.empty((f.size, d.shape[0], d.shape[1]), dtype=complex)
+    diag = np.diag_indices(a.shape[0])
+    for k, zk in enumerate(z):
+        m = -t
+        m[diag] += zk
+        out[k] = cq @ linalg.solve_triangular(m, bq, check_finite=False) + d
+    return out
+
+
+def transmissibility_exact(
+    sys: control.StateSpace,
+    freqs_hz: np.ndarray,
+    *,
+    inputs: Sequence[str],
+    x_outputs: Sequence[str],
+    y_outputs: Sequence[str],
+    x_scale: np.ndarray | None = None,
+    rcond: float = 1e-10,
+) -> Transmissibility:
+    """The transmissibility from ``x`` to ``y`` of a linear model driven at ``inputs``.
+
+    Parameters
+    ----------
+    sys : control.StateSpace
+        Discrete model (e.g. the plant's linearisation, or its feedback interconnection
+        with a controller) with the excitation ``inputs`` (the voice coils) and outputs
+        ``x_outputs`` (the pedestal-bottom motion) and ``y_outputs`` (the POI motion).
+    freqs_hz : array_like, shape (F,)
+        Frequency grid, Hz.
+    inputs, x_outputs, y_outputs : sequence of str
+        Port names.
+    x_scale : array_like, shape (nx,), optional
+        Positive scale of every ``x`` channel for the minimum-norm choice (see Notes);
+        pass the RMS of the ``x`` columns of a record to get exactly the quantity that
+        :func:`transmissibility_h1` estimates from it. Default: ones (``x`` in its units).
+    rcond : float
+        Relative cut-off of the singular values of the scaled ``G_x``.
+
+    Returns
+    -------
+    Transmissibility
+        ``h`` exact; ``input_singular_values`` the singular values of the scaled input
+        response ``diag(1 / x_scale) G_x`` (an amplitude, not a spectrum), ``rank`` their
+        count above ``rcond``, ``coherence`` one (a noise-free model).
+
+    Raises
+    ------
+    KeyError, ValueError
+        Unknown names, a bad grid (:func:`frequency_response`), a non-positive scale.
+
+    Notes
+    -----
+    With ``x = G_x w`` and ``y = G_y w`` for the excitation ``w``, the transmissibility is
+    the ``H`` with ``H G_x = G_y``. When ``x`` has more channels than there are
+    independent inputs (six pedestal-bottom DOF, three voice coils) this only fixes ``H``
+    on the excited subspace; the minimum-norm solution in channels scaled by
+    ``D = diag(1 / x_scale)``, ``H = G_y (D G_x)^+ D``, is the limit of the H1 estimate
+    ``S_yx S_xx^+`` for any full-rank input spectrum (``S_xx = G_x S_ww G_x^H``), which is
+    why the estimator's scaling is an argument here. With as many ``x`` channels as
+    inputs (e.g. the three linear pedestal-bottom accelerations against three coils)
+    ``H = G_y G_x^{-1}`` is unique and ``x_scale`` does not matter. Solved per frequency
+    by the SVD (no explicit inverse).
+    """
+    ins, xs, ys = list(inputs), list(x_outputs), list(y_outputs)
+    if not (0 < rcond < 1):
+        raise ValueError(f"rcond must be in (0, 1), got {rcond!r}")
+    g = frequency_response(sys, freqs_hz, inputs=ins, outputs=xs + ys)
+    gx, gy = g[:, : len(xs)], g[:, len(xs) :]
+    scale = np.ones(len(xs)) if x_scale is None else np.asarray(x_scale, dtype=float)
+    if scale.shape != (len(xs),) or not np.all(np.isfinite(scale) & (scale > 0)):
+        raise ValueError(
+            f"x_scale must hold {len(xs)} positive finite values, got {np.shape(x_scale)}"
+        )
+    nf = g.shape[0]
+    h = np.empty((nf, len(ys), len(xs)), dtype=complex)
+    sv = np.empty((nf, min(len(xs), len(ins))))
+    rank = np.empty(nf, dtype=int)
+    for k in range(nf):
+        # H' (D G_x) = G_y  <=>  (D G_x)^T H'^T = G_y^T; H = H' D.
+        sol, s_k, rank[k] = _min_norm_solve((gx[k] / scale[:, None]).T, gy[k].T, rcond, None)
+        sv[k] = s_k
+        h[k] = sol.T / scale
+    f = np.asarray(freqs_hz, dtype=float).ravel()
+    return Transmissibility(
+        freqs=f, h=h, input_singular_values=sv, rank=rank, coherence=np.ones((nf, len(ys)))
     )
 
 

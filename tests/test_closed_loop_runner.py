@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import control
 import h5py
 import numpy as np
@@ -243,31 +245,96 @@ def test_leaky_iff_is_an_integrator_with_a_leak():
         cl.leaky_iff(1.0, leak_hz=0.0)
 
 
-@pytest.mark.slow
-def test_tuned_iff_damps_the_passive_modes_in_a_stable_loop():
+LINEAR_X = ["cold_plate_a_x", "cold_plate_a_y", "cold_plate_a_z"]
+LINEAR_Y = ["poi_a_x", "poi_a_y", "poi_a_z"]
+
+
+@pytest.fixture(scope="module")
+def ideal_linear():
+    from cvip_sim.commands.closed_loop import linear_outputs
     from cvip_sim.linearize import linearize
-    from cvip_sim.metrics import feedback_interconnection, stability
 
     p = Plant(chain=SignalChainConfig(noise=False, quantisation=False))
-    lin = linearize(p, outputs=[*cl.SENSOR_NAMES, "poi_a_z", "cold_plate_a_z"])
-    tuning = cl.tune_leaky_iff(lin, n_gains=21)
-    assert np.all(tuning.open_loop_damping < 0.015)
-    # Both the piston and a tilt mode get at least three times their passive damping.
-    assert np.all(tuning.damping > 3 * tuning.open_loop_damping)
+    return p, linearize(p, outputs=linear_outputs())
+
+
+@pytest.fixture(scope="module")
+def iff_tuning(ideal_linear):
+    return cl.tune_leaky_iff(ideal_linear[1], n_gains=21)
+
+
+def _linear_transmissibility_peaks(sys, band):
+    """Peak dB of the (well-posed, 3 coils -> 3 DOF) linear-acceleration diagonal."""
+    from cvip_sim import metrics
+
+    f = np.arange(band[0], band[1], 0.01)
+    t = metrics.transmissibility_exact(
+        sys, f, inputs=list(cl.VOICE_COIL_NAMES), x_outputs=LINEAR_X, y_outputs=LINEAR_Y
+    )
+    return np.array([metrics.band_peak_db(f, t.h[:, i, i], band)[0] for i in range(3)])
+
+
+def test_tuned_iff_lowers_the_exact_16_and_30_hz_peaks_by_10_db(ideal_linear, iff_tuning):
+    from cvip_sim.metrics import feedback_interconnection, stability
+
+    _, lin = ideal_linear
+    tuning = iff_tuning
     loop = feedback_interconnection(lin, tuning.controller)
     assert stability(np.linalg.eigvals(loop.A), DT).stable
-    # The same controller in the MuJoCo loop: the piezo commands it asks for are what the
-    # runner applied, and the run is reported as stable on the linear model.
-    d = cl.noise_disturbance(2.0, rms=0.05, band=(5.0, 60.0), seed=13)
-    closed = cl.run_closed_loop(p, tuning.controller, d, seed=14)
+    # Piston: a_z -> a_z near 16 Hz; tilt: a_x, a_y -> a_x, a_y (the POI rocks) near 30 Hz.
+    piston = _linear_transmissibility_peaks(lin, (12.0, 20.0)) - _linear_transmissibility_peaks(
+        loop, (12.0, 20.0)
+    )
+    tilt = _linear_transmissibility_peaks(lin, (25.0, 35.0)) - _linear_transmissibility_peaks(
+        loop, (25.0, 35.0)
+    )
+    assert piston[2] >= 10.0
+    assert np.all(tilt[:2] >= 10.0)
+    assert np.all(tuning.open_loop_damping < 0.015)
+    assert np.all(tuning.damping > 3 * tuning.open_loop_damping)
+
+
+def test_iff_tuning_keeps_its_gain_margin_to_the_root_locus_limit(ideal_linear, iff_tuning):
+    from cvip_sim.metrics import feedback_interconnection, stability
+
+    _, lin = ideal_linear
+    tuning = iff_tuning
+    assert tuning.gain_margin == 1.5
+    assert abs(tuning.gain) == pytest.approx(tuning.stability_limit / 1.5, rel=1e-6)
+
+    # The limit is where the loop really goes unstable: a table mode near 230 Hz.
+    def radius(g: float) -> float:
+        k = cl.leaky_iff(np.sign(tuning.gain) * g)
+        return stability(np.linalg.eigvals(feedback_interconnection(lin, k).A), DT)
+
+    assert radius(0.995 * tuning.stability_limit).stable
+    assert not radius(1.005 * tuning.stability_limit).stable
+    assert 150.0 < tuning.limit_hz < 300.0
+    with pytest.raises(ValueError, match="gain_margin"):
+        cl.tune_leaky_iff(lin, gain_margin=0.5)
+
+
+@pytest.mark.slow
+def test_mujoco_h1_resolves_the_16_hz_reduction_of_the_tuned_iff(ideal_linear, iff_tuning):
+    # A 40 s band-limited run analysed with 8192-sample segments (0.12 Hz bins): the old
+    # 1024-sample estimate smeared the 0.32 Hz wide passive peak and reported -6.8 dB.
+    p, lin = ideal_linear
+    d = cl.noise_disturbance(41.0, rms=0.05, band=(5.0, 60.0), seed=13)
+    closed = cl.run_closed_loop(p, iff_tuning.controller, d, seed=14)
     open_ = cl.run_open_loop(p, d, seed=14)
-    rep = cl.evaluate(closed, open_, linear_plant=lin, objective=("a_z",), nperseg=256)
+    rep = cl.evaluate(closed, open_, linear_plant=lin, objective=("a_z",), nperseg=8192)
     assert rep.stability.stable
+    o, c = rep.transmissibility_peak_db("a_z", (5.0, 22.0))
+    eo, ec = rep.transmissibility_peak_db("a_z", (5.0, 22.0), exact=True)
+    assert eo - ec >= 10.0
+    assert o - c >= 9.0
+    assert abs((o - c) - (eo - ec)) < 1.5
     assert rep.modes_closed[0].damping > 3 * rep.modes_open[0].damping
     text = rep.format()
-    assert "stable" in text and "a_z" in text
+    assert "linear model" in text and "stable" in text
+    other = replace(open_, disturbance=replace(d, vc=0.5 * d.vc))
     with pytest.raises(ValueError, match="different disturbance"):
-        cl.evaluate(closed, cl.run_open_loop(p, cl.noise_disturbance(2.0, seed=1), seed=14))
+        cl.evaluate(closed, other)
     with pytest.raises(ValueError, match="no controller"):
         cl.evaluate(open_, open_)
 
