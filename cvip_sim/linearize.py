@@ -9,7 +9,8 @@ the model reproduces :meth:`Plant.run` to the accuracy of the finite-difference 
 The ground-truth outputs are the plant's: the difference of the mean velocities of the
 two control periods before ``t_k``, over ``T`` (a triangular mean of the physics-step
 accelerations, see :mod:`cvip_sim.plant`, "Ground truth"), lifted into the 1 kHz model
-with three states per truth output.
+with two states per truth output (it depends on two periods' inputs, so ``C`` and ``D``
+alone cannot hold it).
 """
 
 from __future__ import annotations
@@ -129,10 +130,10 @@ def linearize(
        second-order sections, plus the analogue filters when switched on);
     3. control rate: :func:`lift` over ``R`` converter samples (the hold of ``u_k``), and
        ``y_k`` the output at converter sample ``kR`` (the decimation). The accumulators
-       feed nothing but themselves: their columns of the lifted ``A`` are dropped (they
-       restart from zero every period) and one state per truth row keeps the last
-       period's ``Q_{k-1} = L c - d = sum_i i s_{(k-1)L+i}``; the truth is
-       ``(Q_{k-1} + d) / L^2``, no anti-alias filter, no feedthrough.
+       restart from zero every period and feed nothing but themselves, so they are
+       replaced by two states per truth row, ``h = L c - d = Q_k = sum_i i s_{kL+i}``
+       (the weights of the earlier period) and ``g = Q_{k-1} + d`` (the truth times
+       ``L^2``); the truth is ``g / L^2``, no anti-alias filter, no feedthrough.
     """
     from cvip_sim.model import physics_jacobians
 
@@ -181,9 +182,8 @@ def linearize(
     # The triad rows read (s_n + s_{n-1}) / 2 over physics steps (Plant.run's reading at
     # the hold's mid-point): a delay state q_n = s_{n-1} per such row, at the physics
     # rate. The truth rows: two accumulators per row at the physics rate, c+ = c + s and
-    # d+ = d + c + s, emptied at every control instant (after L = R S steps c = P_k and
-    # d = L P_k - Q_k of cvip_sim.plant.truth_moments), and e_{k+1} = L c - d = Q_k kept
-    # for one period at the control rate; the truth is (e + d) / L^2.
+    # d+ = d + c + s (after L = R S steps from zero, c = P_k and d = L P_k - Q_k of
+    # cvip_sim.plant.truth_moments), turned into two control-rate states by _hold_truth.
     sens_x, sens_c = g_s @ c_p, g_s @ d_p + g_c
     avg = np.array([i for i, k in enumerate(kinds) if k == "acc"], dtype=int)
     tru = np.array([i for i, k in enumerate(kinds) if k == "truth"], dtype=int)
@@ -204,8 +204,7 @@ def linearize(
     cols_c = nx + nq + np.arange(nz)  # the accumulators, in the physics block
     cols_d = cols_c + nz
     steps = r * s
-    sens_x[tru] = 0.0
-    sens_x[tru, cols_d] = 1.0 / steps**2
+    sens_x[tru] = 0.0  # read from _hold_truth's states
     sens_c = sens_c.copy()
     sens_c[avg] *= 0.5
     sens_c[tru] = 0.0
@@ -290,21 +289,29 @@ def _hold_truth(
     rows: np.ndarray,
     steps: int,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Control-rate part of the truth: empty the accumulators, keep ``e = L c - d``.
+    """Control-rate part of the truth: two states per truth row replace the accumulators.
 
-    The accumulators (state columns ``cols_c``, ``cols_d``) feed nothing but themselves,
-    so dropping their carry-over empties them at every control instant, after the truth
-    at ``t_k`` has been read; the appended states ``e`` hold the last period's ``Q``,
-    and the truth rows ``rows`` of ``c`` read ``(e + d) / L^2``.
+    The accumulators (state columns ``cols_c``, ``cols_d`` of the lifted ``a``) restart
+    from zero every period and feed nothing but themselves, so their values at ``t_{k+1}``
+    are ``c = a_c X_k + b_c u_k`` and ``d = a_d X_k + b_d u_k`` over the other states
+    ``X``. They are replaced by ``g_k = Q_{k-2} + d`` (read by the truth rows ``rows`` as
+    ``g / L^2``) and ``h_k = L c - d = Q_{k-1}``:
+    ``g_{k+1} = h_k + a_d X_k + b_d u_k``, ``h_{k+1} = (L a_c - a_d) X_k + (L b_c - b_d) u_k``.
+    The returned state is ``[X; g; h]``.
     """
     n, nz = a.shape[0], cols_c.size
-    a_e = np.zeros((n + nz, n + nz))
-    a_e[:n, :n] = a
-    a_e[:n, cols_c] = 0.0
-    a_e[:n, cols_d] = 0.0
-    a_e[n + np.arange(nz), cols_c] = steps
-    a_e[n + np.arange(nz), cols_d] = -1.0
-    b_e = np.vstack([b, np.zeros((nz, b.shape[1]))])
-    c_e = np.hstack([c, np.zeros((c.shape[0], nz))])
-    c_e[rows, n + np.arange(nz)] = 1.0 / steps**2
+    keep = np.setdiff1d(np.arange(n), np.concatenate([cols_c, cols_d]))
+    m = keep.size
+    a_d, b_d = a[np.ix_(cols_d, keep)], b[cols_d]
+    a_h, b_h = steps * a[np.ix_(cols_c, keep)] - a_d, steps * b[cols_c] - b[cols_d]
+    g, h = m + np.arange(nz), m + nz + np.arange(nz)
+    a_e = np.zeros((m + 2 * nz, m + 2 * nz))
+    a_e[:m, :m] = a[np.ix_(keep, keep)]
+    a_e[m : m + nz, :m] = a_d
+    a_e[g, h] = 1.0
+    a_e[m + nz :, :m] = a_h
+    b_e = np.vstack([b[keep], b_d, b_h])
+    c_e = np.zeros((c.shape[0], m + 2 * nz))
+    c_e[:, :m] = c[:, keep]
+    c_e[rows, g] = 1.0 / steps**2
     return a_e, b_e, c_e

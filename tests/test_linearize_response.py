@@ -43,9 +43,9 @@ def test_names_rate_and_strict_properness(plant):
     assert len(output_names()) == 3 + 42 + 12
     np.testing.assert_array_equal(sys.D, 0.0)  # DA latency: y_k does not see u_k
     raw = linearize(plant, signal_chain=False)
-    # The physics, one physics-step delay per triad row (42) and per truth row (12) two
-    # accumulators and the last period's weighted sum.
-    assert raw.nstates == 2 * plant.model.nv + 42 + 3 * 12
+    # The physics, one physics-step delay per triad row (42) and two states per truth
+    # row (12): the truth depends on the two periods before t_k.
+    assert raw.nstates == 2 * plant.model.nv + 42 + 2 * 12
     assert np.abs(raw.D).max() > 0  # the sampled physics has acceleration feedthrough
     with pytest.raises(KeyError, match="acc_15_x"):
         linearize(plant, outputs=["acc_15_x"])
