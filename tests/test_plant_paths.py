@@ -218,3 +218,33 @@ def test_accelerations_read_alike_on_every_path():
     scale = np.abs(want[1:] - want[0]).max()
     for other in (sens[::rs, cold], mid[::rs, cold], box):
         assert np.abs(other[1:] - want[1:]).max() > 0.1 * scale
+
+
+@pytest.mark.parametrize("use_rollout", [False, True], ids=["loop", "rollout"])
+def test_a_copy_reset_mid_run_forgets_its_truth_history(use_rollout):
+    """The truth at t_1 weighs the period before t_0 as at rest, also after a reset of
+    one copy mid-run (the other copies keep theirs)."""
+    plant = Plant(chain=SignalChainConfig(noise=False))
+    u = _white(12, seed=9, vc=0.05, pz=1.0)
+    rec = plant.run(u)
+    truth = np.hstack([rec.cold_plate_acc, rec.poi_acc])
+    batch = plant.batch(4, use_rollout=use_rollout)
+    batch.reset([0] * 4)
+    for k in range(7):
+        batch.step(np.repeat(u[k][None], 4, axis=0))
+    first = batch.reset([0], index=[2])
+    got = [np.hstack([first.cold_plate_acc, first.poi_acc])[0]]
+    for k in range(u.shape[0] - 1):
+        drive = np.repeat(u[(k + 7) % u.shape[0]][None], 4, axis=0)
+        drive[2] = u[k]
+        res = batch.step(drive)
+        got.append(np.hstack([res.cold_plate_acc[2], res.poi_acc[2]]))
+    np.testing.assert_array_equal(np.array(got), truth)
+    # Plant.reset after a run of steps: the same.
+    plant.reset()
+    for k in range(5):
+        plant.step(u[k])
+    again = [plant.reset()] + [plant.step(u[k]) for k in range(u.shape[0] - 1)]
+    np.testing.assert_array_equal(
+        np.array([np.r_[s.cold_plate_acc, s.poi_acc] for s in again]), truth
+    )
