@@ -1,0 +1,152 @@
+"""The piezo-sensor noise in the Wiener designs, and designs on reduced models."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from test_control_models import cold_plate_noise_model, cvip_test_plant
+
+from cvip_sim.commands import closed_loop as cmd
+from cvip_sim.control.baselines import iff_controller, tune_iff
+from cvip_sim.control.feedback import augmented_problem, cvip_problem, nominal_wiener
+from cvip_sim.control.feedforward import shaker_feedforward
+from cvip_sim.control.statespace import (
+    closed_loop_poles,
+    freqresp,
+    gain,
+    h2_norm_squared,
+    select,
+)
+
+LOOP = {"u": ["pz_1"], "y": ["piezo_1"]}
+CVIP = {**LOOP, "z": ["poi_az"]}
+
+
+@pytest.fixture(scope="module")
+def plant():
+    return cvip_test_plant(delay=2)
+
+
+@pytest.fixture(scope="module")
+def cvc(plant):
+    return shaker_feedforward(plant, cold_plate_noise_model(), u=["vc_1"], y=["cold_plate_az"])
+
+
+@pytest.fixture(scope="module")
+def noise(plant, cvc):
+    """White sensor noise three times the RMS the disturbance leaves on the sensor."""
+    h_ys = cvip_problem(plant, cvc, **CVIP).h_ys
+    return gain([[3.0 * np.sqrt(h2_norm_squared(h_ys))]], plant.dt, outputs=["piezo_1"])
+
+
+def true_cost(plant, cvc, noise, controller):
+    """E|J a_pl|^2 with the disturbance and the real sensor noise, nothing else."""
+    exact = augmented_problem(
+        plant, cvc, effort_weight=0.0, sensor_noise=0.0, noise_model=noise, **CVIP
+    )
+    return exact.cost(controller)
+
+
+def test_the_noise_model_of_the_plant_matches_its_readings_at_rest():
+    from cvip_sim.plant import Plant
+
+    plant = Plant()
+    model = cmd.sensor_noise_model(plant)
+    assert list(model.output_labels) == ["piezo_1", "piezo_2", "piezo_3"]
+    assert model.ninputs == 3 * plant.chain.decimation
+    rec = plant.run(np.zeros((5000, 6)), seed=4)
+    y = rec.y_ref[500:, :3]
+    y = y - y.mean(axis=0)
+    A, B, C, D = (np.asarray(m) for m in (model.A, model.B, model.C, model.D))
+    from cvip_sim.control.statespace import stein
+
+    P = stein(A, A.T, B @ B.T)
+    cov0 = np.diag(C @ P @ C.T + D @ D.T)
+    cov1 = np.diag(C @ (A @ P @ C.T + B @ D.T))
+    # 4500 samples: 1.1 % standard error on the RMS, 0.015 on the lag-one correlation
+    np.testing.assert_allclose(y.std(axis=0), np.sqrt(cov0), rtol=0.05)
+    lag1 = np.mean(y[1:] * y[:-1], axis=0) / np.var(y, axis=0)
+    np.testing.assert_allclose(lag1, cov1 / cov0, atol=0.05)
+    assert np.all(cov1 / cov0 < -0.04)  # the anti-alias filter colours it
+    # the default plant's model is built without a plant
+    default = cmd.sensor_noise_model()
+    np.testing.assert_array_equal(np.asarray(default.D), np.asarray(model.D))
+
+
+def test_ideal_sensors_have_no_noise_and_unknown_channels_are_refused():
+    from cvip_sim.plant import Plant
+    from cvip_sim.signal_chain import SignalChainConfig
+
+    ideal = Plant(chain=SignalChainConfig(noise=False, quantisation=False))
+    model = cmd.sensor_noise_model(ideal)
+    assert h2_norm_squared(model) == 0.0
+    only_adc = Plant(chain=SignalChainConfig(noise=False))
+    q = only_adc.chain.adc_lsb_volts
+    # quantisation alone: q^2 / 12 per converter sample through the anti-alias filter
+    taps = np.asarray(cmd.sensor_noise_model(only_adc, names=["piezo_2"]).D)
+    var = h2_norm_squared(cmd.sensor_noise_model(only_adc, names=["piezo_2"]))
+    assert taps.shape == (1, only_adc.chain.decimation)
+    assert 0.05 * q**2 / 12 < var < q**2 / 12
+    with pytest.raises(KeyError, match="piezo_9"):
+        cmd.sensor_noise_model(ideal, names=["piezo_9"])
+
+
+def test_designing_with_the_real_sensor_noise_beats_the_regulariser(plant, cvc, noise):
+    iff = tune_iff(plant, mode_hz=16.0, **LOOP).controller
+    old = nominal_wiener(plant, cvc, **CVIP)  # only the tiny relative sensor-noise term
+    new = nominal_wiener(plant, cvc, noise_model=noise, **CVIP)
+    assert np.max(np.abs(closed_loop_poles(plant, new))) < 1
+    passive = iff_controller(0.0, dt=plant.dt, inputs=["piezo_1"], outputs=["pz_1"], leak_hz=1.6)
+    c_open, c_iff = true_cost(plant, cvc, noise, passive), true_cost(plant, cvc, noise, iff)
+    c_old, c_new = true_cost(plant, cvc, noise, old), true_cost(plant, cvc, noise, new)
+    # optimal for the true cost: no worse than IFF or the passive loop, and clearly better
+    # than the filter that believes the sensor is (almost) noise-free
+    assert c_new <= c_iff and c_new < c_open
+    assert c_new < 0.8 * c_old
+
+
+def test_the_noise_model_is_checked(plant, cvc, noise):
+    with pytest.raises(KeyError, match="sensor names"):
+        nominal_wiener(
+            plant, cvc, noise_model=select(cvip_test_plant(), outputs=["poi_az"]), **CVIP
+        )
+    with pytest.raises(TypeError, match="StateSpace"):
+        nominal_wiener(plant, cvc, noise_model=np.eye(1), **CVIP)
+    slow = gain([[1e-3]], 2 * plant.dt, outputs=["piezo_1"])
+    with pytest.raises(ValueError, match="dt"):
+        nominal_wiener(plant, cvc, noise_model=slow, **CVIP)
+
+
+def test_the_reduced_design_plant_keeps_every_block_within_its_bound(plant, cvc):
+    full = cvip_problem(plant, cvc, **CVIP)
+    red = cvip_problem(plant, cvc, reduction_rtol=1e-3, **CVIP)
+    bt = red.reduction
+    assert bt.order < plant.nstates + cvc.nstates
+    assert bt.error_bound <= 1e-3 * bt.hankel_singular_values[0]
+    f = np.linspace(0.0, 500.0, 2001)
+    from cvip_sim.control.statespace import peak_gain
+
+    s_e, s_y = peak_gain(full.h_es), peak_gain(full.h_ys)
+    s_u = s_e / peak_gain(full.h_eu)
+    # the bound holds for the scaled generalised plant, hence block by block scaled back
+    for name, scale in (
+        ("h_es", s_e),
+        ("h_ys", s_y),
+        ("h_eu", s_e / s_u),
+        ("p_yu", s_y / s_u),
+    ):
+        err = np.abs(freqresp(getattr(full, name), f) - freqresp(getattr(red, name), f)).max()
+        assert err <= bt.error_bound * scale * (1 + 1e-6), name
+    with pytest.raises(ValueError, match="reduction_rtol"):
+        cvip_problem(plant, cvc, reduction_rtol=-1.0, **CVIP)
+
+
+def test_a_design_on_the_reduced_plant_loses_little(plant, cvc, noise):
+    full = nominal_wiener(plant, cvc, noise_model=noise, **CVIP)
+    red = nominal_wiener(plant, cvc, noise_model=noise, reduction_rtol=1e-3, **CVIP)
+    assert red.nstates < full.nstates
+    assert np.max(np.abs(closed_loop_poles(plant, red))) < 1
+    c_full = true_cost(plant, cvc, noise, full)
+    c_red = true_cost(plant, cvc, noise, red)
+    # (the designs minimise the regularised cost, so either may be slightly lower here)
+    assert abs(c_red - c_full) < 0.02 * c_full  # within 0.09 dB
