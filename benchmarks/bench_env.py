@@ -1,18 +1,24 @@
 """Throughput of ``cvip/Isolation-v0``, single and batched, against baselines in this process.
 
-Run: ``python benchmarks/bench_env.py [--steps N] [--repeat R]``. Prints, best of ``R``
-repeats each (the machine is shared; the best run is the least disturbed one):
+Run: ``python benchmarks/bench_env.py [--steps N] [--repeat R]``. The machine is shared,
+so every comparison is interleaved (chunks of the two contenders alternate, ``R`` rounds)
+and timed twice: wall clock and the process's CPU time (``time.process_time``, all
+threads; less disturbed by other processes than the wall clock, which the targets
+mean). Prints:
 
-- one env with the default task (voice-coil noise, piezo observation), random actions;
-- raw ``mj_step(model, data, nstep=10)`` of the same model under the same kind of
-  inputs (the episode's coil currents, the same random piezo voltages, one ctrl per
-  control step): the physics without signal chain, task or Python loop (the target is
-  the env within 1.25x);
-- Gymnasium's ``InvertedPendulum-v5`` (a MuJoCo env with 2 physics steps per env step;
-  "skipped" when ``gymnasium[mujoco]``'s imageio is missing);
-- batches of 2 and 8 envs: ``gym.make_vec(..., vectorization_mode="sync")``
-  (``SyncVectorEnv``) against the batched ``IsolationVectorEnv`` (one ``mujoco.rollout``
-  call on 2 threads; the target is 1.6x on 2 cores).
+- one env with the default task (voice-coil noise, piezo observation), random actions,
+  against raw ``mj_step(model, data, nstep=R S)`` of the same model (``R S = 10``
+  physics steps per control step) under the same inputs (the episode's coil currents,
+  the same piezo voltages, one ctrl per control step): the physics without signal
+  chain, task or Python loop. Target: env within 1.25x;
+- Gymnasium's ``InvertedPendulum-v5`` (a MuJoCo env, 2 physics steps per env step) in
+  the same run ("skipped" without ``gymnasium[mujoco]``'s imageio);
+- where one env step's time goes, in microseconds: reconstruction, physics (the
+  ``mj_forward`` / integrator loop, then the per-period triad and truth bookkeeping),
+  the AD side (stack forces and triads, converters, anti-alias FIR), the task (reward
+  ``J``, info, observation, action check);
+- 2 and 8 envs: ``gym.make_vec(..., vectorization_mode="sync")`` (``SyncVectorEnv``)
+  against the batched ``IsolationVectorEnv``. Target: 1.6x.
 """
 
 from __future__ import annotations
@@ -20,6 +26,7 @@ from __future__ import annotations
 import argparse
 import os
 import time
+from collections.abc import Callable
 
 import gymnasium as gym
 import mujoco
@@ -30,92 +37,199 @@ from cvip_sim.plant import Plant
 from envs.isolation import IsolationEnv
 from envs.vector import IsolationVectorEnv
 
+Runner = Callable[[int], None]
 
-def best_rate(run, steps: int, repeat: int) -> float:
-    """Largest ``steps / seconds`` over ``repeat`` timed calls of ``run(steps)``."""
-    best = 0.0
+
+def interleaved(runners: dict[str, Runner], steps: int, repeat: int) -> dict[str, tuple]:
+    """Best ``(wall, cpu)`` seconds per step of each runner, their chunks alternating."""
+    best = {name: [np.inf, np.inf] for name in runners}
     for _ in range(repeat):
-        t0 = time.perf_counter()
-        run(steps)
-        best = max(best, steps / (time.perf_counter() - t0))
-    return best
+        for name, run in runners.items():
+            w0, c0 = time.perf_counter(), time.process_time()
+            run(steps)
+            wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+            best[name][0] = min(best[name][0], wall / steps)
+            best[name][1] = min(best[name][1], cpu / steps)
+    return {name: tuple(v) for name, v in best.items()}
 
 
-def env_runner(env, actions: np.ndarray):
+def env_runner(env, actions: np.ndarray) -> Runner:
     env.reset(seed=0)
+    state = {"k": 0}
 
     def run(steps: int) -> None:
-        for k in range(steps):
+        k = state["k"]
+        for _ in range(steps):
             _, _, term, trunc, _ = env.step(actions[k % len(actions)])
+            k += 1
             if term or trunc:
                 env.reset()
+        state["k"] = k
 
     return run
 
 
-def vec_runner(vec, actions: np.ndarray):
+def vec_runner(vec, actions: np.ndarray) -> Runner:
     vec.reset(seed=0)
+    state = {"k": 0}
 
     def run(steps: int) -> None:
-        for k in range(steps):
+        k = state["k"]
+        for _ in range(steps):
             vec.step(actions[k % len(actions)])
+            k += 1
+        state["k"] = k
 
     return run
+
+
+def raw_runner(plant: Plant, coils: np.ndarray, volts: np.ndarray) -> Runner:
+    """``mj_step(nstep=R S)`` per control step from the plant's equilibrium."""
+    model = plant.model
+    data = mujoco.MjData(model)
+    data.qpos[:] = plant.equilibrium_qpos
+    mujoco.mj_forward(model, data)
+    nstep = plant.steps_per_sample
+    state = {"k": 0}
+
+    def run(steps: int) -> None:
+        ctrl, k = data.ctrl, state["k"]
+        for _ in range(steps):
+            ctrl[:3] = coils[k % len(coils)]
+            ctrl[3:] = volts[k % len(volts)]
+            mujoco.mj_step(model, data, nstep=nstep)
+            k += 1
+        state["k"] = k
+        if not np.all(np.isfinite(data.qpos)):
+            raise RuntimeError("the raw MuJoCo baseline diverged: its timing is meaningless")
+
+    return run
+
+
+def rate(seconds_per_step: float) -> str:
+    return f"{1.0 / seconds_per_step:8.0f}/s"
+
+
+class PieceTimer:
+    """Accumulated CPU time of wrapped callables (instance attributes), per name."""
+
+    def __init__(self) -> None:
+        self.total: dict[str, float] = {}
+
+    def wrap(self, obj, attr: str, name: str) -> None:
+        inner = getattr(obj, attr)
+        total = self.total
+        total[name] = 0.0
+
+        def timed(*args, **kwargs):
+            t0 = time.thread_time()
+            out = inner(*args, **kwargs)
+            total[name] += time.thread_time() - t0
+            return out
+
+        setattr(obj, attr, timed)
+
+    def wrap_callable_object(self, obj, attr: str, name: str) -> None:
+        """Time ``obj.attr(...)`` where ``obj.attr`` is an object with ``__call__``."""
+        inner = getattr(obj, attr)
+        total = self.total
+        total[name] = 0.0
+
+        class Timed:
+            def __call__(self, *args, **kwargs):
+                t0 = time.thread_time()
+                out = inner(*args, **kwargs)
+                total[name] += time.thread_time() - t0
+                return out
+
+            def __getattr__(self, key):
+                return getattr(inner, key)
+
+        setattr(obj, attr, Timed())
+
+
+def breakdown(plant: Plant, steps: int, repeat: int) -> None:
+    """Where one env step's CPU time goes (thread time; wrappers add ~0.3 us each)."""
+    env = IsolationEnv(plant=plant)
+    ph, core = env.core.physics, env.core
+    timer = PieceTimer()
+    timer.wrap(ph, "reconstruct", "reconstruction (FIR, 10 kHz)")
+    timer.wrap(ph, "simulate", "physics + triad/truth bookkeeping")
+    timer.wrap(ph, "read", "AD side (read)")
+    timer.wrap(ph, "_physical", "  stack forces, triads")
+    timer.wrap(ph, "_acquire", "  converters, noise, ADC, anti-alias FIR")
+    timer.wrap(ph, "_result", "  StepResult, truth columns")
+    timer.wrap_callable_object(core, "j_filter", "  reward J filter")
+    timer.wrap_callable_object(ph, "_truth_moments", "  truth moments (in physics)")
+    total = timer.total
+
+    actions = np.random.default_rng(1).uniform(-1, 1, (steps, 3))
+    model, data = plant.model, mujoco.MjData(plant.model)
+    data.qpos[:] = plant.equilibrium_qpos
+    mujoco.mj_forward(model, data)
+    best: dict[str, float] = {}
+    for _ in range(repeat):
+        env.reset(seed=0)
+        for key in total:
+            total[key] = 0.0
+        t0 = time.thread_time()
+        for k in range(steps):
+            env.step(actions[k])
+        whole = time.thread_time() - t0
+        t1 = time.thread_time()
+        for _ in range(steps):
+            mujoco.mj_step(model, data, nstep=plant.steps_per_sample)
+        raw = time.thread_time() - t1
+        pieces = {"env.step": whole, **total, "raw mj_step(nstep=10)": raw}
+        for key, value in pieces.items():
+            best[key] = min(best.get(key, np.inf), value / steps)
+    counted = best["reconstruction (FIR, 10 kHz)"] + best["physics + triad/truth bookkeeping"]
+    counted += best["AD side (read)"]
+    best["task: J, reward, info, obs, checks"] = best["env.step"] - counted
+    print("one env step, CPU us (best of rounds):")
+    for key, value in best.items():
+        print(f"  {key:42s} {value * 1e6:7.1f}")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=2000, help="control steps per timing")
-    parser.add_argument("--repeat", type=int, default=5, help="timings per figure (best kept)")
+    parser.add_argument("--steps", type=int, default=500, help="control steps per chunk")
+    parser.add_argument("--repeat", type=int, default=5, help="interleaved rounds (best kept)")
     args = parser.parse_args()
     steps, repeat = args.steps, args.repeat
     rng = np.random.default_rng(0)
-    print(f"cpus: {os.cpu_count()}, steps per timing: {steps}, best of {repeat}")
+    print(f"cpus: {os.cpu_count()}, steps per chunk: {steps}, best of {repeat} interleaved rounds")
 
     plant = Plant()
     env = IsolationEnv(plant=plant)
-    physics_per_step = plant.steps_per_sample
+    per_step = plant.steps_per_sample
     actions = rng.uniform(-1, 1, (1000, 3))
-    env_rate = best_rate(env_runner(env, actions), steps, repeat)
-
-    model = plant.model
-    data = mujoco.MjData(model)
-    data.qpos[:] = env.core.physics.qpos_eq
-    # The same physics as the env: coils driven by the default noise, piezos by the
-    # actions (one ctrl per control step: no reconstruction filter, no readings).
-    coils = env.disturbance_record
-    volts = actions * env.core.voltage_scale
-
-    def raw(n: int) -> None:
-        ctrl = data.ctrl
-        for k in range(n):
-            ctrl[:3] = coils[k % len(coils)]
-            ctrl[3:] = volts[k % len(volts)]
-            mujoco.mj_step(model, data, nstep=physics_per_step)
-
-    raw_rate = best_rate(raw, steps, repeat)
-    print(
-        f"Isolation-v0, 1 env        : {env_rate:8.0f} env steps/s "
-        f"({env_rate * physics_per_step:7.0f} physics steps/s)"
-    )
-    print(
-        f"raw mj_step(nstep={physics_per_step})      : {raw_rate:8.0f} calls/s     "
-        f"({raw_rate * physics_per_step:7.0f} physics steps/s)"
-    )
-    print(f"  env / raw time ratio     : {raw_rate / env_rate:8.2f}x (target <= 1.25x)")
-
+    runners = {"env": env_runner(env, actions)}
+    runners["raw"] = raw_runner(plant, env.disturbance_record, actions * env.core.voltage_scale)
     try:
         pendulum = gym.make("InvertedPendulum-v5")
     except Exception as exc:  # gymnasium[mujoco] (imageio) missing
-        print(f"InvertedPendulum-v5        : skipped ({type(exc).__name__}: {exc})")
+        print(f"InvertedPendulum-v5: skipped ({type(exc).__name__}: {exc})")
+        pendulum = None
     else:
-        pend_actions = rng.uniform(-3, 3, (1000, 1))
-        pend_rate = best_rate(env_runner(pendulum, pend_actions), steps, repeat)
+        runners["pendulum"] = env_runner(pendulum, rng.uniform(-3, 3, (1000, 1)))
+    t = interleaved(runners, steps, repeat)
+    print(f"Isolation-v0, 1 env      : {rate(t['env'][0])} wall, {rate(t['env'][1])} CPU")
+    print(
+        f"raw mj_step(nstep={per_step})    : {rate(t['raw'][0])} wall, {rate(t['raw'][1])} CPU "
+        f"({per_step} physics steps each)"
+    )
+    if pendulum is not None:
         print(
-            f"InvertedPendulum-v5        : {pend_rate:8.0f} env steps/s "
-            f"(frame_skip {pendulum.unwrapped.frame_skip})"
+            f"InvertedPendulum-v5      : {rate(t['pendulum'][0])} wall, "
+            f"{rate(t['pendulum'][1])} CPU (frame_skip {pendulum.unwrapped.frame_skip})"
         )
         pendulum.close()
+    print(
+        f"  env / raw time ratio   : {t['env'][0] / t['raw'][0]:5.2f}x wall, "
+        f"{t['env'][1] / t['raw'][1]:5.2f}x CPU (target <= 1.25x)"
+    )
+    breakdown(plant, steps, repeat)
 
     for n in (2, 8):
         batch_actions = rng.uniform(-1, 1, (200, n, 3))
@@ -126,14 +240,19 @@ def main() -> None:
             plant=plant,
             reward_scale=env.reward_scale,
         )
-        sync_rate = n * best_rate(vec_runner(sync, batch_actions), steps // n, repeat)
-        sync.close()
         batched = IsolationVectorEnv(n, plant=plant, reward_scale=env.reward_scale)
-        batch_rate = n * best_rate(vec_runner(batched, batch_actions), steps // n, repeat)
+        path = "mujoco.rollout threads" if batched.core.physics.use_rollout else "one loop"
+        contenders = {
+            "sync": vec_runner(sync, batch_actions),
+            "batched": vec_runner(batched, batch_actions),
+        }
+        t = interleaved(contenders, max(1, steps // n), repeat)
+        sync.close()
         batched.close()
         print(
-            f"{n} envs: SyncVectorEnv {sync_rate:7.0f} env steps/s, IsolationVectorEnv "
-            f"{batch_rate:7.0f} env steps/s: {batch_rate / sync_rate:5.2f}x (target >= 1.6x)"
+            f"{n} envs: SyncVectorEnv {n / t['sync'][0]:6.0f} env steps/s, IsolationVectorEnv "
+            f"({path}) {n / t['batched'][0]:6.0f}/s wall: {t['sync'][0] / t['batched'][0]:4.2f}x "
+            f"wall, {t['sync'][1] / t['batched'][1]:4.2f}x CPU (target >= 1.6x)"
         )
 
 

@@ -76,6 +76,29 @@ def test_iir_and_analog_chains_batch_equals_plant_bit_for_bit(name, use_rollout)
         np.testing.assert_array_equal(pois[:, copy], rec.poi_acc)
 
 
+def test_fast_loop_traced_loop_and_rollout_agree_bit_for_bit(plant):
+    """The per-period gathers of the one-step-per-sample loop change no bit, partial
+    resets included; the probe that lets the truth moments skip their allocations holds."""
+    u = inputs(40, 8)
+    paths = {
+        "fast": PlantBatch(plant, 2, use_rollout=False),
+        "traced": PlantBatch(plant, 2, use_rollout=False, trace=True),
+        "rollout": PlantBatch(plant, 2, use_rollout=True),
+    }
+    assert paths["fast"]._fast_loop and not paths["traced"]._fast_loop
+    assert all(b._truth_moments.exact for b in paths.values())
+    out = {name: [] for name in paths}
+    for name, batch in paths.items():
+        batch.reset([5, 6])
+        for k in range(40):
+            if k == 25:
+                batch.reset([7], index=[1])
+            res = batch.step(np.stack([u[k], u[39 - k]]))
+            out[name].append(np.concatenate([res.y, res.poi_acc, res.sensordata], axis=1))
+    for name in ("traced", "rollout"):
+        np.testing.assert_array_equal(np.array(out[name]), np.array(out["fast"]))
+
+
 def test_partial_reset_keeps_other_copies(plant):
     batch = PlantBatch(plant, 2, use_rollout=True)
     u = inputs(20, 4)
