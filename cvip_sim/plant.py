@@ -246,6 +246,10 @@ def stack_force_map(
     return f0, j_s, j_c
 
 
+#: Values per physics step up to which :func:`truth_moments` accumulates in one call.
+_FEW_VALUES = 256
+
+
 def truth_moments(steps: np.ndarray, rest: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per-period sums of the ground-truth readings of the physics steps.
 
@@ -268,11 +272,29 @@ def truth_moments(steps: np.ndarray, rest: np.ndarray) -> tuple[np.ndarray, np.n
     from these and :func:`truth_from_moments`, so they agree bit for bit: a cumulative sum
     adds the ``L`` rows strictly in order whatever the array's shape (``np.sum`` switches
     between sequential and pairwise order with the layout: measured, the paths then
-    differed by 1 ulp).
+    differed by 1 ulp). Both branches below do the same IEEE operations in the same order
+    (``P = ((d_0 + d_1) + d_2) + ..``, ``Q = ((0 d_0 + 1 d_1) + 2 d_2) + ..``), so the
+    choice between them, made for speed, does not change a bit. Columns are independent:
+    their order does not matter.
     """
+    m, n, c = steps.shape
+    if m * c <= _FEW_VALUES:
+        # A period of a few copies (PlantBatch): both sums in one cumulative pass over
+        # [dev, i dev], the fewest numpy calls.
+        both = np.empty((m, n, 2 * c))
+        dev = np.subtract(steps, rest, out=both[:, :, :c])
+        np.multiply(dev, np.arange(n, dtype=float)[:, None], out=both[:, :, c:])
+        sums = np.add.accumulate(both, axis=1)[:, -1]
+        return sums[:, :c], sums[:, c:]
+    # Many periods (Plant.run's chunks; ``steps`` may be a strided view): the same
+    # additions in the same order, row by row, 3x faster than accumulating along axis 1.
     dev = steps - rest
-    ramp = np.arange(steps.shape[1], dtype=float)[None, :, None]
-    return np.cumsum(dev, axis=1)[:, -1], np.cumsum(dev * ramp, axis=1)[:, -1]
+    p = dev[:, 0].copy()
+    q = dev[:, 0] * 0.0
+    for i in range(1, n):
+        p += dev[:, i]
+        q += dev[:, i] * float(i)
+    return p, q
 
 
 def truth_from_moments(
@@ -566,9 +588,15 @@ class Plant:
         self._acc_cols = np.sort(
             np.concatenate([sl[slices[key]] for key in slices if key.startswith("acc_")])
         )
-        self._truth_cols = np.concatenate(
-            [self._truth_index["cold_plate"], self._truth_index["poi"]]
-        )
+        # The truth columns in sensordata order (a slice when contiguous: Plant.run then
+        # reads them as a view), and where each truth component (cold plate, then POI)
+        # sits among them.
+        record = np.concatenate([self._truth_index["cold_plate"], self._truth_index["poi"]])
+        self._truth_cols = np.sort(record)
+        self._truth_order = np.searchsorted(self._truth_cols, record)
+        lo = int(self._truth_cols[0])
+        contiguous = np.array_equal(self._truth_cols, np.arange(lo, lo + record.size))
+        self._truth_span = slice(lo, lo + record.size) if contiguous else self._truth_cols
         self.channels = tuple(sensor_channels(params, chain, positions))
         self.ref_names = tuple(c.name for c in self.channels[:6])
         self.ref_units = tuple(c.unit for c in self.channels[:6])
@@ -774,7 +802,7 @@ class Plant:
             for k0 in range(0, n_total, self.chunk_samples)
         ]
         w_prev = np.zeros((1, model.nu))
-        acc, tc = self._acc_cols, self._truth_cols
+        acc, tc, order = self._acc_cols, self._truth_cols, self._truth_order
         # Triad sensors of the physics step before the next chunk's first one (s_{-1}:
         # the equilibrium's); the truth at the next chunk's first sample (at t_0 the
         # equilibrium's) and Q of this chunk's last period (before t_0: at rest).
@@ -845,11 +873,12 @@ class Plant:
                 acc_prev = sens[-1, acc]
                 y[k0:k1] = acq.process(self._physical(sens_conv, ctrl_conv))
                 # The truth at t_{k+1}: from the steps of periods k - 1 and k.
-                p_k, q_k = truth_moments(sens[:, tc].reshape(k1 - k0, rs, tc.size), rest)
+                block = sens[:, self._truth_span].reshape(k1 - k0, rs, tc.size)
+                p_k, q_k = truth_moments(block, rest)
                 q_prev = np.concatenate([q_last[None], q_k[:-1]])
                 after = truth_from_moments(q_prev, p_k, q_k, rest, rs)
-                truth[k0] = truth_next
-                truth[k0 + 1 : k1] = after[:-1]
+                truth[k0] = truth_next[order]
+                truth[k0 + 1 : k1] = after[:-1, order]
                 truth_next, q_last = after[-1], q_k[-1]
                 starts = np.concatenate([x_start[None], state[rs - 1 : -1 : rs]])
                 qpos[k0:k1] = starts[:, q]

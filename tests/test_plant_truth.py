@@ -20,7 +20,7 @@ import pytest
 
 from cvip_sim.linearize import linearize
 from cvip_sim.params import STANDARD_GRAVITY, PlatformParams
-from cvip_sim.plant import TRUTH_COMPONENTS, Plant
+from cvip_sim.plant import TRUTH_COMPONENTS, Plant, truth_from_moments, truth_moments
 from cvip_sim.signal_chain import ReconstructionStage, SignalChainConfig
 
 F_SINE = 2.0  # Hz
@@ -181,3 +181,26 @@ def test_linearized_transmissibility_is_one_below_the_suspension():
         z = np.exp(2j * np.pi * freqs / plant.control_rate)
         h = np.array([sys(zi)[:, :3].sum(axis=1) for zi in z])
         np.testing.assert_allclose(np.abs(h[:, 1] / h[:, 0]), 1.0, atol=0.02)
+
+
+@pytest.mark.parametrize("steps", [10, 40])
+def test_truth_moments_branches_agree_bit_for_bit(steps):
+    """Few copies (one accumulate call) and many periods (row by row) do the same
+    additions in the same order: Plant.run and PlantBatch rely on it."""
+    rng = np.random.default_rng(steps)
+    block = 9.8 + rng.standard_normal((40, steps, 12))
+    rest = 9.8 + 1e-3 * rng.standard_normal(12)
+    p_many, q_many = truth_moments(block, rest)
+    assert block.shape[0] * block.shape[2] > 256  # the row-by-row branch
+    for k in range(block.shape[0]):
+        p_one, q_one = truth_moments(block[k : k + 1], rest)
+        np.testing.assert_array_equal(p_one[0], p_many[k])
+        np.testing.assert_array_equal(q_one[0], q_many[k])
+    dev = block - rest
+    np.testing.assert_allclose(p_many, dev.sum(axis=1), rtol=1e-12, atol=1e-12)
+    ramp = np.arange(steps)[None, :, None]
+    np.testing.assert_allclose(q_many, (ramp * dev).sum(axis=1), rtol=1e-12, atol=1e-11)
+    # The triangular mean of a constant reading is that reading.
+    flat = np.full((3, steps, 12), 2.5)
+    p, q = truth_moments(flat, rest)
+    np.testing.assert_allclose(truth_from_moments(q, p, q, rest, steps), 2.5, rtol=1e-14)
