@@ -19,6 +19,14 @@ mean). Prints:
   ``J``, info, observation, action check);
 - 2 and 8 envs: ``gym.make_vec(..., vectorization_mode="sync")`` (``SyncVectorEnv``)
   against the batched ``IsolationVectorEnv``. Target: 1.6x.
+
+The two targets pull against each other where threads bring no parallel speed-up (this
+VM's 2 vCPUs run two busy threads at about the speed of one): with ``P`` the physics of
+one copy and ``O`` the rest of an env step, ``n`` synchronous envs cost ``n (P + O)``
+and the batch ``n P + O'`` with ``O' >= O``, so at ``n = 2`` the gain is at most
+``2 (P + O) / (2 P + O)``: 1.6x needs ``O >= 3 P``, while one env within 1.25x of raw
+MuJoCo means ``O <= P / 4`` (then the batch gains at most 1.1x). Every microsecond taken
+off ``O`` speeds up both contenders.
 """
 
 from __future__ import annotations
