@@ -246,7 +246,8 @@ def stack_force_map(
     return f0, j_s, j_c
 
 
-#: Values per physics step up to which :func:`truth_moments` accumulates in one call.
+#: Values per physics step (copies x truth columns) up to which :func:`truth_moments`
+#: accumulates in one numpy call; beyond, row by row (the same additions).
 _FEW_VALUES = 256
 
 
@@ -583,8 +584,8 @@ class Plant:
             "poi": np.concatenate([sl[slices["poi_angacc"]], sl[slices["poi_linacc"]]]),
         }
         # The 14 triads' columns: read as the mean of the current and previous physics
-        # step (the module's "Timestep"). The ground truth's: the mean over the control
-        # period (the module's "Ground truth").
+        # step (the module's "Timestep"). The ground truth's: the triangular mean over two
+        # control periods (the module's "Ground truth").
         self._acc_cols = np.sort(
             np.concatenate([sl[slices[key]] for key in slices if key.startswith("acc_")])
         )
