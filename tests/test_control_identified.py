@@ -1,0 +1,156 @@
+"""The design plant built from an identified roving model (rigid-body relation, Eq. 2-102)."""
+
+from __future__ import annotations
+
+import control
+import numpy as np
+import pytest
+
+from cvip_sim import metrics
+from cvip_sim.closed_loop import SENSOR_NAMES
+from cvip_sim.control.identified import grid_gain, identified_plant, platform_points
+from cvip_sim.model import mount_geometry_of
+from cvip_sim.params import PlatformParams
+from cvip_sim.plant import TRUTH_COMPONENTS, Plant
+from cvip_sim.signal_chain import SignalChainConfig
+from ident.rigid_body import MountFrames
+from ident.roving import RovingModel, RovingSettings
+
+ROVING = (2, 4, 8, 9, 11)
+TRUTH = [f"{b}_{c}" for b in ("cold_plate", "poi") for c in TRUTH_COMPONENTS]
+
+
+def _world_frames() -> MountFrames:
+    geo = mount_geometry_of(PlatformParams())
+    return MountFrames(tuple(range(1, 15)), geo.positions, geo.rotations)
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def _triad_rows(frames: MountFrames, position: int, point: np.ndarray) -> np.ndarray:
+    """Rigid-body kinematics: the triad at ``position`` from [alpha; a] of ``point``.
+
+    ``a_j = a_P + alpha x (p_j - P)`` (no angular-velocity terms in a linear model), read
+    in the mount frame, ``R_j^T a_j``; columns in TRUTH_COMPONENTS order (alpha, a).
+    """
+    i = frames.index(position)
+    r = frames.origins[i] - point
+    return frames.rotations[i].T @ np.hstack([-_skew(r), np.eye(3)])
+
+
+def _as_roving_model(sys: control.StateSpace, positions=ROVING) -> RovingModel:
+    """A model of the virtual sensors a roving campaign identifies, made from ``sys``.
+
+    Its triads are rigid-body combinations of the 6-DOF truth outputs of ``sys`` (the
+    table grid moves with the pedestal bottom, the payload grid with the POI), so the
+    rigid-body relation must give that truth back.
+    """
+    frames, pts = _world_frames(), platform_points()
+    labels = list(sys.output_labels)
+    c, d = np.asarray(sys.C), np.asarray(sys.D)
+
+    def rows(names):
+        idx = [labels.index(nm) for nm in names]
+        return c[idx], d[idx]
+
+    ref = [*SENSOR_NAMES, "acc_1_x", "acc_1_y", "acc_1_z"]
+    c_rows, d_rows = [rows(SENSOR_NAMES)[0]], [rows(SENSOR_NAMES)[1]]
+    for p in (1, *positions):
+        body = "cold_plate" if p <= 7 else "poi"
+        ct, dt_ = rows([f"{body}_{comp}" for comp in TRUTH_COMPONENTS])
+        k = _triad_rows(frames, p, pts[body])
+        c_rows.append(k @ ct)
+        d_rows.append(k @ dt_)
+    names = ref + [f"pos{p}_{a}" for p in positions for a in "xyz"]
+    model_sys = control.ss(
+        sys.A,
+        sys.B,
+        np.vstack(c_rows),
+        np.vstack(d_rows),
+        sys.dt,
+        inputs=list(sys.input_labels),
+        outputs=names,
+    )
+    settings = RovingSettings(sys.nstates, 2, "IIb", "compressed", 0, (), False, 0.1)
+    return RovingModel(
+        system=model_sys,
+        singular_values=np.ones(1),
+        settings=settings,
+        positions=tuple(positions),
+        l0=len(ref),
+        lj=3,
+        ref_names=tuple(ref),
+        rov_names=("x", "y", "z"),
+        unexplained=np.zeros(len(positions)),
+        unobservable_positions=(),
+        x0_train=None,
+        compression="cholesky",
+    )
+
+
+@pytest.fixture(scope="module")
+def truth_and_model():
+    from cvip_sim.linearize import linearize
+
+    plant = Plant(chain=SignalChainConfig(noise=False, quantisation=False))
+    lin = linearize(plant, outputs=[*SENSOR_NAMES, *TRUTH])
+    return lin, _as_roving_model(lin)
+
+
+def test_triads_of_the_true_model_give_its_6_dof_truth(truth_and_model):
+    lin, model = truth_and_model
+    pts = platform_points()
+    plant = identified_plant(model, _world_frames(), cold_plate=pts["cold_plate"], poi=pts["poi"])
+    assert list(plant.output_labels) == [*SENSOR_NAMES, *TRUTH]
+    assert list(plant.input_labels) == list(lin.input_labels)
+    f = np.array([8.0, 16.0, 30.0, 60.0, 120.0, 228.0])
+    got = metrics.frequency_response(plant, f, outputs=TRUTH)
+    want = metrics.frequency_response(lin, f, outputs=TRUTH)
+    np.testing.assert_allclose(got, want, rtol=1e-7, atol=1e-9 * np.abs(want).max())
+    np.testing.assert_array_equal(
+        metrics.frequency_response(plant, f, outputs=list(SENSOR_NAMES)),
+        metrics.frequency_response(lin, f, outputs=list(SENSOR_NAMES)),
+    )
+    # Any three non-collinear mounts of a grid do (here without the payload centre).
+    other = identified_plant(
+        _as_roving_model(lin, positions=(3, 5, 9, 11, 13)),
+        _world_frames(),
+        cold_plate=pts["cold_plate"],
+        poi=pts["poi"],
+    )
+    got = metrics.frequency_response(other, f, outputs=TRUTH)
+    np.testing.assert_allclose(got, want, rtol=1e-7, atol=1e-9 * np.abs(want).max())
+
+
+def test_a_wrong_rigid_body_relation_is_detected(truth_and_model):
+    lin, model = truth_and_model
+    pts = platform_points()
+    # The POI height matters: the same triads evaluated at the payload mount plane.
+    shifted = identified_plant(
+        model, _world_frames(), cold_plate=pts["cold_plate"], poi=[0.0, 0.0, 0.184]
+    )
+    f = np.array([30.0])
+    got = metrics.frequency_response(shifted, f, outputs=["poi_a_x"])
+    want = metrics.frequency_response(lin, f, outputs=["poi_a_x"])
+    assert np.max(np.abs(got - want)) > 0.1 * np.max(np.abs(want))
+
+
+def test_grid_gain_and_plant_refuse_what_the_relation_cannot_use(truth_and_model):
+    _, model = truth_and_model
+    frames = _world_frames()
+    pts = platform_points()
+    with pytest.raises(ValueError, match="z-axis"):
+        grid_gain(frames, [1, 2, 4], 1, [0.01, 0.0, 0.0])
+    with pytest.raises(ValueError, match="collinear"):
+        grid_gain(frames, [1, 2, 5], 1, [0.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match="three"):
+        identified_plant(
+            model, frames, cold_plate=pts["cold_plate"], poi=pts["poi"], payload_positions=[8, 9]
+        )
+    few = _as_roving_model(truth_and_model[0], positions=(2, 4, 8, 9))
+    with pytest.raises(ValueError, match="three non-collinear"):
+        identified_plant(few, frames, cold_plate=pts["cold_plate"], poi=pts["poi"])
+    with pytest.raises(TypeError, match="RovingModel"):
+        identified_plant(model.system, frames, cold_plate=pts["cold_plate"], poi=pts["poi"])
