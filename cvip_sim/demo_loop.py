@@ -50,6 +50,11 @@ __all__ = ["CONTROLLERS", "DemoLoop", "run", "verdict"]
 #: Controllers of the demo: recipe name -> label printed.
 CONTROLLERS: dict[str, str] = CONTROLLER_LABELS
 
+#: Grid step of the exact transmissibility of :func:`cvip_sim.closed_loop.evaluate` over
+#: the passive bands: 0.05 Hz is a sixth of the piston mode's 0.32 Hz half-power band and a
+#: fifth of the frequencies (and of the time) of evaluate's default 0.01 Hz.
+EXACT_STEP_HZ = 0.05
+
 #: Transmissibility paths shown: pedestal bottom -> POI, same component.
 PATHS: tuple[str, ...] = ("a_z", "alpha_x", "alpha_y")
 
@@ -261,6 +266,7 @@ def run(
             linear_plant=lin,
             objective=OBJECTIVE,
             transient=transient,
+            exact_step_hz=EXACT_STEP_HZ,
         )
         rep = reports[label]
         comps = ", ".join(
