@@ -41,6 +41,7 @@ import mujoco
 import numpy as np
 
 import envs  # noqa: F401  (registers cvip/Isolation-v0)
+from cvip_sim import batch as batch_module
 from cvip_sim.plant import Plant
 from envs.isolation import IsolationEnv
 from envs.vector import IsolationVectorEnv
@@ -168,29 +169,32 @@ def breakdown(plant: Plant, steps: int, repeat: int) -> None:
     timer.wrap(ph, "_acquire", "  converters, noise, ADC, anti-alias FIR")
     timer.wrap(ph, "_result", "  StepResult, truth columns")
     timer.wrap_callable_object(core, "j_filter", "  reward J filter")
-    timer.wrap_callable_object(ph, "_truth_moments", "  truth moments (in physics)")
+    truth_moments = batch_module.truth_moments
+    timer.wrap(batch_module, "truth_moments", "  truth moments (in physics)")
     total = timer.total
-
     actions = np.random.default_rng(1).uniform(-1, 1, (steps, 3))
     model, data = plant.model, mujoco.MjData(plant.model)
     data.qpos[:] = plant.equilibrium_qpos
     mujoco.mj_forward(model, data)
     best: dict[str, float] = {}
-    for _ in range(repeat):
-        env.reset(seed=0)
-        for key in total:
-            total[key] = 0.0
-        t0 = time.thread_time()
-        for k in range(steps):
-            env.step(actions[k])
-        whole = time.thread_time() - t0
-        t1 = time.thread_time()
-        for _ in range(steps):
-            mujoco.mj_step(model, data, nstep=plant.steps_per_sample)
-        raw = time.thread_time() - t1
-        pieces = {"env.step": whole, **total, "raw mj_step(nstep=10)": raw}
-        for key, value in pieces.items():
-            best[key] = min(best.get(key, np.inf), value / steps)
+    try:
+        for _ in range(repeat):
+            env.reset(seed=0)
+            for key in total:
+                total[key] = 0.0
+            t0 = time.thread_time()
+            for k in range(steps):
+                env.step(actions[k])
+            whole = time.thread_time() - t0
+            t1 = time.thread_time()
+            for _ in range(steps):
+                mujoco.mj_step(model, data, nstep=plant.steps_per_sample)
+            raw = time.thread_time() - t1
+            pieces = {"env.step": whole, **total, "raw mj_step(nstep=10)": raw}
+            for key, value in pieces.items():
+                best[key] = min(best.get(key, np.inf), value / steps)
+    finally:
+        batch_module.truth_moments = truth_moments
     counted = best["reconstruction (FIR, 10 kHz)"] + best["physics + triad/truth bookkeeping"]
     counted += best["AD side (read)"]
     best["task: J, reward, info, obs, checks"] = best["env.step"] - counted

@@ -139,34 +139,6 @@ def _fast_sosfilt():
     return fast if ok else public
 
 
-class _TruthMoments:
-    """:func:`cvip_sim.plant.truth_moments` on a fixed ``(n, L, c)`` block, into buffers.
-
-    Its cumulative sums' last rows are sequential sums over the steps; ``np.add.reduce``
-    over that (non-contiguous) axis of a C-ordered block adds the rows in the same order.
-    Used only where a probe on random blocks of this shape returns exactly what
-    ``truth_moments`` returns; otherwise ``truth_moments`` itself.
-    """
-
-    def __init__(self, shape: tuple[int, int, int]) -> None:
-        self._dev = np.empty(shape)
-        self._ramp = np.arange(shape[1], dtype=float)[None, :, None]
-        rng = np.random.default_rng(0)
-        steps, rest = rng.standard_normal(shape), rng.standard_normal(shape[2])
-        want = truth_moments(steps, rest)
-        got = self._fast(steps, rest)
-        self.exact = all(np.array_equal(g_, w_) for g_, w_ in zip(got, want, strict=True))
-
-    def _fast(self, steps: np.ndarray, rest: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        dev = np.subtract(steps, rest, out=self._dev)
-        p = np.add.reduce(dev, axis=1)
-        q = np.add.reduce(np.multiply(dev, self._ramp, out=dev), axis=1)
-        return p, q
-
-    def __call__(self, steps: np.ndarray, rest: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return self._fast(steps, rest) if self.exact else truth_moments(steps, rest)
-
-
 def reconstruction_matrix(chain: SignalChainConfig, tol: float = 1e-13) -> np.ndarray:
     """``G`` (R, nc): converter sample ``j`` of period ``k`` is ``sum_c G[j, c] u_{k-c}``.
 
@@ -475,7 +447,6 @@ class PlantBatch:
         # Ground-truth sensors of every physics step of the period, the equilibrium's,
         # and Q of the period before (see cvip_sim.plant.truth_moments).
         self._truth_steps = np.empty((n, r * self.substeps, self._truth_cols.size))
-        self._truth_moments = _TruthMoments(self._truth_steps.shape)
         self._truth_rest = sensor_eq[self._truth_cols].copy()
         self._truth_q = np.zeros((n, self._truth_cols.size))
         self._sim_time = np.empty(n)
@@ -772,7 +743,7 @@ class PlantBatch:
         else:
             sensed[:, :, acc] = 0.5 * (sensed[:, :, acc] + self._acc_prev)
         rest, steps = self._truth_rest, self._truth_steps.shape[1]
-        p_k, q_k = self._truth_moments(self._truth_steps, rest)
+        p_k, q_k = truth_moments(self._truth_steps, rest)
         sensed[:, -1, self._truth_cols] = truth_from_moments(self._truth_q, p_k, q_k, rest, steps)
         self._truth_q[:] = q_k
         self._w_prev[:] = w[:, -1]  # the first converter sample of the next period

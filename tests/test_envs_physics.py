@@ -78,7 +78,7 @@ def test_iir_and_analog_chains_batch_equals_plant_bit_for_bit(name, use_rollout)
 
 def test_fast_loop_traced_loop_and_rollout_agree_bit_for_bit(plant):
     """The per-period gathers of the one-step-per-sample loop change no bit, partial
-    resets included; the probe that lets the truth moments skip their allocations holds."""
+    resets included."""
     u = inputs(40, 8)
     paths = {
         "fast": PlantBatch(plant, 2, use_rollout=False),
@@ -86,7 +86,6 @@ def test_fast_loop_traced_loop_and_rollout_agree_bit_for_bit(plant):
         "rollout": PlantBatch(plant, 2, use_rollout=True),
     }
     assert paths["fast"]._fast_loop and not paths["traced"]._fast_loop
-    assert all(b._truth_moments.exact for b in paths.values())
     out = {name: [] for name in paths}
     for name, batch in paths.items():
         batch.reset([5, 6])
