@@ -8,7 +8,13 @@ from test_control_models import cold_plate_noise_model, cvip_test_plant
 
 from cvip_sim.commands import closed_loop as cmd
 from cvip_sim.control.baselines import iff_controller, tune_iff
-from cvip_sim.control.feedback import augmented_problem, cvip_problem, nominal_wiener
+from cvip_sim.control.feedback import (
+    augmented_problem,
+    cautious_wiener,
+    cvip_problem,
+    nominal_wiener,
+    uncertainty_from_models,
+)
 from cvip_sim.control.feedforward import shaker_feedforward
 from cvip_sim.control.statespace import (
     closed_loop_poles,
@@ -148,5 +154,39 @@ def test_a_design_on_the_reduced_plant_loses_little(plant, cvc, noise):
     assert np.max(np.abs(closed_loop_poles(plant, red))) < 1
     c_full = true_cost(plant, cvc, noise, full)
     c_red = true_cost(plant, cvc, noise, red)
-    # (the designs minimise the regularised cost, so either may be slightly lower here)
-    assert abs(c_red - c_full) < 0.02 * c_full  # within 0.09 dB
+    # at most 0.09 dB lost (the designs minimise the regularised cost, and the truncated
+    # IMC model is another realisation, so the reduced one may even come out lower)
+    assert c_red < 1.02 * c_full
+
+
+def second_moment(r: np.ndarray, right: bool) -> np.ndarray:
+    """``F^H F`` (right factors) or ``F F^H`` (left factors) per frequency."""
+    rh = np.conj(np.swapaxes(r, 1, 2))
+    return rh @ r if right else r @ rh
+
+
+def test_reduced_uncertainty_factors_keep_their_second_moments(plant, cvc):
+    variants = [cvip_test_plant(0.8, delay=2), cvip_test_plant(1.2, delay=2)]
+    full = uncertainty_from_models(plant, variants, cvc, **CVIP)
+    red = uncertainty_from_models(plant, variants, cvc, reduction_rtol=1e-3, **CVIP)
+    f = np.concatenate([np.linspace(0.0, 500.0, 501), np.linspace(12.0, 22.0, 201)])
+    for name, right in (
+        ("pl_pa", True),
+        ("ps_vc", False),
+        ("ps_pa_right", True),
+        ("ps_pa_left", False),
+    ):
+        a, b = getattr(full, name), getattr(red, name)
+        assert b.nstates < a.nstates, name
+        ma, mb = (second_moment(freqresp(s, f), right) for s in (a, b))
+        assert np.abs(ma - mb).max() < 5e-3 * np.abs(ma).max(), name
+
+
+def test_a_reduced_cautious_design_stays_stable_on_the_variants(plant, cvc, noise):
+    variants = [cvip_test_plant(0.8, delay=2), cvip_test_plant(1.2, delay=2)]
+    unc = uncertainty_from_models(plant, variants, cvc, reduction_rtol=1e-3, **CVIP)
+    k = cautious_wiener(
+        plant, cvc, uncertainty=unc, rho_pa=1.0, noise_model=noise, reduction_rtol=1e-3, **CVIP
+    )
+    for v in (plant, *variants):
+        assert np.max(np.abs(closed_loop_poles(v, k))) < 1

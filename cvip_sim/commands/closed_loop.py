@@ -23,7 +23,11 @@ Recipes (the functions below, also used by the acceptance tests)
 - ``iff``: :func:`cvip_sim.closed_loop.tune_leaky_iff` (the gain that maximises the smaller
   damping of the piston and tilt modes).
 - ``wiener``: :func:`cvip_sim.control.feedback.nominal_wiener` (Eqs. 3-3 .. 3-9) for
-  ``e = J a_poi`` with ``J`` the band weighting of :mod:`cvip_sim.control.weighting`.
+  ``e = J a_poi`` with ``J`` the band weighting of :mod:`cvip_sim.control.weighting`, the
+  plant's own piezo-sensor noise (:func:`sensor_noise_model`: charge-amplifier noise and
+  ADC quantisation through the anti-alias filter) as the measurement noise of ``H_ys``,
+  and the generalised plant and the Youla parameter reduced by balanced truncation
+  (:data:`DESIGN_RTOL`, :mod:`cvip_sim.control.reduction`).
 - ``cautious``: :func:`cvip_sim.control.feedback.cautious_wiener` with the uncertainty of
   payload mass -20 % and +20 % (:func:`cvip_sim.control.feedback.uncertainty_from_models`).
 """

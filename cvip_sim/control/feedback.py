@@ -47,7 +47,6 @@ from cvip_sim.control.statespace import (
     hstack,
     make_ss,
     matrices,
-    minimal_realization,
     parallel,
     peak_gain,
     require_discrete,
@@ -271,7 +270,8 @@ def uncertainty_from_models(
         or built with other parameters).
     disturbance, u, y, z, weighting, reduction_rtol
         As for :func:`cvip_problem`; with ``reduction_rtol`` every model is reduced
-        (with its own scaling) before the differences are taken.
+        (with its own scaling) before the differences are taken, and each stacked factor
+        is truncated again with the same relative bound.
 
     Returns
     -------
@@ -308,11 +308,18 @@ def uncertainty_from_models(
         names = [f"{tag}{i}:{nm}" for i, b in enumerate(blocks) for nm in b.input_labels]
         return hstack(*blocks, inputs=names)
 
+    def reduced(factor):
+        # The stacked differences carry the states of every model; their second moments
+        # need far fewer (the models differ in a few modes).
+        if reduction_rtol is None:
+            return factor
+        return balanced_truncation(factor, rtol=reduction_rtol).system
+
     return Uncertainty(
-        pl_pa=rows(d_eu, "dJPpa"),
-        ps_vc=cols(d_ys, "dPvc"),
-        ps_pa_right=rows(d_yu, "dPpa"),
-        ps_pa_left=cols(d_yu, "dPpa"),
+        pl_pa=reduced(rows(d_eu, "dJPpa")),
+        ps_vc=reduced(cols(d_ys, "dPvc")),
+        ps_pa_right=reduced(rows(d_yu, "dPpa")),
+        ps_pa_left=reduced(cols(d_yu, "dPpa")),
     )
 
 
@@ -533,10 +540,10 @@ def cautious_wiener(
     w = causal_wiener(prob.h_es, prob.h_eu, prob.h_ys)
     p_yu = prob.p_yu
     if reduction_rtol is not None:
-        # W is stable (a Youla parameter), so it is reduced like the plant; the IMC model
-        # keeps only the states of the reduced plant that P_ps,pa itself needs.
+        # W is stable (a Youla parameter), so it is reduced like the plant; so is the IMC
+        # model P_ps,pa, whose truncation error joins the model error the loop tolerates.
         w = balanced_truncation(w, rtol=reduction_rtol).system
-        p_yu = minimal_realization(p_yu)
+        p_yu = balanced_truncation(p_yu, rtol=reduction_rtol).system
     return imc_controller(w, p_yu)
 
 
