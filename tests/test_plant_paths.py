@@ -10,7 +10,7 @@ import pytest
 
 from cvip_sim.linearize import linearize
 from cvip_sim.params import PlatformParams, SimulationParams
-from cvip_sim.plant import INPUT_NAMES, Plant
+from cvip_sim.plant import INPUT_NAMES, TRUTH_COMPONENTS, Plant
 from cvip_sim.signal_chain import ReconstructionStage, SignalChainConfig
 
 
@@ -146,11 +146,11 @@ def test_physics_finer_than_the_converters():
     steps = [fine.reset()] + [fine.step(u[k]) for k in range(u.shape[0] - 1)]
     closed = np.array([_readings(s) for s in steps])
     np.testing.assert_allclose(closed, _readings(rec), rtol=0, atol=1e-9)
-    # The 1 kHz linear model follows the same timing.
-    names = list(fine.ref_names + fine.rov_names)
-    sys = linearize(fine, outputs=names)
-    rest = fine.run(np.zeros((1, 6)))
-    dev = np.hstack([rec.y_ref, rec.y_rov]) - np.hstack([rest.y_ref, rest.y_rov])[0]
+    # The 1 kHz linear model follows the same timing, the truth's two periods of L = R S
+    # = 20 steps included.
+    truth = [f"{b}_{c}" for b in ("cold_plate", "poi") for c in TRUTH_COMPONENTS]
+    sys = linearize(fine, outputs=list(fine.ref_names + fine.rov_names) + truth)
+    dev = _readings(rec) - _readings(fine.run(np.zeros((1, 6))))[0]
     lin = control.forced_response(sys, U=u.T).outputs.T
     assert (np.abs(lin - dev).max(axis=0) / np.abs(dev).max(axis=0)).max() < 1e-4
 
