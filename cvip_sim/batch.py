@@ -443,7 +443,10 @@ class PlantBatch:
         self._acc_sel = _as_slice(self._acc_cols)
         # Triad sensors of the physics step before each converter sample.
         self._acc_prev = np.empty((n, r, self._acc_cols.size))
-        self._truth_cols = plant._truth_cols.copy()
+        # The truth columns in sensordata order (columns are independent): a slice where
+        # they are one run, read as a view.
+        self._truth_cols = np.sort(plant._truth_cols)
+        self._truth_sel = _as_slice(self._truth_cols)
         # Ground-truth sensors of every physics step of the period, the equilibrium's,
         # and Q of the period before (see cvip_sim.plant.truth_moments).
         self._truth_steps = np.empty((n, r * self.substeps, self._truth_cols.size))
@@ -696,7 +699,7 @@ class PlantBatch:
                 self._sim_time[b] = d.time
             before = ext[:, :r]  # sensordata before each physics step of the period
             self._acc_prev[:] = before[:, :, self._acc_sel]
-            np.take(before, self._truth_cols, axis=2, out=self._truth_steps)
+            moments = truth_moments(before[:, :, self._truth_sel], self._truth_rest)
             ext[:, 0] = ext[:, r]  # raw, before the averaging below
         else:
             fwd, integrate, stp = mujoco.mj_forward, self._advance, mujoco.mj_step
@@ -743,8 +746,10 @@ class PlantBatch:
         else:
             sensed[:, :, acc] = 0.5 * (sensed[:, :, acc] + self._acc_prev)
         rest, steps = self._truth_rest, self._truth_steps.shape[1]
-        p_k, q_k = truth_moments(self._truth_steps, rest)
-        sensed[:, -1, self._truth_cols] = truth_from_moments(self._truth_q, p_k, q_k, rest, steps)
+        if not self._fast_loop:
+            moments = truth_moments(self._truth_steps, rest)
+        p_k, q_k = moments
+        sensed[:, -1, self._truth_sel] = truth_from_moments(self._truth_q, p_k, q_k, rest, steps)
         self._truth_q[:] = q_k
         self._w_prev[:] = w[:, -1]  # the first converter sample of the next period
         self.k += 1
