@@ -9,7 +9,9 @@ run once for both controllers on one disturbance realisation:
    :func:`~cvip_sim.commands.closed_loop.coldplate_noise_model`) and the shaker
    feedforward ``C_vc`` (Eq. 3-2) so the table replicates it; the voice coils get ``C_vc s``;
 3. the passive run, then IFF (:func:`cvip_sim.closed_loop.tune_leaky_iff`) and the nominal
-   Wiener/IMC controller (Eqs. 3-3 .. 3-9) in closed loop, each scored by
+   Wiener/IMC controller (Eqs. 3-3 .. 3-9, designed with the plant's piezo-sensor noise,
+   :func:`~cvip_sim.commands.closed_loop.sensor_noise_model`, on a balanced truncation of
+   the generalised plant) in closed loop, each scored by
    :func:`cvip_sim.closed_loop.evaluate` against the passive run: the reduction of the
    weighted POI acceleration ``e = J a_poi`` and of each POI component, in dB.
 
@@ -39,6 +41,7 @@ from cvip_sim.commands.closed_loop import (
     coldplate_noise_model,
     design_controller,
     linear_outputs,
+    sensor_noise_model,
 )
 from cvip_sim.control.feedforward import shaker_feedforward
 from cvip_sim.control.weighting import band_weighting
@@ -245,10 +248,13 @@ def run(
     runs = {"open_loop": cl.run_open_loop(plant, dist, seed=seed + 1)}
     step(f"passive platform run ({duration:g} s)", "open-loop run")
     weighting = band_weighting([f"poi_{c}" for c in OBJECTIVE], 1.0 / rate)
+    # The designs see the sensor noise of the plant they run on (its chain's charge
+    # amplifier and ADC): without it the Wiener filter saturates and diverges.
+    noise = sensor_noise_model(plant)
     reports, failures = {}, {}
     for kind in controllers:
         label = CONTROLLERS[kind]
-        k = design_controller(kind, lin, c_vc)
+        k = design_controller(kind, lin, c_vc, noise_model=noise)
         step(f"{label} designed ({k.nstates} states)", f"{label} design")
         try:
             runs[label] = cl.run_closed_loop(plant, k, dist, seed=seed + 1)

@@ -17,7 +17,8 @@ from cvip_sim.recording import layout as L
 from cvip_sim.recording import vaf_markdown
 from ident.experiment import RovingExperiment
 
-#: The reduced demo of CI: 2 positions, 4 s (3 s train), order 8, s = 20, IFF for 2 s.
+#: The reduced demo of CI: 2 positions, 4 s (3 s train), order 8, s = 20, both controllers
+#: for 2 s.
 SMALL = DemoConfig(
     positions=(2, 3),
     duration=4.0,
@@ -25,8 +26,11 @@ SMALL = DemoConfig(
     order=8,
     s=20,
     closed_loop_seconds=2.0,
-    controllers=("iff",),
+    controllers=("iff", "wiener"),
 )
+
+#: Controller labels of the reduced demo.
+LABELS = ("IFF", "Wiener")
 
 #: Every figure of the reduced demo.
 PLOTS = (
@@ -35,6 +39,7 @@ PLOTS = (
     "psd_voice_coil_roving.png",
     "singular_values.png",
     "transmissibility_iff.png",
+    "transmissibility_wiener.png",
     "vaf.png",
 )
 
@@ -49,7 +54,7 @@ def demo_run(tmp_path_factory):
     # Leftovers of an earlier run with other controllers must not survive this one.
     (out / DEMO_FILES["plots"]).mkdir(parents=True)
     (out / DEMO_FILES["closed_loop"]).write_bytes(b"stale")
-    (out / DEMO_FILES["plots"] / "transmissibility_wiener.png").write_bytes(b"stale")
+    (out / DEMO_FILES["plots"] / "transmissibility_cautious.png").write_bytes(b"stale")
     lines: list[str] = []
     with pytest.MonkeyPatch.context() as mp:
         for name in ("spawn", "GrpcServerSink", "serve_grpc"):
@@ -78,7 +83,7 @@ def test_demo_writes_every_output(demo_run):
     assert all(e.n_samples == SMALL.duration * 1e3 for e in experiments)
     assert set(campaign.truth.models) == set(SMALL.positions)
     runs = load_runs(out / DEMO_FILES["closed_loop"])
-    assert set(runs) == {"open_loop", "iff"}
+    assert set(runs) == {"open_loop", "iff", "wiener"}
     assert all(r.n_samples == SMALL.closed_loop_seconds * 1e3 for r in runs.values())
     assert read_rrd(out / DEMO_FILES["recording"])  # readable, checked in detail below
     # No temporary file is left next to the outputs.
@@ -93,16 +98,17 @@ def test_demo_prints_its_progress_the_figures_and_the_times(demo_run):
         assert any(line.startswith(f"[{k}/5] {stage}:") for line in lines)
     for k, p in enumerate(SMALL.positions, start=1):
         assert f"      position {p} simulated ({k}/{len(SMALL.positions)}, " in text
-    red = result.reductions_db["IFF"]
-    assert red["weighted"] > 0
-    assert f"IFF: weighted POI acceleration reduction {red['weighted']:+.1f} dB" in text
-    parts = ", ".join(f"{c} {red[c]:+.1f}" for c in ("a_x", "a_y", "a_z"))
-    assert (
-        f"  IFF: weighted POI acceleration {red['weighted']:+.1f} dB vs passive (POI {parts} dB)"
-        in lines
-    )
+    assert tuple(result.reductions_db) == LABELS
+    for label, red in result.reductions_db.items():
+        assert red["weighted"] > 0
+        line = f"      {label}: weighted POI acceleration reduction {red['weighted']:+.1f} dB"
+        assert any(x.startswith(f"{line} (POI ") for x in lines)
+        parts = ", ".join(f"{c} {red[c]:+.1f}" for c in ("a_x", "a_y", "a_z"))
+        summary = f"  {label}: weighted POI acceleration {red['weighted']:+.1f} dB vs passive"
+        assert f"{summary} (POI {parts} dB)" in lines
     stages = ["campaign", "identification", "closed loop", "recording", "plots"]
-    parts = ["linearisation", "C_vc design", "open-loop run", "IFF design", "IFF run"]
+    parts = ["linearisation", "C_vc design", "open-loop run"]
+    parts += [f"{label} {what}" for label in LABELS for what in ("design", "run")]
     loop_parts = [f"closed loop: {p}" for p in parts]
     assert list(result.timings) == [*stages[:3], *loop_parts, *stages[3:]]
     assert list(result.cpu_seconds) == stages
@@ -165,27 +171,37 @@ def test_demo_closed_loop_is_printed_saved_and_recorded(demo_run):
     from cvip_sim.closed_loop import load_runs
 
     out, result, lines = demo_run
-    text = "\n".join(lines)
     assert not result.skipped and not result.failed
-    assert set(result.reductions_db) == {"IFF"}
-    red = result.reductions_db["IFF"]
-    assert f"IFF: weighted POI acceleration reduction {red['weighted']:+.1f} dB" in text
     runs = load_runs(out / DEMO_FILES["closed_loop"])
-    assert set(runs) == {"open_loop", "iff"}
+    keys = [label.lower() for label in LABELS]
+    assert set(runs) == {"open_loop", *keys}
     rec = read_rrd(out / DEMO_FILES["recording"])
     t_end = len(SMALL.positions) * (SMALL.duration + 1.0)
-    t, cmd = scalars(rec, L.series_path("controller", "iff"))
-    np.testing.assert_array_equal(cmd, runs["iff"].u[:, 3:])
-    np.testing.assert_array_equal(t, np.round((t_end + runs["iff"].time) * 1e9).astype(np.int64))
-    for key in ("open_loop", "iff"):
+    for key in keys:
+        t, cmd = scalars(rec, L.series_path("controller", key))
+        np.testing.assert_array_equal(cmd, runs[key].u[:, 3:])
+        want_t = np.round((t_end + runs[key].time) * 1e9).astype(np.int64)
+        np.testing.assert_array_equal(t, want_t)
+    for key in ("open_loop", *keys):
         _, poi = scalars(rec, L.series_path("ground_truth", f"poi_{key}"))
         np.testing.assert_array_equal(poi, runs[key].poi_acc)
     f, ol = scalars(rec, L.transmissibility_path("open_loop"), L.FREQUENCY)
     _, clo = scalars(rec, L.transmissibility_path("closed_loop"), L.FREQUENCY)
-    assert ol.shape == clo.shape and ol.shape[1] == 3 and np.all(np.diff(f) > 0)
-    assert (out / DEMO_FILES["plots"] / "transmissibility_iff.png").is_file()
-    assert not (out / DEMO_FILES["plots"] / "transmissibility_wiener.png").exists()
-    assert "demo complete" in text
+    # Three pedestal -> POI paths per controller, on increasing frequencies.
+    assert ol.shape == clo.shape and ol.shape[1] == 3 * len(LABELS) and np.all(np.diff(f) > 0)
+    # The weighted reductions printed are those of the saved runs.
+    from cvip_sim.closed_loop import evaluate
+    from cvip_sim.commands.closed_loop import OBJECTIVE
+    from cvip_sim.control.weighting import band_weighting
+
+    j = band_weighting([f"poi_{c}" for c in OBJECTIVE], 1e-3)
+    for label, key in zip(LABELS, keys, strict=True):
+        rep = evaluate(runs[key], runs["open_loop"], weighting=j, objective=OBJECTIVE)
+        assert rep.weighted_reduction_db == pytest.approx(
+            result.reductions_db[label]["weighted"], abs=1e-9
+        )
+    assert not (out / DEMO_FILES["plots"] / "transmissibility_cautious.png").exists()
+    assert "demo complete" in "\n".join(lines)
 
 
 def test_missing_closed_loop_module_is_reported_not_hidden(monkeypatch):

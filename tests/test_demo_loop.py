@@ -140,7 +140,10 @@ def test_a_worse_controller_is_a_failure_with_its_run_kept(monkeypatch):
     from cvip_sim import closed_loop, demo_loop
     from cvip_sim.errors import PlantDivergedError
 
-    def design(kind, lin, c_vc):
+    designed = {}
+
+    def design(kind, lin, c_vc, **kwargs):
+        designed[kind] = kwargs
         return control.ss(
             [], [], [], np.zeros((3, 3)), 1e-3, inputs=[f"piezo_{i}" for i in (1, 2, 3)],
             outputs=[f"pz_{i}" for i in (1, 2, 3)], name=kind,
@@ -173,6 +176,16 @@ def test_a_worse_controller_is_a_failure_with_its_run_kept(monkeypatch):
         "Wiener design", "Wiener run",
     ]  # fmt: skip
     assert all(v >= 0 for v in loop.timings.values())
+    # Both designs get the sensor noise of the plant they run on.
+    assert set(designed) == {"iff", "wiener"}
+    from cvip_sim.commands.closed_loop import sensor_noise_model
+
+    noise, want = designed["wiener"]["noise_model"], sensor_noise_model()  # default chain
+    assert designed["iff"]["noise_model"] is noise
+    assert list(noise.output_labels) == ["piezo_1", "piezo_2", "piezo_3"]
+    np.testing.assert_array_equal(noise.D, want.D)
+    np.testing.assert_array_equal(noise.B, want.B)
+    assert np.abs(want.D).max() > 0
 
 
 @pytest.mark.slow
