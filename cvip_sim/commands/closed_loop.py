@@ -339,7 +339,18 @@ def design_controller(
     reduction_rtol : float or None
         Relative error bound of the balanced truncations of the design plant and of the
         Youla parameter (:func:`cvip_sim.control.feedback.cautious_wiener`); ``None``
-        designs on the full model (several hundred controller states, minutes).
+        designs on the full model (several hundred controller states).
+
+    Notes
+    -----
+    A reduced design is checked on ``linear_plant`` itself: the IMC controller of a
+    reduced model is only guaranteed to stabilise that model, and a controller with a large
+    low-frequency gain (a band-limited voice-coil disturbance) can lose the margin to the
+    truncation error. If the loop with ``linear_plant`` has a pole on or outside the unit
+    circle, the design is repeated with ``reduction_rtol / 10``, ``/ 100`` and finally on
+    the full model, whose IMC loop is stable by construction. Measured: the cold-plate
+    disturbance needs the first bound (66 states); 5-60 Hz coil noise of 0.05 A the third
+    (98 states; 1e-2 and 1e-3 leave poles at ``|z| = 1.0002`` near DC and 8.9 Hz).
 
     Raises
     ------
@@ -355,6 +366,7 @@ def design_controller(
     if disturbance_model is None:
         raise ValueError(f"the {kind} design needs the disturbance model C_vc")
     from cvip_sim.control.feedback import cautious_wiener, nominal_wiener, uncertainty_from_models
+    from cvip_sim.control.statespace import closed_loop_poles
     from cvip_sim.control.weighting import band_weighting
 
     z = [f"poi_{c}" for c in OBJECTIVE]
@@ -368,20 +380,24 @@ def design_controller(
         "weighting": j,
         "reduction_rtol": reduction_rtol,
     }
-    if kind == "wiener":
-        k = nominal_wiener(linear_plant, disturbance_model, noise_model=noise, **ports)
-    else:
-        if not variants:
-            raise ValueError("the cautious design needs at least one variant model")
-        unc = uncertainty_from_models(linear_plant, list(variants), disturbance_model, **ports)
-        k = cautious_wiener(
-            linear_plant,
-            disturbance_model,
-            uncertainty=unc,
-            rho_pa=rho,
-            noise_model=noise,
-            **ports,
-        )
+    if kind == "cautious" and not variants:
+        raise ValueError("the cautious design needs at least one variant model")
+    for rtol in _tightening(reduction_rtol):
+        ports["reduction_rtol"] = rtol
+        if kind == "wiener":
+            k = nominal_wiener(linear_plant, disturbance_model, noise_model=noise, **ports)
+        else:
+            unc = uncertainty_from_models(linear_plant, list(variants), disturbance_model, **ports)
+            k = cautious_wiener(
+                linear_plant,
+                disturbance_model,
+                uncertainty=unc,
+                rho_pa=rho,
+                noise_model=noise,
+                **ports,
+            )
+        if np.max(np.abs(closed_loop_poles(linear_plant, k)), initial=0.0) < 1.0:
+            break
     return control.ss(
         k.A,
         k.B,
@@ -392,6 +408,16 @@ def design_controller(
         outputs=list(k.output_labels),
         name=kind,
     )
+
+
+def _tightening(rtol: float | None) -> list[float | None]:
+    """The reduction bounds a Wiener design tries in turn: ``rtol``, 10x and 100x tighter,
+    then the full model."""
+    if rtol is None:
+        return [None]
+    if not (np.isfinite(rtol) and rtol > 0):
+        raise ValueError(f"reduction_rtol must be finite and > 0 or None, got {rtol!r}")
+    return [rtol, rtol / 10, rtol / 100, None]
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
