@@ -83,7 +83,13 @@ mean ``(v(t_k) - v(t_{k-1})) / T``, whose single zero at 1 kHz leaves the drive'
 sidebands at 1 kHz +- 2 Hz attenuated only by 2e-3, read 2.20e-5 (-17 %; z
 transmissibility 1.20 at 0.5 Hz); ``-w^2 x`` of the table is 2.65e-5, the triangular
 mean's double zero gives 2.68e-5 and a transmissibility of 0.99-1.006 at 0.5-2 Hz
-(tests/test_plant_truth.py).
+(tests/test_plant_truth.py). Against the 2 Hz, 20 Hz lines of the 10 kHz step readings,
+the triangular mean reads 0.998-0.999 (delay removed) for coil and piezo drives, where
+the point sample read 3.0 (piezo -> POI) to 9.9 (piezo -> cold plate) times the line. What
+is left: the sidebands at ``n`` kHz +- ``f`` are attenuated by ``sinc^2(n +- f T)``, about
+``(f T / n)^2``, so a line far below the staircase's ripple still reads off: at the
+piezo -> POI anti-resonance near 50 Hz (5.4e-5 m/s^2 per V, 30 times less than at 20 Hz)
+the truth reads 0.54 of the line (the point sample 227 times it).
 """
 
 from __future__ import annotations
