@@ -42,7 +42,12 @@ def _sine_record(plant: Plant, n: int = 2000):
 
 def _phasor(t: np.ndarray, x: np.ndarray) -> complex:
     """Complex 2 Hz component ``c`` of ``x ~ m + Re(c e^{j w t})`` (least squares)."""
-    w = 2 * np.pi * F_SINE
+    return _phasor_at(t, x, F_SINE)
+
+
+def _phasor_at(t: np.ndarray, x: np.ndarray, f: float) -> complex:
+    """Complex ``f`` component ``c`` of ``x ~ m + Re(c e^{j w t})`` (least squares)."""
+    w = 2 * np.pi * f
     basis = np.column_stack([np.ones(t.size), np.cos(w * t), np.sin(w * t)])
     coef = np.linalg.lstsq(basis, x, rcond=None)[0]
     return complex(coef[1], -coef[2])
@@ -204,3 +209,30 @@ def test_truth_moments_branches_agree_bit_for_bit(steps):
     flat = np.full((3, steps, 12), 2.5)
     p, q = truth_moments(flat, rest)
     np.testing.assert_allclose(truth_from_moments(q, p, q, rest, steps), 2.5, rtol=1e-14)
+
+
+def test_truth_follows_the_full_rate_line_under_a_piezo_sine():
+    """1 V on the three piezos at 20 Hz: the 20 Hz line of the truth (its one-period delay
+    removed) against that of the 10 kHz step readings, for the POI and the cold plate.
+
+    Measured: 0.999 and 0.998 of the line; the point sample at the hold's mid-point read
+    3.04 and 9.9 times it (the stacks' staircase ripple, aliased).
+    """
+    plant = _plant()
+    n, f = 2000, 20.0
+    t = np.arange(n) / plant.control_rate
+    u = np.zeros((n, 6))
+    u[:, 3:] = np.sin(2 * np.pi * f * t)[:, None]
+    rec = plant.run(u)
+    model = plant.model
+    w = ReconstructionStage(plant.chain, np.zeros(model.nu)).process(u)
+    ctrl = np.concatenate([np.zeros((1, model.nu)), w[:-1]])  # S = 1 at dt = 1e-4 s
+    _, sens = mujoco.rollout.rollout(model, mujoco.MjData(model), plant._x0[None], ctrl[None])
+    t_step = np.arange(sens.shape[1]) * model.opt.timestep
+    late, late_k = t_step >= 1.0, t >= 1.0
+    wT = 2 * np.pi * f / plant.control_rate
+    for name in ("poi", "cold_plate"):
+        col = plant._truth_index[name][5]
+        line = _phasor_at(t_step[late], sens[0, late, col], f)
+        got = _phasor_at(t[late_k], getattr(rec, f"{name}_acc")[late_k, 5], f) * np.exp(1j * wT)
+        assert abs(got - line) < 0.02 * abs(line), (name, got, line)
