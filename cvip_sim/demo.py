@@ -7,7 +7,7 @@ rig and writes everything it shows into one directory:
 stage               what it does
 ==================  ==========================================================================
 campaign            an ideal roving campaign (massless roving triad), voice coils only,
-                    positions 2-7, 12 s per position, into ``campaign.h5`` (thesis 2-2-9)
+                    positions 2-7, 10 s per position, into ``campaign.h5`` (thesis 2-2-9)
 identification      the records reduced to the voice-coil inputs, detrended, high-passed at
                     3 Hz, the 2-sample delay removed, split into training and validation;
                     PO-MOESP with sensor roving (merge IIb, (B, D) from the compressed
@@ -28,12 +28,14 @@ silence. A controller whose loop diverges is reported in :attr:`DemoResult.faile
 Sizes
 -----
 The demo is the thesis' proof of concept made short enough to watch (under 3 minutes on
-two shared cores): 12 s per experiment (8 s training, 4 s validation) instead of 60 s and
+two shared cores): 10 s per experiment (7 s training, 3 s validation) instead of 60 s and
 ``s = 40`` block rows instead of 75 at the thesis' order ``n = 11``; on this rig the
 validation VAFs of the reference channels and of the roving x and z channels are within
-about 2 % of those of 30 s experiments with ``s = 75`` (the roving y channel is poor in
-both, which the identification's observability warning names). The closed-loop runs last
-6 s each (the first 0.5 s dropped), enough for Welch estimates with 1024-sample segments.
+about 2 percentage points of those of 30 s experiments with ``s = 75`` (the roving y
+channel is poor in both, 17-21 %, which the identification's observability warning
+names). The campaign is the largest part of the demo's CPU time (about 0.18 s per
+simulated second). The closed-loop runs last 6 s each (the first 0.5 s dropped), enough
+for Welch estimates with 1024-sample segments.
 """
 
 from __future__ import annotations
@@ -119,8 +121,8 @@ class DemoConfig:
     """
 
     positions: tuple[int, ...] = (2, 3, 4, 5, 6, 7)
-    duration: float = 12.0
-    train_seconds: float = 8.0
+    duration: float = 10.0
+    train_seconds: float = 7.0
     order: int = 11
     s: int = 40
     closed_loop_seconds: float = 6.0
