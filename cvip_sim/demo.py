@@ -13,7 +13,9 @@ identification      the records reduced to the voice-coil inputs, detrended, hig
                     PO-MOESP with sensor roving (merge IIb, (B, D) from the compressed
                     data); the validation VAF table printed and saved (thesis 2-2-10)
 closed loop         IFF and Wiener controllers on the piezo pairs against cold-plate
-                    vibration, the payload reduction in dB printed (:mod:`cvip_sim.demo_loop`)
+                    vibration replicated by the shaker feedforward, the payload reduction
+                    in dB printed (:mod:`cvip_sim.demo_loop`) and the runs saved into
+                    ``closed_loop.h5``
 recording           ``demo.rrd``: rig geometry, every experiment's series with the active
                     roving sensor highlighted, the data PSDs, singular values, VAF table,
                     closed-loop series and transmissibilities
@@ -23,7 +25,11 @@ plots               ``plots/*.png``: singular values, VAF heat map, data PSDs, B
 
 A stage that cannot run in this installation (a module missing) is reported by name with
 the reason, on the terminal and in :attr:`DemoResult.skipped`; it is never passed over in
-silence. A controller whose loop diverges is reported in :attr:`DemoResult.failed`.
+silence. A controller that fails (its loop diverges on the plant, is unstable on the
+linearised plant, or does not reduce the weighted payload acceleration below the passive
+platform's: :func:`cvip_sim.demo_loop.verdict`) is reported in :attr:`DemoResult.failed`.
+The run closes with a summary: the lowest validation VAF per output, the reductions, and
+the wall and CPU time of every stage and closed-loop part.
 
 Sizes
 -----
