@@ -190,3 +190,29 @@ def test_a_reduced_cautious_design_stays_stable_on_the_variants(plant, cvc, nois
     )
     for v in (plant, *variants):
         assert np.max(np.abs(closed_loop_poles(v, k))) < 1
+
+
+def test_the_command_rms_of_the_recipes_is_that_of_the_youla_parameter(plant, cvc, noise):
+    from cvip_sim.commands.closed_loop import _command_rms
+    from cvip_sim.control.statespace import series
+    from cvip_sim.control.wiener import youla_parameter
+
+    k = nominal_wiener(plant, cvc, noise_model=noise, **CVIP)
+    # u = W (P_ps,vc C_vc s + n) with W = C (I - P C)^-1: an independent route
+    prob = augmented_problem(plant, cvc, effort_weight=0.0, sensor_noise=0.0, **CVIP)
+    w = youla_parameter(k, prob.p_yu)
+    expected = h2_norm_squared(series(w, cvip_problem(plant, cvc, **CVIP).h_ys))
+    expected += h2_norm_squared(series(w, noise))
+    # (the IMC controller is ill-conditioned: 3e-5 relative between the two routes)
+    assert _command_rms(plant, k, cvc, noise) == pytest.approx(np.sqrt(expected), rel=1e-4)
+
+
+def test_design_controller_refuses_a_bad_command_limit():
+    import control
+
+    lin = control.ss([], [], [], np.zeros((15, 6)), 1e-3)
+    with pytest.raises(ValueError, match="command_limit"):
+        cmd.design_controller("wiener", lin, lin, command_limit=-1.0)
+    with pytest.raises(ValueError, match="reduction_rtol"):
+        cmd._tightening(0.0)
+    assert cmd._tightening(1e-2) == [1e-2, 1e-3, 1e-4, None]

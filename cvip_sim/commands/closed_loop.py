@@ -64,6 +64,13 @@ __all__ = [
 #: on the default plant the nominal filter has 84 states and loses 0.04 dB of the exact
 #: weighted-variance reduction against a design with 1e-3 (112 states).
 DESIGN_RTOL = 1e-2
+#: Starting control-effort weight of the Wiener designs (relative, see feedback.py).
+EFFORT_WEIGHT = 1e-3
+#: Designs the effort search may take (``design_controller``).
+EFFORT_STEPS = 5
+#: Command standard deviations kept inside the clipping bound (4: clipped on 6e-5 of the
+#: samples of a Gaussian command).
+PEAK_FACTOR = 4.0
 #: POI components weighted by ``J`` (the linear accelerations, m/s^2).
 OBJECTIVE: tuple[str, ...] = ("a_x", "a_y", "a_z")
 CONTROLLERS = ("iff", "wiener", "cautious")
@@ -315,6 +322,7 @@ def design_controller(
     rho: float = 1.0,
     noise_model: control.StateSpace | None = None,
     reduction_rtol: float | None = DESIGN_RTOL,
+    command_limit: float | None = None,
 ) -> control.StateSpace:
     """Synthesise ``iff``, ``wiener`` or ``cautious`` on a linear model (module docstring).
 
@@ -340,9 +348,21 @@ def design_controller(
         Relative error bound of the balanced truncations of the design plant and of the
         Youla parameter (:func:`cvip_sim.control.feedback.cautious_wiener`); ``None``
         designs on the full model (several hundred controller states).
+    command_limit : float, optional
+        Piezo command (V) the design keeps ``PEAK_FACTOR`` standard deviations of each
+        command below; default the runner's clipping bound of the default stacks
+        (80 % of 50 V).
 
     Notes
     -----
+    The control-effort weight starts at :data:`EFFORT_WEIGHT` (a regulariser); when the
+    command RMS of the loop on ``linear_plant`` (disturbance ``C_vc s`` and the sensor
+    noise, exact from the Gramian) times :data:`PEAK_FACTOR` exceeds ``command_limit``,
+    the weight is raised by that ratio (at least threefold) and the design repeated, up to
+    :data:`EFFORT_STEPS` designs (the last one is returned): an IMC controller whose
+    commands are clipped winds up and diverges. The cold-plate disturbance needs no step
+    (0.50 V RMS predicted, 0.40-0.60 V measured in MuJoCo).
+
     A reduced design is checked on ``linear_plant`` itself: the IMC controller of a
     reduced model is only guaranteed to stabilise that model, and a controller with a large
     low-frequency gain (a band-limited voice-coil disturbance) can lose the margin to the
@@ -382,22 +402,38 @@ def design_controller(
     }
     if kind == "cautious" and not variants:
         raise ValueError("the cautious design needs at least one variant model")
-    for rtol in _tightening(reduction_rtol):
-        ports["reduction_rtol"] = rtol
+    if command_limit is None:
+        from cvip_sim.params import PlatformParams
+
+        command_limit = min(np.abs(PlatformParams().stacks.voltage_range)) * 0.8
+    if not (np.isfinite(command_limit) and command_limit > 0):
+        raise ValueError(f"command_limit must be finite and > 0, got {command_limit!r}")
+    unc = {}
+
+    def design(rtol, effort):
+        opts = {**ports, "reduction_rtol": rtol, "effort_weight": effort, "noise_model": noise}
         if kind == "wiener":
-            k = nominal_wiener(linear_plant, disturbance_model, noise_model=noise, **ports)
-        else:
-            unc = uncertainty_from_models(linear_plant, list(variants), disturbance_model, **ports)
-            k = cautious_wiener(
-                linear_plant,
-                disturbance_model,
-                uncertainty=unc,
-                rho_pa=rho,
-                noise_model=noise,
-                **ports,
+            return nominal_wiener(linear_plant, disturbance_model, **opts)
+        if rtol not in unc:
+            unc[rtol] = uncertainty_from_models(
+                linear_plant, list(variants), disturbance_model, **ports | {"reduction_rtol": rtol}
             )
-        if np.max(np.abs(closed_loop_poles(linear_plant, k)), initial=0.0) < 1.0:
+        return cautious_wiener(
+            linear_plant, disturbance_model, uncertainty=unc[rtol], rho_pa=rho, **opts
+        )
+
+    effort = EFFORT_WEIGHT
+    for _ in range(EFFORT_STEPS):
+        for rtol in _tightening(reduction_rtol):
+            k = design(rtol, effort)
+            if np.max(np.abs(closed_loop_poles(linear_plant, k)), initial=0.0) < 1.0:
+                break
+        ratio = (
+            PEAK_FACTOR * _command_rms(linear_plant, k, disturbance_model, noise) / command_limit
+        )
+        if ratio <= 1.0:
             break
+        effort *= max(ratio, 3.0)
     return control.ss(
         k.A,
         k.B,
@@ -408,6 +444,38 @@ def design_controller(
         outputs=list(k.output_labels),
         name=kind,
     )
+
+
+def _command_rms(linear_plant, controller, disturbance_model, noise) -> float:
+    """Largest piezo-command RMS of the loop on ``linear_plant`` under ``C_vc s`` and noise."""
+    from cvip_sim.control.statespace import (
+        block_diag,
+        close_loop,
+        gain,
+        hstack,
+        select,
+        series,
+        stein,
+    )
+
+    outs = list(linear_plant.output_labels)
+    pick = np.array([[1.0 if o == y else 0.0 for y in noise.output_labels] for o in outs])
+    into_y = series(gain(pick, linear_plant.dt, outputs=outs), noise)
+    n_in = [f"noise:{nm}" for nm in noise.input_labels]
+    aug = hstack(linear_plant, into_y, inputs=[*linear_plant.input_labels, *n_in])
+    loop = close_loop(aug, controller)
+    d_in = list(disturbance_model.output_labels)
+    cmds = [f"{nm}:cmd" for nm in controller.output_labels]
+    driven = series(
+        select(loop, inputs=[*d_in, *n_in], outputs=cmds),
+        block_diag(disturbance_model, gain(np.eye(len(n_in)), linear_plant.dt)),
+    )
+    A, B, C, D = (np.asarray(m, dtype=float) for m in (driven.A, driven.B, driven.C, driven.D))
+    A = A.reshape(driven.nstates, driven.nstates)
+    B, C = B.reshape(driven.nstates, -1), C.reshape(-1, driven.nstates)
+    gram = stein(A, A.T, B @ B.T)
+    var = np.einsum("ij,jk,ik->i", C, gram, C) + np.sum(D * D, axis=1)
+    return float(np.sqrt(np.max(var)))
 
 
 def _tightening(rtol: float | None) -> list[float | None]:
