@@ -1038,7 +1038,7 @@ def tune_leaky_iff(
     linear_plant: control.StateSpace,
     *,
     modes_hz: Sequence[float] = (16.0, 29.7),
-    leak_hz: float = 1.6,
+    leak_hz: float = 5.0,
     gain_range: tuple[float, float] = (1e2, 1e7),
     n_gains: int = 41,
     gain_margin: float = 1.5,
@@ -1054,7 +1054,13 @@ def tune_leaky_iff(
         Approximate frequencies of the modes to damp; each tracks the open-loop pole
         nearest to it (and so, with a pair of equal frequency, one pole of the pair).
     leak_hz : float
-        Integrator leak.
+        Integrator leak. 5 Hz, a third of the piston frequency: it costs 2 % of the
+        piston damping against 1.6 Hz, and it divides the loop gain near DC by three.
+        There a model identified from 30 s records is least accurate (12 % off at 5 Hz,
+        worse below), and with a 1.6 Hz leak an identified model puts the stability
+        limit at a real pole crossing z = 1 at half the true limit, halving the tuned
+        gain; with 5 Hz the identified and the true model give the same limit (1.19e5,
+        233 Hz) and gain.
     gain_range : (float, float)
         Smallest and largest ``|gain|`` of the log grid.
     n_gains : int
@@ -1088,11 +1094,13 @@ def tune_leaky_iff(
     ``g_lim``: the IFF locus of a stack in series with a soft spring ends in a zero at
     DC, so it has no interior maximum, and the limit is set by a table mode near 230 Hz
     that the two-sample delay of the signal chain (164 deg at 228 Hz) destabilises. The
-    margin therefore decides the damping. With the true linearisation (ideal sensors)
-    ``g_lim`` = 1.19e5 (a pole at 232 Hz); the piston / tilt damping is 0.041 / 0.036
-    there (passive 0.010), 0.034 / 0.030 at ``g_lim / 1.5`` and 0.030 / 0.026 at
-    ``g_lim / 2``, for exact 16 Hz a_z-transmissibility reductions of 12.3, 10.7 and
-    9.6 dB: -10 dB at 16 Hz needs a margin below about 1.7.
+    margin therefore decides the damping. With the true linearisation (ideal sensors,
+    leak 1.6 Hz) ``g_lim`` = 1.19e5 (a pole at 232 Hz); the piston / tilt damping is
+    0.041 / 0.036 there (passive 0.010), 0.034 / 0.030 at ``g_lim / 1.5`` and
+    0.030 / 0.026 at ``g_lim / 2``, for exact 16 Hz a_z-transmissibility reductions of
+    12.3, 10.7 and 9.6 dB: -10 dB at 16 Hz needs a margin below about 1.7. With the
+    5 Hz leak and the margin 1.5: damping 0.034 / 0.030, -10.5 dB at 16 Hz and -15.5 dB
+    at 30 Hz (a_x, a_y).
     """
     from cvip_sim.metrics import feedback_interconnection, pole_frequency_damping
 

@@ -154,3 +154,51 @@ def test_grid_gain_and_plant_refuse_what_the_relation_cannot_use(truth_and_model
         identified_plant(few, frames, cold_plate=pts["cold_plate"], poi=pts["poi"])
     with pytest.raises(TypeError, match="RovingModel"):
         identified_plant(model.system, frames, cold_plate=pts["cold_plate"], poi=pts["poi"])
+
+
+@pytest.mark.slow
+def test_iff_designed_on_an_identified_model_keeps_80_percent_of_its_improvement(tmp_path):
+    # Reduced end to end: an ideal campaign (massless roving triad, no sensor noise) at the
+    # five mounts the rigid-body relation needs with the reference triad (table 1, 2, 4;
+    # payload 8, 9, 11), all actuators excited for 12 s; PO-MOESP; the design plant; IFF
+    # tuned on it and on the true linearisation; both run in MuJoCo on one disturbance.
+    from cvip_sim import closed_loop as cl
+    from cvip_sim.campaign import run_campaign
+    from cvip_sim.campaign_spec import CampaignSpec
+    from cvip_sim.commands.closed_loop import design_controller, linear_outputs
+    from cvip_sim.linearize import linearize
+    from ident.data import load_campaign
+    from ident.preprocess import preprocess
+    from ident.roving import ReferenceObservabilityWarning, identify_roving
+
+    spec = CampaignSpec(
+        positions=ROVING, phases=("all",), duration=12.0, roving_mass=0.0, sensor_noise=False
+    )
+    camp = load_campaign(run_campaign(spec, tmp_path / "ideal.h5", workers=1))
+    exps = preprocess(camp.experiments("all"), [("detrend", {"type": "constant"})]).experiments
+    with pytest.warns(ReferenceObservabilityWarning):
+        # The rim triads see table rotations (rz 299 Hz, rx/ry 366 Hz) that the centre
+        # triad and the piezos do not; the rigid-body relation still needs them. s = 50:
+        # from 12 s of data, s = 75 leaves a near-DC error in pz -> piezo that puts the
+        # IFF stability limit of the model at a real pole crossing z = 1 (2.7e4 instead
+        # of 1.19e5); from 40 s records s = 75 is as good as s = 50.
+        model = identify_roving(list(exps), order=60, s=50)
+    pts = platform_points()
+    ident_plant = identified_plant(
+        model, camp.meta.geometry, cold_plate=pts["cold_plate"], poi=pts["poi"]
+    )
+    plant = Plant(chain=SignalChainConfig(noise=False, quantisation=False))
+    lin = linearize(plant, outputs=linear_outputs())
+    k_true = design_controller("iff", lin)
+    k_ident = design_controller("iff", ident_plant)
+    loop = metrics.feedback_interconnection(lin, k_ident)
+    assert metrics.stability(np.linalg.eigvals(loop.A), 1e-3).stable
+    d = cl.noise_disturbance(8.0, rms=0.05, band=(5.0, 60.0), seed=21)
+    open_ = cl.run_open_loop(plant, d, seed=22)
+    gains = {}
+    for name, k in (("true", k_true), ("identified", k_ident)):
+        closed = cl.run_closed_loop(plant, k, d, seed=22)
+        rep = cl.evaluate(closed, open_, objective=("a_x", "a_y", "a_z"), transient=1.0)
+        gains[name] = rep.weighted_reduction_db
+    assert gains["true"] > 3.0
+    assert gains["identified"] >= 0.8 * gains["true"]
