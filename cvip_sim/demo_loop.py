@@ -80,7 +80,9 @@ class DemoLoop:
     timings : dict of str to float
         Wall seconds of each part, in the order run: ``linearisation``, ``C_vc design``
         (the cold-plate model and the shaker feedforward), ``open-loop run``, then per
-        controller ``<label> design`` and ``<label> run`` (the run and its evaluation).
+        controller ``<label> design``, ``<label> run`` (on the MuJoCo plant) and
+        ``<label> evaluation`` (:func:`cvip_sim.closed_loop.evaluate`; absent if the run
+        diverged).
     """
 
     runs: dict
@@ -222,11 +224,14 @@ def run(
     timings: dict[str, float] = {}
     mark = [start]
 
-    def step(msg: str, part: str) -> None:
+    def lap(part: str) -> float:
         now = time.perf_counter()
         timings[part] = now - mark[0]
         mark[0] = now
-        say(f"      {msg} ({now - start:.1f} s)")
+        return now
+
+    def step(msg: str, part: str) -> None:
+        say(f"      {msg} ({lap(part) - start:.1f} s)")
 
     plant = Plant(table="tightened")
     rate = plant.control_rate
@@ -265,6 +270,7 @@ def run(
             failures[label] = f"closed loop diverged: {exc}"
             step(f"{label}: FAILED: {failures[label]}", f"{label} run")
             continue
+        lap(f"{label} run")
         reports[label] = cl.evaluate(
             runs[label],
             runs["open_loop"],
@@ -283,7 +289,7 @@ def run(
         step(
             f"{label}: weighted POI acceleration reduction {rep.weighted_reduction_db:+.1f} dB "
             f"(POI {comps} dB)",
-            f"{label} run",
+            f"{label} evaluation",
         )
         problem = verdict(rep)
         if problem:

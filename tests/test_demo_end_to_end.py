@@ -108,7 +108,7 @@ def test_demo_prints_its_progress_the_figures_and_the_times(demo_run):
         assert f"{summary} (POI {parts} dB)" in lines
     stages = ["campaign", "identification", "closed loop", "recording", "plots"]
     parts = ["linearisation", "C_vc design", "open-loop run"]
-    parts += [f"{label} {what}" for label in LABELS for what in ("design", "run")]
+    parts += [f"{label} {what}" for label in LABELS for what in ("design", "run", "evaluation")]
     loop_parts = [f"closed loop: {p}" for p in parts]
     assert list(result.timings) == [*stages[:3], *loop_parts, *stages[3:]]
     assert list(result.cpu_seconds) == stages

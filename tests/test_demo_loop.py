@@ -173,7 +173,7 @@ def test_a_worse_controller_is_a_failure_with_its_run_kept(monkeypatch):
     assert "      Wiener: FAILED: WORSE than the passive platform" in "\n".join(lines)
     assert list(loop.timings) == [
         "linearisation", "C_vc design", "open-loop run", "IFF design", "IFF run",
-        "Wiener design", "Wiener run",
+        "Wiener design", "Wiener run", "Wiener evaluation",
     ]  # fmt: skip
     assert all(v >= 0 for v in loop.timings.values())
     # Both designs get the sensor noise of the plant they run on.
