@@ -68,9 +68,11 @@ DESIGN_RTOL = 1e-2
 EFFORT_WEIGHT = 1e-3
 #: Designs the effort search may take (``design_controller``).
 EFFORT_STEPS = 5
-#: Command standard deviations kept inside the clipping bound (4: clipped on 6e-5 of the
-#: samples of a Gaussian command).
-PEAK_FACTOR = 4.0
+#: Command standard deviations kept inside the clipping bound. An IMC controller is often
+#: unstable itself (poles up to |z| = 7 here), so a single clipped sample can wind it up:
+#: at 4 sigma (6e-5 of the samples of a Gaussian command) 0.05 A of white coil noise still
+#: clipped 366 of 3000 samples and diverged, in MuJoCo and on the linear model alike.
+PEAK_FACTOR = 6.0
 #: POI components weighted by ``J`` (the linear accelerations, m/s^2).
 OBJECTIVE: tuple[str, ...] = ("a_x", "a_y", "a_z")
 CONTROLLERS = ("iff", "wiener", "cautious")

@@ -1,0 +1,42 @@
+"""The nominal Wiener filter of ``design_controller`` in MuJoCo with the default sensor noise."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+
+@pytest.mark.slow
+def test_the_wiener_filter_runs_with_sensor_noise_and_beats_iff():
+    from cvip_sim import closed_loop as cl
+    from cvip_sim.commands import closed_loop as cmd
+    from cvip_sim.control.feedforward import shaker_feedforward
+    from cvip_sim.control.statespace import make_ss
+    from cvip_sim.control.weighting import band_weighting
+    from cvip_sim.linearize import linearize
+    from cvip_sim.plant import Plant
+
+    plant = Plant()  # default chain: charge-amplifier noise and ADC quantisation on
+    assert plant.chain.noise and plant.chain.quantisation
+    lin = linearize(plant, outputs=cmd.linear_outputs())
+    g_n = cmd.coldplate_noise_model(seed=0, sample_rate=plant.control_rate)
+    c = shaker_feedforward(lin, g_n, u=list(cl.VOICE_COIL_NAMES), y=list(cmd.COLD_PLATE_OUTPUTS))
+    c_vc = make_ss(c.A, c.B, c.C, c.D, c.dt, inputs=c.input_labels, outputs=c.output_labels)
+    wiener = cmd.design_controller("wiener", lin, c_vc)
+    assert wiener.nstates < 100
+    iff = cmd.design_controller("iff", lin)
+    dist = cl.feedforward_disturbance(c_vc, 5.0, sample_rate=plant.control_rate, seed=0)
+    open_loop = cl.run_open_loop(plant, dist, seed=1)
+    j = band_weighting([f"poi_{x}" for x in cmd.OBJECTIVE], lin.dt)
+    reports = {}
+    for name, k in (("wiener", wiener), ("iff", iff)):
+        rec = cl.run_closed_loop(plant, k, dist, seed=1)
+        assert rec.divergence is None
+        assert np.all(rec.saturated == 0), name
+        reports[name] = cl.evaluate(
+            rec, open_loop, weighting=j, linear_plant=lin, objective=cmd.OBJECTIVE
+        )
+    assert reports["wiener"].stability.stable
+    # 12 s runs: Wiener 8.2 dB, IFF 5.2 dB; 5 s runs leave a margin for the estimate
+    assert reports["wiener"].weighted_reduction_db > 6.0
+    assert reports["wiener"].weighted_reduction_db > reports["iff"].weighted_reduction_db + 1.0
