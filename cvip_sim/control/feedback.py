@@ -22,6 +22,15 @@ column are not in the thesis: a control-effort weight and a sensor-noise term
 (Fraanje 2004, 2.2.3/2.2.4) that make the factorisations regular. Acceleration outputs
 and the charge-amplifier high-pass of the piezo sensors put zeros at ``z = 1`` in
 ``J P_pl,pa`` and ``P_ps,vc``, so without them no outer factor has a stable inverse.
+The real measurement noise of the sensors enters as one more column of ``H_ys``
+(``noise_model``, e.g. :func:`cvip_sim.commands.closed_loop.sensor_noise_model`): on the
+CVIP it is about ten times the RMS that the cold-plate disturbance leaves on the piezo
+sensors (2.9e-4 V against 3e-5 V), and a filter designed without it is far too
+aggressive (it saturated the stacks and diverged in MuJoCo).
+
+With ``reduction_rtol`` the design runs on a balanced truncation of the generalised plant
+(:func:`cvip_problem`, :mod:`cvip_sim.control.reduction`), and ``W`` and the IMC model
+``P_ps,pa`` are truncated too, so the controller has tens of states instead of hundreds.
 
 Sign convention: ``u = C_pa y`` (the controller output is the piezo command as it is, no
 minus sign implied). Inputs are the sensor names ``y`` (e.g. ``"piezo_1".."piezo_3"``),
