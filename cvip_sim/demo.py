@@ -334,7 +334,7 @@ def run_demo(
     from cvip_sim.campaign_recording import CampaignLogger, plot_campaign_psds
     from cvip_sim.model import build_model
     from cvip_sim.recording import Recorder
-    from ident.data import load_campaign
+    from ident.data import PARTIAL_SUFFIX, load_campaign
 
     config = DemoConfig() if config is None else config
     if not isinstance(config, DemoConfig):
@@ -346,6 +346,10 @@ def run_demo(
     plot_dir.mkdir(parents=True, exist_ok=True)
     # Closed-loop outputs of an earlier run must not pass for this run's if it skips them.
     (out / DEMO_FILES["closed_loop"]).unlink(missing_ok=True)
+    # The campaign of an interrupted run is not resumed: its experiments would be missing
+    # from this run's recording, and one of another seed or version would stop the demo.
+    campaign_file = out / DEMO_FILES["campaign"]
+    campaign_file.with_name(campaign_file.name + PARTIAL_SUFFIX).unlink(missing_ok=True)
     for old in plot_dir.glob("transmissibility_*.png"):
         old.unlink()
     files: dict[str, Path] = {}

@@ -54,6 +54,8 @@ def demo_run(tmp_path_factory):
     # Leftovers of an earlier run with other controllers must not survive this one.
     (out / DEMO_FILES["plots"]).mkdir(parents=True)
     (out / DEMO_FILES["closed_loop"]).write_bytes(b"stale")
+    # ... nor the partial campaign of an interrupted run (here not even HDF5).
+    (out / (DEMO_FILES["campaign"] + ".partial")).write_bytes(b"stale")
     (out / DEMO_FILES["plots"] / "transmissibility_cautious.png").write_bytes(b"stale")
     lines: list[str] = []
     with pytest.MonkeyPatch.context() as mp:
