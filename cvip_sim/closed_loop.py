@@ -1068,7 +1068,12 @@ def tune_leaky_iff(
     gain_margin : float
         ``>= 1``: the chosen gain stays this factor below the gain at which the loop on
         ``linear_plant`` goes unstable (1.5 = 3.5 dB), so that a model error (an
-        identified model, a payload change) does not turn the design unstable.
+        identified model, a payload change) does not turn the design unstable. It also
+        keeps the closed-loop table pole near 232 Hz damped: at the limit the piezo
+        sensor noise (1e-5 V/sqrt(Hz)) rings it, and a 12 s cold-plate run with the
+        default chain's noise had every POI component 14-16 dB worse than passive
+        (gain 1.18e5), against +1.7 .. +3.2 dB better on a_x, a_y, a_z at the margin
+        1.5 (weighted objective +5.6 dB, +5.7 dB without noise).
 
     Returns
     -------

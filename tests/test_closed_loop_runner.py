@@ -314,6 +314,35 @@ def test_iff_tuning_keeps_its_gain_margin_to_the_root_locus_limit(ideal_linear, 
         cl.tune_leaky_iff(lin, gain_margin=0.5)
 
 
+def test_the_gain_margin_keeps_sensor_noise_off_the_232_hz_table_pole(ideal_linear, iff_tuning):
+    # Sensor noise (the charge amplifier's 1e-5 V/sqrt(Hz)) enters at the piezo readings;
+    # near the stability limit it rings the barely damped closed-loop table pole, which
+    # made IFF worse than passive on the POI RMS with the default chain.
+    from cvip_sim import metrics
+    from cvip_sim.params import ChargeAmplifierParams
+
+    _, lin = ideal_linear
+    density = ChargeAmplifierParams().noise_density
+    f = np.arange(1.0, 500.0, 0.1)
+    g = metrics.frequency_response(
+        lin, f, inputs=list(cl.ACTUATOR_NAMES), outputs=list(cl.SENSOR_NAMES)
+    )
+    gp = metrics.frequency_response(lin, f, inputs=list(cl.ACTUATOR_NAMES), outputs=LINEAR_Y)
+
+    def noise_rms(k):
+        kf = metrics.frequency_response(k, f)
+        t = gp @ np.linalg.solve(np.eye(3) - kf @ g, kf)
+        psd = density**2 * np.sum(np.abs(t) ** 2, axis=2)
+        band = (f > 150) & (f < 300)
+        return np.sqrt(psd.sum(axis=0) * 0.1), psd[band].sum(axis=0) / psd.sum(axis=0)
+
+    sign = np.sign(iff_tuning.gain)
+    tuned, _ = noise_rms(iff_tuning.controller)
+    edge, share = noise_rms(cl.leaky_iff(sign * 0.99 * iff_tuning.stability_limit, leak_hz=5.0))
+    assert np.all(share[:2] > 0.9)
+    assert np.all(tuned < edge / 4)
+
+
 @pytest.mark.slow
 def test_mujoco_h1_resolves_the_16_hz_reduction_of_the_tuned_iff(ideal_linear, iff_tuning):
     # A 40 s band-limited run analysed with 8192-sample segments (0.12 Hz bins): the old
