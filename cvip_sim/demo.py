@@ -20,7 +20,9 @@ recording           ``demo.rrd``: rig geometry, every experiment's series with t
                     roving sensor highlighted, the data PSDs, singular values, VAF table,
                     closed-loop series and transmissibilities
 plots               ``plots/*.png``: singular values, VAF heat map, data PSDs, Bode of the
-                    identified against the true model, transmissibility
+                    identified against the true model, open- against closed-loop
+                    transmissibility per controller (simulated, and exact on the
+                    linearised loop)
 ==================  ==========================================================================
 
 A stage that cannot run in this installation (a module missing) is reported by name with

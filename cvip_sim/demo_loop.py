@@ -134,7 +134,15 @@ class DemoLoop:
             recorder.log_transmissibility(f, np.hstack(ol), np.hstack(clo), labels)
 
     def plots(self, out_dir: str | os.PathLike[str]) -> list[Path]:
-        """``transmissibility_<controller>.png`` per controller."""
+        """Per controller ``transmissibility_<controller>.png``, the H1 estimates of the
+        MuJoCo runs, and ``transmissibility_<controller>_model.png``, the exact ones of the
+        linearised loops over the passive bands (if the reports have them).
+
+        The 1024-sample H1 estimate smears the passive peaks (half-power bands of about
+        0.3 Hz against its 1.5 Hz resolution) and is noisy where the controller feeds
+        sensor noise to the payload; the exact curves show what the controller does to
+        the modes.
+        """
         import matplotlib.pyplot as plt
 
         from cvip_sim.plots import plot_transmissibility, save
@@ -142,26 +150,36 @@ class DemoLoop:
         if not self.reports:
             return []
         written = []
-        f, ols, clos, names = self._paths(*self.reports.values())
-        for label, ol, clo in zip(self.reports, ols, clos, strict=True):
-            fig = plot_transmissibility(
-                f, ol, clo, names, title=f"Pedestal -> POI transmissibility, {label}"
-            )
-            written.append(save(fig, Path(out_dir) / f"transmissibility_{label.lower()}.png"))
-            plt.close(fig)
+        kinds = [(False, "", "simulated (H1)")]
+        if all(getattr(r, "exact_open", None) is not None for r in self.reports.values()):
+            kinds.append((True, "_model", "linear model (exact)"))
+        for exact, suffix, what in kinds:
+            f, ols, clos, names = self._paths(*self.reports.values(), exact=exact)
+            for label, ol, clo in zip(self.reports, ols, clos, strict=True):
+                fig = plot_transmissibility(
+                    f, ol, clo, names, title=f"Pedestal -> POI transmissibility, {label}, {what}"
+                )
+                name = f"transmissibility_{label.lower()}{suffix}.png"
+                written.append(save(fig, Path(out_dir) / name))
+                plt.close(fig)
         return written
 
     @staticmethod
-    def _paths(*reports):
-        """Diagonal pedestal -> POI transmissibilities of :data:`PATHS` per report, on the
-        frequency bins where every estimate is nonzero (they are shown in dB)."""
+    def _paths(*reports, exact: bool = False):
+        """Diagonal pedestal -> POI transmissibilities of :data:`PATHS` per report (the H1
+        estimates, or the exact ones of the linear model), on the frequency bins where
+        every one is nonzero (they are shown in dB)."""
         ols, clos = [], []
         for rep in reports:
-            t_o, t_c = rep.transmissibility_open, rep.transmissibility_closed
+            if exact:
+                t_o, t_c = rep.exact_open, rep.exact_closed
+            else:
+                t_o, t_c = rep.transmissibility_open, rep.transmissibility_closed
             idx = [rep.truth_names.index(c) for c in PATHS]
             ols.append(np.stack([t_o.h[:, i, i] for i in idx], axis=1))
             clos.append(np.stack([t_c.h[:, i, i] for i in idx], axis=1))
-        freqs = reports[0].transmissibility_open.freqs
+        first = reports[0]
+        freqs = (first.exact_open if exact else first.transmissibility_open).freqs
         # The H1 estimate is exactly zero where the excitation has no power (and at 0 Hz
         # after the mean is removed): those bins are left out rather than clipped.
         ok = freqs > 0

@@ -39,7 +39,9 @@ PLOTS = (
     "psd_voice_coil_roving.png",
     "singular_values.png",
     "transmissibility_iff.png",
+    "transmissibility_iff_model.png",
     "transmissibility_wiener.png",
+    "transmissibility_wiener_model.png",
     "vaf.png",
 )
 

@@ -95,6 +95,37 @@ def test_both_controllers_are_recorded_with_their_values(loop, tmp_path):
     assert names[-1].startswith(f"pedestal {PATHS[-1]} -> POI {PATHS[-1]} (Wiener)")
 
 
+def test_figures_per_controller_simulated_and_exact(loop, tmp_path):
+    from dataclasses import replace
+
+    # Without exact transmissibilities in the reports: the H1 figures only.
+    assert [p.name for p in loop.plots(tmp_path)] == [
+        "transmissibility_iff.png", "transmissibility_wiener.png",
+    ]  # fmt: skip
+    rng = np.random.default_rng(11)
+    grid = np.linspace(5.0, 45.0, 17)
+    exact = {}
+    for label, rep in loop.reports.items():
+        h_o, h_c = (rng.standard_normal((17, 6, 6)) + 0j for _ in range(2))
+        exact[label] = SimpleNamespace(
+            **vars(rep),
+            exact_open=SimpleNamespace(freqs=grid, h=h_o),
+            exact_closed=SimpleNamespace(freqs=grid, h=h_c),
+        )
+    with_exact = replace(loop, reports=exact)
+    written = with_exact.plots(tmp_path)
+    assert [p.name for p in written] == [
+        "transmissibility_iff.png", "transmissibility_wiener.png",
+        "transmissibility_iff_model.png", "transmissibility_wiener_model.png",
+    ]  # fmt: skip
+    assert all(p.read_bytes()[:4] == b"\x89PNG" for p in written)
+    f, ols, clos, _ = DemoLoop._paths(*exact.values(), exact=True)
+    np.testing.assert_array_equal(f, grid)
+    idx = [TRUTH_COMPONENTS.index(c) for c in PATHS]
+    np.testing.assert_array_equal(clos[1], exact["Wiener"].exact_closed.h[:, idx, idx])
+    np.testing.assert_array_equal(ols[0], exact["IFF"].exact_open.h[:, idx, idx])
+
+
 def test_no_report_no_transmissibility(tmp_path):
     rng = np.random.default_rng(1)
     loop = DemoLoop(
