@@ -122,3 +122,13 @@ def test_cli_runs_a_controller_file_and_writes_the_runs(tmp_path, capsys):
     assert runs["closed_loop"].controller.n_states == 3
     assert main(["closed-loop", "--controller", "nope", "--duration", "2"]) == 2
     assert "must be one of" in capsys.readouterr().err
+
+
+def test_the_cautious_weight_is_an_option():
+    import argparse
+
+    parser = argparse.ArgumentParser()
+    cmd.register(parser.add_subparsers())
+    args = parser.parse_args(["closed-loop", "--controller", "cautious", "--rho", "100"])
+    assert args.rho == 100.0
+    assert parser.parse_args(["closed-loop", "--controller", "wiener"]).rho == 1.0

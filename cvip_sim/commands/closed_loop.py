@@ -341,6 +341,11 @@ def design_controller(
         Alternative linear models (``cautious``: e.g. payload mass -20 %, +20 %).
     rho : float
         ``rho_pa`` of the artificial feedback-uncertainty path (Eq. 3-19), ``cautious`` only.
+        Measured with the variants payload x0.8 and x1.2: with the default sensor noise
+        ``rho = 1`` keeps the loop stable on payload x0.8 .. x1.2 (so does the nominal
+        filter); with ideal sensors ``rho = 1`` leaves x0.8, x1.1 and x1.2 unstable,
+        ``rho = 10`` x1.2 (``|z| = 1.0003``), and ``rho = 100`` is stable on all five (the
+        nominal filter only on x1.0).
     noise_model : control.StateSpace, optional
         The piezo-sensor noise of the plant the controller will run on
         (:func:`sensor_noise_model`); default that of the default plant and chain (noise
@@ -547,6 +552,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="write the cold-plate noise model used (.npz) for later --noise-model runs",
     )
     parser.add_argument(
+        "--rho",
+        type=float,
+        default=1.0,
+        metavar="R",
+        help="weight of the feedback-uncertainty path of the cautious design (Eq. 3-19)",
+    )
+    parser.add_argument(
         "--transient",
         type=float,
         default=0.5,
@@ -618,7 +630,12 @@ def run(args: argparse.Namespace) -> int:
                 varied = Plant(payload_variant(params, scale), table=args.table, chain=chain)
                 variants.append(linearize(varied, outputs=linear_outputs()))
         k = design_controller(
-            kind, lin, dist_model, variants=variants, noise_model=sensor_noise_model(plant)
+            kind,
+            lin,
+            dist_model,
+            variants=variants,
+            rho=args.rho,
+            noise_model=sensor_noise_model(plant),
         )
     closed = cl.run_closed_loop(plant, k, dist, seed=args.seed + 1, stop_on_divergence=True)
     open_ = cl.run_open_loop(plant, dist, seed=args.seed + 1)
