@@ -60,9 +60,11 @@ __all__ = [
     "sensor_noise_model",
 ]
 
-#: Relative error bound of the model reductions in the Wiener designs (``design_controller``):
-#: on the default plant the nominal filter has 84 states and loses 0.04 dB of the exact
-#: weighted-variance reduction against a design with 1e-3 (112 states).
+#: Relative error bound of the model reductions in the Wiener designs (``design_controller``).
+#: Default plant, cold-plate disturbance, exact weighted-variance reduction with the sensor
+#: noise: full model 793 states, 7.93 dB, 198 s (machine under load); 1e-3: 84 states,
+#: 8.01 dB, 77 s; 1e-2: 66 states, 7.97 dB, 28 s (the regularised design cost is what
+#: each minimises, so the reduced designs may come out marginally better); 3e-2: 53, 7.43.
 DESIGN_RTOL = 1e-2
 #: Starting control-effort weight of the Wiener designs (relative, see feedback.py).
 EFFORT_WEIGHT = 1e-3
