@@ -18,9 +18,10 @@ run once for both controllers on one disturbance realisation:
 The controllers are designed on the linearised true plant, not on the demo's identified
 model: the demo's campaign excites the voice coils only, so its model has no piezo inputs.
 
-A controller fails the demo (:attr:`DemoLoop.failures`, :func:`verdict`) if its loop
-diverges on the MuJoCo plant, is unstable on the linearised plant, or does not reduce the
-weighted payload acceleration below the passive platform's.
+A controller fails the demo (:attr:`DemoLoop.failures`, :func:`verdict`) if its design
+cannot be done (:data:`DESIGN_ERRORS`), its loop diverges on the MuJoCo plant, is
+unstable on the linearised plant, or does not reduce the weighted payload acceleration
+below the passive platform's; if ``C_vc`` cannot be designed, no controller runs.
 """
 
 from __future__ import annotations
@@ -53,6 +54,14 @@ __all__ = ["CONTROLLERS", "DemoLoop", "run", "verdict"]
 #: Controllers of the demo: recipe name -> label printed.
 CONTROLLERS: dict[str, str] = CONTROLLER_LABELS
 
+#: Errors of a synthesis that cannot be done (no stabilising Riccati solution, an unstable
+#: factor, a singular problem): the design failed, which the demo reports and goes on.
+#: Other exceptions (TypeError, KeyError, ...) are bugs and propagate.
+DESIGN_ERRORS: tuple[type[Exception], ...] = (ValueError, np.linalg.LinAlgError)
+
+#: Name of the disturbance design in :attr:`DemoLoop.failures`.
+DISTURBANCE = "shaker feedforward C_vc"
+
 #: Grid step of the exact transmissibility of :func:`cvip_sim.closed_loop.evaluate` over
 #: the passive bands: 0.05 Hz is a sixth of the piston mode's 0.32 Hz half-power band and a
 #: fifth of the frequencies (and of the time) of evaluate's default 0.01 Hz.
@@ -75,8 +84,10 @@ class DemoLoop:
     transient : float
         Seconds dropped from the figures.
     failures : dict of str to str
-        Controllers that failed (:func:`verdict`): the loop diverged on the plant, is
-        unstable on the linear model, or made the payload worse; with the reason.
+        Controllers that failed, with the reason: the design could not be done, the loop
+        diverged on the plant, is unstable on the linear model, or made the payload worse
+        (:func:`verdict`); :data:`DISTURBANCE` if ``C_vc`` could not be designed (then
+        every controller is listed as not run and :attr:`runs` is empty).
     timings : dict of str to float
         Wall seconds of each part, in the order run: ``linearisation``, ``C_vc design``
         (the cold-plate model and the shaker feedforward), ``open-loop run``, then per
@@ -255,8 +266,19 @@ def run(
     rate = plant.control_rate
     lin = linearize(plant, outputs=linear_outputs())
     step(f"linearised plant: {lin.nstates} states", "linearisation")
-    g_n = coldplate_noise_model(seed=seed, sample_rate=rate)
-    c_vc = shaker_feedforward(lin, g_n, u=list(cl.VOICE_COIL_NAMES), y=list(COLD_PLATE_OUTPUTS))
+    try:
+        g_n = coldplate_noise_model(seed=seed, sample_rate=rate)
+        c_vc = shaker_feedforward(
+            lin, g_n, u=list(cl.VOICE_COIL_NAMES), y=list(COLD_PLATE_OUTPUTS)
+        )
+    except DESIGN_ERRORS as exc:
+        # Without C_vc there is no disturbance to run against: no controller can run.
+        failures = {DISTURBANCE: f"design failed: {exc}"}
+        failures.update({CONTROLLERS[k]: f"not run: no {DISTURBANCE}" for k in controllers})
+        step(f"{DISTURBANCE}: FAILED: {failures[DISTURBANCE]}", "C_vc design")
+        return DemoLoop(
+            runs={}, reports={}, transient=transient, failures=failures, timings=timings
+        )
     c_vc = control.ss(
         c_vc.A,
         c_vc.B,
@@ -277,7 +299,12 @@ def run(
     reports, failures = {}, {}
     for kind in controllers:
         label = CONTROLLERS[kind]
-        k = design_controller(kind, lin, c_vc, noise_model=noise)
+        try:
+            k = design_controller(kind, lin, c_vc, noise_model=noise)
+        except DESIGN_ERRORS as exc:
+            failures[label] = f"design failed: {exc}"
+            step(f"{label}: FAILED: {failures[label]}", f"{label} design")
+            continue
         step(f"{label} designed ({k.nstates} states)", f"{label} design")
         try:
             runs[label] = cl.run_closed_loop(plant, k, dist, seed=seed + 1)

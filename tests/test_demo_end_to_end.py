@@ -281,3 +281,37 @@ def test_demo_command_is_registered():
 
     args = build_parser().parse_args(["demo", "--out", "somewhere"])
     assert args.out == "somewhere" and args.func.__module__ == "cvip_sim.commands.demo"
+
+
+@pytest.mark.slow
+def test_a_failed_controller_makes_the_demo_incomplete_with_its_outputs(tmp_path, monkeypatch):
+    from cvip_sim import campaign_recording
+    from cvip_sim.demo_loop import DemoLoop
+
+    failures = {"shaker feedforward C_vc": "design failed: no Riccati solution"}
+    failures["IFF"] = "not run: no shaker feedforward C_vc"
+    loop = DemoLoop(runs={}, reports={}, transient=0.5, failures=failures, timings={"x": 1.0})
+
+    def stage(config, recorder, say, *, t0=0.0):
+        return loop, None
+
+    # The figures are checked above; here they would only cost time.
+    monkeypatch.setattr(demo_mod, "closed_loop_stage", stage)
+    monkeypatch.setattr(demo_mod, "_identification_plots", lambda *a: [])
+    monkeypatch.setattr(campaign_recording, "plot_campaign_psds", lambda *a: [])
+    tiny = replace(SMALL, duration=2.0, train_seconds=1.5, order=4, s=10)
+    lines: list[str] = []
+    result = run_demo(tmp_path / "out", tiny, progress=False, say=lines.append)
+    assert result.failed == {f"closed loop, {k}": v for k, v in failures.items()}
+    assert result.reductions_db == {} and not result.skipped
+    i = lines.index("demo INCOMPLETE:")
+    assert lines[i + 1 :] == [
+        "  - FAILED closed loop, shaker feedforward C_vc: design failed: no Riccati solution",
+        "  - FAILED closed loop, IFF: not run: no shaker feedforward C_vc",
+    ]
+    assert "demo complete" not in "\n".join(lines)
+    # What did run is written; no closed-loop file pretends the loop ran.
+    out = tmp_path / "out"
+    written = sorted(p.name for p in out.iterdir())
+    assert written == ["campaign.h5", "demo.rrd", "plots", "vaf_table.txt"]
+    assert result.timings["closed loop: x"] == 1.0

@@ -220,6 +220,53 @@ def test_a_worse_controller_is_a_failure_with_its_run_kept(monkeypatch):
 
 
 @pytest.mark.slow
+def test_a_design_that_cannot_be_done_is_a_named_failure(monkeypatch):
+    import control
+
+    from cvip_sim import demo_loop
+
+    riccati = "inner_outer: the Riccati equation has no stabilising solution"
+
+    def no_feedforward(*args, **kwargs):
+        raise ValueError(riccati)
+
+    monkeypatch.setattr(demo_loop, "shaker_feedforward", no_feedforward)
+    lines: list[str] = []
+    loop = demo_loop.run(2.0, say=lines.append)
+    assert loop.runs == {} and loop.reports == {} and list(loop.timings)[-1] == "C_vc design"
+    assert loop.failures == {
+        "shaker feedforward C_vc": f"design failed: {riccati}",
+        "IFF": "not run: no shaker feedforward C_vc",
+        "Wiener": "not run: no shaker feedforward C_vc",
+    }
+    assert any(x.startswith("      shaker feedforward C_vc: FAILED: design failed") for x in lines)
+
+    # A controller design that fails numerically: named, the others still designed.
+    def small_feedforward(lin, g_n, u, y):
+        return control.ss([], [], [], 1e-3 * np.eye(3), 1e-3, inputs=["s1", "s2", "s3"], outputs=u)
+
+    def design(kind, lin, c_vc, **kwargs):
+        raise (ValueError if kind == "iff" else np.linalg.LinAlgError)(f"{kind}: singular")
+
+    monkeypatch.setattr(demo_loop, "shaker_feedforward", small_feedforward)
+    monkeypatch.setattr(demo_loop, "design_controller", design)
+    loop = demo_loop.run(2.0, say=lines.append)
+    assert set(loop.runs) == {"open_loop"} and loop.reports == {}
+    assert loop.failures == {
+        "IFF": "design failed: iff: singular", "Wiener": "design failed: wiener: singular",
+    }  # fmt: skip
+    assert "IFF design" in loop.timings and "IFF run" not in loop.timings
+
+    # Anything else is a bug and is not hidden.
+    def broken(kind, lin, c_vc, **kwargs):
+        raise TypeError("design_controller() got an unexpected keyword argument")
+
+    monkeypatch.setattr(demo_loop, "design_controller", broken)
+    with pytest.raises(TypeError, match="unexpected keyword"):
+        demo_loop.run(2.0, controllers=("wiener",), say=lines.append)
+
+
+@pytest.mark.slow
 def test_a_diverging_loop_is_a_named_failure_not_a_crash(monkeypatch):
     from cvip_sim import closed_loop, demo_loop
     from cvip_sim.errors import PlantDivergedError
