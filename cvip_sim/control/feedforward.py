@@ -8,14 +8,58 @@ model ``G_n``: ``min ||P_st,vc C_vc - G_n||_2``. The causal solution is the Wien
 
 Two additions the thesis leaves implicit, both explicit parameters here:
 
-* ``effort_weight``: acceleration outputs have zeros at ``z = 1`` (no static
+* An effort weight ``W``: acceleration outputs have zeros at ``z = 1`` (no static
   acceleration from a bounded force), so ``P_st,vc`` has no outer factor with a stable
-  inverse. We minimise ``||P C - G_n||^2 + eps^2 ||C||^2`` instead, i.e. stack
-  ``eps I`` under ``P``, with ``eps = effort_weight * max_w sigma_max(P)``.
+  inverse. We minimise ``||P C - G_n||^2 + ||W C||^2`` instead, i.e. stack ``W`` under
+  ``P``, with (:func:`effort_filter`)
+
+  .. math::
+
+      W(z) = \\big(\\epsilon_0 L(z)^2 + \\epsilon_2 ((1 - z^{-1})/2)^2\\big)\\,
+      \\max_\\omega \\sigma_{max}(P)\\; I , \\qquad L(z) = \\frac{1 - a}{z - a},
+
+  a DC weight ``effort_weight`` (``epsilon_0``) confined by the low-pass ``L`` (corner
+  ``effort_corner_hz``, unit DC gain) to below the band, and a second-difference term
+  ``effort_weight_d2`` (``epsilon_2``; 0 at DC, 1 at Nyquist). ``effort_weight_d2 = 0``
+  and ``effort_corner_hz = None`` is the plain ``eps I`` of the previous design.
 * ``delay``: only the *spectrum* of ``G_n s`` matters on the shaker (``s`` is a fictitious
   noise), and ``G_n z^-d`` has the same spectrum. Targeting it lets a causal filter
   absorb the input-output delay of the plant (a fixed-lag smoother); ``delay=0`` is
   Eq. 3-2 as written.
+
+Defaults (:data:`EFFORT_WEIGHT`, :data:`EFFORT_CORNER_HZ`, :data:`EFFORT_WEIGHT_D2`,
+:data:`DELAY`) are chosen on the true linearisation of the default plant (tightened
+table, default chain, 1 kHz, ground truth the two-period triangular mean) against the
+identified cold-plate model, for the acceptance of issue #6: the table's x, y, z
+acceleration PSD within 3 dB of ``|G_n|^2`` over 5-400 Hz. With white ``s`` only
+``|P C|`` matters, and per singular direction of ``P`` even the non-causal optimum
+reproduces ``|G_n|^2 (sigma^2 / (sigma^2 + |w|^2))^2``.
+
+* The table is stiff: over the whole band the smallest singular value of ``P_st,vc``
+  follows the second difference, ``sigma_min ~ 0.057 sin^2(pi f T)`` of its peak gain
+  (1.4e-5 of it at 5 Hz, 0.17 at 400 Hz). A flat weight must therefore sit below 1e-5 of
+  the peak to leave 5 Hz alone (1e-4, the old default, flattens 5 Hz by 31-34 dB on this
+  plant; 1e-5 still by 2.6-3.5 dB), and from about 3e-6 down the spectral
+  factorisation's Riccati equation has no numerically stabilising solution any more
+  (scipy's ordered QZ gives up at 1e-6 and 3e-6, not at 2e-6).
+* The second-difference term has the plant's own shape: ``epsilon_2 = 8.6e-3`` (0.15 of
+  ``sigma_min``) costs 0.2 dB across the band and keeps the factorisation away from the
+  cheap-control limit ``R = eps^2 I``. The DC weight keeps the old, well-conditioned
+  level 1e-4 at ``z = 1``, but behind ``L^2`` with a 0.5 Hz corner it is down to 1e-6 at
+  5 Hz. Result on the linear model: 0.95 / 0.78 / 1.54 dB worst on x / y / z (5 Hz is
+  the worst bin of z), voice-coil currents 34 / 22 / 46 mA RMS against the 2 A range.
+* The coils reach the table through about two samples of chain delay (reconstruction and
+  anti-alias FIRs, DA latency) and a pair of transmission zeros outside the unit circle
+  (``|z| = 1.46``, near 257 Hz). With ``delay = 0`` the first Markov parameters of ``G_n``
+  cannot be reproduced causally (13.7 / 8.6 / 10.7 dB worst on x / y / z with the old
+  weights); :data:`DELAY` = 16 samples of allowed lag let the anti-causal tail of
+  ``P_i~ G_n`` decay (``1.46^-16 = 2e-3``). The parameter's default stays 0 (Eq. 3-2 as
+  written, and what callers that pin ``delay=0`` compare against): pass ``delay=DELAY``.
+* Offline, :func:`shaker_feedforward_offline` advances the lag-``DELAY`` filter by its
+  lag, which reproduces the realisation ``G_n s`` itself with the same spectrum.
+
+The acceptance is tested on the linear model and in MuJoCo in
+``tests/test_control_feedforward_plant.py``.
 """
 
 from __future__ import annotations
@@ -24,8 +68,10 @@ from collections.abc import Sequence
 
 import control
 import numpy as np
+from scipy import linalg
 
 from cvip_sim.control.statespace import (
+    freqresp,
     gain,
     make_ss,
     matrices,
@@ -35,12 +81,36 @@ from cvip_sim.control.statespace import (
     require_stable,
     select,
     series,
+    stein,
     vstack,
 )
 from cvip_sim.control.twosided import TwoSided
 from cvip_sim.control.wiener import causal_wiener, noncausal_wiener
 
-__all__ = ["delay_line", "shaker_feedforward", "shaker_feedforward_noncausal"]
+__all__ = [
+    "DELAY",
+    "EFFORT_CORNER_HZ",
+    "EFFORT_WEIGHT",
+    "EFFORT_WEIGHT_D2",
+    "advance",
+    "coil_rms",
+    "delay_line",
+    "effort_filter",
+    "reproduction_db",
+    "shaker_feedforward",
+    "shaker_feedforward_noncausal",
+    "shaker_feedforward_offline",
+]
+
+#: DC effort weight ``epsilon_0``, relative to the plant's peak gain (module docstring).
+EFFORT_WEIGHT: float = 1e-4
+#: Corner of the low-pass ``L`` that confines ``epsilon_0`` to below the band, Hz.
+EFFORT_CORNER_HZ: float | None = 0.5
+#: Second-difference effort weight ``epsilon_2``, relative to the plant's peak gain.
+EFFORT_WEIGHT_D2: float = 8.6e-3
+#: Samples of lag the causal filter needs to reproduce ``G_n``'s spectrum (pass it as
+#: ``delay``; the default 0 is Eq. 3-2 as written).
+DELAY: int = 16
 
 
 def delay_line(n_channels: int, delay: int, dt: float, names: Sequence[str]) -> control.StateSpace:
@@ -60,7 +130,96 @@ def delay_line(n_channels: int, delay: int, dt: float, names: Sequence[str]) -> 
     return make_ss(A, B, C, np.zeros((n_channels, n_channels)), dt, inputs=names, outputs=names)
 
 
-def _problem(plant, noise_model, u, y, effort_weight, delay):
+def effort_filter(
+    inputs: Sequence[str],
+    dt: float,
+    *,
+    dc: float,
+    d2: float,
+    corner_hz: float | None = None,
+) -> control.StateSpace:
+    """The effort weight ``W(z) = (dc L(z)^2 + d2 ((1 - z^-1)/2)^2) I`` on the named inputs.
+
+    Parameters
+    ----------
+    inputs : sequence of str
+        The voice-coil names (inputs of ``W``); outputs are named ``effort:<name>``.
+    dt : float
+        Sampling time, s.
+    dc, d2 : float
+        Absolute weights (``>= 0``): ``W(1) = dc``, ``W(-1) = dc L(-1)^2 + d2``.
+    corner_hz : float or None
+        Corner of the first-order low-pass ``L(z) = (1 - a) / (z - a)``,
+        ``a = exp(-2 pi corner_hz dt)`` (unit DC gain); None: ``L = 1`` (a flat ``dc``).
+
+    Returns
+    -------
+    control.StateSpace
+        Two states per input for each of ``L^2`` and the second difference that is used.
+
+    Raises
+    ------
+    ValueError
+        Negative or non-finite weights, a corner outside ``(0, Nyquist)``.
+    """
+    for value, label in ((dc, "dc"), (d2, "d2")):
+        if not (np.isfinite(value) and value >= 0):
+            raise ValueError(f"effort_filter: {label} must be finite and >= 0, got {value!r}")
+    if corner_hz is not None and not (0 < corner_hz < 0.5 / dt):
+        raise ValueError(
+            f"effort_filter: corner_hz must lie in (0, {0.5 / dt:g}) Hz, got {corner_hz!r}"
+        )
+    names = list(inputs)
+    m = len(names)
+    outputs = [f"effort:{nm}" for nm in names]
+    eye = np.eye(m)
+    blocks: list[tuple[np.ndarray, ...]] = []  # per-channel (A, B, C, D) of the two terms
+    if corner_hz is None:
+        blocks.append((np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.array([[dc]])))
+    else:
+        a = float(np.exp(-2 * np.pi * corner_hz * dt))
+        # L^2 as two cascaded first-order sections, dc (1 - a)^2 / (z - a)^2.
+        blocks.append(
+            (
+                np.array([[a, 0.0], [1 - a, a]]),
+                np.array([[1.0], [0.0]]),
+                np.array([[0.0, dc * (1 - a)]]),
+                np.zeros((1, 1)),
+            )
+        )
+    if d2:
+        # (1 - z^-1)^2 / 4 = (1 - 2 z^-1 + z^-2) / 4: a two-tap shift register.
+        blocks.append(
+            (
+                np.array([[0.0, 0.0], [1.0, 0.0]]),
+                np.array([[1.0], [0.0]]),
+                np.array([[-0.5 * d2, 0.25 * d2]]),
+                np.array([[0.25 * d2]]),
+            )
+        )
+    A1 = linalg.block_diag(*(b[0] for b in blocks))
+    B1 = np.vstack([b[1] for b in blocks])
+    C1 = np.hstack([b[2] for b in blocks])
+    D1 = sum(b[3] for b in blocks)
+    # the same scalar filter on every channel
+    return make_ss(
+        np.kron(A1, eye),
+        np.kron(B1, eye),
+        np.kron(C1, eye),
+        np.kron(D1, eye),
+        dt,
+        inputs=names,
+        outputs=outputs,
+    )
+
+
+def _check_weight(value: float, label: str) -> float:
+    if not (np.isfinite(value) and value >= 0):
+        raise ValueError(f"{label} must be finite and >= 0, got {value!r}")
+    return float(value)
+
+
+def _problem(plant, noise_model, u, y, effort_weight, effort_weight_d2, effort_corner_hz, delay):
     require_discrete(plant, noise_model, names=["plant", "noise_model"])
     if noise_model.noutputs != len(y):
         raise ValueError(
@@ -69,13 +228,16 @@ def _problem(plant, noise_model, u, y, effort_weight, delay):
     require_stable(noise_model, "noise_model")
     p = select(plant, inputs=u, outputs=y)
     require_stable(p, "plant (voice coils to table)")
-    if not (np.isfinite(effort_weight) and effort_weight >= 0):
-        raise ValueError(f"effort_weight must be finite and >= 0, got {effort_weight!r}")
+    effort_weight = _check_weight(effort_weight, "effort_weight")
+    effort_weight_d2 = _check_weight(effort_weight_d2, "effort_weight_d2")
     dt = float(plant.dt)
     s_names = list(noise_model.input_labels)
     e_names = [*y, *[f"effort:{nm}" for nm in u]]
-    eps = effort_weight * peak_gain(p)
-    h_eu = vstack(p, gain(eps * np.eye(len(u)), dt, inputs=list(u)), outputs=e_names)
+    scale = peak_gain(p)
+    w = effort_filter(
+        u, dt, dc=effort_weight * scale, d2=effort_weight_d2 * scale, corner_hz=effort_corner_hz
+    )
+    h_eu = vstack(p, w, outputs=e_names)
     target = series(noise_model, delay_line(len(s_names), delay, dt, s_names))
     A, B, C, D = matrices(target)
     target = make_ss(A, B, C, D, dt, inputs=s_names, outputs=list(y))
@@ -94,7 +256,9 @@ def shaker_feedforward(
     *,
     u: Sequence[str],
     y: Sequence[str],
-    effort_weight: float = 1e-4,
+    effort_weight: float = EFFORT_WEIGHT,
+    effort_weight_d2: float = EFFORT_WEIGHT_D2,
+    effort_corner_hz: float | None = EFFORT_CORNER_HZ,
     delay: int = 0,
 ) -> control.StateSpace:
     """Causal Wiener feedforward ``C_vc`` from white noise to the voice coils (Eq. 3-2).
@@ -111,11 +275,18 @@ def shaker_feedforward(
         resampled to the control rate, or one identified by :mod:`ident`).
     u, y : sequence of str
         Plant input names of the voice coils and output names of the table acceleration.
-    effort_weight : float
-        Relative regularisation ``eps / max sigma(P)`` of the voice-coil effort (module
-        docstring). ``0`` is allowed only when ``P`` has no zeros on the unit circle.
+    effort_weight, effort_weight_d2 : float
+        DC and second-difference effort weights relative to the peak gain of the
+        selected plant (module docstring; defaults for the default plant). With
+        ``effort_weight = 0`` the zeros of acceleration at ``z = 1`` make the problem
+        singular.
+    effort_corner_hz : float or None
+        Corner of the low-pass ``L`` on the DC weight; None: a flat ``effort_weight``
+        (``effort_weight_d2 = 0`` and None is the thesis-style ``eps I``).
     delay : int
-        Samples of lag allowed in the reproduction (module docstring); 0 is Eq. 3-2.
+        Samples of lag allowed in the reproduction (module docstring); 0 is Eq. 3-2 as
+        written. Pass :data:`DELAY` for the acceptance of issue #6: with 0 the causal
+        filter cannot follow the first samples of ``G_n`` through the plant's delay.
 
     Returns
     -------
@@ -127,16 +298,26 @@ def shaker_feedforward(
     KeyError
         Unknown port names.
     ValueError
-        Continuous-time or unstable models, dt mismatch, a bad ``effort_weight`` or
-        ``delay``, or a factorisation that fails (zeros on the unit circle).
+        Continuous-time or unstable models, dt mismatch, a bad effort weight or
+        ``delay``, or a factorisation that fails (zeros on the unit circle, or weights so
+        small that the Riccati equation is numerically singular).
 
     Notes
     -----
-    ``min ||[P; eps I] C - [G_n z^-d; 0]||_2`` is the Wiener problem with
-    ``H_eu = [P; eps I]``, ``H_es = -[G_n z^-d; 0]`` and ``H_ys = I``, whose solution is
+    ``min ||[P; W] C - [G_n z^-d; 0]||_2`` is the Wiener problem with
+    ``H_eu = [P; W]``, ``H_es = -[G_n z^-d; 0]`` and ``H_ys = I``, whose solution is
     Eq. 3-2 with the inner-outer factorisation of the stacked plant.
     """
-    h_es, h_eu, h_ys = _problem(plant, noise_model, list(u), list(y), effort_weight, delay)
+    h_es, h_eu, h_ys = _problem(
+        plant,
+        noise_model,
+        list(u),
+        list(y),
+        effort_weight,
+        effort_weight_d2,
+        effort_corner_hz,
+        delay,
+    )
     return causal_wiener(h_es, h_eu, h_ys)
 
 
@@ -146,7 +327,9 @@ def shaker_feedforward_noncausal(
     *,
     u: Sequence[str],
     y: Sequence[str],
-    effort_weight: float = 1e-4,
+    effort_weight: float = EFFORT_WEIGHT,
+    effort_weight_d2: float = EFFORT_WEIGHT_D2,
+    effort_corner_hz: float | None = EFFORT_CORNER_HZ,
     delay: int = 0,
 ) -> TwoSided:
     """Non-causal Wiener feedforward ``C_vc = P_o^+ P_i~ G_n`` for offline drive signals.
@@ -154,12 +337,179 @@ def shaker_feedforward_noncausal(
     Same problem and parameters as :func:`shaker_feedforward` without the causality
     constraint (thesis 3-1, remark): the voice-coil signal of a whole experiment can be
     computed before it starts, with :meth:`TwoSided.apply` on a white-noise record.
-    Its error variance is lower than or equal to the causal filter's.
+    Its error variance is lower than or equal to the causal filter's. No lag is needed
+    (``delay = 0``): the anti-causal part reproduces the plant's delay.
 
     Returns
     -------
     TwoSided
         Causal part plus anti-causal part, ports as for :func:`shaker_feedforward`.
+
+    Notes
+    -----
+    On the default plant's 3 x 3 voice-coil block the two-sided product of
+    :func:`cvip_sim.control.wiener.noncausal_wiener` comes out wrong (the reproduced PSD
+    40-57 dB off near 230-400 Hz, with the old and the new weights alike, while the
+    causal filter of the same problem is within 1.5 dB); on single-coil plants it
+    is right. Until that is found, use :func:`shaker_feedforward_offline`.
     """
-    h_es, h_eu, h_ys = _problem(plant, noise_model, list(u), list(y), effort_weight, delay)
+    h_es, h_eu, h_ys = _problem(
+        plant,
+        noise_model,
+        list(u),
+        list(y),
+        effort_weight,
+        effort_weight_d2,
+        effort_corner_hz,
+        delay,
+    )
     return noncausal_wiener(h_es, h_eu, h_ys)
+
+
+def shaker_feedforward_offline(
+    plant: control.StateSpace,
+    noise_model: control.StateSpace,
+    *,
+    u: Sequence[str],
+    y: Sequence[str],
+    effort_weight: float = EFFORT_WEIGHT,
+    effort_weight_d2: float = EFFORT_WEIGHT_D2,
+    effort_corner_hz: float | None = EFFORT_CORNER_HZ,
+    lag: int = DELAY,
+) -> TwoSided:
+    """Offline (non-causal) ``C_vc``: the causal filter for ``G_n z^-lag``, advanced by ``lag``.
+
+    The fixed-lag form of the non-causal Wiener filter (thesis 3-1, remark): ``z^lag
+    C_lag`` with ``C_lag`` = :func:`shaker_feedforward` ``(..., delay=lag)``. It tends to
+    ``P_o^+ P_i~ G_n`` as ``lag`` grows, and unlike the causal filter it reproduces the
+    realisation ``G_n s`` itself, not ``G_n s`` delayed by ``lag`` samples; the PSD is
+    that of ``C_lag`` (``|z^lag| = 1``). Apply it with :meth:`TwoSided.apply`.
+
+    Returns
+    -------
+    TwoSided
+        Ports as for :func:`shaker_feedforward`; the anti-causal part holds the first
+        ``lag`` Markov parameters of ``C_lag`` (a shift register of ``lag`` steps).
+    """
+    causal = shaker_feedforward(
+        plant,
+        noise_model,
+        u=u,
+        y=y,
+        effort_weight=effort_weight,
+        effort_weight_d2=effort_weight_d2,
+        effort_corner_hz=effort_corner_hz,
+        delay=lag,
+    )
+    return advance(causal, lag)
+
+
+def advance(sys: control.StateSpace, lag: int) -> TwoSided:
+    """``z^lag G`` of a stable causal ``G`` as a two-sided system.
+
+    With Markov parameters ``g_k`` (``g_0 = D``, ``g_k = C A^(k-1) B``), ``z^lag G =
+    sum_{j >= 0} g_(j+lag) z^-j + sum_{k=1}^{lag} g_(lag-k) z^k``: the causal part is
+    ``(A, A^lag B, C, g_lag)`` and the anti-causal part is ``N~`` with ``N = sum_k
+    g_(lag-k)^T z^-k``, a shift register on the outputs of ``G``.
+
+    Raises
+    ------
+    ValueError
+        Negative or non-integer ``lag``, an unstable or continuous-time ``G``.
+    """
+    dt = require_discrete(sys, names=["sys"])
+    require_stable(sys, "advance: sys")
+    if lag < 0 or int(lag) != lag:
+        raise ValueError(f"lag must be a non-negative integer number of samples, got {lag!r}")
+    lag = int(lag)
+    ins, outs = list(sys.input_labels), list(sys.output_labels)
+    if lag == 0:
+        return TwoSided.from_causal(sys)
+    A, B, C, D = matrices(sys)
+    p, m = D.shape
+    markov = [D]
+    x = B
+    for _ in range(lag):
+        markov.append(C @ x)
+        x = A @ x
+    causal = make_ss(A, x, C, markov[lag], dt, inputs=ins, outputs=outs)  # x = A^lag B
+    # N: inputs = outputs of G (p), outputs = inputs of G (m), N_k = g_(lag-k)^T.
+    shift = delay_line(p, lag, dt, outs)
+    As, Bs = matrices(shift)[:2]
+    # state block j (0-based) holds the input delayed by j + 1 samples
+    Cs = np.hstack([markov[lag - (j + 1)].T for j in range(lag)])
+    anti = make_ss(As, Bs, Cs, np.zeros((m, p)), dt, inputs=outs, outputs=ins)
+    return TwoSided(causal, anti)
+
+
+def reproduction_db(
+    plant: control.StateSpace,
+    feedforward: control.StateSpace | TwoSided,
+    noise_model: control.StateSpace,
+    freqs_hz: np.ndarray,
+    *,
+    u: Sequence[str],
+    y: Sequence[str],
+) -> np.ndarray:
+    """Reproduced over target PSD, ``10 log10 diag(P C C^H P^H) / diag(G_n G_n^H)``.
+
+    Parameters
+    ----------
+    plant, noise_model : control.StateSpace
+        As for :func:`shaker_feedforward`.
+    feedforward : control.StateSpace or TwoSided
+        ``C_vc`` (causal or two-sided), inputs the noise channels, outputs ``u``.
+    freqs_hz : array_like
+        Frequencies, Hz (``0 < f <`` Nyquist).
+    u, y : sequence of str
+        Voice-coil and table-acceleration names.
+
+    Returns
+    -------
+    ndarray, shape (n_freqs, len(y))
+        dB per frequency and output; 0 is a perfect reproduction of the spectrum.
+
+    Raises
+    ------
+    KeyError, ValueError
+        Unknown names, mismatched shapes or sampling times, a target PSD of zero.
+    """
+    f = np.asarray(freqs_hz, dtype=float).ravel()
+    if f.size == 0 or not np.all(np.isfinite(f)):
+        raise ValueError(f"freqs_hz must be finite frequencies, got {freqs_hz!r}")
+    p = select(plant, inputs=list(u), outputs=list(y))
+    c = feedforward if isinstance(feedforward, TwoSided) else TwoSided.from_causal(feedforward)
+    if c.shape != (len(u), noise_model.ninputs):
+        raise ValueError(
+            f"feedforward is {c.shape[0]}x{c.shape[1]}, expected {len(u)}x{noise_model.ninputs}"
+        )
+    if list(c.output_labels) != list(u):
+        raise KeyError(f"feedforward outputs {c.output_labels} are not u = {list(u)}")
+    require_discrete(plant, noise_model, c.causal, names=["plant", "noise_model", "feedforward"])
+    got = freqresp(p, f) @ c.freqresp(f)
+    want = freqresp(noise_model, f)
+    num = np.einsum("fij,fij->fi", got, got.conj()).real
+    den = np.einsum("fij,fij->fi", want, want.conj()).real
+    if np.any(den <= 0):
+        raise ValueError("noise_model has a zero PSD on the grid: the ratio is undefined")
+    return 10 * np.log10(num / den)
+
+
+def coil_rms(feedforward: control.StateSpace | TwoSided) -> np.ndarray:
+    """RMS of each output of ``C_vc`` for unit white noise at its inputs.
+
+    For a two-sided filter the parts are orthogonal in L2, so their variances add:
+    ``diag(C X C^T + D D^T)`` with ``X = A X A^T + B B^T`` for the causal part and
+    ``diag(B^T Y B)`` with ``Y = A^T Y A + C^T C`` for the anti-causal ``N~``.
+    """
+    c = feedforward if isinstance(feedforward, TwoSided) else TwoSided.from_causal(feedforward)
+    A, B, C, D = matrices(c.causal)
+    var = np.sum(D * D, axis=1)
+    if A.shape[0]:
+        X = stein(A, A.T, B @ B.T)
+        var = var + np.einsum("ij,jk,ik->i", C, X, C)
+    A, B, C, _ = matrices(c.anticausal)
+    if A.shape[0]:
+        Y = stein(A.T, A, C.T @ C)
+        var = var + np.einsum("ji,jk,ki->i", B, Y, B)
+    return np.sqrt(np.maximum(var, 0.0))
