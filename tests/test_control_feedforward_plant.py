@@ -146,4 +146,6 @@ def test_mujoco_table_reproduces_the_cold_plate_psd_within_3_db():
     acc = rec.cold_plate_acc[1000:, 3:6]
     db = welch_db(acc - acc.mean(axis=0), g_n, plant.control_rate)
     worst = np.max(np.abs(db), axis=0)
+    # measured 1.18 / 1.52 / 1.88 dB (8 s: 1.64 / 1.67 / 1.89; the old design 10.0 / 8.5 /
+    # 5.2 on 40 s): the linear model's 1.5 dB at 5 Hz plus the scatter of 300 segments
     assert np.all(worst < 3.0), worst
