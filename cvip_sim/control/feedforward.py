@@ -351,7 +351,12 @@ def shaker_feedforward_noncausal(
     :func:`cvip_sim.control.wiener.noncausal_wiener` comes out wrong (the reproduced PSD
     40-57 dB off near 230-400 Hz, with the old and the new weights alike, while the
     causal filter of the same problem is within 1.5 dB); on single-coil plants it
-    is right. Until that is found, use :func:`shaker_feedforward_offline`.
+    is right. The cause is :func:`cvip_sim.control.statespace.minimal_realization`,
+    which the two-sided products call: after its diagonal scaling ``||C||`` can exceed
+    ``||A||`` by 1e8, and the observability staircase's rank threshold
+    ``rtol max(||A||, ||C||)`` then cuts real couplings (39 of 42 states of ``[P; eps
+    I]`` dropped; with ``C`` normalised first all 42 stay). Until that is mended, use
+    :func:`shaker_feedforward_offline`.
     """
     h_es, h_eu, h_ys = _problem(
         plant,
