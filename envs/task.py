@@ -249,8 +249,8 @@ class ShakerFeedforward:
         plant,
         noise_model,
         *,
-        effort_weight: float = 1e-4,
-        delay: int = 0,
+        effort_weight: float | None = None,
+        delay: int | None = None,
         envelope: bool = True,
         burn_in: float = 2.0,
         limit: float = math.inf,
@@ -266,7 +266,8 @@ class ShakerFeedforward:
             :func:`ident.noise_model.save_noise_model` (``cvip-sim closed-loop
             --save-noise-model FILE``) or the model itself, at the plant's control rate.
         effort_weight, delay
-            As :func:`cvip_sim.control.feedforward.shaker_feedforward`.
+            As :func:`cvip_sim.control.feedforward.shaker_feedforward`; None: its
+            defaults (the design that meets the 3 dB spectrum acceptance).
         envelope, burn_in, limit
             As the class; the envelope is the noise model's identified one.
 
@@ -293,13 +294,15 @@ class ShakerFeedforward:
         model = load_coldplate_noise_model(noise_model)
         g_n = noise_model_statespace(model, plant.control_rate)
         lin = linearize(plant, outputs=list(COLD_PLATE_OUTPUTS))
+        # Only what the caller set: the design's own defaults are the ones that meet the
+        # spectrum acceptance.
+        options: dict[str, float] = {}
+        if effort_weight is not None:
+            options["effort_weight"] = effort_weight
+        if delay is not None:
+            options["delay"] = delay
         c_vc = shaker_feedforward(
-            lin,
-            g_n,
-            u=list(VOICE_COIL_NAMES),
-            y=list(COLD_PLATE_OUTPUTS),
-            effort_weight=effort_weight,
-            delay=delay,
+            lin, g_n, u=list(VOICE_COIL_NAMES), y=list(COLD_PLATE_OUTPUTS), **options
         )
         return cls(
             c_vc,

@@ -19,7 +19,6 @@ from scipy import signal
 from cvip_sim import closed_loop as cl
 from cvip_sim.commands.closed_loop import COLD_PLATE_OUTPUTS, coldplate_noise_model
 from cvip_sim.control.feedforward import (
-    DELAY,
     EFFORT_CORNER_HZ,
     EFFORT_WEIGHT,
     EFFORT_WEIGHT_D2,
@@ -49,9 +48,10 @@ def real_models():
 
 @lru_cache(maxsize=1)
 def real_design():
-    """:func:`real_models` and the causal C_vc with the default weights and DELAY (10-80 s)."""
+    """:func:`real_models` and the causal C_vc as the CLI, the demo and the env design it:
+    every setting at its default (the weights and the lag DELAY; 10-80 s)."""
     plant, lin, g_n = real_models()
-    return plant, lin, g_n, shaker_feedforward(lin, g_n, u=U, y=Y, delay=DELAY)
+    return plant, lin, g_n, shaker_feedforward(lin, g_n, u=U, y=Y)
 
 
 def expected_welch(g_n, nperseg: int, fs: float, n_taps: int = 6000) -> tuple[np.ndarray, ...]:

@@ -53,8 +53,9 @@ reproduces ``|G_n|^2 (sigma^2 / (sigma^2 + |w|^2))^2``.
   (``|z| = 1.46``, near 257 Hz). With ``delay = 0`` the first Markov parameters of ``G_n``
   cannot be reproduced causally (13.7 / 8.6 / 10.7 dB worst on x / y / z with the old
   weights); :data:`DELAY` = 16 samples of allowed lag let the anti-causal tail of
-  ``P_i~ G_n`` decay (``1.46^-16 = 2e-3``). The parameter's default stays 0 (Eq. 3-2 as
-  written, and what callers that pin ``delay=0`` compare against): pass ``delay=DELAY``.
+  ``P_i~ G_n`` decay (``1.46^-16 = 2e-3``). It is :func:`shaker_feedforward`'s default,
+  so the CLI, the demo and the env replicate the spectrum; ``delay=0`` is Eq. 3-2 as
+  written. The price is the lag's states: 48 more in ``C_vc`` (three channels x 16).
 * Offline, :func:`shaker_feedforward_offline` advances the lag-``DELAY`` filter by its
   lag, which reproduces the realisation ``G_n s`` itself with the same spectrum.
 
@@ -108,8 +109,8 @@ EFFORT_WEIGHT: float = 1e-4
 EFFORT_CORNER_HZ: float | None = 0.5
 #: Second-difference effort weight ``epsilon_2``, relative to the plant's peak gain.
 EFFORT_WEIGHT_D2: float = 8.6e-3
-#: Samples of lag the causal filter needs to reproduce ``G_n``'s spectrum (pass it as
-#: ``delay``; the default 0 is Eq. 3-2 as written).
+#: Samples of lag the causal filter needs to reproduce ``G_n``'s spectrum (the default
+#: ``delay`` of :func:`shaker_feedforward`; 0 is Eq. 3-2 as written).
 DELAY: int = 16
 
 
@@ -259,7 +260,7 @@ def shaker_feedforward(
     effort_weight: float = EFFORT_WEIGHT,
     effort_weight_d2: float = EFFORT_WEIGHT_D2,
     effort_corner_hz: float | None = EFFORT_CORNER_HZ,
-    delay: int = 0,
+    delay: int = DELAY,
 ) -> control.StateSpace:
     """Causal Wiener feedforward ``C_vc`` from white noise to the voice coils (Eq. 3-2).
 
@@ -284,9 +285,10 @@ def shaker_feedforward(
         Corner of the low-pass ``L`` on the DC weight; None: a flat ``effort_weight``
         (``effort_weight_d2 = 0`` and None is the thesis-style ``eps I``).
     delay : int
-        Samples of lag allowed in the reproduction (module docstring); 0 is Eq. 3-2 as
-        written. Pass :data:`DELAY` for the acceptance of issue #6: with 0 the causal
-        filter cannot follow the first samples of ``G_n`` through the plant's delay.
+        Samples of lag allowed in the reproduction (module docstring). The default
+        :data:`DELAY` meets the 3 dB spectrum acceptance of issue #6; 0 is Eq. 3-2 as
+        written, with which the causal filter cannot follow the first samples of ``G_n``
+        through the plant's delay (7-9 dB off on the default plant).
 
     Returns
     -------
