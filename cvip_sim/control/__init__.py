@@ -14,6 +14,8 @@ feedforward     shaker-table feedforward C_vc (Eq. 3-2)
 feedback        CVIP feedback C_pa: nominal and cautious Wiener (Eqs. 3-3 .. 3-22)
 weighting       the objective weighting J (band emphasis, 10-40 Hz by default)
 baselines       integral force feedback and direct velocity feedback
+reduction       square-root balanced truncation (designs on reduced generalised plants)
+identified      the design plant from an identified roving model (Eq. 2-102 per grid)
 """
 
 from cvip_sim.control.baselines import (
@@ -36,9 +38,19 @@ from cvip_sim.control.feedback import (
     uncertainty_from_models,
 )
 from cvip_sim.control.feedforward import (
+    coil_rms,
     delay_line,
+    effort_filter,
+    reproduction_db,
     shaker_feedforward,
     shaker_feedforward_noncausal,
+    shaker_feedforward_offline,
+)
+from cvip_sim.control.identified import identified_plant
+from cvip_sim.control.reduction import (
+    BalancedReduction,
+    balanced_truncation,
+    hankel_singular_values,
 )
 from cvip_sim.control.statespace import close_loop, closed_loop_poles, freqresp, h2_norm_squared
 from cvip_sim.control.twosided import TwoSided, adjoint, causal_adleft, causal_adright, causal_part
@@ -53,12 +65,14 @@ from cvip_sim.control.wiener import (
 
 __all__ = [
     "AugmentedProblem",
+    "BalancedReduction",
     "CvipProblem",
     "GainTuning",
     "TwoSided",
     "Uncertainty",
     "adjoint",
     "augmented_problem",
+    "balanced_truncation",
     "band_weighting",
     "causal_adleft",
     "causal_adright",
@@ -67,10 +81,14 @@ __all__ = [
     "cautious_wiener",
     "close_loop",
     "closed_loop_poles",
+    "coil_rms",
     "cvip_problem",
     "delay_line",
+    "effort_filter",
     "freqresp",
     "h2_norm_squared",
+    "hankel_singular_values",
+    "identified_plant",
     "iff_controller",
     "imc_controller",
     "inner_outer",
@@ -79,8 +97,10 @@ __all__ = [
     "noncausal_wiener",
     "outer_inner",
     "pinv",
+    "reproduction_db",
     "shaker_feedforward",
     "shaker_feedforward_noncausal",
+    "shaker_feedforward_offline",
     "tune_dvf",
     "tune_iff",
     "uncertainty_from_models",
