@@ -26,6 +26,7 @@ from cvip_sim.control.feedforward import (
     effort_filter,
     reproduction_db,
     shaker_feedforward,
+    shaker_feedforward_noncausal,
 )
 from cvip_sim.control.statespace import freqresp, peak_gain, select
 from cvip_sim.linearize import linearize
@@ -113,6 +114,18 @@ def test_linear_model_reproduces_the_cold_plate_psd_within_3_db():
     rms = coil_rms(cvc)
     limit = PlatformParams().voice_coils.current_range[1]
     assert np.all(rms < limit / 10), rms  # measured 0.07 / 0.06 / 0.11 A
+
+
+@pytest.mark.slow
+def test_the_non_causal_filter_reproduces_the_spectrum_on_the_real_plant():
+    # Before minimal_realization scaled its couplings it kept 3 of the filter's states
+    # here and missed the spectrum by 57 / 61 / 57 dB; what is left is the 228 Hz table
+    # resonance, where the 3 x 3 plant is worst conditioned.
+    _, lin, g_n, _ = real_design()
+    offline = shaker_feedforward_noncausal(lin, g_n, u=U, y=Y)
+    db = reproduction_db(lin, offline, g_n, np.geomspace(*BAND, 400), u=U, y=Y)
+    worst = np.max(np.abs(db), axis=0)
+    assert np.all(worst < 6.0), worst  # measured 4.7 / 2.1 / 0.4 dB
 
 
 def test_non_causal_optimum_needs_the_new_effort_weights():

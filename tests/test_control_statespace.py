@@ -206,6 +206,22 @@ def test_stein_and_h2_norm():
     assert np.isclose(h2_norm_squared(g), sum(np.sum(x * x) for x in h), rtol=1e-9)
 
 
+def test_minimal_realization_keeps_states_behind_a_large_input_matrix():
+    # Unstable (so no Gramian scaling first) chain reached through one input 1e10 times
+    # larger than A: with one threshold relative to max(||A||, ||B||) every later
+    # coupling looked negligible and 1 of 8 states was kept.
+    rng = np.random.default_rng(1)
+    n = 8
+    A = np.diag(np.full(n - 1, 0.5), -1) + np.diag(rng.uniform(0.3, 1.4, n))
+    B = np.zeros((n, 1))
+    B[0] = 1e10
+    sys = make_ss(A, B, rng.standard_normal((1, n)), np.zeros((1, 1)), 1e-3)
+    red = minimal_realization(sys)
+    assert red.nstates == n
+    f = np.array([1.0, 30.0, 300.0])
+    np.testing.assert_allclose(freqresp(red, f), freqresp(sys, f), rtol=1e-9)
+
+
 def test_scaling_and_minimal_realization_preserve_the_response():
     rng = np.random.default_rng(10)
     g = random_stable(rng, 4, 2, 2)

@@ -677,6 +677,14 @@ def _controllable_part(A, B, C, rtol):
     return np.array(A[:k, :k]), np.array(B[:k]), np.array(C[:, :k])
 
 
+def _power_of_two_ratio(A: np.ndarray, M: np.ndarray) -> float:
+    """``2^k`` closest to ``||A|| / ||M||`` (1 when either is zero)."""
+    a, m = np.linalg.norm(A, 2), np.linalg.norm(M, 2)
+    if not (a > 0 and m > 0):
+        return 1.0
+    return float(2.0 ** np.round(np.log2(a / m)))
+
+
 def minimal_realization(sys: control.StateSpace, rtol: float = 1e-10) -> control.StateSpace:
     """Remove uncontrollable and unobservable states by orthogonal staircase reductions.
 
@@ -685,8 +693,10 @@ def minimal_realization(sys: control.StateSpace, rtol: float = 1e-10) -> control
     sys : control.StateSpace
         Discrete-time system.
     rtol : float
-        Rank threshold of the staircase steps, relative to ``max(||A||, ||B||)``
-        (``||C||`` for the observability step). A stable system is first rescaled with
+        Rank threshold of the staircase steps, relative to ``||A||`` once ``B`` (``C``
+        for the observability step) is scaled to ``||A||`` by a power of two (so that a
+        large input matrix does not hide the later couplings, which are blocks of
+        ``A``). A stable system is first rescaled with
         :func:`diagonal_scaling`, so that the threshold does not depend on the units of
         the states (an unscaled position state in metres would otherwise look negligible).
 
@@ -713,10 +723,17 @@ def minimal_realization(sys: control.StateSpace, rtol: float = 1e-10) -> control
         return sys
     if is_stable(sys):
         A, B, C, D = matrices(diagonal_scaling(sys))
-    A, B, C = _controllable_part(A, B, C, rtol)
+    # The staircase's threshold is relative to max(||A||, ||B||): an input (or, on the
+    # dual, output) matrix 1e8 times larger than A would make every later coupling, a
+    # block of A, look negligible. Scaling B and C to ||A|| by powers of two (exact)
+    # keeps one threshold meaningful for every step.
+    beta = _power_of_two_ratio(A, B)
+    A, B, C = _controllable_part(A, B * beta, C, rtol)
+    B = B / beta
     if A.shape[0]:
-        At, Ct, Bt = _controllable_part(A.T, C.T, B.T, rtol)
-        A, B, C = At.T, Bt.T, Ct.T
+        gamma = _power_of_two_ratio(A, C)
+        At, Ct, Bt = _controllable_part(A.T, C.T * gamma, B.T, rtol)
+        A, B, C = At.T, Bt.T, Ct.T / gamma
     if A.shape[0] == 0:
         # python-control needs a realisation; one decoupled state keeps it a system.
         A, B, C = np.zeros((1, 1)), np.zeros((1, D.shape[1])), np.zeros((D.shape[0], 1))
