@@ -31,12 +31,13 @@ direct feedthrough ``D`` is allowed and adds no algebraic loop.
 
 Saturation: each piezo command is clipped to ``(1 - saturation_margin)`` times the
 actuator range before it is applied, because the plant refuses a reconstructed command
-beyond the range and the reconstruction filter overshoots a step by up to 11 % of its
-size (6 % with the FIR design): a rail-to-rail step of ``2 (1 - m) L`` then peaks at
-``(1 - m)(1 + 2 * 0.11) L``, which stays inside ``L`` for ``m >= 0.18``; the default
-``m = 0.2`` covers it. The record counts the clipped samples per channel. The controller
-state evolves on the readings ``y_k`` whatever the clipping (no anti-windup: a run that
-saturates a lot is reported, not rescued).
+beyond the range and the reconstruction path has a peak gain ``sum |pulse response|`` of
+1.304 with the default Butterworth and analogue filters (1.217 with the FIR design,
+:func:`cvip_sim.batch.reconstruction_matrix`): a command sequence inside ``(1 - m) L``
+then peaks at ``1.304 (1 - m) L`` at worst, inside ``L`` for ``m >= 0.234`` (FIR: 0.178);
+the default ``m = 0.25`` covers it. The record counts the clipped samples per channel.
+The controller state evolves on the readings ``y_k`` whatever the clipping (no
+anti-windup: a run that saturates a lot is reported, not rescued).
 
 Why not the roving-campaign schema of :mod:`ident.data`: that file is keyed by roving
 position ``pos02..pos14`` and phase, has no place for a controller or for the pairing of a
@@ -538,7 +539,7 @@ def run_closed_loop(
     disturbance: Disturbance,
     *,
     seed: int | np.random.Generator | None = None,
-    saturation_margin: float = 0.2,
+    saturation_margin: float = 0.25,
     stop_on_divergence: bool = False,
 ) -> LoopRecord:
     """Run ``controller`` in feedback from the piezo sensors to the piezo stacks.
@@ -674,7 +675,7 @@ def run_open_loop(
     disturbance: Disturbance,
     *,
     seed: int | np.random.Generator | None = None,
-    saturation_margin: float = 0.2,
+    saturation_margin: float = 0.25,
 ) -> LoopRecord:
     """The passive reference: the same disturbance with ``pz_1..3 = 0``.
 

@@ -22,9 +22,9 @@ one converter clock later, so physics steps ``nS .. nS + S - 1`` run with ctrl
 under the ctrl then applied (``w[n - 1]``). The reading ``y_k`` is the anti-alias output
 at converter sample ``kR``: it depends on ``u_0 .. u_{k-1}`` only (strictly proper), sees
 ``u_{k-1}`` only through the filters' skirts (a few percent) and responds from ``u_{k-2}``
-on: the chain adds 1.95 samples of delay to the zero-order-hold sampled physics with the
-default FIRs, 1.99 with :meth:`SignalChainConfig.butterworth` (Butterworth and analogue
-filters), the "2-sample delay" of the thesis (:meth:`SignalChainConfig.delay_samples`).
+on: the chain adds 1.99 samples of delay to the zero-order-hold sampled physics with the
+default Butterworth and analogue filters, 1.95 with :meth:`SignalChainConfig.fir`, the
+"2-sample delay" of the thesis (:meth:`SignalChainConfig.delay_samples`).
 
 Timestep. The collocated piezo sensors read a small residue of the blocked force, so the
 semi-implicit step's half-step lead of the stack extension under a held voltage used to

@@ -20,14 +20,18 @@ decimation to the control rate.
 
 Two designs of the digital filters (:attr:`SignalChainConfig.filter_design`):
 
-- ``"fir"`` (the default): linear-phase least-squares FIRs of 17 (reconstruction) and 21
-  (anti-alias) taps, passband 500 Hz, stopband 1500 Hz. They pass 1246 Hz (payload twist,
-  lowest piezo-stack modes) at -12 / -16 dB, so the lightly damped stack modes alias into
-  the 1 kHz data.
-- ``"butterworth"``: 4th-order IIR Butterworth low-passes with the corner at 500 Hz,
-  streamed as second-order sections; with the analogue 2 kHz filters of footnote 5
-  (:meth:`SignalChainConfig.butterworth`) the input-output path attenuates every
-  frequency from 1246 Hz up by at least 67 dB and is flat to 0.01 dB up to 200 Hz.
+- ``"butterworth"`` (the default): 4th-order IIR Butterworth low-passes with the corner at
+  500 Hz, streamed as second-order sections, with the analogue 2 kHz filters of footnote 5
+  (``analog=True``): the input-output path attenuates every frequency from 1246 Hz up by
+  at least 67 dB and is flat to 0.01 dB up to 200 Hz.
+- ``"fir"`` (:meth:`SignalChainConfig.fir`): linear-phase least-squares FIRs of 17
+  (reconstruction) and 21 (anti-alias) taps, passband 500 Hz, stopband 1500 Hz, no
+  analogue filters. They pass 1 kHz at only -12..-16 dB each and 1246 Hz (payload twist,
+  lowest piezo-stack modes) at -12 / -16 dB, so the images of the 1 kHz command hold
+  (``1 kHz +- f``) and the lightly damped stack modes alias into the 1 kHz data. Under a
+  16 Hz coil sine the centre triad acc_1_z reads 3.7x the cold plate's true acceleration
+  (60 Hz: 1.8x); with the Butterworth chain 1.00x (1.03x). Kept for comparison with the
+  first sessions' results.
 
 Timing (what the plant does with these stages, see :mod:`cvip_sim.plant`): the AD sample at
 ``t_n`` sees the DA value written at ``t_{n-1}`` (one converter clock of pipeline latency),
@@ -36,19 +40,18 @@ with a zero-order hold (the 1 kHz staircase, readings at ``t_k``: the "no chain"
 :func:`cvip_sim.linearize.linearize`), in converter samples of 0.1 ms
 (:meth:`SignalChainConfig.delay_samples`, group delays at DC):
 
-- FIR design: reconstruction FIR 8 + DA latency 1 + DA hold of the smoothed command 0.5 +
-  anti-alias FIR 10 = 19.5, i.e. 1.95 ms;
-- :meth:`SignalChainConfig.butterworth`: reconstruction Butterworth 8.25 + analogue 0.97 +
-  DA latency 1 + DA hold 0.5 + analogue 0.97 + anti-alias Butterworth 8.25 = 19.9, i.e.
-  1.99 ms (without the analogue filters 1.80 ms);
+- default (Butterworth): reconstruction Butterworth 8.25 + analogue 0.97 + DA latency 1 +
+  DA hold 0.5 + analogue 0.97 + anti-alias Butterworth 8.25 = 19.9, i.e. 1.99 ms (without
+  the analogue filters 1.80 ms);
+- :meth:`SignalChainConfig.fir`: reconstruction FIR 8 + DA latency 1 + DA hold of the
+  smoothed command 0.5 + anti-alias FIR 10 = 19.5, i.e. 1.95 ms;
 
 both the "input-output delay of 2 samples" the thesis found (2-2-9).
 
-The analogue filters (about 2 kHz) are off by default (``analog=False``): with the FIRs
-their group delay (0.1 ms each for a second-order Butterworth) would push the delay to
-2.14 samples, and the FIRs alone dominate the attenuation above 1.5 kHz. They are
-discretised at the converter rate (:func:`analog_lowpass`), since the plant has no signal
-between converter samples.
+The analogue filters (about 2 kHz) are on by default; :meth:`SignalChainConfig.fir` turns
+them off, since with the FIRs their group delay (0.1 ms each for a second-order
+Butterworth) would push the delay to 2.14 samples. They are discretised at the converter
+rate (:func:`analog_lowpass`), since the plant has no signal between converter samples.
 """
 
 from __future__ import annotations
@@ -107,8 +110,9 @@ class SignalChainConfig:
     converter_rate : float
         AD/DA converter rate, Hz (thesis footnote 5: 10 kHz). Must be an integer multiple
         of ``control_rate``; the physics timestep must divide ``1 / converter_rate``.
-    filter_design : {"fir", "butterworth"}
-        Design of the digital anti-alias and reconstruction low-passes. ``"fir"``: the
+    filter_design : {"butterworth", "fir"}
+        Design of the digital anti-alias and reconstruction low-passes (default
+        ``"butterworth"``, see Notes). ``"fir"``: the
         linear-phase least-squares FIRs of :func:`fir_lowpass` (``anti_alias_taps``,
         ``reconstruction_taps``, ``stopband``). ``"butterworth"``: IIR Butterworth
         low-passes of order ``iir_order`` with their -3 dB corner at ``passband``
@@ -118,8 +122,9 @@ class SignalChainConfig:
         Band edges, Hz. Passband 500 Hz as in the thesis (the Butterworth corner); the
         stopband edge sets the transition band of the least-squares FIR design.
     anti_alias_taps, reconstruction_taps : int
-        Odd FIR lengths (linear phase, group delay ``(taps - 1) / 2`` converter samples).
-        The defaults 21 and 17 make the chain's input-output delay 1.95 control samples.
+        Odd FIR lengths (linear phase, group delay ``(taps - 1) / 2`` converter samples);
+        used with ``filter_design="fir"``. The defaults 21 and 17 make the FIR chain's
+        input-output delay 1.95 control samples.
     iir_order : int
         Order of each Butterworth low-pass (1..12).
     analog_corner : float
@@ -133,9 +138,9 @@ class SignalChainConfig:
     anti_alias : bool
         Filter with the digital anti-alias filter before decimation (else plain sampling).
     analog : bool
-        Model the analogue filters: one after the DA converter (reconstruction side), one
-        before the AD converter (anti-alias side), each discretised at the converter rate
-        (bilinear transform, corner pre-warped).
+        Model the analogue filters (on by default): one after the DA converter
+        (reconstruction side), one before the AD converter (anti-alias side), each
+        discretised at the converter rate (bilinear transform, corner pre-warped).
     charge_amplifier : bool
         Pass the piezo force channels through the charge amplifier's high-pass (else the
         sensor reads the total force, static preload included, times its gain).
@@ -161,26 +166,27 @@ class SignalChainConfig:
 
     Notes
     -----
-    Why the Butterworth design exists. The FIRs attenuate 1246 Hz (payload twist and the
-    lowest piezo-stack modes) by only 16 dB (anti-alias) and 12 dB (reconstruction), so
-    the lightly damped stack modes at 1.2-2.4 kHz alias into the 1 kHz data; and MuJoCo's
-    implicitfast at dt = 1e-4 s warps those modes by +2..9 %, so the collocated
-    piezo -> piezo-sensor response then depends on the physics timestep (RMS difference
-    to dt = 2.5e-5 s: 170 % at 1e-4 s, 53 % at 5e-5 s). A 4th-order Butterworth at
-    500 Hz attenuates 1246 Hz by 33 dB, 1833 Hz by 49 dB, 2.4 kHz by 62 dB, with a
-    maximally flat, ripple-free passband (-0.02 dB at 200 Hz) and 0.82 ms of group delay
-    at DC. Chebyshev-II and elliptic designs reach more stopband attenuation per order
-    but stop at their stopband floor (40-50 dB) and have more delay near 500 Hz; a
-    Bessel filter of the same delay attenuates 1246 Hz by only 5 dB. With the 2 kHz
-    second-order analogue filters (0.1 ms each) the chain's delay is 1.99 control
-    samples (:meth:`delay_samples`), the thesis' 2 samples.
+    Why the Butterworth design is the default. The rig's 1 kHz command is held for a
+    control sample, so the command carries images at ``1 kHz +- f``; the stiff table's
+    mass-line acceleration there is 10-27x its quasi-static acceleration at 16 Hz, and
+    the FIRs attenuate ~1 kHz by only 12-16 dB each, so the images alias back onto
+    ``f``. Under a 0.1 A, 16 Hz sine on coil 1 the centre triad acc_1_z read through the
+    FIRs is 3.71x the cold plate's true a_z (60 Hz: 1.76x), though the pedestal is rigid
+    on the table and both should agree; through the Butterworth chain 1.000x and 1.028x
+    (tests/test_signal_chain_aliasing.py). That made the simulated triads, the
+    identification data, wrong below the table modes.
 
-    What it achieves: the piezo -> piezo-sensor timestep error drops from 170 % to 75 %
-    (23 % at 5e-5 s); voice coils -> accelerometers stay at 7-11 %. The rest lies in the
-    passband (the collocated reading is a 0.1-10 % residue of the blocked stack force,
-    so the integrator's error on the stack extension shows at order 1; the voice-coil
-    error sits at the lightly damped 228 and 400 Hz resonances), which no anti-alias
-    filter removes (tests/test_plant_timestep.py). Hence ``"fir"`` stays the default.
+    The FIRs also attenuate 1246 Hz (payload twist and the lowest piezo-stack modes) by
+    only 16 dB (anti-alias) and 12 dB (reconstruction), so the lightly damped stack modes
+    at 1.2-2.4 kHz alias into the 1 kHz data, where MuJoCo's implicitfast at dt = 1e-4 s
+    warps them by +2..9 %. A 4th-order Butterworth at 500 Hz attenuates 1 kHz by 24 dB,
+    1246 Hz by 33 dB, 1833 Hz by 49 dB, 2.4 kHz by 62 dB, with a maximally flat,
+    ripple-free passband (-0.02 dB at 200 Hz) and 0.82 ms of group delay at DC.
+    Chebyshev-II and elliptic designs reach more stopband attenuation per order but stop
+    at their stopband floor (40-50 dB) and have more delay near 500 Hz; a Bessel filter of
+    the same delay attenuates 1246 Hz by only 5 dB. With the 2 kHz second-order analogue
+    filters (0.1 ms each) the chain's delay is 1.99 control samples
+    (:meth:`delay_samples`), the thesis' 2 samples.
     """
 
     control_rate: float = 1000.0
@@ -191,9 +197,9 @@ class SignalChainConfig:
     reconstruction_taps: int = 17
     reconstruction: bool = True
     anti_alias: bool = True
-    filter_design: str = "fir"
+    filter_design: str = "butterworth"
     iir_order: int = 4
-    analog: bool = False
+    analog: bool = True
     analog_corner: float = 2000.0
     analog_order: int = 2
     charge_amplifier: bool = True
@@ -262,7 +268,18 @@ class SignalChainConfig:
 
     @classmethod
     def ideal(cls, **overrides: object) -> SignalChainConfig:
-        """Every stage off: plain hold on the inputs, plain sampling on the outputs."""
+        """Every stage off: plain 1 kHz hold on the inputs, plain sampling on the outputs.
+
+        This is not an ideal sensor. It is the zero-order-hold sampled physics (the "no
+        chain" model of :func:`cvip_sim.linearize.linearize`) plus one converter clock of
+        DA latency, :meth:`delay_samples` 0.1: the reference for the chain's timing and
+        for the sampled model, not the truth of the motion. Its readings are point
+        samples of the sensors under the held command, so the hold's images at
+        ``1 kHz +- f`` alias onto ``f`` unfiltered (acc_1_z under a 16 Hz coil sine: 27x
+        the cold plate's true a_z, 60 Hz: 7.4x). For a sensor without noise and
+        quantisation use ``SignalChainConfig(noise=False, quantisation=False)``; for the
+        motion itself read the plant's ground truth (``cold_plate_acc``).
+        """
         off = dict.fromkeys(STAGES, False)
         off.update(overrides)
         return cls(**off)  # type: ignore[arg-type]
@@ -276,7 +293,7 @@ class SignalChainConfig:
 
     @classmethod
     def butterworth(cls, **overrides: object) -> SignalChainConfig:
-        """The chain with the stack-mode suppressing filters: Butterworth plus analogue.
+        """The default chain, named: Butterworth digital filters plus analogue filters.
 
         ``filter_design="butterworth"`` (4th order at 500 Hz on both sides) and
         ``analog=True`` (2nd order at 2 kHz on both sides): at least 67 dB through the
@@ -284,6 +301,19 @@ class SignalChainConfig:
         as given in ``overrides``.
         """
         fields: dict[str, object] = {"filter_design": "butterworth", "analog": True}
+        fields.update(overrides)
+        return cls(**fields)  # type: ignore[arg-type]
+
+    @classmethod
+    def fir(cls, **overrides: object) -> SignalChainConfig:
+        """The first sessions' chain: the 17- and 21-tap FIRs, no analogue filters.
+
+        ``filter_design="fir"``, ``analog=False``: 1.95 control samples of delay, but
+        the hold's images near 1 kHz pass at -12..-16 dB per filter and alias onto the
+        passband (acc_1_z reads 3.7x the truth at 16 Hz, see the class Notes). Other
+        fields as given in ``overrides``.
+        """
+        fields: dict[str, object] = {"filter_design": "fir", "analog": False}
         fields.update(overrides)
         return cls(**fields)  # type: ignore[arg-type]
 
@@ -297,9 +327,9 @@ class SignalChainConfig:
         samples, divided by ``R`` (:attr:`StageFilter.dc_delay`: an FIR of ``L`` taps
         delays by ``(L - 1) / 2``, IIR sections by :func:`dc_group_delay`).
 
-        At the defaults (FIRs of 17 and 21 taps): (8 + 1 + 0.5 + 10) / 10 = 1.95.
-        :meth:`butterworth` (4th order at 500 Hz, 2nd-order analogue filters at 2 kHz):
-        (8.25 + 0.97 + 1 + 0.5 + 0.97 + 8.25) / 10 = 1.99.
+        At the defaults (4th-order Butterworths at 500 Hz, 2nd-order analogue filters at
+        2 kHz): (8.25 + 0.97 + 1 + 0.5 + 0.97 + 8.25) / 10 = 1.99. :meth:`fir` (FIRs of
+        17 and 21 taps): (8 + 1 + 0.5 + 10) / 10 = 1.95.
         """
         delay = 1.0
         if self.reconstruction or self.analog:

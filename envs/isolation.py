@@ -111,7 +111,7 @@ class IsolationCore:
 
         nobs = {"piezo": 3, "piezo_triad": 6, "full": 6 + ph.model.nq + ph.model.nv}[observation]
         self.obs_size = nobs
-        # Readings cannot leave the ADC range (times the anti-alias FIR's peak gain); qpos
+        # Readings cannot leave the ADC range (times the anti-alias filter's peak gain); qpos
         # cannot leave the runaway bound without ending the episode; qvel has no bound.
         bound = np.concatenate(
             [
@@ -231,14 +231,15 @@ class IsolationEnv(gym.Env):
     agent drives the three piezo actuators from the three piezo sensor readings (the only
     feedback the real platform has) to keep the payload quiet at the point of interest
     (POI). Physics: MuJoCo at 10 kHz (:class:`cvip_sim.plant.Plant`, implicitfast) behind
-    the rig's signal chain (reconstruction and anti-alias FIRs, 10 kHz converters, charge
-    amplifiers, noise, 16-bit ADC); the agent acts at 1 kHz, with the rig's delay of about
-    two samples between command and reading.
+    the rig's signal chain (reconstruction and anti-alias Butterworth and analogue filters,
+    10 kHz converters, charge amplifiers, noise, 16-bit ADC); the agent acts at 1 kHz,
+    with the rig's delay of about two samples between command and reading.
 
     ## Action Space
     ``Box(-1, 1, (3,), float64)``: the piezo voltages ``pz_1..3`` divided by
-    ``voltage_scale`` (41.1 V by default: the 50 V range divided by the peak gain 1.217 of
-    the reconstruction filter, so that no action sequence overdrives the DA converter).
+    ``voltage_scale`` (38.3 V by default: the 50 V range divided by the peak gain 1.304 of
+    the reconstruction filters, so that no action sequence overdrives the DA converter;
+    41.1 V behind the FIR chain, peak gain 1.217).
 
     | Num | Action | Min | Max | Unit |
     |-----|--------|-----|-----|------|
@@ -249,8 +250,9 @@ class IsolationEnv(gym.Env):
 
     ## Observation Space
     ``Box(low, high, (n,), float64)``, the readings ``y_{k+1}`` of the signal chain; the
-    bounds are the ADC range times the anti-alias FIR's peak gain (piezo 12.5 V, triad
-    61 m/s^2), ``plant.max_excursion`` for ``qpos`` and none for ``qvel``:
+    bounds are the ADC range times the anti-alias filter's peak gain (piezo 13.1 V, triad
+    64 m/s^2; FIR chain 12.5 V, 61 m/s^2), ``plant.max_excursion`` for ``qpos`` and none
+    for ``qvel``:
 
     | observation | n | content |
     |-------------|---|---------|

@@ -30,7 +30,7 @@ class StateSpacePolicy:
         three piezo voltages ``pz_1..3`` in V. ``u_k = C x_k + D y_k``, ``x_{k+1} = A x_k
         + B y_k``: the sign convention is the controller's own (no negation is added).
     voltage_scale : float or array_like of 3
-        Volts per unit action (``env.unwrapped.core.voltage_scale``, 41.1 V by default).
+        Volts per unit action (``env.unwrapped.core.voltage_scale``, 38.3 V by default).
     dt : float
         The env's control period (``env.unwrapped.dt``); must equal the controller's.
     clip : bool

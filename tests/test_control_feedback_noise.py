@@ -53,10 +53,16 @@ def true_cost(plant, cvc, noise, controller):
     return exact.cost(controller)
 
 
-def test_the_noise_model_of_the_plant_matches_its_readings_at_rest():
+@pytest.mark.parametrize("design", ["butterworth", "fir"])
+def test_the_noise_model_of_the_plant_matches_its_readings_at_rest(design):
+    """Measured lag-one correlation: -0.006 behind the default Butterworth chain (the
+    noise is nearly white at 1 kHz), -0.08 behind the FIRs."""
     from cvip_sim.plant import Plant
+    from cvip_sim.signal_chain import SignalChainConfig
 
-    plant = Plant()
+    plant = Plant(
+        chain=SignalChainConfig() if design == "butterworth" else SignalChainConfig.fir()
+    )
     model = cmd.sensor_noise_model(plant)
     assert list(model.output_labels) == ["piezo_1", "piezo_2", "piezo_3"]
     assert model.ninputs == 3 * plant.chain.decimation
@@ -73,10 +79,13 @@ def test_the_noise_model_of_the_plant_matches_its_readings_at_rest():
     np.testing.assert_allclose(y.std(axis=0), np.sqrt(cov0), rtol=0.05)
     lag1 = np.mean(y[1:] * y[:-1], axis=0) / np.var(y, axis=0)
     np.testing.assert_allclose(lag1, cov1 / cov0, atol=0.05)
-    assert np.all(cov1 / cov0 < -0.04)  # the anti-alias filter colours it
-    # the default plant's model is built without a plant
-    default = cmd.sensor_noise_model()
-    np.testing.assert_array_equal(np.asarray(default.D), np.asarray(model.D))
+    if design == "fir":
+        assert np.all(cov1 / cov0 < -0.04)  # the FIR colours it: the lag check can fail
+    else:
+        assert np.all(np.abs(cov1 / cov0) < 0.02)
+        # the default plant's model is built without a plant
+        default = cmd.sensor_noise_model()
+        np.testing.assert_array_equal(np.asarray(default.D), np.asarray(model.D))
 
 
 def test_ideal_sensors_have_no_noise_and_unknown_channels_are_refused():

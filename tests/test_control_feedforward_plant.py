@@ -109,10 +109,12 @@ def test_linear_model_reproduces_the_cold_plate_psd_within_3_db():
     f = np.geomspace(*BAND, 400)
     db = reproduction_db(lin, cvc, g_n, f, u=U, y=Y)
     worst = np.max(np.abs(db), axis=0)
-    assert np.all(worst < 2.0), worst  # measured 0.95 / 0.78 / 1.54 dB
+    # measured 0.70 / 1.32 / 2.31 dB behind the default Butterworth chain (causal floor at
+    # 5 Hz on z: 1.97 dB; 0.95 / 0.78 / 1.54 dB behind the FIR chain with its aliasing)
+    assert np.all(worst < 2.5), worst
     rms = coil_rms(cvc)
     limit = PlatformParams().voice_coils.current_range[1]
-    assert np.all(rms < limit / 10), rms  # measured 0.07 / 0.06 / 0.11 A
+    assert np.all(rms < limit / 10), rms  # measured 0.064 / 0.047 / 0.093 A
 
 
 def test_non_causal_optimum_needs_the_new_effort_weights():
@@ -146,6 +148,7 @@ def test_mujoco_table_reproduces_the_cold_plate_psd_within_3_db():
     acc = rec.cold_plate_acc[1000:, 3:6]
     db = welch_db(acc - acc.mean(axis=0), g_n, plant.control_rate)
     worst = np.max(np.abs(db), axis=0)
-    # measured 1.18 / 1.52 / 1.88 dB (8 s: 1.64 / 1.67 / 1.89; the old design 10.0 / 8.5 /
-    # 5.2 on 40 s): the linear model's 1.5 dB at 5 Hz plus the scatter of 300 segments
+    # behind the default Butterworth chain (FIR chain: 1.18 / 1.52 / 1.88; the old design
+    # 10.0 / 8.5 / 5.2 on 40 s): the linear model's 2.3 dB at 5 Hz plus the scatter of
+    # 300 segments
     assert np.all(worst < 3.0), worst

@@ -58,7 +58,8 @@ def test_structural_subsystem_of_the_true_model_matches_its_frequency_response()
     full = sys_[[list(sys_.output_labels).index(r) for r in refs], 0]
     for f in (5.0, 60.0, 300.0):
         zk = np.exp(1j * 2 * np.pi * f * sys_.dt)
-        np.testing.assert_allclose(sub(zk), full(zk), rtol=1e-9)
+        # rtol 1e-8: the default chain's IIR sections round at 1.6e-9 here (FIR: < 1e-9)
+        np.testing.assert_allclose(sub(zk), full(zk), rtol=1e-8)
 
 
 def test_structural_subsystem_refuses_unknown_names():

@@ -41,8 +41,11 @@ def test_env_table_reproduces_the_cold_plate_psd_within_3_db(envelope):
         currents[k] = info["disturbance"]
     assert truncated
     env.close()
-    # the replayed currents are C_vc's (the envelope keeps the mean square)
-    np.testing.assert_allclose(currents.std(axis=0), coil_rms(cvc), rtol=0.15)
+    # the replayed currents are C_vc's (the envelope keeps the mean square); rtol 0.25:
+    # most of the current lies below 5 Hz (C_vc's gain rises like 1 / f^2 down to the
+    # effort weight's 0.5 Hz corner), so 16 s give only some 30 independent samples of it
+    # (measured +18 %, +5 %, +17 % on vc_1..3 without the envelope)
+    np.testing.assert_allclose(currents.std(axis=0), coil_rms(cvc), rtol=0.25)
     tail = acc[1000:]
     worst = np.max(np.abs(welch_db(tail - tail.mean(axis=0), g_n, plant.control_rate)), axis=0)
     assert np.all(worst < 3.0), worst

@@ -13,6 +13,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import envs
+from cvip_sim.batch import reconstruction_matrix
 from cvip_sim.plant import Plant
 from envs.isolation import IsolationEnv
 
@@ -156,13 +157,16 @@ def test_info_terms(plant):
 def test_voltage_scale_keeps_the_da_inside_its_range(plant):
     env = make(plant)
     env.reset(seed=0)
-    # The worst sequence for the reconstruction FIR: alternate full-scale commands.
+    # The worst sequence for the reconstruction filter: full-scale commands with the signs
+    # of its pulse response, oldest first, peak at the converter sample of largest gain.
+    g = reconstruction_matrix(plant.chain)
+    row = g[int(np.argmax(np.abs(g).sum(axis=1)))]
     peak = 0.0
-    for k in range(30):
-        _, _, term, _, info = env.step(np.full(3, 1.0 if k % 2 else -1.0))
+    for sign in np.sign(row[::-1]):
+        _, _, term, _, info = env.step(np.full(3, sign))
         peak = max(peak, float(np.max(info["ctrl_peak"][3:])))
         assert not term
-    assert 45.0 < peak <= 50.0
+    assert 49.9 < peak <= 50.0
 
 
 def test_bad_actions_raise_clearly(plant):
@@ -276,6 +280,7 @@ def test_default_episode_is_ten_seconds(plant):
 
 def test_observation_bounds_are_the_documented_adc_ranges(plant):
     env = make(plant, observation="piezo_triad")
-    np.testing.assert_allclose(env.observation_space.high[:3], 12.5, atol=0.05)
-    np.testing.assert_allclose(env.observation_space.high[3:], 61.2, atol=0.1)
-    assert env.core.voltage_scale == pytest.approx(50.0 / 1.217, rel=1e-3)
+    # ADC range times the anti-alias path's peak gain (Butterworth + analogue: 1.047).
+    np.testing.assert_allclose(env.observation_space.high[:3], 13.09, atol=0.05)
+    np.testing.assert_allclose(env.observation_space.high[3:], 64.2, atol=0.1)
+    assert env.core.voltage_scale == pytest.approx(50.0 / 1.304, rel=1e-3)

@@ -46,7 +46,7 @@ def test_batch_equals_plant_step_and_run_bit_for_bit(plant, use_rollout):
 
 
 CHAINS = {
-    "fir+analog": SignalChainConfig(analog=True),
+    "fir+analog": SignalChainConfig.fir(analog=True),
     "butterworth": SignalChainConfig.butterworth(),
     "butterworth-digital": SignalChainConfig.butterworth(analog=False),
 }
@@ -116,7 +116,9 @@ def test_partial_reset_keeps_other_copies(plant):
         batch.reset([1, 2], index=[0, 0])
 
 
-@pytest.mark.parametrize("chain", [SignalChainConfig(), *CHAINS.values()], ids=["fir", *CHAINS])
+@pytest.mark.parametrize(
+    "chain", [SignalChainConfig.fir(), *CHAINS.values()], ids=["fir", *CHAINS]
+)
 def test_reconstruction_matrix_reproduces_the_stage(chain):
     g = reconstruction_matrix(chain)
     _r, nc = g.shape
@@ -126,10 +128,12 @@ def test_reconstruction_matrix_reproduces_the_stage(chain):
     for k in range(nc, n):
         expected = sum(g[:, c, None] * u[k - c][None] for c in range(nc))
         np.testing.assert_allclose(w[k], expected, rtol=0, atol=1e-11)
-    if chain == SignalChainConfig():
-        # no command sequence in [-1, 1] drives the output beyond the peak gain
+    # no command sequence in [-1, 1] drives the output beyond the peak gain
+    if chain == SignalChainConfig.fir():
         assert np.max(np.abs(g).sum(axis=1)) == pytest.approx(1.217, abs=0.01)
         assert nc == 3  # exact and finite for the FIR
+    if chain == SignalChainConfig():  # the default: Butterworth + analogue, more overshoot
+        assert np.max(np.abs(g).sum(axis=1)) == pytest.approx(1.304, abs=0.01)
 
 
 def test_rejects_bad_arguments(plant):

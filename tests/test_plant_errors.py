@@ -72,8 +72,8 @@ def test_reconstruction_overshoot_beyond_range_raises_with_time(plant):
     with pytest.raises(PlantDivergedError, match=r"t = 0\.05\d+ s: ctrl\[vc_1\]") as info:
         plant.run(u)
     assert 0.05 < info.value.time < 0.052
-    # A plain hold does not overshoot.
-    held = Plant(chain=SignalChainConfig(reconstruction=False)).run(u, seed=0)
+    # A plain hold (no digital or analogue smoothing) does not overshoot.
+    held = Plant(chain=SignalChainConfig(reconstruction=False, analog=False)).run(u, seed=0)
     assert held.y_ref.shape == (100, 6)
 
 

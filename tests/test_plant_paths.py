@@ -119,8 +119,10 @@ def test_chain_delays_the_response_by_two_samples():
     for channel in (0, 2, 3, 5):  # piezo_1, piezo_3, acc_1_x, acc_1_z
         c = np.abs(_xcorr(chained[:, channel], u[:, 0], 8))
         c /= c.max()
-        # Lags 0 and 1 hold only the estimate's scatter (a few percent at N = 3000).
-        assert c[0] < 0.15 and c[1] < 0.15 and c[2] > 0.3, (channel, c)
+        # Lags 0 and 1 hold only the estimate's scatter (a few percent at N = 3000). Lag 2
+        # holds 0.23-0.32 of the peak through the default Butterworth chain (0.44-0.62
+        # through the FIRs, whose skirts rise faster for about the same delay).
+        assert c[0] < 0.15 and c[1] < 0.15 and c[2] > 0.2, (channel, c)
         c_ideal = np.abs(_xcorr(ideal[:, channel], u[:, 0], 8))
         # 0.195 for acc_1_x since the triads read the hold's mid-point (half the force
         # step of u_k lands at t_{k+1}); lag 0 holds 0.016.
@@ -131,8 +133,10 @@ def test_chain_delays_the_response_by_two_samples():
     imp[0, 0] = 1.0
     resp = np.abs(Plant(chain=cfg).run(imp).y_ref - Plant(chain=cfg).run(np.zeros((6, 6))).y_ref)
     assert np.all(resp[0] == 0.0)
-    assert np.all(resp[1] < 0.05 * resp.max(axis=0))
-    assert np.all(resp[2] > 0.1 * resp.max(axis=0))
+    # Default Butterworth chain: lag 1 holds <= 0.9 % of the peak, lag 2 8-41 % (the FIRs:
+    # <= 2.2 % and 17-62 %).
+    assert np.all(resp[1] < 0.01 * resp.max(axis=0))
+    assert np.all(resp[2] > 0.05 * resp.max(axis=0))
 
 
 def test_physics_finer_than_the_converters():

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy import signal
 
 from cvip_sim.params import ChargeAmplifierParams, PlatformParams
 from cvip_sim.plant import Plant
-from cvip_sim.signal_chain import SignalChainConfig
+from cvip_sim.signal_chain import SignalChainConfig, stage_filter
 
 
 def _drive(n: int = 200) -> np.ndarray:
@@ -23,9 +24,14 @@ def test_noise_off_is_deterministic_and_noise_on_has_its_density():
     rest = noisy.run(u, seed=1).y_ref
     acc = noisy.params.accelerometer
     h = noisy.chain
-    from cvip_sim.signal_chain import fir_lowpass
-
-    taps = fir_lowpass(h.anti_alias_taps, h.passband, h.stopband, h.converter_rate)
+    # The noise enters after the analogue filter: only the digital anti-alias filter
+    # (FIR taps, then sections) shapes it; its power gain is the pulse response's energy.
+    digital = stage_filter(h, "anti_alias")
+    pulse = np.zeros(4000)
+    pulse[0] = 1.0
+    taps = np.convolve(digital.fir, pulse)[: pulse.size]
+    if digital.digital_sos.size:
+        taps = signal.sosfilt(digital.digital_sos, taps)
     expected = acc.noise_density * np.sqrt(h.converter_rate / 2) * np.sqrt(np.sum(taps**2))
     assert np.std(rest[:, 3]) == pytest.approx(expected, rel=0.1)
     assert np.std(rest[:, 0]) > 0

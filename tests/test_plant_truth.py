@@ -6,6 +6,12 @@ and aliases it to the drive frequency. So does the velocity sampled at ``t_k``, 
 it the plain period mean ``(v(t_k) - v(t_{k-1})) / T``. The truth is the difference of
 the periods' mean velocities, ``(vbar_k - vbar_{k-1}) / T``: under a slow coil sine it is
 ``-w^2 x`` of the table (see the module docstring of :mod:`cvip_sim.plant`).
+
+These checks run behind the FIR chain (:meth:`SignalChainConfig.fir`), whose reconstruction
+leaves the most staircase ripple, so that the wrong truths visibly alias (the plain period
+mean under the 2 Hz sine: -17 %; behind the default Butterworth and analogue smoothing
+only -2.8 %). The truth itself does not depend on the chain; the default chain's triad
+against it: tests/test_signal_chain_aliasing.py.
 """
 
 from __future__ import annotations
@@ -25,7 +31,7 @@ from cvip_sim.signal_chain import ReconstructionStage, SignalChainConfig
 
 F_SINE = 2.0  # Hz
 AMP = 0.2  # A, on all three coils (common mode: mostly z)
-QUIET = SignalChainConfig(noise=False, quantisation=False)
+QUIET = SignalChainConfig.fir(noise=False, quantisation=False)
 
 
 def _plant(timestep: float = 1e-4) -> Plant:

@@ -1,4 +1,4 @@
-"""The Butterworth (IIR) design of the chain: attenuation, passband, delay, streaming."""
+"""The Butterworth (IIR) design of the chain, the default: attenuation, passband, delay."""
 
 from __future__ import annotations
 
@@ -19,6 +19,7 @@ from cvip_sim.signal_chain import (
 )
 
 BUTTER = SignalChainConfig.butterworth()
+DIGITAL = SignalChainConfig(analog=False)  # the digital Butterworths alone
 ACC = ChannelSpec("acc_1_z", "m/s^2", noise_density=1e-3, full_scale=50.0, lsb=100.0 / 2**16)
 PIEZO = ChannelSpec("piezo_1", "V", gain=2e-3, highpass=0.5, noise_density=1e-4,
                     full_scale=10.0, lsb=20.0 / 2**16)  # fmt: skip
@@ -31,15 +32,19 @@ def _path_db(config: SignalChainConfig, freqs: np.ndarray) -> np.ndarray:
     return 20 * np.log10(np.abs(h))
 
 
+def test_default_is_the_butterworth_chain():
+    assert SignalChainConfig() == BUTTER
+    assert BUTTER.filter_design == "butterworth" and BUTTER.analog
+
+
 def test_path_suppresses_the_stack_modes_by_50_db():
     """Payload twist / lowest stack mode at 1246 Hz and every stack mode up to 2.4 kHz."""
     freqs = np.linspace(1246.0, BUTTER.converter_rate / 2 - 1, 400)
     assert _path_db(BUTTER, freqs).max() < -50.0
     # Without the analogue filters the digital Butterworths alone still give > 60 dB ...
-    digital = SignalChainConfig(filter_design="butterworth")
-    assert _path_db(digital, freqs).max() < -60.0
+    assert _path_db(DIGITAL, freqs).max() < -60.0
     # ... where the FIR design leaves the stack modes 28 dB down (the defect).
-    assert _path_db(SignalChainConfig(), np.array([1246.0])).max() > -30.0
+    assert _path_db(SignalChainConfig.fir(), np.array([1246.0])).max() > -30.0
 
 
 def test_passband_flat_to_200_hz_and_corner_at_the_passband():
@@ -57,9 +62,8 @@ def test_passband_flat_to_200_hz_and_corner_at_the_passband():
 def test_delay_budget_is_about_two_control_samples():
     assert BUTTER.delay_samples() == pytest.approx(1.99, abs=0.01)
     # The analogue filters add 0.97 converter samples each.
-    digital = SignalChainConfig(filter_design="butterworth")
-    assert BUTTER.delay_samples() - digital.delay_samples() == pytest.approx(0.2, abs=0.01)
-    assert SignalChainConfig().delay_samples() == pytest.approx(1.95)  # FIR unchanged
+    assert BUTTER.delay_samples() - DIGITAL.delay_samples() == pytest.approx(0.2, abs=0.01)
+    assert SignalChainConfig.fir().delay_samples() == pytest.approx(1.95)  # FIR unchanged
     sos = butterworth_lowpass(4, 500.0, 1e4)
     _, gd = signal.group_delay(signal.sos2tf(sos), w=[1e-3], fs=1e4)
     assert dc_group_delay(sos) == pytest.approx(gd[0], rel=1e-6)
@@ -115,7 +119,7 @@ def test_sos_state_space_matches_the_filter():
     assert a.shape == (2 * 2 * sf.sos.shape[0],) * 2
     _, y, _ = signal.dlsim((a, b, c, d, 1.0), x)
     np.testing.assert_allclose(y, signal.sosfilt(sf.sos, x, axis=0), atol=1e-12)
-    fir = stage_filter(SignalChainConfig(analog=True), "anti_alias")  # FIR + analogue
+    fir = stage_filter(SignalChainConfig.fir(analog=True), "anti_alias")  # FIR + analogue
     a, b, c, d = fir.state_space(2)
     _, y, _ = signal.dlsim((a, b, c, d, 1.0), x)
     want = signal.sosfilt(fir.sos, signal.lfilter(fir.fir, [1.0], x, axis=0), axis=0)
@@ -162,7 +166,7 @@ def test_acquisition_puts_the_analogue_filter_before_the_converter_noise():
 
 
 def test_analogue_filter_alone_smooths_the_command_and_counts_the_hold():
-    cfg = SignalChainConfig(reconstruction=False, analog=True)
+    cfg = SignalChainConfig.fir(reconstruction=False, analog=True)
     # Analogue filters (0.97 converter samples each), DA latency 1, DA hold 0.5, FIR 10.
     analog = dc_group_delay(stage_filter(cfg, "reconstruction").analog_sos)
     assert analog == pytest.approx(0.973, abs=1e-3)

@@ -1,4 +1,9 @@
-"""The signal-chain stages on their own: filters, switches, streaming state, noise."""
+"""The signal-chain stages on their own: filters, switches, streaming state, noise.
+
+The stages are checked on the FIR chain (:meth:`SignalChainConfig.fir`, no analogue
+filters), whose plain-sampling and hold switches give exact expected values; the default
+Butterworth chain's filters are checked in tests/test_signal_chain_iir.py.
+"""
 
 from __future__ import annotations
 
@@ -30,9 +35,10 @@ def _stage(config: SignalChainConfig, initial=(9.81, 300.0), seed: int = 0) -> A
 
 
 def test_default_delay_is_about_two_control_samples():
-    assert SignalChainConfig().delay_samples() == pytest.approx(1.95)
+    assert SignalChainConfig().delay_samples() == pytest.approx(1.99, abs=0.005)
+    assert SignalChainConfig.fir().delay_samples() == pytest.approx(1.95)
     assert SignalChainConfig.ideal().delay_samples() == pytest.approx(0.1)
-    assert SignalChainConfig().decimation == 10
+    assert SignalChainConfig.fir().decimation == 10
 
 
 @pytest.mark.parametrize(
@@ -48,15 +54,15 @@ def test_default_delay_is_about_two_control_samples():
 )
 def test_config_rejects_bad_values(kwargs, match):
     with pytest.raises(ValueError, match=match):
-        SignalChainConfig(**kwargs)
+        SignalChainConfig.fir(**kwargs)
 
 
 def test_config_switch_must_be_bool_and_known():
     with pytest.raises(TypeError, match="noise"):
-        SignalChainConfig(noise="yes")
+        SignalChainConfig.fir(noise="yes")
     with pytest.raises(KeyError, match="nosie"):
-        SignalChainConfig().without("nosie")
-    off = SignalChainConfig().without("noise", "quantisation")
+        SignalChainConfig.fir().without("nosie")
+    off = SignalChainConfig.fir().without("noise", "quantisation")
     assert not off.noise and not off.quantisation and off.anti_alias
 
 
@@ -66,8 +72,8 @@ def test_channel_spec_validation():
     with pytest.raises(ValueError, match="full_scale"):
         ChannelSpec("a", "V", full_scale=0.0)
     with pytest.raises(ValueError, match="adc_bits"):
-        SignalChainConfig(adc_bits=0)
-    assert SignalChainConfig().adc_lsb_volts == pytest.approx(20 / 2**16)
+        SignalChainConfig.fir(adc_bits=0)
+    assert SignalChainConfig.fir().adc_lsb_volts == pytest.approx(20 / 2**16)
 
 
 def test_fir_unit_dc_gain_linear_phase_and_attenuation():
@@ -82,18 +88,18 @@ def test_fir_unit_dc_gain_linear_phase_and_attenuation():
 def test_reconstruction_streams_like_one_call_and_is_off_switchable():
     rng = np.random.default_rng(3)
     u = rng.standard_normal((50, 6))
-    whole = ReconstructionStage(SignalChainConfig(), np.zeros(6)).process(u)
-    stage = ReconstructionStage(SignalChainConfig(), np.zeros(6))
+    whole = ReconstructionStage(SignalChainConfig.fir(), np.zeros(6)).process(u)
+    stage = ReconstructionStage(SignalChainConfig.fir(), np.zeros(6))
     parts = np.vstack([stage.process(u[k : k + 1]) for k in range(50)])
     np.testing.assert_allclose(parts, whole, rtol=1e-12, atol=1e-15)
     assert whole.shape == (500, 6)
-    held = ReconstructionStage(SignalChainConfig(reconstruction=False), np.zeros(6)).process(u)
+    held = ReconstructionStage(SignalChainConfig.fir(reconstruction=False), np.zeros(6)).process(u)
     np.testing.assert_array_equal(held, np.repeat(u, 10, axis=0))
     assert not np.allclose(whole, held)
 
 
 def test_reconstruction_starts_in_steady_state_and_rejects_bad_shape():
-    stage = ReconstructionStage(SignalChainConfig(), np.full(6, 0.3))
+    stage = ReconstructionStage(SignalChainConfig.fir(), np.full(6, 0.3))
     np.testing.assert_allclose(stage.process(np.full((3, 6), 0.3)), 0.3, rtol=1e-12)
     with pytest.raises(ValueError, match=r"\(n, 6\)"):
         stage.process(np.zeros((3, 5)))
@@ -101,25 +107,25 @@ def test_reconstruction_starts_in_steady_state_and_rejects_bad_shape():
 
 def test_acquisition_noise_is_seeded_and_independent_of_chunking():
     x = np.tile([9.81, 300.0], (400, 1))
-    one = _stage(SignalChainConfig(), seed=7).process(x)
-    stage = _stage(SignalChainConfig(), seed=7)
+    one = _stage(SignalChainConfig.fir(), seed=7).process(x)
+    stage = _stage(SignalChainConfig.fir(), seed=7)
     parts = np.vstack([stage.process(x[k : k + 10]) for k in range(0, 400, 10)])
     np.testing.assert_allclose(parts, one, rtol=1e-12, atol=1e-15)
     # The closed-loop pattern: the sample at t_0 alone, then blocks ending on t_k.
-    stage = _stage(SignalChainConfig(), seed=7)
+    stage = _stage(SignalChainConfig.fir(), seed=7)
     blocks = [stage.process(x[:1])] + [stage.process(x[k - 9 : k + 1]) for k in range(10, 400, 10)]
     assert all(b.shape == (1, 2) for b in blocks)
     np.testing.assert_allclose(np.vstack(blocks), one, rtol=1e-12, atol=1e-15)
-    other = _stage(SignalChainConfig(), seed=8).process(x)
+    other = _stage(SignalChainConfig.fir(), seed=8).process(x)
     assert not np.array_equal(one, other)
 
 
 def test_noise_switch_and_noise_level():
     x = np.tile([9.81, 300.0], (200_000, 1))
-    quiet = _stage(SignalChainConfig(quantisation=False, noise=False)).process(x)
+    quiet = _stage(SignalChainConfig.fir(quantisation=False, noise=False)).process(x)
     np.testing.assert_allclose(quiet[:, 0], 9.81, rtol=1e-12)
     np.testing.assert_allclose(quiet[:, 1], 0.0, atol=1e-12)  # preload blocked
-    cfg = SignalChainConfig(quantisation=False)
+    cfg = SignalChainConfig.fir(quantisation=False)
     noisy = _stage(cfg).process(x)
     h = fir_lowpass(cfg.anti_alias_taps, cfg.passband, cfg.stopband, cfg.converter_rate)
     expected = ACC.noise_density * math.sqrt(5e3) * math.sqrt(np.sum(h**2))
@@ -127,7 +133,7 @@ def test_noise_switch_and_noise_level():
 
 
 def test_quantisation_step_visible_and_switchable():
-    cfg = SignalChainConfig(noise=False, anti_alias=False)
+    cfg = SignalChainConfig.fir(noise=False, anti_alias=False)
     ramp = np.column_stack([np.linspace(9.8, 9.81, 1000), np.full(1000, 300.0)])
     out = _stage(cfg).process(ramp)[:, 0]
     steps = out / ACC.lsb
@@ -137,7 +143,7 @@ def test_quantisation_step_visible_and_switchable():
     np.testing.assert_array_equal(raw, ramp[::10, 0])
     assert np.max(np.abs(out - raw)) <= ACC.lsb / 2 + 1e-15
     # With the anti-alias filter a constant input reads the rounded value exactly.
-    const = _stage(SignalChainConfig(noise=False), initial=(9.81, 300.0)).process(
+    const = _stage(SignalChainConfig.fir(noise=False), initial=(9.81, 300.0)).process(
         np.tile([9.81, 300.0], (100, 1))
     )[:, 0]
     np.testing.assert_allclose(const, quantise(np.array(9.81), ACC.lsb), rtol=1e-12)
@@ -145,7 +151,7 @@ def test_quantisation_step_visible_and_switchable():
 
 
 def test_adc_range_clips_and_counts():
-    cfg = SignalChainConfig(noise=False, anti_alias=False, quantisation=False)
+    cfg = SignalChainConfig.fir(noise=False, anti_alias=False, quantisation=False)
     x = np.column_stack([np.r_[np.zeros(10), np.full(10, 80.0)], np.full(20, 300.0)])
     stage = _stage(cfg, initial=(0.0, 300.0))
     out = stage.process(x)
@@ -157,7 +163,7 @@ def test_adc_range_clips_and_counts():
 
 def test_charge_amplifier_blocks_dc_with_its_corner():
     fs, fc = 1e4, 0.5
-    cfg = SignalChainConfig(noise=False, quantisation=False, anti_alias=False)
+    cfg = SignalChainConfig.fir(noise=False, quantisation=False, anti_alias=False)
     stage = _stage(cfg, initial=(0.0, 300.0))
     n = 20_000
     x = np.column_stack([np.zeros(n), np.full(n, 310.0)])  # +10 N step at t = 0
@@ -172,11 +178,11 @@ def test_charge_amplifier_blocks_dc_with_its_corner():
 
 
 def test_acquisition_rejects_bad_blocks_and_rng():
-    stage = _stage(SignalChainConfig())
+    stage = _stage(SignalChainConfig.fir())
     with pytest.raises(ValueError, match=r"\(n, 2\)"):
         stage.process(np.zeros((10, 3)))
     with pytest.raises(TypeError, match="rng"):
-        AcquisitionStage(SignalChainConfig(), [ACC], np.zeros(1), 0)
+        AcquisitionStage(SignalChainConfig.fir(), [ACC], np.zeros(1), 0)
 
 
 def test_state_space_forms_match_the_filters():

@@ -249,8 +249,9 @@ def sensor_noise_model(plant=None, names: Sequence[str] = SENSOR_NAMES) -> contr
         x_{k+1} = a^R x_k + [a^{R-1} b, \\dots, a b, b]\\, \\sigma e_k, \\qquad
         y_k = c\\, x_k + [d, 0, \\dots, 0]\\, \\sigma e_k .
 
-    With the default FIR chain this gives 2.9e-4 V RMS per piezo reading and a lag-one
-    correlation of -0.08 (a plant at rest measures 2.87-2.92e-4 V and -0.07..-0.09).
+    With the default Butterworth chain this gives 2.3e-4 V RMS per piezo reading and a
+    lag-one correlation of -0.006; with the FIR chain 2.9e-4 V and -0.08 (a plant at rest
+    measures 2.87-2.92e-4 V and -0.07..-0.09).
     """
     from cvip_sim.control.statespace import make_ss, series
     from cvip_sim.signal_chain import fir_state_space, sos_state_space, stage_filter

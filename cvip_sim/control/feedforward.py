@@ -44,12 +44,17 @@ reproduces ``|G_n|^2 (sigma^2 / (sigma^2 + |w|^2))^2``.
   (scipy's ordered QZ gives up at 1e-6 and 3e-6, not at 2e-6).
 * The second-difference term has the plant's own shape: ``epsilon_2 = 8.6e-3`` (0.15 of
   ``sigma_min``) costs 0.2 dB across the band and keeps the factorisation away from the
-  cheap-control limit ``R = eps^2 I``. The DC weight keeps the old, well-conditioned
-  level 1e-4 at ``z = 1``, but behind ``L^2`` with a 0.5 Hz corner it is down to 1e-6 at
-  5 Hz. Result on the linear model: 0.95 / 0.78 / 1.54 dB worst on x / y / z (5 Hz is
-  the worst bin of z), voice-coil currents 34 / 22 / 46 mA RMS against the 2 A range.
+  cheap-control limit ``R = eps^2 I``. The DC weight is 1e-5 at ``z = 1``, and behind
+  ``L^2`` with a 0.5 Hz corner it is down to 1e-7 at 5 Hz. Result on the linear model
+  behind the default Butterworth chain: 0.70 / 1.32 / 2.31 dB worst on x / y / z (5 Hz
+  is the worst bin of z; the causal floor there is 1.97 dB even for vanishing weights,
+  the non-causal optimum 0.29 dB), voice-coil currents 64 / 47 / 93 mA RMS against the
+  2 A range (a 0.2 Hz corner gives 2.11 dB for 108 / 86 / 165 mA). The FIR chain's hold
+  images aliased onto the band and made the table's low-frequency response look larger,
+  so there 1e-4 sufficed (0.95 / 0.78 / 1.54 dB, 34 / 22 / 46 mA); behind the
+  Butterworth chain it leaves z 3.17 dB low at 5 Hz (MuJoCo 2.96 dB).
 * The coils reach the table through about two samples of chain delay (reconstruction and
-  anti-alias FIRs, DA latency) and a pair of transmission zeros outside the unit circle
+  anti-alias filters, DA latency) and a pair of transmission zeros outside the unit circle
   (``|z| = 1.46``, near 257 Hz). With ``delay = 0`` the first Markov parameters of ``G_n``
   cannot be reproduced causally (13.7 / 8.6 / 10.7 dB worst on x / y / z with the old
   weights); :data:`DELAY` = 16 samples of allowed lag let the anti-causal tail of
@@ -103,7 +108,7 @@ __all__ = [
 ]
 
 #: DC effort weight ``epsilon_0``, relative to the plant's peak gain (module docstring).
-EFFORT_WEIGHT: float = 1e-4
+EFFORT_WEIGHT: float = 1e-5
 #: Corner of the low-pass ``L`` that confines ``epsilon_0`` to below the band, Hz.
 EFFORT_CORNER_HZ: float | None = 0.5
 #: Second-difference effort weight ``epsilon_2``, relative to the plant's peak gain.
