@@ -249,7 +249,7 @@ class ShakerFeedforward:
         plant,
         noise_model,
         *,
-        effort_weight: float = 1e-4,
+        effort_weight: float | None = None,
         delay: int = 0,
         envelope: bool = True,
         burn_in: float = 2.0,
@@ -266,7 +266,8 @@ class ShakerFeedforward:
             :func:`ident.noise_model.save_noise_model` (``cvip-sim closed-loop
             --save-noise-model FILE``) or the model itself, at the plant's control rate.
         effort_weight, delay
-            As :func:`cvip_sim.control.feedforward.shaker_feedforward`.
+            As :func:`cvip_sim.control.feedforward.shaker_feedforward`; ``effort_weight``
+            None takes its default (:data:`cvip_sim.control.feedforward.EFFORT_WEIGHT`).
         envelope, burn_in, limit
             As the class; the envelope is the noise model's identified one.
 
@@ -293,13 +294,9 @@ class ShakerFeedforward:
         model = load_coldplate_noise_model(noise_model)
         g_n = noise_model_statespace(model, plant.control_rate)
         lin = linearize(plant, outputs=list(COLD_PLATE_OUTPUTS))
+        weight = {} if effort_weight is None else {"effort_weight": effort_weight}
         c_vc = shaker_feedforward(
-            lin,
-            g_n,
-            u=list(VOICE_COIL_NAMES),
-            y=list(COLD_PLATE_OUTPUTS),
-            effort_weight=effort_weight,
-            delay=delay,
+            lin, g_n, u=list(VOICE_COIL_NAMES), y=list(COLD_PLATE_OUTPUTS), delay=delay, **weight
         )
         return cls(
             c_vc,
