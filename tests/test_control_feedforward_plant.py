@@ -148,7 +148,8 @@ def test_mujoco_table_reproduces_the_cold_plate_psd_within_3_db():
     acc = rec.cold_plate_acc[1000:, 3:6]
     db = welch_db(acc - acc.mean(axis=0), g_n, plant.control_rate)
     worst = np.max(np.abs(db), axis=0)
-    # behind the default Butterworth chain (FIR chain: 1.18 / 1.52 / 1.88; the old design
+    # measured 1.41 / 1.55 / 2.27 dB behind the default Butterworth chain (FIR chain with
+    # the old weights: 1.18 / 1.52 / 1.88; the old design
     # 10.0 / 8.5 / 5.2 on 40 s): the linear model's 2.3 dB at 5 Hz plus the scatter of
     # 300 segments
     assert np.all(worst < 3.0), worst

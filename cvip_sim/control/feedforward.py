@@ -49,7 +49,8 @@ reproduces ``|G_n|^2 (sigma^2 / (sigma^2 + |w|^2))^2``.
   behind the default Butterworth chain: 0.70 / 1.32 / 2.31 dB worst on x / y / z (5 Hz
   is the worst bin of z; the causal floor there is 1.97 dB even for vanishing weights,
   the non-causal optimum 0.29 dB), voice-coil currents 64 / 47 / 93 mA RMS against the
-  2 A range (a 0.2 Hz corner gives 2.11 dB for 108 / 86 / 165 mA). The FIR chain's hold
+  2 A range (a 0.2 Hz corner gives 2.11 dB for 108 / 86 / 165 mA); MuJoCo, 16 s: 1.41 /
+  1.55 / 2.27 dB. The FIR chain's hold
   images aliased onto the band and made the table's low-frequency response look larger,
   so there 1e-4 sufficed (0.95 / 0.78 / 1.54 dB, 34 / 22 / 46 mA); behind the
   Butterworth chain it leaves z 3.17 dB low at 5 Hz (MuJoCo 2.96 dB).
