@@ -18,9 +18,9 @@ Prints simulated seconds per wall second (and per CPU second) for
   divergence checks), with their ratio to ``mj_step(nstep=R S)`` per control sample.
 
 Each figure is the best of ``--repeat`` runs, interleaved, because the machine is shared.
-``--filter-design butterworth`` times the chain of ``SignalChainConfig.butterworth()``
-(IIR sections run at the full converter rate, analogue filters on) instead of the default
-FIRs.
+The chain is the default one (``SignalChainConfig()``: Butterworth IIR sections at the
+full converter rate, analogue filters on); ``--filter-design fir`` times
+``SignalChainConfig.fir()`` instead.
 """
 
 from __future__ import annotations
@@ -70,12 +70,12 @@ def main() -> int:
     parser.add_argument(
         "--filter-design",
         choices=FILTER_DESIGNS,
-        default="fir",
-        help="digital filters of the chain (butterworth: SignalChainConfig.butterworth())",
+        default="butterworth",
+        help="digital filters of the chain (butterworth: the default chain; fir: .fir())",
     )
     args = parser.parse_args()
 
-    chain = SignalChainConfig() if args.filter_design == "fir" else SignalChainConfig.butterworth()
+    chain = SignalChainConfig.fir() if args.filter_design == "fir" else SignalChainConfig()
     plant = Plant(roving_position=8, chain=chain)
     serial = Plant(roving_position=8, chain=chain, overlap_chunks=False)
     # Inside the serial run, time the rollout calls themselves: the rest is the chain's
