@@ -32,7 +32,6 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import control
 import numpy as np
 
 from cvip_sim import closed_loop as cl
@@ -279,15 +278,6 @@ def run(
         return DemoLoop(
             runs={}, reports={}, transient=transient, failures=failures, timings=timings
         )
-    c_vc = control.ss(
-        c_vc.A,
-        c_vc.B,
-        c_vc.C,
-        c_vc.D,
-        c_vc.dt,
-        inputs=list(c_vc.input_labels),
-        outputs=list(c_vc.output_labels),
-    )
     step(f"cold-plate model G_n ({g_n.nstates} states) and shaker feedforward C_vc", "C_vc design")
     dist = cl.feedforward_disturbance(c_vc, duration, sample_rate=rate, seed=seed)
     runs = {"open_loop": cl.run_open_loop(plant, dist, seed=seed + 1)}

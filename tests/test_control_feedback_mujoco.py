@@ -11,7 +11,6 @@ def test_the_wiener_filter_runs_with_sensor_noise_and_beats_iff():
     from cvip_sim import closed_loop as cl
     from cvip_sim.commands import closed_loop as cmd
     from cvip_sim.control.feedforward import shaker_feedforward
-    from cvip_sim.control.statespace import make_ss
     from cvip_sim.control.weighting import band_weighting
     from cvip_sim.linearize import linearize
     from cvip_sim.plant import Plant
@@ -20,8 +19,9 @@ def test_the_wiener_filter_runs_with_sensor_noise_and_beats_iff():
     assert plant.chain.noise and plant.chain.quantisation
     lin = linearize(plant, outputs=cmd.linear_outputs())
     g_n = cmd.coldplate_noise_model(seed=0, sample_rate=plant.control_rate)
-    c = shaker_feedforward(lin, g_n, u=list(cl.VOICE_COIL_NAMES), y=list(cmd.COLD_PLATE_OUTPUTS))
-    c_vc = make_ss(c.A, c.B, c.C, c.D, c.dt, inputs=c.input_labels, outputs=c.output_labels)
+    c_vc = shaker_feedforward(
+        lin, g_n, u=list(cl.VOICE_COIL_NAMES), y=list(cmd.COLD_PLATE_OUTPUTS)
+    )
     wiener = cmd.design_controller("wiener", lin, c_vc)
     assert wiener.nstates < 100
     iff = cmd.design_controller("iff", lin)

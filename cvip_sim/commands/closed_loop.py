@@ -606,15 +606,8 @@ def run(args: argparse.Namespace) -> int:
         if args.save_noise_model is not None:
             print(f"wrote {save_noise_model(noise_model, args.save_noise_model)}")
         g_n = noise_model_statespace(noise_model, rate)
-        c_vc = shaker_feedforward(lin, g_n, u=list(VOICE_COIL_NAMES), y=list(COLD_PLATE_OUTPUTS))
-        dist_model = control.ss(
-            c_vc.A,
-            c_vc.B,
-            c_vc.C,
-            c_vc.D,
-            c_vc.dt,
-            inputs=list(c_vc.input_labels),
-            outputs=list(c_vc.output_labels),
+        dist_model = shaker_feedforward(
+            lin, g_n, u=list(VOICE_COIL_NAMES), y=list(COLD_PLATE_OUTPUTS)
         )
         dist = cl.feedforward_disturbance(
             dist_model, args.duration, sample_rate=rate, seed=args.seed
