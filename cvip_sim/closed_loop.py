@@ -1108,6 +1108,7 @@ def tune_leaky_iff(
     5 Hz leak and the margin 1.5: damping 0.034 / 0.030, -10.5 dB at 16 Hz and -15.5 dB
     at 30 Hz (a_x, a_y).
     """
+    from cvip_sim.control.statespace import select
     from cvip_sim.metrics import feedback_interconnection, pole_frequency_damping
 
     dt = float(linear_plant.dt)
@@ -1120,17 +1121,7 @@ def tune_leaky_iff(
             raise KeyError(f"linear_plant has no output {nm!r}; outputs: {outs}")
     if not (np.isfinite(gain_margin) and gain_margin >= 1.0):
         raise ValueError(f"gain_margin must be a finite number >= 1, got {gain_margin!r}")
-    iu = [ins.index(nm) for nm in ACTUATOR_NAMES]
-    iy = [outs.index(nm) for nm in SENSOR_NAMES]
-    loop = control.ss(
-        linear_plant.A,
-        np.asarray(linear_plant.B)[:, iu],
-        np.asarray(linear_plant.C)[iy],
-        np.asarray(linear_plant.D)[np.ix_(iy, iu)],
-        dt,
-        inputs=list(ACTUATOR_NAMES),
-        outputs=list(SENSOR_NAMES),
-    )
+    loop = select(linear_plant, inputs=list(ACTUATOR_NAMES), outputs=list(SENSOR_NAMES))
     lo, hi = gain_range
     if not (0 < lo < hi) or n_gains < 2:
         raise ValueError(
