@@ -146,3 +146,67 @@ def test_an_unstable_system_or_a_bad_order_is_refused(system):
         hankel_order(np.array([1.0, 2.0]), 0.1)
     with pytest.raises(ValueError, match="finite"):
         hankel_order(np.array([1.0, np.nan]), 0.1)
+
+
+def _with_slow_modes(fast: control.StateSpace, poles, seed: int):
+    """``fast`` plus first-order modes at ``poles``, all mixed by a random basis change.
+
+    Returns the mixed system and the exact response of the slow modes alone.
+    """
+    rng = np.random.default_rng(seed)
+    A, B, C, D = matrices(fast)
+    n, k = A.shape[0], len(poles)
+    bs = rng.standard_normal((k, B.shape[1]))
+    cs = rng.standard_normal((C.shape[0], k))
+    Ab = np.block([[A, np.zeros((n, k))], [np.zeros((k, n)), np.diag(poles)]])
+    Bb, Cb = np.vstack([B, bs]), np.hstack([C, cs])
+    T = rng.standard_normal((n + k, n + k)) + 3 * np.eye(n + k)
+    names = {"inputs": list(fast.input_labels), "outputs": list(fast.output_labels)}
+    mixed = make_ss(np.linalg.solve(T, Ab @ T), np.linalg.solve(T, Bb), Cb @ T, D, DT, **names)
+    slow = make_ss(np.diag(poles), bs, cs, np.zeros_like(D), DT, **names)
+    return mixed, slow
+
+
+def test_drop_slow_modes_removes_exactly_the_slow_terms(system):
+    from cvip_sim.control.reduction import drop_slow_modes
+
+    # A drift mode as PO-MOESP leaves it after Listing B.27 (|z| = 1 - 1e-8) and a
+    # 0.02 Hz mode; the 5 Hz mode of the fast part stays (min_hz = 0.05).
+    poles = [1 - 1e-8, np.exp(-2 * np.pi * 0.02 * DT)]
+    mixed, slow = _with_slow_modes(system, poles, seed=3)
+    kept = drop_slow_modes(mixed, 0.05)
+    assert kept.nstates == system.nstates
+    assert list(kept.input_labels) == list(system.input_labels)
+    assert list(kept.output_labels) == list(system.output_labels)
+    np.testing.assert_allclose(
+        np.sort_complex(np.linalg.eigvals(kept.A)),
+        np.sort_complex(np.linalg.eigvals(system.A)),
+        rtol=1e-9,
+    )
+    f = np.array([0.0, 0.01, 0.1, 1.0, 5.0, 50.0, 450.0])
+    np.testing.assert_allclose(freqresp(kept, f), freqresp(system, f), rtol=1e-7, atol=1e-9)
+    # the mixed system itself is the sum of both (the check has something to find); its
+    # DC gain of 1e8 is ill-conditioned in the mixed basis, hence the looser tolerance
+    np.testing.assert_allclose(
+        freqresp(mixed, f), freqresp(system, f) + freqresp(slow, f), rtol=1e-3, atol=1e-9
+    )
+    assert np.abs(freqresp(slow, f[:1])).max() > 1e6 * np.abs(freqresp(system, f[:1])).max()
+
+
+def test_drop_slow_modes_keeps_a_fast_system_and_can_drop_everything(system):
+    from cvip_sim.control.reduction import drop_slow_modes
+
+    assert drop_slow_modes(system, 1.0) is system
+    none_left = drop_slow_modes(system, 499.0)
+    assert none_left.nstates == 0
+    np.testing.assert_array_equal(np.asarray(none_left.D), np.asarray(system.D))
+
+
+def test_drop_slow_modes_refuses_bad_arguments(system):
+    from cvip_sim.control.reduction import drop_slow_modes
+
+    for bad in (0.0, -1.0, np.nan, 500.0):
+        with pytest.raises(ValueError, match="min_hz"):
+            drop_slow_modes(system, bad)
+    with pytest.raises(ValueError, match="discrete"):
+        drop_slow_modes(control.ss(-1.0, 1.0, 1.0, 0.0), 0.1)

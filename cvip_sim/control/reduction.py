@@ -33,6 +33,7 @@ from cvip_sim.control.statespace import (
 __all__ = [
     "BalancedReduction",
     "balanced_truncation",
+    "drop_slow_modes",
     "gramian_factors",
     "hankel_order",
     "hankel_singular_values",
@@ -243,3 +244,70 @@ def balanced_truncation(
     t_l = (U[:, :r].T @ lo.T) * root[:, None]
     red = make_ss(t_l @ A @ t_r, t_l @ B, C @ t_r, D, dt, **names)
     return BalancedReduction(red, s, r, bound)
+
+
+def drop_slow_modes(sys: control.StateSpace, min_hz: float) -> control.StateSpace:
+    """Remove the modes slower than ``min_hz`` by modal truncation.
+
+    Parameters
+    ----------
+    sys : control.StateSpace
+        Discrete-time system (stable or not).
+    min_hz : float
+        Lowest pole frequency kept, Hz: a pole ``z`` stays when its continuous
+        equivalent ``s = ln(z) / dt`` has ``|s| / (2 pi) >= min_hz``; finite, ``> 0``
+        and below the Nyquist frequency.
+
+    Returns
+    -------
+    control.StateSpace
+        Same ports, sampling time and ``D``; the kept modes with their own ``B`` and
+        ``C`` parts, so that its transfer function is ``G`` minus the dropped modes' terms
+        (``sys`` itself when no mode is dropped).
+
+    Raises
+    ------
+    ValueError
+        A continuous-time ``sys``, a bad ``min_hz``, or a slow and a fast mode too close
+        to be separated (an ill-conditioned decoupling).
+
+    Notes
+    -----
+    Unlike balanced truncation (which keeps the modes a Gramian finds large, and a pole
+    near ``z = 1`` has the largest Gramian) and residualisation (which keeps the DC gain),
+    this removes the slow modes' contribution entirely, DC gain included. That is what a
+    model identified from records shorter than a mode's time constant needs: the data
+    cannot place such a mode, and its DC gain is an artefact. The ordered real Schur form
+    ``Q^T A Q = [[A_f, A_fs], [0, A_s]]`` puts the fast modes first; the Sylvester
+    equation ``A_f X - X A_s = A_fs`` decouples them, and the fast part is
+    ``(A_f, B_f + X B_s, C_f, D)``.
+    """
+    dt = sampling_time(sys, "drop_slow_modes: sys")
+    if not (np.isfinite(min_hz) and 0 < min_hz < 0.5 / dt):
+        raise ValueError(
+            f"drop_slow_modes: min_hz must be finite in (0, {0.5 / dt:g}) Hz, got {min_hz!r}"
+        )
+    n = sys.nstates
+    if n == 0:
+        return sys
+    # States in metres next to volts: an orthogonal Schur basis of the unbalanced A loses
+    # the small ones to rounding.
+    A, B, C, D = matrices(balance_states(sys))
+
+    def fast(re: float, im: float) -> bool:
+        z = complex(re, im)
+        return z == 0 or abs(np.log(z)) >= 2 * np.pi * min_hz * dt
+
+    T, Q, k = linalg.schur(A, output="real", sort=fast)
+    if k == n:
+        return sys
+    Bt, Ct = Q.T @ B, C @ Q
+    X = linalg.solve_sylvester(T[:k, :k], -T[k:, k:], T[:k, k:])
+    scale = max(1.0, float(np.linalg.norm(T, 1)))
+    if not np.all(np.isfinite(X)) or np.linalg.norm(X, 1) > 1e8 * scale:
+        raise ValueError(
+            "drop_slow_modes: the modes just above and below min_hz are too close to "
+            f"separate ({min_hz!r} Hz); choose a min_hz between two distinct poles"
+        )
+    names = {"inputs": list(sys.input_labels), "outputs": list(sys.output_labels)}
+    return make_ss(T[:k, :k], Bt[:k] + X @ Bt[k:], Ct[:, :k], D, dt, **names)
