@@ -2,13 +2,20 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import control
 import numpy as np
 import pytest
 
 from cvip_sim import metrics
 from cvip_sim.closed_loop import SENSOR_NAMES
-from cvip_sim.control.identified import grid_gain, identified_plant, platform_points
+from cvip_sim.control.identified import (
+    MIN_MODE_HZ,
+    grid_gain,
+    identified_plant,
+    platform_points,
+)
 from cvip_sim.model import mount_geometry_of
 from cvip_sim.params import PlatformParams
 from cvip_sim.plant import TRUTH_COMPONENTS, Plant
@@ -156,16 +163,18 @@ def test_grid_gain_and_plant_refuse_what_the_relation_cannot_use(truth_and_model
         identified_plant(model.system, frames, cold_plate=pts["cold_plate"], poi=pts["poi"])
 
 
-@pytest.mark.slow
-def test_iff_designed_on_an_identified_model_keeps_80_percent_of_its_improvement(tmp_path):
-    # Reduced end to end: an ideal campaign (massless roving triad, no sensor noise) at the
-    # five mounts the rigid-body relation needs with the reference triad (table 1, 2, 4;
-    # payload 8, 9, 11), all actuators excited for 12 s; PO-MOESP; the design plant; IFF
-    # tuned on it and on the true linearisation; both run in MuJoCo on one disturbance.
-    from cvip_sim import closed_loop as cl
+@pytest.fixture(scope="module")
+def ideal_campaign_designs(tmp_path_factory):
+    """The true linearisation and the design plant identified from an ideal campaign.
+
+    Reduced end to end: an ideal campaign (massless roving triad, no sensor noise) at the
+    five mounts the rigid-body relation needs with the reference triad (table 1, 2, 4;
+    payload 8, 9, 11), all actuators excited for 12 s; PO-MOESP (n = 60, s = 50,
+    Listing B.27's stabilisation); the design plant of Eq. 2-102.
+    """
     from cvip_sim.campaign import run_campaign
     from cvip_sim.campaign_spec import CampaignSpec
-    from cvip_sim.commands.closed_loop import design_controller, linear_outputs
+    from cvip_sim.commands.closed_loop import linear_outputs
     from cvip_sim.linearize import linearize
     from ident.data import load_campaign
     from ident.preprocess import preprocess
@@ -174,21 +183,37 @@ def test_iff_designed_on_an_identified_model_keeps_80_percent_of_its_improvement
     spec = CampaignSpec(
         positions=ROVING, phases=("all",), duration=12.0, roving_mass=0.0, sensor_noise=False
     )
-    camp = load_campaign(run_campaign(spec, tmp_path / "ideal.h5", workers=1))
+    path = tmp_path_factory.mktemp("ideal") / "ideal.h5"
+    camp = load_campaign(run_campaign(spec, path, workers=1))
     exps = preprocess(camp.experiments("all"), [("detrend", {"type": "constant"})]).experiments
+    # The rim triads see table rotations (rz 299 Hz, rx/ry 366 Hz) that the centre triad
+    # and the piezos do not; the rigid-body relation still needs them. s = 50: from 12 s of
+    # data, s = 75 leaves a near-DC error in pz -> piezo that puts the IFF stability limit
+    # of the model at a real pole crossing z = 1 (2.7e4 instead of 1.19e5); from 40 s
+    # records s = 75 is as good as s = 50. The model has a drift mode 12 s of data cannot
+    # place (|z| = 0.9999, 0.016 Hz; other seeds put one outside the unit circle, which
+    # Listing B.27's stabilisation moves to 1 - 1e-8); identified_plant drops it.
     with pytest.warns(ReferenceObservabilityWarning):
-        # The rim triads see table rotations (rz 299 Hz, rx/ry 366 Hz) that the centre
-        # triad and the piezos do not; the rigid-body relation still needs them. s = 50:
-        # from 12 s of data, s = 75 leaves a near-DC error in pz -> piezo that puts the
-        # IFF stability limit of the model at a real pole crossing z = 1 (2.7e4 instead
-        # of 1.19e5); from 40 s records s = 75 is as good as s = 50.
-        model = identify_roving(list(exps), order=60, s=50)
+        model = identify_roving(list(exps), order=60, s=50, stabilize=True)
     pts = platform_points()
     ident_plant = identified_plant(
         model, camp.meta.geometry, cold_plate=pts["cold_plate"], poi=pts["poi"]
     )
     plant = Plant(chain=SignalChainConfig(noise=False, quantisation=False))
     lin = linearize(plant, outputs=linear_outputs())
+    return plant, lin, ident_plant
+
+
+@pytest.mark.slow
+def test_iff_designed_on_an_identified_model_keeps_80_percent_of_its_improvement(
+    ideal_campaign_designs,
+):
+    # IFF tuned on the identified plant and on the true linearisation, both run in MuJoCo
+    # on one coil-noise disturbance.
+    from cvip_sim import closed_loop as cl
+    from cvip_sim.commands.closed_loop import design_controller
+
+    plant, lin, ident_plant = ideal_campaign_designs
     k_true = design_controller("iff", lin)
     k_ident = design_controller("iff", ident_plant)
     loop = metrics.feedback_interconnection(lin, k_ident)
@@ -202,3 +227,90 @@ def test_iff_designed_on_an_identified_model_keeps_80_percent_of_its_improvement
         gains[name] = rep.weighted_reduction_db
     assert gains["true"] > 3.0
     assert gains["identified"] >= 0.8 * gains["true"]
+
+
+def _drifting(model: RovingModel) -> RovingModel:
+    """``model`` with a drift mode as PO-MOESP returns it from short records after Listing
+    B.27's stabilisation: ``|z| = 1 - 1e-8``, a DC gain far above anything the CVIP has."""
+    sys_ = model.system
+    n, m, p = sys_.nstates, sys_.ninputs, sys_.noutputs
+    rng = np.random.default_rng(5)
+    A = np.block(
+        [[np.asarray(sys_.A), np.zeros((n, 1))], [np.zeros((1, n)), np.full((1, 1), 1 - 1e-8)]]
+    )
+    B = np.vstack([np.asarray(sys_.B), 1e-6 * rng.standard_normal((1, m))])
+    C = np.hstack([np.asarray(sys_.C), 1e-3 * rng.standard_normal((p, 1))])
+    return dataclasses.replace(
+        model,
+        system=control.ss(
+            A,
+            B,
+            C,
+            sys_.D,
+            sys_.dt,
+            inputs=list(sys_.input_labels),
+            outputs=list(sys_.output_labels),
+        ),
+    )
+
+
+def test_the_design_plant_drops_the_drift_modes_the_data_cannot_place(truth_and_model):
+    lin, model = truth_and_model
+    n = model.system.nstates
+    drifting = _drifting(model)
+    frames, pts = _world_frames(), platform_points()
+    kw = {"cold_plate": pts["cold_plate"], "poi": pts["poi"]}
+    clean = identified_plant(model, frames, **kw)
+    kept = identified_plant(drifting, frames, **kw)
+    raw = identified_plant(drifting, frames, min_mode_hz=None, **kw)
+    assert clean.nstates == lin.nstates  # the true model has no mode below 0.05 Hz
+    assert (kept.nstates, raw.nstates) == (n, n + 1)
+    f = np.array([0.0, 0.01, 1.0, 16.0, 228.0])
+    want = metrics.frequency_response(clean, f)
+    np.testing.assert_allclose(
+        metrics.frequency_response(kept, f), want, rtol=1e-6, atol=1e-9 * np.abs(want).max()
+    )
+    # without the drop the drift dominates the piezo path at DC
+    dc = metrics.frequency_response(raw, f[:1], outputs=list(SENSOR_NAMES))
+    assert np.abs(dc).max() > 1e3 * np.abs(want[:1, :3]).max()
+
+
+def test_a_drift_mode_left_in_the_design_plant_spoils_the_wiener_design(truth_and_model):
+    # Scored exactly on the true linearisation: the weighted POI variance under the
+    # cold-plate disturbance. With the drift kept, the filter's loop on the plant has a
+    # pole at |z| = 1 + 9e-7 here; on two of seven real 12 s campaigns the drift's DC gain
+    # set the peak gains that scale the regularisers and the filter did nothing (0.02 dB).
+    from cvip_sim import closed_loop as cl
+    from cvip_sim.commands import closed_loop as cmd
+    from cvip_sim.control.feedforward import shaker_feedforward
+    from cvip_sim.control.statespace import (
+        close_loop,
+        closed_loop_poles,
+        h2_norm_squared,
+        select,
+        series,
+    )
+    from cvip_sim.control.weighting import band_weighting
+
+    lin, model = truth_and_model
+    frames, pts = _world_frames(), platform_points()
+    kw = {"cold_plate": pts["cold_plate"], "poi": pts["poi"]}
+    g_n = cmd.coldplate_noise_model(seed=0, sample_rate=1.0 / lin.dt)
+    c_vc = shaker_feedforward(
+        lin, g_n, u=list(cl.VOICE_COIL_NAMES), y=list(cmd.COLD_PLATE_OUTPUTS)
+    )
+    z = [f"poi_{c}" for c in cmd.OBJECTIVE]
+    j = band_weighting(z, lin.dt)
+    d = list(c_vc.output_labels)
+    passive = h2_norm_squared(series(j, select(lin, inputs=d, outputs=z), c_vc))
+
+    def reduction_db(min_hz):
+        design = identified_plant(_drifting(model), frames, min_mode_hz=min_hz, **kw)
+        k = cmd.design_controller("wiener", design, c_vc)
+        if np.max(np.abs(closed_loop_poles(lin, k))) >= 1.0:
+            return -np.inf  # unstable on the plant
+        loop = series(j, select(close_loop(lin, k), inputs=d, outputs=z), c_vc)
+        return 10 * np.log10(passive / h2_norm_squared(loop))
+
+    assert reduction_db(MIN_MODE_HZ) > 6.0
+    assert reduction_db(None) < 1.0

@@ -18,10 +18,13 @@ from collections.abc import Sequence
 import control
 import numpy as np
 
+from cvip_sim.control.reduction import drop_slow_modes
+from cvip_sim.control.statespace import matrices
 from ident.rigid_body import DOF_NAMES, MountFrames, rigid_body_gain
 from ident.roving import RovingModel
 
 __all__ = [
+    "MIN_MODE_HZ",
     "PAYLOAD_CENTRE",
     "TABLE_CENTRE",
     "grid_gain",
@@ -37,6 +40,10 @@ _TABLE = range(1, 8)
 _PAYLOAD = range(8, 15)
 # A target point counts as on the grid's centre axis within this fraction of the grid size.
 _AXIS_RTOL = 1e-6
+#: Slowest mode the design plant keeps, Hz (:func:`identified_plant`). The slowest
+#: dynamics of the CVIP are the charge amplifiers' 0.1 Hz high-pass; a 12 s record
+#: resolves 0.083 Hz. Slower identified modes are drift that the data cannot place.
+MIN_MODE_HZ = 0.05
 
 
 def triad_outputs(model: RovingModel, position: int) -> list[str]:
@@ -154,6 +161,7 @@ def identified_plant(
     poi: Sequence[float],
     table_positions: Sequence[int] | None = None,
     payload_positions: Sequence[int] | None = None,
+    min_mode_hz: float | None = MIN_MODE_HZ,
     name: str = "identified",
 ) -> control.StateSpace:
     """The identified model with the ports of ``closed_loop.linear_outputs()`` (the design's).
@@ -172,13 +180,18 @@ def identified_plant(
     table_positions, payload_positions : sequence of int, optional
         The triads each grid's relation uses (default every one the model has: mount 1
         and the roving positions 2..7; the roving positions 8..14).
+    min_mode_hz : float or None
+        Modes of the identified model slower than this are removed, DC gain and all
+        (:func:`cvip_sim.control.reduction.drop_slow_modes`; Notes); ``None`` keeps
+        every mode.
     name : str
         Name of the returned system.
 
     Returns
     -------
     control.StateSpace
-        Same states, inputs and sampling time as ``model.system``; outputs
+        The states of ``model.system`` less the dropped modes, its inputs and sampling
+        time; outputs
         ``piezo_1..3``, ``cold_plate_<c>`` and ``poi_<c>`` for ``c`` in
         :data:`cvip_sim.plant.TRUTH_COMPONENTS` (rad/s^2, m/s^2, world axes).
 
@@ -196,6 +209,15 @@ def identified_plant(
     ``g``, with ``C_g, D_g`` the rows of its stacked triads and ``T_g``
     :func:`grid_gain` (thesis Eq. 2-102, the table grid for the pedestal bottom, the
     payload grid 8..14 for the POI).
+
+    Records shorter than a mode's time constant cannot place it, and PO-MOESP then
+    returns a drift mode near ``z = 1`` (Listing B.27 moves an unstable one to
+    ``|z| = 1 - 1e-8``) with an arbitrary DC gain: 1.6e-3 V/V from piezo command to piezo
+    sensor at 0.001 Hz in a 12 s campaign, where the CVIP has 5e-9 (the charge amplifiers
+    block DC; so does every acceleration output). Such a mode dominates the peak gains
+    that scale the Wiener designs' regularisers, and the filter designed on it came out
+    doing nothing (0.02 dB against 8.8 dB) for two of seven campaigns. Removing the modes
+    below :data:`MIN_MODE_HZ` takes their DC gain with them, which is what the plant has.
 
     References
     ----------
@@ -243,7 +265,7 @@ def identified_plant(
         rows_c.append(gain @ c[idx])
         rows_d.append(gain @ d[idx])
         names += [f"{body}_{comp}" for comp in TRUTH_COMPONENTS]
-    return control.ss(
+    plant = control.ss(
         sys_.A,
         sys_.B,
         np.vstack(rows_c),
@@ -253,3 +275,8 @@ def identified_plant(
         outputs=names,
         name=name,
     )
+    if min_mode_hz is None:
+        return plant
+    kept = drop_slow_modes(plant, min_mode_hz)
+    A, B, C, D = matrices(kept)
+    return control.ss(A, B, C, D, sys_.dt, inputs=ins, outputs=names, name=name)
