@@ -37,6 +37,6 @@ def test_the_wiener_filter_runs_with_sensor_noise_and_beats_iff():
             rec, open_loop, weighting=j, linear_plant=lin, objective=cmd.OBJECTIVE
         )
     assert reports["wiener"].stability.stable
-    # 12 s runs: Wiener 8.2 dB, IFF 5.2 dB; 5 s runs leave a margin for the estimate
+    # 12 s runs: Wiener 7.46 dB, IFF 4.66 dB; 5 s runs leave a margin for the estimate
     assert reports["wiener"].weighted_reduction_db > 6.0
     assert reports["wiener"].weighted_reduction_db > reports["iff"].weighted_reduction_db + 1.0

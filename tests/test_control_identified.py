@@ -229,6 +229,42 @@ def test_iff_designed_on_an_identified_model_keeps_80_percent_of_its_improvement
     assert gains["identified"] >= 0.8 * gains["true"]
 
 
+@pytest.mark.slow
+def test_wiener_designed_on_an_identified_model_keeps_80_percent_of_its_improvement(
+    ideal_campaign_designs,
+):
+    # The nominal Wiener filter against the cold-plate vibration the shaker replicates
+    # (C_vc with its default lag, designed on the true linearisation: it is the test rig,
+    # not the controller), designed on the identified plant and on the true linearisation,
+    # both run in MuJoCo on one disturbance realisation. Measured: 8.63 dB true, 8.52 dB
+    # identified (99 %). Before (effort weight 1e-3, drift mode kept) the identified
+    # design's loop had a pole at |z| = 1.00028 (0.36 Hz) on the plant and diverged.
+    from cvip_sim import closed_loop as cl
+    from cvip_sim.commands import closed_loop as cmd
+    from cvip_sim.control.feedforward import shaker_feedforward
+    from cvip_sim.control.weighting import band_weighting
+
+    plant, lin, ident_plant = ideal_campaign_designs
+    g_n = cmd.coldplate_noise_model(seed=0, sample_rate=plant.control_rate)
+    c_vc = shaker_feedforward(
+        lin, g_n, u=list(cl.VOICE_COIL_NAMES), y=list(cmd.COLD_PLATE_OUTPUTS)
+    )
+    dist = cl.feedforward_disturbance(c_vc, 12.0, sample_rate=plant.control_rate, seed=0)
+    open_loop = cl.run_open_loop(plant, dist, seed=1)
+    j = band_weighting([f"poi_{x}" for x in cmd.OBJECTIVE], lin.dt)
+    gains = {}
+    for name, design in (("true", lin), ("identified", ident_plant)):
+        k = cmd.design_controller("wiener", design, c_vc)
+        loop = metrics.feedback_interconnection(lin, k)
+        assert metrics.stability(np.linalg.eigvals(loop.A), lin.dt).stable, name
+        rec = cl.run_closed_loop(plant, k, dist, seed=1)
+        assert rec.divergence is None, name
+        rep = cl.evaluate(rec, open_loop, weighting=j, objective=cmd.OBJECTIVE)
+        gains[name] = rep.weighted_reduction_db
+    assert gains["true"] > 6.0
+    assert gains["identified"] >= 0.8 * gains["true"]
+
+
 def _drifting(model: RovingModel) -> RovingModel:
     """``model`` with a drift mode as PO-MOESP returns it from short records after Listing
     B.27's stabilisation: ``|z| = 1 - 1e-8``, a DC gain far above anything the CVIP has."""

@@ -62,12 +62,20 @@ __all__ = [
 
 #: Relative error bound of the model reductions in the Wiener designs (``design_controller``).
 #: Default plant, cold-plate disturbance, exact weighted-variance reduction with the sensor
-#: noise: full model 793 states, 7.93 dB, 198 s (machine under load); 1e-3: 84 states,
-#: 8.01 dB, 77 s; 1e-2: 66 states, 7.97 dB, 28 s (the regularised design cost is what
-#: each minimises, so the reduced designs may come out marginally better); 3e-2: 53, 7.43.
+#: noise, measured with the effort weight 1e-3: full model 793 states, 7.93 dB, 198 s
+#: (machine under load); 1e-3: 84 states, 8.01 dB, 77 s; 1e-2: 66 states, 7.97 dB, 28 s
+#: (the regularised design cost is what each minimises, so the reduced designs may come
+#: out marginally better); 3e-2: 53, 7.43.
 DESIGN_RTOL = 1e-2
-#: Starting control-effort weight of the Wiener designs (relative, see feedback.py).
-EFFORT_WEIGHT = 1e-3
+#: Starting control-effort weight of the Wiener designs (relative, see feedback.py). It
+#: buys robustness to model error: a PO-MOESP model from 12 s records misses the piezo
+#: path P_ps,pa by a floor of about 4e-5 V/V (13 % of it at 8 Hz, 0.3 % of its peak), and
+#: at 1e-3 the filter's gain there (|W| 6.6e4 at 8 Hz) made the loop of a design on that
+#: model unstable on the plant in three of seven campaigns (|z| up to 1.006). At 1e-2
+#: all seven kept 99-100 % of the true-model reduction, which costs 0.55 dB on the true
+#: model (cold plate, exact: 9.31 -> 8.76 dB); 3e-3 was the smallest that kept all seven
+#: stable (94-100 %).
+EFFORT_WEIGHT = 1e-2
 #: Designs the effort search may take (``design_controller``).
 EFFORT_STEPS = 5
 #: Command standard deviations kept inside the clipping bound. An IMC controller is often
@@ -371,7 +379,8 @@ def design_controller(
     the weight is raised by that ratio (at least threefold) and the design repeated, up to
     :data:`EFFORT_STEPS` designs (the last one is returned): an IMC controller whose
     commands are clipped winds up and diverges. The cold-plate disturbance needs no step
-    (0.50 V RMS predicted, 0.40-0.60 V measured in MuJoCo).
+    (0.30 V RMS predicted; 0.50 V at the old starting weight 1e-3, 0.40-0.60 V measured
+    in MuJoCo).
 
     A reduced design is checked on ``linear_plant`` itself: the IMC controller of a
     reduced model is only guaranteed to stabilise that model, and a controller with a large
@@ -379,8 +388,12 @@ def design_controller(
     truncation error. If the loop with ``linear_plant`` has a pole on or outside the unit
     circle, the design is repeated with ``reduction_rtol / 10``, ``/ 100`` and finally on
     the full model, whose IMC loop is stable by construction. Measured: the cold-plate
-    disturbance needs the first bound (66 states); 5-60 Hz coil noise of 0.05 A the third
-    (98 states; 1e-2 and 1e-3 leave poles at ``|z| = 1.0002`` near DC and 8.9 Hz).
+    disturbance and 5-60 Hz coil noise of 0.05 A both need only the first bound (67 and 65
+    states; at the old starting weight 1e-3 the coil noise needed the third, 98 states).
+
+    On an identified model (:func:`cvip_sim.control.identified.identified_plant`) the same
+    recipe applies; the starting weight :data:`EFFORT_WEIGHT` is what makes the loop
+    tolerate its error (issue #6: 99 % of the true-model reduction in MuJoCo).
 
     Raises
     ------
