@@ -18,6 +18,8 @@ compress, merge, bd_compressed, bd_regression, ac_from_observability
     The steps of the pipeline, for users who want to inspect or replace one.
 estimate_x0, lsim, vaf, vaf_table
     Validation.
+save_roving_model, load_roving_model, load_roving_file
+    A RovingModel to ``.npz`` and back, with everything it recorded and its preprocessing.
 """
 
 from ident.bd import bd_compressed, bd_regression
@@ -38,6 +40,12 @@ from ident.roving import (
     identify_roving,
     roving_singular_values,
 )
+from ident.roving_file import (
+    RovingModelFile,
+    load_roving_file,
+    load_roving_model,
+    save_roving_model,
+)
 from ident.shift import StabilityWarning, ac_from_observability
 from ident.simulate import estimate_x0, lsim, vaf, vaf_table
 
@@ -51,6 +59,7 @@ __all__ = [
     "ReferenceObservabilityWarning",
     "RovingExperiment",
     "RovingModel",
+    "RovingModelFile",
     "RovingSettings",
     "StabilityWarning",
     "ac_from_observability",
@@ -64,10 +73,13 @@ __all__ = [
     "global_obsv_permutation",
     "hankel_gramian",
     "identify_roving",
+    "load_roving_file",
+    "load_roving_model",
     "lsim",
     "merge",
     "po_moesp",
     "roving_singular_values",
+    "save_roving_model",
     "vaf",
     "vaf_table",
 ]
