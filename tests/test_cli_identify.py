@@ -44,6 +44,12 @@ def test_identify_prints_vaf_table_and_writes_model(tmp_path, capsys):
         assert model["A"].shape == (4, 4)
         names = ["ref1", "ref2", "ref3", "pos2_rov1", "pos3_rov1", "pos8_rov1"]
         assert list(model["outputs"]) == names
+    from ident.roving_file import load_roving_file
+
+    saved = load_roving_file(out)  # complete: closed-loop --design-model can use it
+    assert saved.model.positions == (2, 3, 8)
+    assert (saved.model.settings.order, saved.model.settings.s) == (4, 6)
+    assert saved.preprocessing == ()
     assert not list(tmp_path.glob("*.tmp"))
 
 

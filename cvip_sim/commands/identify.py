@@ -24,9 +24,6 @@ import os
 import warnings
 from pathlib import Path
 
-import numpy as np
-
-from cvip_sim.atomic import atomic_target
 from cvip_sim.campaign_spec import parse_positions
 
 __all__ = ["register", "run", "save_model"]
@@ -73,22 +70,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def save_model(path: str | os.PathLike[str], model) -> None:
-    """Write ``A, B, C, D, dt`` and the signal names to ``path`` (.npz), atomically."""
-    path = Path(path)
-    ss = model.system
-    with atomic_target(path) as tmp, tmp.open("wb") as f:
-        np.savez(
-            f,
-            A=model.A,
-            B=model.B,
-            C=model.C,
-            D=model.D,
-            dt=float(ss.dt),
-            inputs=np.array(ss.input_labels),
-            outputs=np.array(ss.output_labels),
-            singular_values=model.singular_values,
-        )
+def save_model(path: str | os.PathLike[str], model, preprocessing=()) -> Path:
+    """Write the roving model to ``path`` (.npz) atomically (:func:`ident.save_roving_model`).
+
+    The file holds ``A, B, C, D, dt, inputs, outputs, singular_values`` as plain arrays and
+    everything else the model recorded, with the ``preprocessing`` history of its data,
+    so ``cvip-sim closed-loop --design-model`` can design on it.
+    """
+    from ident.roving_file import save_roving_model
+
+    return save_roving_model(model, path, preprocessing=preprocessing)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -102,6 +93,7 @@ def run(args: argparse.Namespace) -> int:
     phase = args.phase or campaign.meta.phases[0]
     positions = parse_positions(args.positions) if args.positions else None
     experiments = campaign.experiments(phase, positions)
+    history = ()
     if args.preprocess == "thesis":
         from ident.preprocess import preprocess
 
@@ -112,6 +104,7 @@ def run(args: argparse.Namespace) -> int:
         ]
         done = preprocess(experiments, steps)
         experiments = list(done.experiments)
+        history = done.history
         print("preprocessed: " + ", ".join(f"{r.name} {dict(r.parameters)}" for r in done.history))
     n_train = round(experiments[0].n_samples * args.train_fraction)
     train = [e.segment(0, n_train) for e in experiments]
@@ -147,8 +140,7 @@ def run(args: argparse.Namespace) -> int:
     print()
     print(model.vaf_table(valid))
     if args.out:
-        save_model(args.out, model)
-        print(f"\nwrote {args.out}")
+        print(f"\nwrote {save_model(args.out, model, history)}")
     if not model.reference_observable:
         print(f"\nreference pool misses dynamics at positions {model.unobservable_positions}")
     return 0
