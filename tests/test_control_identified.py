@@ -201,7 +201,7 @@ def ideal_campaign_designs(tmp_path_factory):
     )
     plant = Plant(chain=SignalChainConfig(noise=False, quantisation=False))
     lin = linearize(plant, outputs=linear_outputs())
-    return plant, lin, ident_plant
+    return plant, lin, ident_plant, path
 
 
 @pytest.mark.slow
@@ -213,7 +213,7 @@ def test_iff_designed_on_an_identified_model_keeps_80_percent_of_its_improvement
     from cvip_sim import closed_loop as cl
     from cvip_sim.commands.closed_loop import design_controller
 
-    plant, lin, ident_plant = ideal_campaign_designs
+    plant, lin, ident_plant, _ = ideal_campaign_designs
     k_true = design_controller("iff", lin)
     k_ident = design_controller("iff", ident_plant)
     loop = metrics.feedback_interconnection(lin, k_ident)
@@ -244,7 +244,7 @@ def test_wiener_designed_on_an_identified_model_keeps_80_percent_of_its_improvem
     from cvip_sim.control.feedforward import shaker_feedforward
     from cvip_sim.control.weighting import band_weighting
 
-    plant, lin, ident_plant = ideal_campaign_designs
+    plant, lin, ident_plant, _ = ideal_campaign_designs
     g_n = cmd.coldplate_noise_model(seed=0, sample_rate=plant.control_rate)
     c_vc = shaker_feedforward(
         lin, g_n, u=list(cl.VOICE_COIL_NAMES), y=list(cmd.COLD_PLATE_OUTPUTS)
@@ -350,3 +350,72 @@ def test_a_drift_mode_left_in_the_design_plant_spoils_the_wiener_design(truth_an
 
     assert reduction_db(MIN_MODE_HZ) > 6.0
     assert reduction_db(None) < 1.0
+
+
+@pytest.mark.slow
+def test_the_cli_designs_on_an_identified_model_file(ideal_campaign_designs, tmp_path, capsys):
+    # identify --out, then closed-loop --design-model: the Wiener filter designed on the
+    # file's model runs against the cold plate. Measured (8 s): 10.05 dB, true model 10.39.
+    from cvip_sim.cli import main
+
+    campaign_file = ideal_campaign_designs[3]
+    model_file = tmp_path / "model.npz"
+    argv = ["identify", str(campaign_file), "--order", "60", "-s", "50", "--stabilize"]
+    assert main([*argv, "--delay", "0", "--out", str(model_file)]) == 0
+    capsys.readouterr()
+    argv = ["closed-loop", "--controller", "wiener", "--disturbance", "coldplate"]
+    code = main([*argv, "--ideal-sensors", "--duration", "6", "--design-model", str(model_file)])
+    text = capsys.readouterr().out
+    assert code == 0, text
+    assert f"designed on {model_file}" in text
+    assert "linear-model loop: stable" in text
+    line = next(ln for ln in text.splitlines() if ln.startswith("weighted J a_poi"))
+    assert float(line.split("reduction")[1].split("dB")[0]) > 6.0
+
+
+def _saved(model: RovingModel, path, steps=()):
+    from ident.roving_file import save_roving_model
+
+    return save_roving_model(model, path, preprocessing=steps)
+
+
+def test_a_design_model_file_gets_back_the_delay_its_data_lost(truth_and_model, tmp_path):
+    from cvip_sim.commands.closed_loop import load_design_plant
+    from ident.preprocess import StepRecord
+
+    lin, model = truth_and_model
+    plain = load_design_plant(_saved(model, tmp_path / "plain.npz"))
+    steps = (StepRecord("detrend", {"type": "linear"}), StepRecord("remove_delay", {"delay": 2}))
+    with pytest.warns(UserWarning, match="delay removed"):
+        delayed = load_design_plant(_saved(model, tmp_path / "delayed.npz", steps))
+    assert delayed.nstates == plain.nstates + 2 * plain.ninputs
+    assert list(delayed.input_labels) == list(plain.input_labels)
+    assert list(delayed.output_labels) == list(plain.output_labels)
+    f = np.array([5.0, 30.0, 120.0])
+    shift = np.exp(-2j * np.pi * f * 2 * float(lin.dt))[:, None, None]
+    want = metrics.frequency_response(plain, f) * shift
+    got = metrics.frequency_response(delayed, f)
+    # 1e-4 of rounding in the 200-state response; a delay of one sample too few or too
+    # many would be off by 0.19 .. 0.75 rad
+    np.testing.assert_allclose(got, want, rtol=1e-3, atol=1e-6 * np.abs(want).max())
+
+
+def test_a_design_model_file_it_cannot_use_is_refused_by_name(truth_and_model, tmp_path):
+    from cvip_sim.cli import main
+    from cvip_sim.commands.closed_loop import load_design_plant
+    from ident.preprocess import StepRecord
+
+    _, model = truth_and_model
+    outputs_only = StepRecord("highpass", {"cutoff": 3.0, "signals": "outputs"})
+    path = _saved(model, tmp_path / "hp.npz", (outputs_only,))
+    with pytest.raises(ValueError, match="outputs only"):
+        load_design_plant(path)
+    path = _saved(model, tmp_path / "odd.npz", (StepRecord("resample", {"factor": 2}),))
+    with pytest.raises(ValueError, match="resample"):
+        load_design_plant(path)
+    few = _saved(_as_roving_model(truth_and_model[0], positions=(2, 4, 8, 9)), tmp_path / "f")
+    with pytest.raises(ValueError, match=f"--design-model {few}.*three non-collinear"):
+        load_design_plant(few)
+    good = _saved(model, tmp_path / "good.npz")
+    argv = ["closed-loop", "--controller", "cautious", "--design-model", str(good)]
+    assert main([*argv, "--duration", "3"]) == 2

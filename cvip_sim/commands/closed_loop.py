@@ -7,6 +7,7 @@ Examples
     cvip-sim closed-loop --controller iff --duration 20 --disturbance noise
     cvip-sim closed-loop --controller wiener --disturbance coldplate --seed 3 --out run.h5
     cvip-sim closed-loop --controller my_controller.npz      # see closed_loop.save_controller
+    cvip-sim closed-loop --controller wiener --disturbance coldplate --design-model model.npz
 
 Recipes (the functions below, also used by the acceptance tests)
 -----------------------------------------------------------------
@@ -30,11 +31,18 @@ Recipes (the functions below, also used by the acceptance tests)
   (:data:`DESIGN_RTOL`, :mod:`cvip_sim.control.reduction`).
 - ``cautious``: :func:`cvip_sim.control.feedback.cautious_wiener` with the uncertainty of
   payload mass -20 % and +20 % (:func:`cvip_sim.control.feedback.uncertainty_from_models`).
+- ``--design-model FILE``: ``iff`` and ``wiener`` are designed on a model identified by
+  ``cvip-sim identify --out FILE`` instead (a campaign with phase ``all`` and three
+  non-collinear triads on each grid), made a design plant by the rigid-body relation
+  (:func:`cvip_sim.control.identified.identified_plant`, thesis Eq. 2-102) in the
+  simulator's mount geometry. ``C_vc``, the runs and the linear-model verdicts stay on the
+  simulator's own linearisation: the shaker is the test rig, not the controller.
 """
 
 from __future__ import annotations
 
 import argparse
+import warnings
 from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
@@ -52,6 +60,7 @@ __all__ = [
     "design_controller",
     "identify_coldplate_model",
     "linear_outputs",
+    "load_design_plant",
     "noise_model_statespace",
     "noise_shaping_filter",
     "payload_variant",
@@ -469,6 +478,86 @@ def design_controller(
     )
 
 
+def load_design_plant(path: str | Path, params=None) -> control.StateSpace:
+    """The design plant of a roving model file (``cvip-sim identify --out``).
+
+    :func:`ident.load_roving_file`, then
+    :func:`cvip_sim.control.identified.identified_plant` with the mount geometry and the
+    target points of ``params`` (default :class:`cvip_sim.params.PlatformParams`). The
+    preprocessing recorded with the model is undone where it changed the input-output
+    relation: a removed delay of ``d`` samples (the thesis' two) is put back as ``z^-d``
+    on every input, or the design would expect the plant two samples early. Detrending
+    and a high-pass applied to inputs and outputs alike leave the relation as it is.
+
+    Measured on an ideal 12 s campaign (mounts 2, 4, 8, 9, 11), Wiener against the cold
+    plate, 8 s in MuJoCo: true model 10.39 dB; thesis preprocessing with ``--delay 0``
+    10.05 dB; ``--preprocess none`` 8.60 dB (two thirds for training) and 9.62 dB (99 %);
+    thesis preprocessing with the 2-sample delay removed and put back: unstable
+    (``|z| = 1.098``), because the chain's response starts at the first sample and the
+    removed sample is lost (hence the warning).
+
+    Warns
+    -----
+    UserWarning
+        When a removed delay is put back.
+
+    Raises
+    ------
+    FileNotFoundError, ValueError
+        A missing or unreadable model file (:func:`ident.load_roving_file`).
+    KeyError, ValueError
+        A model the rigid-body relation cannot use (no phase-``all`` inputs, too few
+        triads on a grid), or preprocessing that cannot be undone (a high-pass of the
+        outputs only, an unknown step), naming the file.
+    """
+    from cvip_sim.control.feedforward import delay_line
+    from cvip_sim.control.identified import identified_plant, platform_points
+    from cvip_sim.control.statespace import matrices, series
+    from cvip_sim.model import mount_geometry_of
+    from cvip_sim.params import PlatformParams
+    from ident.rigid_body import MountFrames
+    from ident.roving_file import load_roving_file
+
+    params = PlatformParams() if params is None else params
+    saved = load_roving_file(path)
+    delay = 0
+    for step in saved.preprocessing:
+        if step.name == "remove_delay":
+            delay += int(step.params["delay"])
+        elif step.name == "highpass" and step.params.get("signals", "all") != "all":
+            raise ValueError(
+                f"--design-model {path}: its data were high-passed on the outputs only "
+                "(the model holds the filter); identify with signals='all' or no high-pass"
+            )
+        elif step.name not in ("detrend", "highpass"):
+            raise ValueError(
+                f"--design-model {path}: cannot undo the preprocessing step {step.name!r}"
+            )
+    geo = mount_geometry_of(params)
+    frames = MountFrames(tuple(range(1, 15)), geo.positions, geo.rotations)
+    pts = platform_points(params)
+    try:
+        plant = identified_plant(saved.model, frames, cold_plate=pts["cold_plate"], poi=pts["poi"])
+    except (KeyError, ValueError) as exc:
+        raise type(exc)(f"--design-model {path}: {exc}") from exc
+    if delay == 0:
+        return plant
+    warnings.warn(
+        f"--design-model {path}: its data had {delay} samples of delay removed, put back "
+        "as z^-d; the simulator's chain responds from the first sample (pz -> piezo: 7 % "
+        "of the peak Markov parameter), which such a model cannot hold, and a Wiener design "
+        "on it was unstable here: identify with --delay 0 (or --preprocess none) for design",
+        UserWarning,
+        stacklevel=2,
+    )
+    ins = list(plant.input_labels)
+    delayed = series(plant, delay_line(len(ins), delay, float(plant.dt), ins))
+    A, B, C, D = matrices(delayed)
+    return control.ss(
+        A, B, C, D, plant.dt, inputs=ins, outputs=list(plant.output_labels), name=plant.name
+    )
+
+
 def _command_rms(linear_plant, controller, disturbance_model, noise) -> float:
     """Largest piezo-command RMS of the loop on ``linear_plant`` under ``C_vc s`` and noise."""
     from cvip_sim.control.statespace import (
@@ -575,6 +664,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="weight of the feedback-uncertainty path of the cautious design (Eq. 3-19)",
     )
     parser.add_argument(
+        "--design-model",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="design iff or wiener on this identified roving model (cvip-sim identify --out)",
+    )
+    parser.add_argument(
         "--transient",
         type=float,
         default=0.5,
@@ -602,8 +698,16 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(
             f"--controller must be one of {CONTROLLERS} or an existing .npz file, got {kind!r}"
         )
+    if args.design_model is not None and kind not in ("iff", "wiener"):
+        raise ValueError(
+            f"--design-model designs iff or wiener, not {kind!r} (the cautious design's "
+            "payload variants are linearisations of the simulator)"
+        )
     chain = SignalChainConfig(noise=False, quantisation=False) if args.ideal_sensors else None
     params = PlatformParams()
+    design_plant = None
+    if args.design_model is not None:
+        design_plant = load_design_plant(args.design_model, params)
     plant = Plant(params, table=args.table, chain=chain)
     lin = linearize(plant, outputs=linear_outputs())
     rate = plant.control_rate
@@ -640,12 +744,14 @@ def run(args: argparse.Namespace) -> int:
                 variants.append(linearize(varied, outputs=linear_outputs()))
         k = design_controller(
             kind,
-            lin,
+            lin if design_plant is None else design_plant,
             dist_model,
             variants=variants,
             rho=args.rho,
             noise_model=sensor_noise_model(plant),
         )
+    if design_plant is not None:
+        print(f"designed on {args.design_model} ({design_plant.nstates} states)")
     closed = cl.run_closed_loop(plant, k, dist, seed=args.seed + 1, stop_on_divergence=True)
     open_ = cl.run_open_loop(plant, dist, seed=args.seed + 1)
     print(f"disturbance: {dist.description}; {args.duration:g} s, seed {args.seed}")
