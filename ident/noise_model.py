@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 import warnings
 from dataclasses import asdict, dataclass, field
 from fractions import Fraction
@@ -46,6 +45,7 @@ from scipy import linalg, signal
 
 from ident.envelope import PeriodicEnvelope, detect_envelope, evaluate_envelope
 from ident.hankel import hankel_gramian
+from ident.npzfile import Matrices, check_abcd, npz_path, read_npz, write_npz_atomic
 
 __all__ = [
     "NoiseModel",
@@ -73,7 +73,6 @@ AXES: tuple[str, str, str] = ("a_x", "a_y", "a_z")
 _FORMAT_VERSION = 1
 
 #: A discrete state-space system as ``(A, B, C, D)`` matrices.
-Matrices = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 
 def _as_signal(name: str, value: object, *, channels: int | None = None) -> np.ndarray:
@@ -107,25 +106,6 @@ def _positive(name: str, value: float) -> float:
 # ---------------------------------------------------------------------------------------
 
 
-def _check_abcd(a: object, b: object, c: object, d: object) -> Matrices:
-    a, b, c, d = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (a, b, c, d))
-    n = a.shape[0]
-    if (
-        a.shape != (n, n)
-        or b.shape[0] != n
-        or c.shape[1] != n
-        or d.shape
-        != (
-            c.shape[0],
-            b.shape[1],
-        )
-    ):
-        raise ValueError(
-            f"inconsistent state-space shapes A{a.shape} B{b.shape} C{c.shape} D{d.shape}"
-        )
-    return a, b, c, d
-
-
 def invert(a: object, b: object, c: object, d: object) -> Matrices:
     """Inverse of a square state-space system with invertible ``D``.
 
@@ -133,7 +113,7 @@ def invert(a: object, b: object, c: object, d: object) -> Matrices:
     transmission zeros of the system, so the inverse is stable iff the system is minimum
     phase. ``D^{-1}`` is applied by LU solves, not formed from ``pinv``.
     """
-    a, b, c, d = _check_abcd(a, b, c, d)
+    a, b, c, d = check_abcd(a, b, c, d)
     if d.shape[0] != d.shape[1]:
         raise ValueError(f"only square systems can be inverted, D has shape {d.shape}")
     lu = linalg.lu_factor(d)
@@ -176,7 +156,7 @@ def simulate(a: object, b: object, c: object, d: object, u: np.ndarray) -> np.nd
     conditioned (near-defective ``A``, where modal coordinates lose accuracy) the plain
     recursion is used instead, which is exact but slower.
     """
-    a, b, c, d = _check_abcd(a, b, c, d)
+    a, b, c, d = check_abcd(a, b, c, d)
     u = _as_signal("u", u, channels=b.shape[1])
     n = a.shape[0]
     y = u @ d.T
@@ -576,7 +556,7 @@ def remove_weighting(g_id: Matrices, w: Matrices) -> Matrices:
     tuple (A, B, C, D)
         Order ``n_id + n_W``: the zeros of ``W`` become poles (thesis: 7 -> 10 states).
     """
-    g_id = _check_abcd(*g_id)
+    g_id = check_abcd(*g_id)
     w_inv = invert(*w)
     if w_inv[1].shape[1] != g_id[2].shape[0]:
         raise ValueError(f"W has {w_inv[1].shape[1]} channels but G_id has {g_id[2].shape[0]}")
@@ -778,7 +758,7 @@ class NoiseModel:
     output_units: tuple[str, ...] = ("m/s^2",) * 3
 
     def __post_init__(self) -> None:
-        a, b, c, d = _check_abcd(self.a, self.b, self.c, self.d)
+        a, b, c, d = check_abcd(self.a, self.b, self.c, self.d)
         if b.shape[1] != c.shape[0]:
             raise ValueError(f"G_n must be square, got {c.shape[0]} outputs, {b.shape[1]} inputs")
         if self.envelope.coefficients.shape[0] != b.shape[1]:
@@ -1044,9 +1024,7 @@ def save_noise_model(model: NoiseModel, path: str | os.PathLike) -> Path:
     """
     if not isinstance(model, NoiseModel):
         raise TypeError(f"model must be a NoiseModel, got {type(model).__name__}")
-    path = Path(path)
-    if path.suffix != ".npz":
-        path = path.with_name(path.name + ".npz")
+    path = npz_path(path)
     meta = {
         "format": "cvip-sim noise model",
         "version": _FORMAT_VERSION,
@@ -1060,26 +1038,17 @@ def save_noise_model(model: NoiseModel, path: str | os.PathLike) -> Path:
         "output_names": list(model.output_names),
         "output_units": list(model.output_units),
     }
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez(
-                fh,
-                meta=np.array(json.dumps(meta)),
-                a=model.a,
-                b=model.b,
-                c=model.c,
-                d=model.d,
-                mixing=model.mixing,
-                singular_values=model.singular_values,
-                envelope_coefficients=model.envelope.coefficients,
-            )
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    arrays = {
+        "meta": np.array(json.dumps(meta)),
+        "a": model.a,
+        "b": model.b,
+        "c": model.c,
+        "d": model.d,
+        "mixing": model.mixing,
+        "singular_values": model.singular_values,
+        "envelope_coefficients": model.envelope.coefficients,
+    }
+    return write_npz_atomic(path, arrays)
 
 
 def load_noise_model(path: str | os.PathLike) -> NoiseModel:
@@ -1093,15 +1062,10 @@ def load_noise_model(path: str | os.PathLike) -> NoiseModel:
         If the file is not a noise-model file, is corrupt, or has another format version.
     """
     path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"noise model file {path} does not exist")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            files = set(data.files)
-            meta_raw = str(data["meta"]) if "meta" in files else None
-            arrays = {k: data[k] for k in _ARRAY_KEYS if k in files}
-    except Exception as exc:  # BadZipFile, pickled-data ValueError, truncated members ...
-        raise ValueError(f"{path} is not a readable noise-model file: {exc}") from exc
+    members = read_npz(path, "noise-model")
+    files = set(members)
+    meta_raw = str(members["meta"]) if "meta" in files else None
+    arrays = {k: members[k] for k in _ARRAY_KEYS if k in files}
     missing = [k for k in ("meta", *_ARRAY_KEYS) if k not in files]
     if missing:
         raise ValueError(f"{path} is not a noise-model file (missing {missing})")

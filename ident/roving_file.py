@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -20,6 +19,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ident.npzfile import check_abcd, npz_path, read_npz, write_npz_atomic
 from ident.roving import RovingModel, RovingSettings
 
 if TYPE_CHECKING:  # ident.preprocess pulls in scipy.signal; ``import ident`` stays fast
@@ -84,9 +84,7 @@ def save_roving_model(
     steps = list(preprocessing)
     if not all(isinstance(r, StepRecord) for r in steps):
         raise TypeError("preprocessing must be a sequence of ident.preprocess.StepRecord")
-    path = Path(path)
-    if path.suffix != ".npz":
-        path = path.with_name(path.name + ".npz")
+    path = npz_path(path)
     sys_ = model.system
     meta = {
         "format": _FORMAT,
@@ -116,16 +114,7 @@ def save_roving_model(
             np.zeros((0, model.A.shape[0])) if model.x0_train is None else model.x0_train
         ),
     }
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, meta=np.array(json.dumps(meta)), **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    return write_npz_atomic(path, {"meta": np.array(json.dumps(meta)), **arrays})
 
 
 def load_roving_model(path: str | os.PathLike[str]) -> RovingModel:
@@ -146,14 +135,7 @@ def load_roving_file(path: str | os.PathLike[str]) -> RovingModelFile:
         arrays whose shapes do not fit together.
     """
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"roving model file {path} does not exist")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            files = set(data.files)
-            raw = {k: data[k] for k in (*_ARRAY_KEYS, "x0_train", "meta") if k in files}
-    except Exception as exc:  # BadZipFile, pickled members, truncated archive ...
-        raise ValueError(f"{path} is not a readable roving-model file: {exc}") from exc
+    raw = read_npz(path, "roving-model")
     if "meta" not in raw:
         raise ValueError(
             f"{path} has no metadata: it holds matrices only (an older `cvip-sim identify "
@@ -188,19 +170,7 @@ def load_roving_file(path: str | os.PathLike[str]) -> RovingModelFile:
 def _model(raw: dict[str, np.ndarray], meta: dict) -> RovingModel:
     import control
 
-    a, b, c, d = (np.asarray(raw[k], dtype=float) for k in ("A", "B", "C", "D"))
-    n = a.shape[0]
-    if (
-        a.shape != (n, n)
-        or b.shape[0] != n
-        or c.shape[1] != n
-        or d.shape
-        != (
-            c.shape[0],
-            b.shape[1],
-        )
-    ):
-        raise ValueError(f"A, B, C, D have shapes {a.shape}, {b.shape}, {c.shape}, {d.shape}")
+    a, b, c, d = check_abcd(*(raw[k] for k in ("A", "B", "C", "D")))
     inputs, outputs = [str(x) for x in raw["inputs"]], [str(x) for x in raw["outputs"]]
     if (len(inputs), len(outputs)) != (b.shape[1], c.shape[0]):
         raise ValueError(
