@@ -210,3 +210,8 @@ def test_drop_slow_modes_refuses_bad_arguments(system):
             drop_slow_modes(system, bad)
     with pytest.raises(ValueError, match="discrete"):
         drop_slow_modes(control.ss(-1.0, 1.0, 1.0, 0.0), 0.1)
+    # two coupled real poles 2e-7 Hz either side of min_hz cannot be told apart
+    a = [np.exp(-2 * np.pi * f * DT) for f in (0.0500001, 0.0499999)]
+    close = make_ss([[a[0], 1.0], [0.0, a[1]]], [[0.0], [1.0]], [[1.0, 0.0]], [[0.0]], DT)
+    with pytest.raises(ValueError, match="too close"):
+        drop_slow_modes(close, 0.05)
