@@ -6,7 +6,7 @@ run once for both controllers on one disturbance realisation:
 1. the plant (tightened table, no roving sensor) and its linearisation with the signal
    chain (:func:`cvip_sim.linearize.linearize`);
 2. the cold-plate noise model ``G_n`` identified from the reference process (thesis 2-1,
-   :func:`~cvip_sim.commands.closed_loop.coldplate_noise_model`) and the shaker
+   :func:`~cvip_sim.control.disturbances.coldplate_noise_model`) and the shaker
    feedforward ``C_vc`` (Eq. 3-2) so the table replicates it; the voice coils get ``C_vc s``;
 3. the passive run, then IFF (:func:`cvip_sim.closed_loop.tune_leaky_iff`) and the nominal
    Wiener/IMC controller (Eqs. 3-3 .. 3-9, designed with the plant's piezo-sensor noise,
@@ -36,13 +36,12 @@ import numpy as np
 
 from cvip_sim import closed_loop as cl
 from cvip_sim.commands.closed_loop import (
-    COLD_PLATE_OUTPUTS,
     OBJECTIVE,
-    coldplate_noise_model,
     design_controller,
     linear_outputs,
     sensor_noise_model,
 )
+from cvip_sim.control.disturbances import COLD_PLATE_OUTPUTS, coldplate_noise_model
 from cvip_sim.control.feedforward import shaker_feedforward
 from cvip_sim.control.weighting import band_weighting
 from cvip_sim.demo import CONTROLLER_LABELS

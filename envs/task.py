@@ -287,7 +287,7 @@ class ShakerFeedforward:
             at another sample rate than the plant's control rate, or not 3 x 3.
         """
         from cvip_sim.closed_loop import VOICE_COIL_NAMES
-        from cvip_sim.commands.closed_loop import COLD_PLATE_OUTPUTS, noise_model_statespace
+        from cvip_sim.control.disturbances import COLD_PLATE_OUTPUTS, noise_model_statespace
         from cvip_sim.control.feedforward import shaker_feedforward
         from cvip_sim.linearize import linearize
 

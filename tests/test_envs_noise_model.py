@@ -10,7 +10,7 @@ import pytest
 from scipy import signal
 
 from cvip_sim.closed_loop import VOICE_COIL_NAMES
-from cvip_sim.commands.closed_loop import COLD_PLATE_OUTPUTS, noise_model_statespace
+from cvip_sim.control.disturbances import COLD_PLATE_OUTPUTS, noise_model_statespace
 from cvip_sim.control.feedforward import shaker_feedforward
 from cvip_sim.linearize import linearize
 from cvip_sim.plant import Plant

@@ -16,6 +16,7 @@ weighting       the objective weighting J (band emphasis, 10-40 Hz by default)
 baselines       integral force feedback and direct velocity feedback
 reduction       square-root balanced truncation (designs on reduced generalised plants)
 identified      the design plant from an identified roving model (Eq. 2-102 per grid)
+disturbances    the cold-plate model G_n and the voice-coil noise shaping filter
 """
 
 from cvip_sim.control.baselines import (
