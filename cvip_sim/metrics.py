@@ -450,19 +450,6 @@ def feedback_interconnection(
     )
 
 
-def _port_indices(sys: control.StateSpace, names: Sequence[str] | None, kind: str) -> list[int]:
-    labels = list(sys.input_labels if kind == "input" else sys.output_labels)
-    if names is None:
-        return list(range(len(labels)))
-    names = list(names)
-    if not names:
-        raise ValueError(f"need at least one {kind} name")
-    missing = [nm for nm in names if nm not in labels]
-    if missing:
-        raise KeyError(f"unknown {kind}s {missing}; {kind}s: {labels}")
-    return [labels.index(nm) for nm in names]
-
-
 def frequency_response(
     sys: control.StateSpace,
     freqs_hz: np.ndarray,
@@ -504,12 +491,10 @@ def frequency_response(
     f = np.asarray(freqs_hz, dtype=float).ravel()
     if f.size == 0 or not np.all(np.isfinite(f)) or f.min() < 0 or f.max() > 0.5 / dt:
         raise ValueError(f"freqs_hz must be finite, non-empty and in [0, {0.5 / dt:g}] Hz")
-    iu = _port_indices(sys, inputs, "input")
-    iy = _port_indices(sys, outputs, "output")
-    a = np.asarray(sys.A, dtype=float)
-    b = np.asarray(sys.B, dtype=float).reshape(a.shape[0], -1)[:, iu]
-    c = np.asarray(sys.C, dtype=float).reshape(-1, a.shape[0])[iy]
-    d = np.asarray(sys.D, dtype=float)[np.ix_(iy, iu)]
+    # Imported here: the cvip_sim.control package pulls in the designs and ident.
+    from cvip_sim.control.statespace import matrices, select
+
+    a, b, c, d = matrices(select(sys, inputs=inputs, outputs=outputs))
     if a.shape[0] == 0:
         return np.broadcast_to(d, (f.size, *d.shape)).astype(complex)
     _, (scale, _) = linalg.matrix_balance(a, permute=False, separate=True)
