@@ -315,13 +315,7 @@ def design_controller(
     dt = float(linear_plant.dt)
     j = band_weighting(z, dt) if weighting is None else weighting
     noise = sensor_noise_model() if noise_model is None else noise_model
-    ports = {
-        "u": list(ACTUATOR_NAMES),
-        "y": list(SENSOR_NAMES),
-        "z": z,
-        "weighting": j,
-        "reduction_rtol": reduction_rtol,
-    }
+    ports = {"u": list(ACTUATOR_NAMES), "y": list(SENSOR_NAMES), "z": z, "weighting": j}
     if kind == "cautious" and not variants:
         raise ValueError("the cautious design needs at least one variant model")
     if command_limit is None:
@@ -338,7 +332,7 @@ def design_controller(
             return nominal_wiener(linear_plant, disturbance_model, **opts)
         if rtol not in unc:
             unc[rtol] = uncertainty_from_models(
-                linear_plant, list(variants), disturbance_model, **ports | {"reduction_rtol": rtol}
+                linear_plant, list(variants), disturbance_model, reduction_rtol=rtol, **ports
             )
         return cautious_wiener(
             linear_plant, disturbance_model, uncertainty=unc[rtol], rho_pa=rho, **opts
