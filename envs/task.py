@@ -322,9 +322,7 @@ class ShakerFeedforward:
         ff = self.feedforward
         a, b, c, d = (np.asarray(m, dtype=float) for m in (ff.A, ff.B, ff.C, ff.D))
         if self.envelope and self.envelope_model is not None:
-            coef = self.envelope_model.coefficients
-            mean_sq = np.real(coef[:, 0]) ** 2 + 0.5 * np.sum(np.abs(coef[:, 1:]) ** 2, axis=1)
-            rms = np.sqrt(mean_sq)
+            rms = np.sqrt(self.envelope_model.mean_square)
             b, d = b * rms, d * rms
         return a, b, c, d
 

@@ -28,6 +28,7 @@ __all__ = [
     "fit_periodic_envelope",
     "highpass",
     "hilbert_fir",
+    "mean_square",
     "vaf",
 ]
 
@@ -293,6 +294,22 @@ class PeriodicEnvelope:
         """Envelope at times ``t`` [s], shape ``(len(t), c)``; see :func:`evaluate_envelope`."""
         return evaluate_envelope(self.coefficients, self.period, t)
 
+    @property
+    def mean_square(self) -> np.ndarray:
+        """Mean square of each channel over one period, shape ``(c,)`` (:func:`mean_square`)."""
+        return mean_square(self.coefficients)
+
+
+def mean_square(coefficients: np.ndarray) -> np.ndarray:
+    """Mean square over one period of ``Re sum_k alpha_k e^{j 2 pi k t / T}``, per row.
+
+    Parseval: ``Re(alpha_0)^2 + sum_{k >= 1} |alpha_k|^2 / 2`` (the DC term's imaginary
+    part never shows in the real envelope). ``coefficients`` has shape ``(c, n)`` or
+    ``(n,)``; the result ``(c,)`` or a scalar array.
+    """
+    coef = np.asarray(coefficients, dtype=complex)
+    return np.real(coef[..., 0]) ** 2 + 0.5 * np.sum(np.abs(coef[..., 1:]) ** 2, axis=-1)
+
 
 def evaluate_envelope(coefficients: np.ndarray, period: float, t: object) -> np.ndarray:
     """Evaluate :math:`\\mathrm{Re}\\sum_k \\alpha_{jk} e^{j2\\pi k t/T}` at times ``t``.
@@ -425,8 +442,7 @@ def fit_periodic_envelope(
         k = np.arange(best + 1)
         alpha = weight[: best + 1] * c[: best + 1, j] * np.exp(-2j * np.pi * k * t0 / period)
         if normalise:
-            mean_sq = np.real(alpha[0]) ** 2 + 0.5 * np.sum(np.abs(alpha[1:]) ** 2)
-            alpha = alpha / np.sqrt(mean_sq)
+            alpha = alpha / np.sqrt(mean_square(alpha))
         alphas[j, : best + 1] = alpha
     return PeriodicEnvelope(
         coefficients=alphas[:, : max(orders)],

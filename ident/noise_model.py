@@ -807,8 +807,7 @@ class NoiseModel:
         ``(2/fs) G_n diag(mean env^2) G_n^H``, the spectrum :meth:`generate` produces.
         """
         g = self.frequency_response(f)
-        coef = self.envelope.coefficients
-        mean_sq = np.real(coef[:, 0]) ** 2 + 0.5 * np.sum(np.abs(coef[:, 1:]) ** 2, axis=1)
+        mean_sq = self.envelope.mean_square
         csd = (g * mean_sq[None, None, :]) @ np.conj(np.swapaxes(g, 1, 2))
         return (2.0 / self.sample_rate) * np.real(np.diagonal(csd, axis1=1, axis2=2))
 

@@ -123,3 +123,16 @@ def test_bad_input_is_rejected(noise):
         ev.highpass(s, FS, cutoff=3000.0)
     with pytest.raises(ValueError, match="no periodic envelope"):
         ev.envelope_period(np.ones((20_000, 1)) + np.linspace(0, 1, 20_000)[:, None], FS)
+
+
+def test_mean_square_is_that_of_the_envelope_over_one_period():
+    env = ev.PeriodicEnvelope(
+        coefficients=np.array([[1.0 + 0.5j, 0.4j, 0.1], [0.9, 0.3 - 0.2j, 0.0]]),
+        period=0.7,
+        orders=(3, 2),
+        vaf_validation=(90.0, 90.0),
+        normalised=False,
+    )
+    t = np.linspace(0.0, env.period, 20_001)[:-1]
+    np.testing.assert_allclose(env.mean_square, np.mean(env(t) ** 2, axis=0), rtol=1e-12)
+    assert ev.mean_square(env.coefficients[0]) == pytest.approx(env.mean_square[0], rel=1e-15)
