@@ -35,7 +35,14 @@ from ident.data import (
 from ident.experiment import RovingExperiment
 from ident.rigid_body import DOF_NAMES, MountFrames
 
-__all__ = ["ExperimentResult", "campaign_meta", "chain_config", "run_campaign", "run_experiment"]
+__all__ = [
+    "ExperimentResult",
+    "campaign_meta",
+    "chain_config",
+    "platform_frames",
+    "run_campaign",
+    "run_experiment",
+]
 
 
 def chain_config(spec: CampaignSpec):
@@ -124,14 +131,22 @@ def true_model(spec: CampaignSpec, position: int, params=None) -> TrueModel:
     return TrueModel.from_statespace(sys_)
 
 
-def campaign_meta(spec: CampaignSpec, params=None) -> CampaignMeta:
-    """Dataset metadata of a campaign: spec, full parameter set, mount geometry, version."""
+def platform_frames(params=None) -> MountFrames:
+    """The 14 mount frames of ``params`` (default :class:`~cvip_sim.params.PlatformParams`)
+    as the datasets record them (:attr:`ident.data.CampaignMeta.geometry`)."""
     from cvip_sim.model import mount_geometry_of
     from cvip_sim.params import PlatformParams
 
+    geo = mount_geometry_of(PlatformParams() if params is None else params)
+    return MountFrames(tuple(range(1, 15)), geo.positions, geo.rotations)
+
+
+def campaign_meta(spec: CampaignSpec, params=None) -> CampaignMeta:
+    """Dataset metadata of a campaign: spec, full parameter set, mount geometry, version."""
+    from cvip_sim.params import PlatformParams
+
     params = PlatformParams() if params is None else params
-    geo = mount_geometry_of(params)
-    frames = MountFrames(tuple(range(1, 15)), geo.positions, geo.rotations)
+    frames = platform_frames(params)
     chain = chain_config(spec)
     return CampaignMeta(
         sample_rate=spec.sample_rate,

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from cvip_sim import metrics
+from cvip_sim.campaign import platform_frames
 from cvip_sim.closed_loop import SENSOR_NAMES
 from cvip_sim.control.identified import (
     MIN_MODE_HZ,
@@ -16,8 +17,6 @@ from cvip_sim.control.identified import (
     identified_plant,
     platform_points,
 )
-from cvip_sim.model import mount_geometry_of
-from cvip_sim.params import PlatformParams
 from cvip_sim.plant import TRUTH_COMPONENTS, Plant
 from cvip_sim.signal_chain import SignalChainConfig
 from ident.rigid_body import MountFrames
@@ -28,8 +27,7 @@ TRUTH = [f"{b}_{c}" for b in ("cold_plate", "poi") for c in TRUTH_COMPONENTS]
 
 
 def _world_frames() -> MountFrames:
-    geo = mount_geometry_of(PlatformParams())
-    return MountFrames(tuple(range(1, 15)), geo.positions, geo.rotations)
+    return platform_frames()
 
 
 def _skew(v: np.ndarray) -> np.ndarray:

@@ -394,12 +394,11 @@ def load_design_plant(path: str | Path, params=None) -> control.StateSpace:
         triads on a grid), or preprocessing that cannot be undone (a high-pass of the
         outputs only, an unknown step), naming the file.
     """
+    from cvip_sim.campaign import platform_frames
     from cvip_sim.control.feedforward import delay_line
     from cvip_sim.control.identified import identified_plant, platform_points
     from cvip_sim.control.statespace import matrices, series
-    from cvip_sim.model import mount_geometry_of
     from cvip_sim.params import PlatformParams
-    from ident.rigid_body import MountFrames
     from ident.roving_file import load_roving_file
 
     params = PlatformParams() if params is None else params
@@ -417,11 +416,11 @@ def load_design_plant(path: str | Path, params=None) -> control.StateSpace:
             raise ValueError(
                 f"--design-model {path}: cannot undo the preprocessing step {step.name!r}"
             )
-    geo = mount_geometry_of(params)
-    frames = MountFrames(tuple(range(1, 15)), geo.positions, geo.rotations)
     pts = platform_points(params)
     try:
-        plant = identified_plant(saved.model, frames, cold_plate=pts["cold_plate"], poi=pts["poi"])
+        plant = identified_plant(
+            saved.model, platform_frames(params), cold_plate=pts["cold_plate"], poi=pts["poi"]
+        )
     except (KeyError, ValueError) as exc:
         raise type(exc)(f"--design-model {path}: {exc}") from exc
     if delay == 0:
