@@ -1,39 +1,10 @@
-"""Atomic file writes: a temporary name in the target's directory, then ``os.replace``.
+"""Atomic file writes for ``cvip_sim``: :func:`ident.atomic.atomic_target`.
 
-Every writer in ``cvip_sim`` that must never leave a half-written file under its final
-name (spec files, models, closed-loop runs) writes through :func:`atomic_target`.
+A temporary name in the target's directory, then ``os.replace``; spec files, closed-loop
+runs and controllers are written through it. The helper is ``ident``'s, which must not
+import ``cvip_sim``, so both packages share one.
 """
 
-from __future__ import annotations
+from ident.atomic import atomic_target
 
-import os
-import tempfile
-from collections.abc import Iterator
-from contextlib import contextmanager
-from pathlib import Path
-
-
-@contextmanager
-def atomic_target(path: str | os.PathLike[str], *, suffix: str = ".tmp") -> Iterator[Path]:
-    """Yield a temporary path to write; on success it replaces ``path``.
-
-    Parameters
-    ----------
-    path : path-like
-        The final file name.
-    suffix : str
-        Suffix of the temporary name (``".npz"`` for ``numpy.savez``, which would
-        otherwise append one).
-
-    On any exception inside the block the temporary file is removed and ``path`` is left
-    as it was.
-    """
-    target = Path(path)
-    fd, name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=suffix, dir=target.parent)
-    os.close(fd)
-    tmp = Path(name)
-    try:
-        yield tmp
-        os.replace(tmp, target)
-    finally:
-        tmp.unlink(missing_ok=True)
+__all__ = ["atomic_target"]

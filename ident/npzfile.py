@@ -1,17 +1,18 @@
 """The ``.npz`` plumbing the model files of ``ident`` share.
 
-An atomic writer (a temporary file in the target's directory, then ``os.replace``, so a
-failed write never leaves a half-written file nor touches the old one) and the shape
-check of a state-space quadruple ``(A, B, C, D)``.
+An atomic writer (through :func:`ident.atomic.atomic_target`, so a failed write never
+leaves a half-written file nor touches the old one), a reader that names what it could
+not read, and the shape check of a state-space quadruple ``(A, B, C, D)``.
 """
 
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from ident.atomic import atomic_target
 
 __all__ = ["Matrices", "check_abcd", "npz_path", "read_npz", "write_npz_atomic"]
 
@@ -26,15 +27,8 @@ def npz_path(path: str | os.PathLike[str]) -> Path:
 
 def write_npz_atomic(path: Path, arrays: dict[str, np.ndarray]) -> Path:
     """Write ``arrays`` to ``path`` with ``numpy.savez``, atomically; returns ``path``."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_target(path, suffix=".npz") as tmp:
+        np.savez(tmp, **arrays)
     return path
 
 
