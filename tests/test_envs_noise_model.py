@@ -8,6 +8,7 @@ import control
 import numpy as np
 import pytest
 from scipy import signal
+from test_envs_task import lowpass_feedforward
 
 from cvip_sim.closed_loop import VOICE_COIL_NAMES
 from cvip_sim.control.disturbances import COLD_PLATE_OUTPUTS, noise_model_statespace
@@ -46,12 +47,6 @@ def small_noise_model(sample_rate: float = 1000.0) -> NoiseModel:
 @pytest.fixture(scope="module")
 def plant() -> Plant:
     return Plant()
-
-
-def lowpass_feedforward(gain: float = 0.2) -> control.StateSpace:
-    pole = math.exp(-2 * math.pi * 50 * 1e-3)
-    eye = np.eye(3)
-    return control.ss(pole * eye, eye, gain * (1 - pole) * eye, 0 * eye, 1e-3)
 
 
 def test_feedforward_uses_an_identified_envelope_and_its_mean_square():
