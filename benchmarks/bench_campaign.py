@@ -26,8 +26,8 @@ from pathlib import Path
 
 import psutil
 
-from cvip_sim.campaign import run_campaign
-from cvip_sim.campaign_spec import CampaignSpec, parse_positions
+from cvip_sim.experiments.campaign import run_campaign
+from cvip_sim.experiments.spec import CampaignSpec, parse_positions
 
 
 class PeakRSS:

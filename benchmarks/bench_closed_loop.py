@@ -6,7 +6,7 @@ Prints the wall time per control sample of
 
 - the baseline: a Python loop of ``Plant.step`` with fixed inputs (the plant's own cost:
   ten converter samples of ``mj_step`` and the streaming signal chain);
-- :func:`cvip_sim.closed_loop.run_closed_loop` with a 3-state IFF controller;
+- :func:`cvip_sim.control.closed_loop.run_closed_loop` with a 3-state IFF controller;
 - the same with a random stable ``--states``-state controller (the size of a Wiener
   design on the true linearisation);
 - both again against a stub plant that returns a fixed sample: the runner's own cost per
@@ -25,8 +25,8 @@ import time
 import control
 import numpy as np
 
-from cvip_sim import closed_loop as cl
-from cvip_sim.plant import Plant
+from cvip_sim.control import closed_loop as cl
+from cvip_sim.sim.plant import Plant
 
 
 def _random_controller(n: int, seed: int = 0) -> control.StateSpace:

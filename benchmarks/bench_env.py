@@ -41,8 +41,8 @@ import mujoco
 import numpy as np
 
 import envs  # noqa: F401  (registers cvip/Isolation-v0)
-from cvip_sim import batch as batch_module
-from cvip_sim.plant import Plant
+from cvip_sim.sim import batch as batch_module
+from cvip_sim.sim.plant import Plant
 from envs.isolation import IsolationEnv
 from envs.vector import IsolationVectorEnv
 

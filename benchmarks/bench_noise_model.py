@@ -21,7 +21,7 @@ import time
 import numpy as np
 from scipy import signal
 
-from cvip_sim import coldplate
+from cvip_sim.experiments import coldplate
 from ident import noise_model as nm
 
 

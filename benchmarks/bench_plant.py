@@ -32,8 +32,8 @@ import mujoco
 import mujoco.rollout
 import numpy as np
 
-from cvip_sim.plant import Plant
-from cvip_sim.signal_chain import FILTER_DESIGNS, SignalChainConfig
+from cvip_sim.sim.plant import Plant
+from cvip_sim.sim.signal_chain import FILTER_DESIGNS, SignalChainConfig
 
 
 class _TimedRollout:

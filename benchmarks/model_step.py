@@ -16,7 +16,7 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from cvip_sim.model import build_model, equilibrium_state
+from cvip_sim.sim.model import build_model, equilibrium_state
 
 _BASELINE = """<mujoco><option timestep="1e-4"/><worldbody><body>
 <joint type="slide" stiffness="100"/><geom size=".1" mass="1"/></body></worldbody></mujoco>"""

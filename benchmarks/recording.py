@@ -1,7 +1,7 @@
 """Throughput of the rerun recorder on a campaign-sized run.
 
 Run: ``python benchmarks/recording.py``. Logs one 60 s roving experiment at 1 kHz (15
-bodies, 45 output channels, 6 inputs) through :class:`cvip_sim.recording.Recorder` and
+bodies, 45 output channels, 6 inputs) through :class:`cvip_sim.viz.Recorder` and
 compares the per-sample cost of its ``send_columns`` path with a baseline measured in the
 same process: the same body transforms logged one ``log`` call per sample.
 """
@@ -16,7 +16,7 @@ import mujoco
 import numpy as np
 import rerun as rr
 
-from cvip_sim.recording import Recorder
+from cvip_sim.viz.recorder import Recorder
 
 N_BODY = 15
 SECONDS, RATE = 60.0, 1000.0

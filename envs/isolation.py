@@ -11,7 +11,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from cvip_sim.plant import Plant
+from cvip_sim.sim.plant import Plant
 from envs.physics import PlantBatch, StepResult
 from envs.task import (
     OBSERVATIONS,
@@ -65,7 +65,9 @@ class IsolationCore:
             raise ValueError(f"stroke_margin must be finite and > -1, got {stroke_margin!r}")
         self.plant = Plant() if plant is None else plant
         if not isinstance(self.plant, Plant):
-            raise TypeError(f"plant must be a cvip_sim.plant.Plant, got {type(plant).__name__}")
+            raise TypeError(
+                f"plant must be a cvip_sim.sim.plant.Plant, got {type(plant).__name__}"
+            )
         self.physics = PlantBatch(self.plant, n, **(physics_kwargs or {}))
         ph = self.physics
         self.n = n
@@ -230,7 +232,7 @@ class IsolationEnv(gym.Env):
     series) carry the payload. Three voice coils under the table replay a disturbance; the
     agent drives the three piezo actuators from the three piezo sensor readings (the only
     feedback the real platform has) to keep the payload quiet at the point of interest
-    (POI). Physics: MuJoCo at 10 kHz (:class:`cvip_sim.plant.Plant`, implicitfast) behind
+    (POI). Physics: MuJoCo at 10 kHz (:class:`cvip_sim.sim.plant.Plant`, implicitfast) behind
     the rig's signal chain (reconstruction and anti-alias Butterworth and analogue filters,
     10 kHz converters, charge amplifiers, noise, 16-bit ADC); the agent acts at 1 kHz,
     with the rig's delay of about two samples between command and reading.
@@ -312,7 +314,7 @@ class IsolationEnv(gym.Env):
     | ``ctrl_cost_weight`` | ``0.0`` | weight of ``reward_ctrl`` |
     | ``stroke_margin`` | ``0.5`` | see Episode End; > -1 |
     | ``clip_actions`` | ``False`` | clip actions outside [-1, 1] instead of raising |
-    | ``plant`` | ``None`` | a :class:`cvip_sim.plant.Plant`; None: ``Plant()`` |
+    | ``plant`` | ``None`` | a :class:`cvip_sim.sim.plant.Plant`; None: ``Plant()`` |
     | ``noise_model`` | ``None`` | saved cold-plate noise model (path or ``NoiseModel``) |
     | ``render_mode`` | ``None`` | ``"rgb_array"``: ``mujoco.Renderer``, magnified |
     | ``magnification`` | ``1e4`` | displacement gain of the image (1 um -> 1 cm) |

@@ -1,12 +1,12 @@
-"""The envs' physics: :class:`cvip_sim.batch.PlantBatch`, ``n`` copies of a plant stepped
+"""The envs' physics: :class:`cvip_sim.sim.batch.PlantBatch`, ``n`` copies of a plant stepped
 one control sample at a time (the plant's own closed-loop path, bit for bit).
 
 Kept as the envs' import point (dm_control's Physics side of the Physics/Task split);
-everything lives in :mod:`cvip_sim.batch`.
+everything lives in :mod:`cvip_sim.sim.batch`.
 """
 
 from __future__ import annotations
 
-from cvip_sim.batch import ROLLOUT_MIN_COPIES, PlantBatch, StepResult, reconstruction_matrix
+from cvip_sim.sim.batch import ROLLOUT_MIN_COPIES, PlantBatch, StepResult, reconstruction_matrix
 
 __all__ = ["ROLLOUT_MIN_COPIES", "PlantBatch", "StepResult", "reconstruction_matrix"]

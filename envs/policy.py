@@ -1,9 +1,9 @@
 """Run a discrete ``control.StateSpace`` controller as a policy of ``cvip/Isolation-v0``.
 
 The same controller object can be scored in the env loop (:class:`StateSpacePolicy`), in a
-direct closed loop on :class:`cvip_sim.plant.Plant` (``Plant.step``, with
+direct closed loop on :class:`cvip_sim.sim.plant.Plant` (``Plant.step``, with
 :meth:`StateSpacePolicy.voltage`: the same bits) and in
-:func:`cvip_sim.closed_loop.run_closed_loop` (same sign convention ``u_pa = C y_ps``, same
+:func:`cvip_sim.control.closed_loop.run_closed_loop` (same sign convention ``u_pa = C y_ps``, same
 stacked ``[[A, B], [C, D]]`` product; its objective RMS agrees to 1e-9, see
 ``tests/test_envs_policy.py``): the adapter only rescales volts to the env's normalised
 action.
@@ -112,7 +112,7 @@ class StateSpacePolicy:
             raise ValueError(
                 f"observation must be a finite vector starting with piezo_1..3, got {obs!r}"
             )
-        # One product with [[A, B], [C, D]] on [x; y], as cvip_sim.closed_loop does, so
+        # One product with [[A, B], [C, D]] on [x; y], as cvip_sim.control.closed_loop does, so
         # both loops compute the controller with the same arithmetic.
         xy = self._xy
         xy[self._nx :] = obs[:3]

@@ -157,10 +157,10 @@ class ShakerFeedforward:
         ``P_st,vc C_vc`` approaches the cold-plate noise model ``G_n`` (thesis Eq. 3-1,
         Figure 3-1; e.g. the causal Wiener filter of ``cvip_sim.control``).
     envelope : bool
-        Modulate ``s`` with the pulse-tube envelope of :mod:`cvip_sim.coldplate`
+        Modulate ``s`` with the pulse-tube envelope of :mod:`cvip_sim.experiments.coldplate`
         (``true_envelope``, mean square 1), which makes the vibration cyclo-stationary as
         on the cryostat (thesis 2-1).
-    coldplate : cvip_sim.coldplate.ColdPlateParams or None
+    coldplate : cvip_sim.experiments.coldplate.ColdPlateParams or None
         Envelope parameters (default: the module's defaults).
     burn_in : float
         Seconds simulated before the episode and dropped, so that it starts stationary.
@@ -170,7 +170,7 @@ class ShakerFeedforward:
     envelope_model : ident.envelope.PeriodicEnvelope or None
         An identified envelope, one channel per input of ``C_vc`` (the ``envelope`` of an
         ``ident.noise_model.NoiseModel``), used instead of the pulse-tube envelope of
-        :mod:`cvip_sim.coldplate` when ``envelope`` is True. :meth:`from_noise_model`
+        :mod:`cvip_sim.experiments.coldplate` when ``envelope`` is True. :meth:`from_noise_model`
         passes the noise model's own.
 
     Raises
@@ -259,7 +259,7 @@ class ShakerFeedforward:
 
         Parameters
         ----------
-        plant : cvip_sim.plant.Plant
+        plant : cvip_sim.sim.plant.Plant
             The plant whose voice coils replay the vibration.
         noise_model : str, os.PathLike or ident.noise_model.NoiseModel
             ``G_n`` and its envelope (thesis 2-1): a file written by
@@ -275,7 +275,7 @@ class ShakerFeedforward:
         -------
         ShakerFeedforward
             ``C_vc`` synthesised as ``cvip-sim closed-loop --noise-model`` does (Eq. 3-2 on
-            :func:`cvip_sim.linearize.linearize` of ``plant``, voice coils to the cold-plate
+            :func:`cvip_sim.sim.linearize.linearize` of ``plant``, voice coils to the cold-plate
             acceleration), modulated by the model's envelope.
 
         Raises
@@ -286,10 +286,10 @@ class ShakerFeedforward:
             A missing or corrupt file (:func:`ident.noise_model.load_noise_model`); a model
             at another sample rate than the plant's control rate, or not 3 x 3.
         """
-        from cvip_sim.closed_loop import VOICE_COIL_NAMES
         from cvip_sim.control.disturbances import COLD_PLATE_OUTPUTS, noise_model_statespace
         from cvip_sim.control.feedforward import shaker_feedforward
-        from cvip_sim.linearize import linearize
+        from cvip_sim.control.ports import VOICE_COIL_NAMES
+        from cvip_sim.sim.linearize import linearize
 
         model = load_coldplate_noise_model(noise_model)
         g_n = noise_model_statespace(model, plant.control_rate)
@@ -328,7 +328,7 @@ class ShakerFeedforward:
 
     def __call__(self, rng: np.random.Generator, n: int, sample_rate: float) -> np.ndarray:
         """Currents ``(n, 3)`` in A for one episode, drawn from ``rng``."""
-        from cvip_sim import coldplate
+        from cvip_sim.experiments import coldplate
 
         self._check_rate(sample_rate)
         ff = self.feedforward
@@ -567,7 +567,7 @@ def calibrate_reward_scale(
 
     Parameters
     ----------
-    plant : cvip_sim.plant.Plant
+    plant : cvip_sim.sim.plant.Plant
     disturbance : callable
         As the env uses it (voice-coil currents, A). If it has a ``shaping(rate)`` method
         (a linear shaping filter of white noise, like :class:`VoiceCoilNoise`), the power is
@@ -630,7 +630,7 @@ def stationary_power(
 
     Parameters
     ----------
-    plant : cvip_sim.plant.Plant
+    plant : cvip_sim.sim.plant.Plant
     shaping : tuple of ndarray
         ``(A, B, C, D)`` at the control rate from unit white noise to the three coil
         currents.
@@ -650,12 +650,12 @@ def stationary_power(
 
     Notes
     -----
-    The plant is :func:`cvip_sim.linearize.linearize` with the signal chain (the
+    The plant is :func:`cvip_sim.sim.linearize.linearize` with the signal chain (the
     reconstruction filter, the DA latency, the ground truth at ``t_{k+1}`` as the plant
     reads it), from the coils to the POI outputs :data:`POI_NAMES`, deviations from the
     equilibrium: the model of ``info["poi_acc"]`` under the coil currents.
     """
-    from cvip_sim.linearize import linearize
+    from cvip_sim.sim.linearize import linearize
 
     lin = linearize(plant, outputs=list(POI_NAMES))
     lifted = control.ss(lin.A, lin.B[:, :3], lin.C, lin.D[:, :3], lin.dt)  # coils only

@@ -11,7 +11,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from cvip_sim.plant import Plant
+from cvip_sim.sim.plant import Plant
 from envs.isolation import IsolationCore
 from envs.task import Disturbance
 

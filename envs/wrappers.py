@@ -1,4 +1,4 @@
-"""Record ``cvip/Isolation-v0`` episodes to rerun ``.rrd`` files (:mod:`cvip_sim.recording`)."""
+"""Record ``cvip/Isolation-v0`` episodes to rerun ``.rrd`` files (:mod:`cvip_sim.viz`)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from cvip_sim.recording import Recorder
+from cvip_sim.viz.recorder import Recorder
 from envs.isolation import IsolationEnv
 
 __all__ = ["RerunRecording"]

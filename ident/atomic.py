@@ -3,7 +3,7 @@
 Every writer that must never leave a half-written file under its final name writes
 through :func:`atomic_target`: in ``ident`` the noise-model and roving-model files
 (:mod:`ident.npzfile`), in ``cvip_sim`` spec files, closed-loop runs and controllers
-(``cvip_sim.atomic`` re-exports it). It lives in ``ident`` because ``ident`` must not
+(they import it from here). It lives in ``ident`` because ``ident`` must not
 import ``cvip_sim``. Campaign datasets grow under ``<path>.partial`` instead, so that an
 interrupted campaign can be resumed (:mod:`ident.data`).
 """

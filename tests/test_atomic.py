@@ -2,7 +2,7 @@
 
 import pytest
 
-from cvip_sim.atomic import atomic_target
+from ident.atomic import atomic_target
 
 
 def test_success_replaces_and_leaves_no_temporary(tmp_path):

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from cvip_sim.campaign import chain_config, run_campaign, run_experiment
-from cvip_sim.campaign_spec import CampaignSpec
-from cvip_sim.params import PlatformParams
-from cvip_sim.plant import Plant
-from cvip_sim.records import from_plain
+from cvip_sim.experiments.campaign import chain_config, run_campaign, run_experiment
+from cvip_sim.experiments.spec import CampaignSpec
+from cvip_sim.sim.params import PlatformParams
+from cvip_sim.sim.plant import Plant
+from cvip_sim.sim.records import from_plain
 from ident.data import iter_tree, load_campaign
 
 SHORT = {"duration": 1.0, "settle": 0.2}

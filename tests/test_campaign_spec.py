@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from cvip_sim.campaign_spec import CampaignSpec, parse_positions
-from cvip_sim.excitation import WhiteNoiseExcitation
+from cvip_sim.experiments.excitation import WhiteNoiseExcitation
+from cvip_sim.experiments.spec import CampaignSpec, parse_positions
 
 
 def test_defaults_follow_the_thesis():

@@ -6,9 +6,11 @@ import control
 import numpy as np
 import pytest
 
-from cvip_sim import closed_loop as cl
-from cvip_sim.commands import closed_loop as cmd
-from cvip_sim.params import PlatformParams
+from cvip_sim.cli import closed_loop as cmd
+from cvip_sim.control import closed_loop as cl
+from cvip_sim.control import design as recipes
+from cvip_sim.control import disturbances
+from cvip_sim.sim.params import PlatformParams
 
 DT = 1e-3
 
@@ -45,9 +47,9 @@ def test_controller_file_round_trip(tmp_path):
 
 
 def test_noise_shaping_filter_has_the_requested_stationary_rms():
-    white = cmd.noise_shaping_filter(0.2, None)
+    white = disturbances.noise_shaping_filter(0.2, None)
     np.testing.assert_allclose(white.D, 0.2 * np.eye(3))
-    f = cmd.noise_shaping_filter(0.1, (5.0, 60.0))
+    f = disturbances.noise_shaping_filter(0.1, (5.0, 60.0))
     assert list(f.output_labels) == list(cl.VOICE_COIL_NAMES)
     # Stationary variance of each output for unit white inputs: trace of C P C^T + D D^T.
     from scipy import linalg
@@ -77,19 +79,19 @@ def test_noise_shaping_filter_has_the_requested_stationary_rms():
 
 def test_payload_variant_scales_only_the_payload():
     p = PlatformParams()
-    heavy = cmd.payload_variant(p, 1.2)
+    heavy = recipes.payload_variant(p, 1.2)
     assert heavy.payload.mass == pytest.approx(1.2 * p.payload.mass)
     assert heavy.stacks == p.stacks and heavy.ring == p.ring
     with pytest.raises(ValueError, match="scale"):
-        cmd.payload_variant(p, 0.0)
+        recipes.payload_variant(p, 0.0)
 
 
 def test_design_controller_refuses_unknown_kinds_and_missing_models():
     lin = control.ss([], [], [], np.zeros((3, 3)), DT)
     with pytest.raises(ValueError, match="one of"):
-        cmd.design_controller("lqg", lin)
+        recipes.design_controller("lqg", lin)
     with pytest.raises(ValueError, match="disturbance model"):
-        cmd.design_controller("wiener", lin)
+        recipes.design_controller("wiener", lin)
 
 
 @pytest.mark.slow

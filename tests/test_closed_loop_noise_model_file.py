@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from cvip_sim.commands.closed_loop import (
+from cvip_sim.control.disturbances import (
     coldplate_noise_model,
     identify_coldplate_model,
     noise_model_statespace,

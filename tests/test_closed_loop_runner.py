@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from cvip_sim import closed_loop as cl
-from cvip_sim.plant import Plant
-from cvip_sim.signal_chain import SignalChainConfig
+from cvip_sim.control import closed_loop as cl
+from cvip_sim.sim.plant import Plant
+from cvip_sim.sim.signal_chain import SignalChainConfig
 
 DT = 1e-3
 
@@ -251,8 +251,8 @@ LINEAR_Y = ["poi_a_x", "poi_a_y", "poi_a_z"]
 
 @pytest.fixture(scope="module")
 def ideal_linear():
-    from cvip_sim.commands.closed_loop import linear_outputs
-    from cvip_sim.linearize import linearize
+    from cvip_sim.control.design import linear_outputs
+    from cvip_sim.sim.linearize import linearize
 
     p = Plant(chain=SignalChainConfig(noise=False, quantisation=False))
     return p, linearize(p, outputs=linear_outputs())
@@ -265,7 +265,7 @@ def iff_tuning(ideal_linear):
 
 def _linear_transmissibility_peaks(sys, band):
     """Peak dB of the (well-posed, 3 coils -> 3 DOF) linear-acceleration diagonal."""
-    from cvip_sim import metrics
+    from cvip_sim.control import metrics
 
     f = np.arange(band[0], band[1], 0.01)
     t = metrics.transmissibility_exact(
@@ -275,7 +275,7 @@ def _linear_transmissibility_peaks(sys, band):
 
 
 def test_tuned_iff_lowers_the_exact_16_and_30_hz_peaks_by_10_db(ideal_linear, iff_tuning):
-    from cvip_sim.metrics import feedback_interconnection, stability
+    from cvip_sim.control.metrics import feedback_interconnection, stability
 
     _, lin = ideal_linear
     tuning = iff_tuning
@@ -295,7 +295,7 @@ def test_tuned_iff_lowers_the_exact_16_and_30_hz_peaks_by_10_db(ideal_linear, if
 
 
 def test_iff_tuning_keeps_its_gain_margin_to_the_root_locus_limit(ideal_linear, iff_tuning):
-    from cvip_sim.metrics import feedback_interconnection, stability
+    from cvip_sim.control.metrics import feedback_interconnection, stability
 
     _, lin = ideal_linear
     tuning = iff_tuning
@@ -318,8 +318,8 @@ def test_the_gain_margin_keeps_sensor_noise_off_the_232_hz_table_pole(ideal_line
     # Sensor noise (the charge amplifier's 1e-5 V/sqrt(Hz)) enters at the piezo readings;
     # near the stability limit it rings the barely damped closed-loop table pole, which
     # made IFF worse than passive on the POI RMS with the default chain.
-    from cvip_sim import metrics
-    from cvip_sim.params import ChargeAmplifierParams
+    from cvip_sim.control import metrics
+    from cvip_sim.sim.params import ChargeAmplifierParams
 
     _, lin = ideal_linear
     density = ChargeAmplifierParams().noise_density
@@ -372,7 +372,7 @@ def test_mujoco_h1_resolves_the_16_hz_reduction_of_the_tuned_iff(ideal_linear, i
 
 
 def test_an_unstable_loop_raises_or_stops_with_the_reason(plant, tmp_path):
-    from cvip_sim.errors import PlantDivergedError
+    from cvip_sim.sim.errors import PlantDivergedError
 
     d = cl.noise_disturbance(0.5, rms=0.1, seed=15)
     # A huge static gain drives the stacks rail to rail from sample to sample; without a
@@ -438,7 +438,7 @@ def test_evaluate_figures_on_known_signals():
 
 
 def test_a_controller_that_overflows_stops_the_run_with_its_reason(plant):
-    from cvip_sim.errors import PlantDivergedError
+    from cvip_sim.sim.errors import PlantDivergedError
 
     d = cl.noise_disturbance(0.5, rms=0.1, seed=17)
     runaway = control.ss(

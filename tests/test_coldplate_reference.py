@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from cvip_sim import coldplate as cp
+from cvip_sim.experiments import coldplate as cp
 
 P = cp.DEFAULT_PARAMS
 

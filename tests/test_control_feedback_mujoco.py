@@ -8,33 +8,34 @@ import pytest
 
 @pytest.mark.slow
 def test_the_wiener_filter_runs_with_sensor_noise_and_beats_iff():
-    from cvip_sim import closed_loop as cl
-    from cvip_sim.commands import closed_loop as cmd
+    from cvip_sim.control import closed_loop as cl
+    from cvip_sim.control import design as recipes
+    from cvip_sim.control import disturbances
     from cvip_sim.control.feedforward import shaker_feedforward
     from cvip_sim.control.weighting import band_weighting
-    from cvip_sim.linearize import linearize
-    from cvip_sim.plant import Plant
+    from cvip_sim.sim.linearize import linearize
+    from cvip_sim.sim.plant import Plant
 
     plant = Plant()  # default chain: charge-amplifier noise and ADC quantisation on
     assert plant.chain.noise and plant.chain.quantisation
-    lin = linearize(plant, outputs=cmd.linear_outputs())
-    g_n = cmd.coldplate_noise_model(seed=0, sample_rate=plant.control_rate)
+    lin = linearize(plant, outputs=recipes.linear_outputs())
+    g_n = disturbances.coldplate_noise_model(seed=0, sample_rate=plant.control_rate)
     c_vc = shaker_feedforward(
-        lin, g_n, u=list(cl.VOICE_COIL_NAMES), y=list(cmd.COLD_PLATE_OUTPUTS)
+        lin, g_n, u=list(cl.VOICE_COIL_NAMES), y=list(disturbances.COLD_PLATE_OUTPUTS)
     )
-    wiener = cmd.design_controller("wiener", lin, c_vc)
+    wiener = recipes.design_controller("wiener", lin, c_vc)
     assert wiener.nstates < 100
-    iff = cmd.design_controller("iff", lin)
+    iff = recipes.design_controller("iff", lin)
     dist = cl.feedforward_disturbance(c_vc, 5.0, sample_rate=plant.control_rate, seed=0)
     open_loop = cl.run_open_loop(plant, dist, seed=1)
-    j = band_weighting([f"poi_{x}" for x in cmd.OBJECTIVE], lin.dt)
+    j = band_weighting([f"poi_{x}" for x in recipes.OBJECTIVE], lin.dt)
     reports = {}
     for name, k in (("wiener", wiener), ("iff", iff)):
         rec = cl.run_closed_loop(plant, k, dist, seed=1)
         assert rec.divergence is None
         assert np.all(rec.saturated == 0), name
         reports[name] = cl.evaluate(
-            rec, open_loop, weighting=j, linear_plant=lin, objective=cmd.OBJECTIVE
+            rec, open_loop, weighting=j, linear_plant=lin, objective=recipes.OBJECTIVE
         )
     assert reports["wiener"].stability.stable
     # 12 s runs: Wiener 7.46 dB, IFF 4.66 dB; 5 s runs leave a margin for the estimate

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from test_control_models import cold_plate_noise_model, cvip_test_plant
 
-from cvip_sim.commands import closed_loop as cmd
+from cvip_sim.control import design as recipes
 from cvip_sim.control.baselines import iff_controller, tune_iff
 from cvip_sim.control.feedback import (
     augmented_problem,
@@ -57,13 +57,13 @@ def true_cost(plant, cvc, noise, controller):
 def test_the_noise_model_of_the_plant_matches_its_readings_at_rest(design):
     """Measured lag-one correlation: -0.006 behind the default Butterworth chain (the
     noise is nearly white at 1 kHz), -0.08 behind the FIRs."""
-    from cvip_sim.plant import Plant
-    from cvip_sim.signal_chain import SignalChainConfig
+    from cvip_sim.sim.plant import Plant
+    from cvip_sim.sim.signal_chain import SignalChainConfig
 
     plant = Plant(
         chain=SignalChainConfig() if design == "butterworth" else SignalChainConfig.fir()
     )
-    model = cmd.sensor_noise_model(plant)
+    model = recipes.sensor_noise_model(plant)
     assert list(model.output_labels) == ["piezo_1", "piezo_2", "piezo_3"]
     assert model.ninputs == 3 * plant.chain.decimation
     rec = plant.run(np.zeros((5000, 6)), seed=4)
@@ -84,26 +84,26 @@ def test_the_noise_model_of_the_plant_matches_its_readings_at_rest(design):
     else:
         assert np.all(np.abs(cov1 / cov0) < 0.02)
         # the default plant's model is built without a plant
-        default = cmd.sensor_noise_model()
+        default = recipes.sensor_noise_model()
         np.testing.assert_array_equal(np.asarray(default.D), np.asarray(model.D))
 
 
 def test_ideal_sensors_have_no_noise_and_unknown_channels_are_refused():
-    from cvip_sim.plant import Plant
-    from cvip_sim.signal_chain import SignalChainConfig
+    from cvip_sim.sim.plant import Plant
+    from cvip_sim.sim.signal_chain import SignalChainConfig
 
     ideal = Plant(chain=SignalChainConfig(noise=False, quantisation=False))
-    model = cmd.sensor_noise_model(ideal)
+    model = recipes.sensor_noise_model(ideal)
     assert h2_norm_squared(model) == 0.0
     only_adc = Plant(chain=SignalChainConfig(noise=False))
     q = only_adc.chain.adc_lsb_volts
     # quantisation alone: q^2 / 12 per converter sample through the anti-alias filter
-    taps = np.asarray(cmd.sensor_noise_model(only_adc, names=["piezo_2"]).D)
-    var = h2_norm_squared(cmd.sensor_noise_model(only_adc, names=["piezo_2"]))
+    taps = np.asarray(recipes.sensor_noise_model(only_adc, names=["piezo_2"]).D)
+    var = h2_norm_squared(recipes.sensor_noise_model(only_adc, names=["piezo_2"]))
     assert taps.shape == (1, only_adc.chain.decimation)
     assert 0.05 * q**2 / 12 < var < q**2 / 12
     with pytest.raises(KeyError, match="piezo_9"):
-        cmd.sensor_noise_model(ideal, names=["piezo_9"])
+        recipes.sensor_noise_model(ideal, names=["piezo_9"])
 
 
 def test_designing_with_the_real_sensor_noise_beats_the_regulariser(plant, cvc, noise):
@@ -202,7 +202,7 @@ def test_a_reduced_cautious_design_stays_stable_on_the_variants(plant, cvc, nois
 
 
 def test_the_command_rms_of_the_recipes_is_that_of_the_youla_parameter(plant, cvc, noise):
-    from cvip_sim.commands.closed_loop import _command_rms
+    from cvip_sim.control.design import _command_rms
     from cvip_sim.control.statespace import series
     from cvip_sim.control.wiener import youla_parameter
 
@@ -221,7 +221,7 @@ def test_design_controller_refuses_a_bad_command_limit():
 
     lin = control.ss([], [], [], np.zeros((15, 6)), 1e-3)
     with pytest.raises(ValueError, match="command_limit"):
-        cmd.design_controller("wiener", lin, lin, command_limit=-1.0)
+        recipes.design_controller("wiener", lin, lin, command_limit=-1.0)
     with pytest.raises(ValueError, match="reduction_rtol"):
-        cmd._tightening(0.0)
-    assert cmd._tightening(1e-2) == [1e-2, 1e-3, 1e-4, None]
+        recipes._tightening(0.0)
+    assert recipes._tightening(1e-2) == [1e-2, 1e-3, 1e-4, None]

@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from cvip_sim import closed_loop as cl
-from cvip_sim.commands.closed_loop import COLD_PLATE_OUTPUTS, coldplate_noise_model
+from cvip_sim.control import closed_loop as cl
+from cvip_sim.control.disturbances import COLD_PLATE_OUTPUTS, coldplate_noise_model
 from cvip_sim.control.feedforward import (
     EFFORT_CORNER_HZ,
     EFFORT_WEIGHT,
@@ -29,9 +29,9 @@ from cvip_sim.control.feedforward import (
     shaker_feedforward_noncausal,
 )
 from cvip_sim.control.statespace import freqresp, peak_gain, select
-from cvip_sim.linearize import linearize
-from cvip_sim.params import PlatformParams
-from cvip_sim.plant import Plant
+from cvip_sim.sim.linearize import linearize
+from cvip_sim.sim.params import PlatformParams
+from cvip_sim.sim.plant import Plant
 
 U, Y = list(cl.VOICE_COIL_NAMES), list(COLD_PLATE_OUTPUTS)
 BAND = (5.0, 400.0)

@@ -8,17 +8,17 @@ import control
 import numpy as np
 import pytest
 
-from cvip_sim import metrics
-from cvip_sim.campaign import platform_frames
-from cvip_sim.closed_loop import SENSOR_NAMES
+from cvip_sim.control import metrics
 from cvip_sim.control.identified import (
     MIN_MODE_HZ,
     grid_gain,
     identified_plant,
     platform_points,
 )
-from cvip_sim.plant import TRUTH_COMPONENTS, Plant
-from cvip_sim.signal_chain import SignalChainConfig
+from cvip_sim.control.ports import SENSOR_NAMES
+from cvip_sim.experiments.campaign import platform_frames
+from cvip_sim.sim.plant import TRUTH_COMPONENTS, Plant
+from cvip_sim.sim.signal_chain import SignalChainConfig
 from ident.rigid_body import MountFrames
 from ident.roving import RovingModel, RovingSettings
 
@@ -97,7 +97,7 @@ def _as_roving_model(sys: control.StateSpace, positions=ROVING) -> RovingModel:
 
 @pytest.fixture(scope="module")
 def truth_and_model():
-    from cvip_sim.linearize import linearize
+    from cvip_sim.sim.linearize import linearize
 
     plant = Plant(chain=SignalChainConfig(noise=False, quantisation=False))
     lin = linearize(plant, outputs=[*SENSOR_NAMES, *TRUTH])
@@ -170,10 +170,10 @@ def ideal_campaign_designs(tmp_path_factory):
     payload 8, 9, 11), all actuators excited for 12 s; PO-MOESP (n = 60, s = 50,
     Listing B.27's stabilisation); the design plant of Eq. 2-102.
     """
-    from cvip_sim.campaign import run_campaign
-    from cvip_sim.campaign_spec import CampaignSpec
-    from cvip_sim.commands.closed_loop import linear_outputs
-    from cvip_sim.linearize import linearize
+    from cvip_sim.control.design import linear_outputs
+    from cvip_sim.experiments.campaign import run_campaign
+    from cvip_sim.experiments.spec import CampaignSpec
+    from cvip_sim.sim.linearize import linearize
     from ident.data import load_campaign
     from ident.preprocess import preprocess
     from ident.roving import ReferenceObservabilityWarning, identify_roving
@@ -208,8 +208,8 @@ def test_iff_designed_on_an_identified_model_keeps_80_percent_of_its_improvement
 ):
     # IFF tuned on the identified plant and on the true linearisation, both run in MuJoCo
     # on one coil-noise disturbance.
-    from cvip_sim import closed_loop as cl
-    from cvip_sim.commands.closed_loop import design_controller
+    from cvip_sim.control import closed_loop as cl
+    from cvip_sim.control.design import design_controller
 
     plant, lin, ident_plant, _ = ideal_campaign_designs
     k_true = design_controller("iff", lin)
@@ -237,27 +237,28 @@ def test_wiener_designed_on_an_identified_model_keeps_80_percent_of_its_improvem
     # both run in MuJoCo on one disturbance realisation. Measured: 8.63 dB true, 8.52 dB
     # identified (99 %). Before (effort weight 1e-3, drift mode kept) the identified
     # design's loop had a pole at |z| = 1.00028 (0.36 Hz) on the plant and diverged.
-    from cvip_sim import closed_loop as cl
-    from cvip_sim.commands import closed_loop as cmd
+    from cvip_sim.control import closed_loop as cl
+    from cvip_sim.control import design as recipes
+    from cvip_sim.control import disturbances
     from cvip_sim.control.feedforward import shaker_feedforward
     from cvip_sim.control.weighting import band_weighting
 
     plant, lin, ident_plant, _ = ideal_campaign_designs
-    g_n = cmd.coldplate_noise_model(seed=0, sample_rate=plant.control_rate)
+    g_n = disturbances.coldplate_noise_model(seed=0, sample_rate=plant.control_rate)
     c_vc = shaker_feedforward(
-        lin, g_n, u=list(cl.VOICE_COIL_NAMES), y=list(cmd.COLD_PLATE_OUTPUTS)
+        lin, g_n, u=list(cl.VOICE_COIL_NAMES), y=list(disturbances.COLD_PLATE_OUTPUTS)
     )
     dist = cl.feedforward_disturbance(c_vc, 12.0, sample_rate=plant.control_rate, seed=0)
     open_loop = cl.run_open_loop(plant, dist, seed=1)
-    j = band_weighting([f"poi_{x}" for x in cmd.OBJECTIVE], lin.dt)
+    j = band_weighting([f"poi_{x}" for x in recipes.OBJECTIVE], lin.dt)
     gains = {}
-    for name, design in (("true", lin), ("identified", ident_plant)):
-        k = cmd.design_controller("wiener", design, c_vc)
+    for name, plant_model in (("true", lin), ("identified", ident_plant)):
+        k = recipes.design_controller("wiener", plant_model, c_vc)
         loop = metrics.feedback_interconnection(lin, k)
         assert metrics.stability(np.linalg.eigvals(loop.A), lin.dt).stable, name
         rec = cl.run_closed_loop(plant, k, dist, seed=1)
         assert rec.divergence is None, name
-        rep = cl.evaluate(rec, open_loop, weighting=j, objective=cmd.OBJECTIVE)
+        rep = cl.evaluate(rec, open_loop, weighting=j, objective=recipes.OBJECTIVE)
         gains[name] = rep.weighted_reduction_db
     assert gains["true"] > 6.0
     assert gains["identified"] >= 0.8 * gains["true"]
@@ -314,8 +315,9 @@ def test_a_drift_mode_left_in_the_design_plant_spoils_the_wiener_design(truth_an
     # cold-plate disturbance. With the drift kept, the filter's loop on the plant has a
     # pole at |z| = 1 + 9e-7 here; on two of seven real 12 s campaigns the drift's DC gain
     # set the peak gains that scale the regularisers and the filter did nothing (0.02 dB).
-    from cvip_sim import closed_loop as cl
-    from cvip_sim.commands import closed_loop as cmd
+    from cvip_sim.control import closed_loop as cl
+    from cvip_sim.control import design as recipes
+    from cvip_sim.control import disturbances
     from cvip_sim.control.feedforward import shaker_feedforward
     from cvip_sim.control.statespace import (
         close_loop,
@@ -329,18 +331,18 @@ def test_a_drift_mode_left_in_the_design_plant_spoils_the_wiener_design(truth_an
     lin, model = truth_and_model
     frames, pts = _world_frames(), platform_points()
     kw = {"cold_plate": pts["cold_plate"], "poi": pts["poi"]}
-    g_n = cmd.coldplate_noise_model(seed=0, sample_rate=1.0 / lin.dt)
+    g_n = disturbances.coldplate_noise_model(seed=0, sample_rate=1.0 / lin.dt)
     c_vc = shaker_feedforward(
-        lin, g_n, u=list(cl.VOICE_COIL_NAMES), y=list(cmd.COLD_PLATE_OUTPUTS)
+        lin, g_n, u=list(cl.VOICE_COIL_NAMES), y=list(disturbances.COLD_PLATE_OUTPUTS)
     )
-    z = [f"poi_{c}" for c in cmd.OBJECTIVE]
+    z = [f"poi_{c}" for c in recipes.OBJECTIVE]
     j = band_weighting(z, lin.dt)
     d = list(c_vc.output_labels)
     passive = h2_norm_squared(series(j, select(lin, inputs=d, outputs=z), c_vc))
 
     def reduction_db(min_hz):
         design = identified_plant(_drifting(model), frames, min_mode_hz=min_hz, **kw)
-        k = cmd.design_controller("wiener", design, c_vc)
+        k = recipes.design_controller("wiener", design, c_vc)
         if np.max(np.abs(closed_loop_poles(lin, k))) >= 1.0:
             return -np.inf  # unstable on the plant
         loop = series(j, select(close_loop(lin, k), inputs=d, outputs=z), c_vc)
@@ -378,7 +380,7 @@ def _saved(model: RovingModel, path, steps=()):
 
 
 def test_a_design_model_file_gets_back_the_delay_its_data_lost(truth_and_model, tmp_path):
-    from cvip_sim.commands.closed_loop import load_design_plant
+    from cvip_sim.control.design import load_design_plant
     from ident.preprocess import StepRecord
 
     lin, model = truth_and_model
@@ -400,7 +402,7 @@ def test_a_design_model_file_gets_back_the_delay_its_data_lost(truth_and_model, 
 
 def test_a_design_model_file_it_cannot_use_is_refused_by_name(truth_and_model, tmp_path):
     from cvip_sim.cli import main
-    from cvip_sim.commands.closed_loop import load_design_plant
+    from cvip_sim.control.design import load_design_plant
     from ident.preprocess import StepRecord
 
     _, model = truth_and_model

@@ -1,4 +1,4 @@
-"""The campaign's rerun recording and PSD plots (cvip_sim.campaign_recording), read back."""
+"""The campaign's rerun recording and PSD plots (cvip_sim.viz.campaign), read back."""
 
 from __future__ import annotations
 
@@ -11,8 +11,11 @@ import pytest
 import rerun
 from rerun.chunk import RrdReader
 
-from cvip_sim.campaign import ExperimentResult
-from cvip_sim.campaign_recording import (
+from cvip_sim.experiments.campaign import ExperimentResult
+from cvip_sim.experiments.spec import CampaignSpec
+from cvip_sim.sim.model import build_model
+from cvip_sim.viz import layout as L
+from cvip_sim.viz.campaign import (
     TRUTH_UNITS,
     CampaignLogger,
     log_missing,
@@ -22,11 +25,7 @@ from cvip_sim.campaign_recording import (
     roving_site,
     run_recorded_campaign,
 )
-from cvip_sim.campaign_spec import CampaignSpec
-from cvip_sim.model import build_model
-from cvip_sim.recording import Recorder
-from cvip_sim.recording import layout as L
-from cvip_sim.recording.recorder import ACTIVE_SITE_RGBA
+from cvip_sim.viz.recorder import ACTIVE_SITE_RGBA, Recorder
 from ident.data import ExperimentTruth
 from ident.experiment import RovingExperiment
 from ident.rigid_body import DOF_NAMES
@@ -331,7 +330,7 @@ def test_resumed_experiments_are_logged_from_the_dataset(tiny_run):
 
 
 def test_failed_run_leaves_no_recording(tmp_path, monkeypatch):
-    import cvip_sim.campaign as campaign_mod
+    import cvip_sim.experiments.campaign as campaign_mod
 
     def boom(*args, **kwargs):
         raise RuntimeError("simulated crash")

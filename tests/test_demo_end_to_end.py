@@ -1,4 +1,4 @@
-"""``cvip-sim demo`` (cvip_sim.demo): the pipeline at a reduced size, and its outputs read back."""
+"""``cvip-sim demo`` (cvip_sim.cli.demo_pipeline): the pipeline at a reduced size, read back."""
 
 from __future__ import annotations
 
@@ -10,11 +10,11 @@ import pytest
 import rerun
 from test_demo_campaign_rrd import blueprint_origins, read_rrd, scalars, static
 
-from cvip_sim import demo as demo_mod
-from cvip_sim.campaign_recording import roving_label
-from cvip_sim.demo import DEMO_FILES, DemoConfig, run_demo, voice_coil_experiments
-from cvip_sim.recording import layout as L
-from cvip_sim.recording import vaf_markdown
+from cvip_sim.cli import demo_pipeline as demo_mod
+from cvip_sim.cli.demo_pipeline import DEMO_FILES, DemoConfig, run_demo, voice_coil_experiments
+from cvip_sim.viz import layout as L
+from cvip_sim.viz.campaign import roving_label
+from cvip_sim.viz.recorder import vaf_markdown
 from ident.experiment import RovingExperiment
 
 #: The reduced demo of CI: 2 positions, 4 s (3 s train), order 8, s = 20, both controllers
@@ -69,7 +69,7 @@ def demo_run(tmp_path_factory):
 
 @pytest.mark.slow
 def test_demo_writes_every_output(demo_run):
-    from cvip_sim.closed_loop import load_runs
+    from cvip_sim.control.closed_loop import load_runs
     from ident.data import load_campaign
 
     out, result, _ = demo_run
@@ -172,7 +172,7 @@ def test_demo_recording_holds_the_campaign_and_the_identification(demo_run):
 
 @pytest.mark.slow
 def test_demo_closed_loop_is_printed_saved_and_recorded(demo_run):
-    from cvip_sim.closed_loop import load_runs
+    from cvip_sim.control.closed_loop import load_runs
 
     out, result, lines = demo_run
     assert not result.skipped and not result.failed
@@ -194,8 +194,8 @@ def test_demo_closed_loop_is_printed_saved_and_recorded(demo_run):
     # Three pedestal -> POI paths per controller, on increasing frequencies.
     assert ol.shape == clo.shape and ol.shape[1] == 3 * len(LABELS) and np.all(np.diff(f) > 0)
     # The weighted reductions printed are those of the saved runs.
-    from cvip_sim.closed_loop import evaluate
-    from cvip_sim.commands.closed_loop import OBJECTIVE
+    from cvip_sim.control.closed_loop import evaluate
+    from cvip_sim.control.design import OBJECTIVE
     from cvip_sim.control.weighting import band_weighting
 
     j = band_weighting([f"poi_{c}" for c in OBJECTIVE], 1e-3)
@@ -212,16 +212,17 @@ def test_missing_closed_loop_module_is_reported_not_hidden(monkeypatch):
     real = importlib.import_module
 
     def import_module(name, *args):
-        if name == "cvip_sim.demo_loop":
+        if name == "cvip_sim.cli.demo_loop":
             raise ModuleNotFoundError(
-                "No module named 'cvip_sim.closed_loop'", name="cvip_sim.closed_loop"
+                "No module named 'cvip_sim.control.closed_loop'",
+                name="cvip_sim.control.closed_loop",
             )
         return real(name, *args)
 
     monkeypatch.setattr(demo_mod.importlib, "import_module", import_module)
     loop, reason = demo_mod.closed_loop_stage(SMALL, None, print)
     assert loop is None
-    assert "'cvip_sim.closed_loop'" in reason and "not available in this version" in reason
+    assert "'cvip_sim.control.closed_loop'" in reason and "not available in this version" in reason
 
 
 def test_no_controller_is_a_named_skip():
@@ -280,13 +281,13 @@ def test_demo_command_is_registered():
     from cvip_sim.cli import build_parser
 
     args = build_parser().parse_args(["demo", "--out", "somewhere"])
-    assert args.out == "somewhere" and args.func.__module__ == "cvip_sim.commands.demo"
+    assert args.out == "somewhere" and args.func.__module__ == "cvip_sim.cli.demo"
 
 
 @pytest.mark.slow
 def test_a_failed_controller_makes_the_demo_incomplete_with_its_outputs(tmp_path, monkeypatch):
-    from cvip_sim import campaign_recording
-    from cvip_sim.demo_loop import DemoLoop
+    from cvip_sim.cli.demo_loop import DemoLoop
+    from cvip_sim.viz import campaign as campaign_recording
 
     failures = {"shaker feedforward C_vc": "design failed: no Riccati solution"}
     failures["IFF"] = "not run: no shaker feedforward C_vc"

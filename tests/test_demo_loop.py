@@ -1,4 +1,4 @@
-"""The demo's closed-loop results (cvip_sim.demo_loop.DemoLoop): figures and recording."""
+"""The demo's closed-loop results (cvip_sim.cli.demo_loop.DemoLoop): figures and recording."""
 
 from __future__ import annotations
 
@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from test_demo_campaign_rrd import read_rrd, scalars, static
 
-from cvip_sim.demo_loop import PATHS, DemoLoop
-from cvip_sim.plant import TRUTH_COMPONENTS, TRUTH_UNITS
-from cvip_sim.recording import Recorder
-from cvip_sim.recording import layout as L
+from cvip_sim.cli.demo_loop import PATHS, DemoLoop
+from cvip_sim.sim.plant import TRUTH_COMPONENTS, TRUTH_UNITS
+from cvip_sim.viz import layout as L
+from cvip_sim.viz.recorder import Recorder
 
 N, FS, F = 300, 1000.0, 33
 
@@ -147,7 +147,7 @@ def stability(stable: bool):
 
 
 def test_verdict_fails_unstable_and_worse_controllers():
-    from cvip_sim.demo_loop import verdict
+    from cvip_sim.cli.demo_loop import verdict
 
     good = SimpleNamespace(stability=stability(True), weighted_reduction_db=3.2)
     assert verdict(good) == ""
@@ -169,7 +169,7 @@ def test_a_worse_controller_is_a_failure_with_its_run_kept(monkeypatch):
     import control
 
     from cvip_sim import closed_loop, demo_loop
-    from cvip_sim.errors import PlantDivergedError
+    from cvip_sim.sim.errors import PlantDivergedError
 
     designed = {}
 
@@ -209,7 +209,7 @@ def test_a_worse_controller_is_a_failure_with_its_run_kept(monkeypatch):
     assert all(v >= 0 for v in loop.timings.values())
     # Both designs get the sensor noise of the plant they run on.
     assert set(designed) == {"iff", "wiener"}
-    from cvip_sim.commands.closed_loop import sensor_noise_model
+    from cvip_sim.control.design import sensor_noise_model
 
     noise, want = designed["wiener"]["noise_model"], sensor_noise_model()  # default chain
     assert designed["iff"]["noise_model"] is noise
@@ -223,7 +223,7 @@ def test_a_worse_controller_is_a_failure_with_its_run_kept(monkeypatch):
 def test_a_design_that_cannot_be_done_is_a_named_failure(monkeypatch):
     import control
 
-    from cvip_sim import demo_loop
+    from cvip_sim.cli import demo_loop
 
     riccati = "inner_outer: the Riccati equation has no stabilising solution"
 
@@ -269,7 +269,7 @@ def test_a_design_that_cannot_be_done_is_a_named_failure(monkeypatch):
 @pytest.mark.slow
 def test_a_diverging_loop_is_a_named_failure_not_a_crash(monkeypatch):
     from cvip_sim import closed_loop, demo_loop
-    from cvip_sim.errors import PlantDivergedError
+    from cvip_sim.sim.errors import PlantDivergedError
 
     def diverge(*args, **kwargs):
         raise PlantDivergedError(0.1, "qpos", "runaway motion")

@@ -9,9 +9,9 @@ import control
 import numpy as np
 import pytest
 
-from cvip_sim import demo as demo_mod
-from cvip_sim.commands import demo as demo_cmd
-from cvip_sim.demo import structural_subsystem, summary_lines
+from cvip_sim.cli import demo as demo_cmd
+from cvip_sim.cli import demo_pipeline as demo_mod
+from cvip_sim.cli.demo_pipeline import structural_subsystem, summary_lines
 
 
 def chain_system() -> control.StateSpace:
@@ -48,8 +48,8 @@ def test_structural_subsystem_drops_only_idle_states_and_keeps_the_response():
 
 
 def test_structural_subsystem_of_the_true_model_matches_its_frequency_response():
-    from cvip_sim.linearize import linearize
-    from cvip_sim.plant import Plant
+    from cvip_sim.sim.linearize import linearize
+    from cvip_sim.sim.plant import Plant
 
     sys_ = linearize(Plant(table="tightened", roving_position=4))
     refs = ["piezo_1", "piezo_2", "piezo_3", "acc_1_x", "acc_1_y", "acc_1_z"]

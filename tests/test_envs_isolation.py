@@ -13,8 +13,8 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import envs
-from cvip_sim.batch import reconstruction_matrix
-from cvip_sim.plant import Plant
+from cvip_sim.sim.batch import reconstruction_matrix
+from cvip_sim.sim.plant import Plant
 from envs.isolation import IsolationEnv
 
 SCALE = 0.1  # reward_scale for tests that do not look at the calibration

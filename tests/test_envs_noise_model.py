@@ -10,11 +10,11 @@ import pytest
 from scipy import signal
 from test_envs_task import lowpass_feedforward
 
-from cvip_sim.closed_loop import VOICE_COIL_NAMES
 from cvip_sim.control.disturbances import COLD_PLATE_OUTPUTS, noise_model_statespace
 from cvip_sim.control.feedforward import shaker_feedforward
-from cvip_sim.linearize import linearize
-from cvip_sim.plant import Plant
+from cvip_sim.control.ports import VOICE_COIL_NAMES
+from cvip_sim.sim.linearize import linearize
+from cvip_sim.sim.plant import Plant
 from envs.isolation import IsolationEnv
 from envs.task import ShakerFeedforward, VoiceCoilNoise, stationary_power
 from ident.envelope import PeriodicEnvelope

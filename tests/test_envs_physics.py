@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cvip_sim.plant import Plant
-from cvip_sim.signal_chain import ReconstructionStage, SignalChainConfig
+from cvip_sim.sim.plant import Plant
+from cvip_sim.sim.signal_chain import ReconstructionStage, SignalChainConfig
 from envs.physics import PlantBatch, reconstruction_matrix
 
 

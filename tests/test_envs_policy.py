@@ -6,7 +6,7 @@ import control
 import numpy as np
 import pytest
 
-from cvip_sim.plant import Plant
+from cvip_sim.sim.plant import Plant
 from envs.isolation import IsolationEnv
 from envs.policy import StateSpacePolicy
 
@@ -93,7 +93,7 @@ def test_saturation_raises_or_clips():
 
 
 def test_env_loop_and_closed_loop_runner_agree(plant):
-    from cvip_sim import closed_loop
+    from cvip_sim.control import closed_loop
 
     eye = np.eye(3)
     k = control.ss(

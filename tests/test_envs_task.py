@@ -10,11 +10,11 @@ import pytest
 from scipy import signal
 
 import envs.task
-from cvip_sim import coldplate
-from cvip_sim.commands.closed_loop import OBJECTIVE
+from cvip_sim.control.design import OBJECTIVE
 from cvip_sim.control.weighting import band_weighting
-from cvip_sim.plant import Plant
-from cvip_sim.signal_chain import SignalChainConfig
+from cvip_sim.experiments import coldplate
+from cvip_sim.sim.plant import Plant
+from cvip_sim.sim.signal_chain import SignalChainConfig
 from envs.isolation import IsolationEnv
 from envs.task import (
     POI_NAMES,

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import envs  # noqa: F401  (registers cvip/Isolation-v0)
-from cvip_sim.plant import Plant
+from cvip_sim.sim.plant import Plant
 from envs.isolation import IsolationEnv
 from envs.physics import ROLLOUT_MIN_COPIES
 from envs.vector import IsolationVectorEnv

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from cvip_sim import coldplate as cp
-from cvip_sim.commands import noise_model as cmd
+from cvip_sim.cli import noise_model as cmd
+from cvip_sim.experiments import coldplate as cp
 from ident import noise_model as nm
 from ident.envelope import PeriodicEnvelope
 

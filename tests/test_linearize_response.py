@@ -8,9 +8,9 @@ import mujoco.rollout
 import numpy as np
 import pytest
 
-from cvip_sim.linearize import lift, linearize, output_names
-from cvip_sim.plant import INPUT_NAMES, Plant
-from cvip_sim.signal_chain import SignalChainConfig
+from cvip_sim.sim.linearize import lift, linearize, output_names
+from cvip_sim.sim.plant import INPUT_NAMES, Plant
+from cvip_sim.sim.signal_chain import SignalChainConfig
 
 QUIET = SignalChainConfig(noise=False, quantisation=False, adc_range=False)
 

@@ -6,7 +6,7 @@ import control
 import numpy as np
 import pytest
 
-from cvip_sim import metrics
+from cvip_sim.control import metrics
 
 DT = 1e-3
 

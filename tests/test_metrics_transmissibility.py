@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from cvip_sim import metrics
+from cvip_sim.control import metrics
 
 DT = 1e-3
 

@@ -9,10 +9,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from cvip_sim import params as P
-from cvip_sim.model import ACTUATOR_NAMES, MODEL_FILE, build_model, sensor_slices, stack_forces
-from cvip_sim.params import PlatformParams
-from cvip_sim.resources import asset_path
+from cvip_sim.sim import params as P
+from cvip_sim.sim.model import ACTUATOR_NAMES, MODEL_FILE, build_model, sensor_slices, stack_forces
+from cvip_sim.sim.params import PlatformParams
+from cvip_sim.sim.resources import asset_path
 
 
 def _names(model: mujoco.MjModel, obj: mujoco.mjtObj, n: int) -> list[str]:

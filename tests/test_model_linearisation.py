@@ -8,9 +8,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from cvip_sim.model import build_model, equilibrium_state, physics_jacobians, sensor_slices
-from cvip_sim.modes import mass_damping_stiffness, modes
-from cvip_sim.params import PlatformParams
+from cvip_sim.sim.model import build_model, equilibrium_state, physics_jacobians, sensor_slices
+from cvip_sim.sim.modes import mass_damping_stiffness, modes
+from cvip_sim.sim.params import PlatformParams
 
 
 def test_jacobians_predict_a_step_and_the_sensors():

@@ -7,14 +7,14 @@ import mujoco
 import numpy as np
 import pytest
 
-from cvip_sim.model import (
+from cvip_sim.sim.model import (
     build_model,
     equilibrium_state,
     physics_jacobians,
     sensor_slices,
 )
-from cvip_sim.modes import modes
-from cvip_sim.params import PlatformParams
+from cvip_sim.sim.modes import modes
+from cvip_sim.sim.params import PlatformParams
 
 
 @pytest.fixture(scope="module")

@@ -9,8 +9,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from cvip_sim.model import build_model, equilibrium_state, sensor_slices
-from cvip_sim.params import STANDARD_GRAVITY, PlatformParams
+from cvip_sim.sim.model import build_model, equilibrium_state, sensor_slices
+from cvip_sim.sim.params import STANDARD_GRAVITY, PlatformParams
 
 
 def eq_2_91(readings: np.ndarray, radius: float) -> np.ndarray:
@@ -113,7 +113,7 @@ def test_wrong_radius_breaks_the_reconstruction():
 def test_ident_rigid_body_agrees_with_the_model_geometry_and_ground_truth():
     """Integration with ``ident.rigid_body``: same mount frames, and Eq. 2-102 from the
     table triads at h_st gives the model's cold-plate ground truth."""
-    from cvip_sim.model import mount_geometry_of
+    from cvip_sim.sim.model import mount_geometry_of
     from ident.rigid_body import mount_frames, triads_to_rigid_body
 
     p = PlatformParams()

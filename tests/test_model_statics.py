@@ -14,9 +14,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from cvip_sim.geometry import mount_geometry, mount_local_frame
-from cvip_sim.model import build_model, equilibrium_state, sensor_slices, stack_forces
-from cvip_sim.params import STANDARD_GRAVITY, PlatformParams
+from cvip_sim.sim.geometry import mount_geometry, mount_local_frame
+from cvip_sim.sim.model import build_model, equilibrium_state, sensor_slices, stack_forces
+from cvip_sim.sim.params import STANDARD_GRAVITY, PlatformParams
 
 G = STANDARD_GRAVITY
 
@@ -143,7 +143,7 @@ def test_packaged_layout_finds_the_assets(tmp_path: Path):
     )
     shutil.copytree(root / "assets", site / "cvip_sim" / "assets")
     code = (
-        "import cvip_sim, cvip_sim.resources as r, cvip_sim.model as m; "
+        "import cvip_sim, cvip_sim.sim.resources as r, cvip_sim.sim.model as m; "
         f"assert cvip_sim.__file__.startswith({str(site)!r}), cvip_sim.__file__; "
         "p = r.asset_path('cvip2.xml'); "
         f"assert str(p).startswith({str(site / 'cvip_sim' / 'assets')!r}), p; "

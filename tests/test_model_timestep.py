@@ -2,7 +2,7 @@
 
 MuJoCo's semi-implicit step misses the zero-order hold's half-step lag of the stack
 extension; with ``SimulationParams(piezo_hold_correction=True)``
-:func:`cvip_sim.model.stack_forces` puts it back with ``+ k dt / 2 dL/dt`` (derivation
+:func:`cvip_sim.sim.model.stack_forces` puts it back with ``+ k dt / 2 dL/dt`` (derivation
 in its Notes; opt-in for now, see SimulationParams). Checked two ways: the linearised
 pz_1 -> stack-1 force against the exact ZOH discretisation of the continuous (M, C, K)
 model, and the plant's 1 kHz readings at dt = 1e-4 s against finer steps.
@@ -16,7 +16,7 @@ import pytest
 import scipy.linalg
 from test_plant_timestep import timestep_convergence
 
-from cvip_sim.model import (
+from cvip_sim.sim.model import (
     MODEL_FILE,
     build_model,
     equilibrium_state,
@@ -24,10 +24,10 @@ from cvip_sim.model import (
     sensor_slices,
     stack_forces,
 )
-from cvip_sim.modes import mass_damping_stiffness
-from cvip_sim.params import PlatformParams, SimulationParams
-from cvip_sim.resources import asset_path
-from cvip_sim.signal_chain import SignalChainConfig
+from cvip_sim.sim.modes import mass_damping_stiffness
+from cvip_sim.sim.params import PlatformParams, SimulationParams
+from cvip_sim.sim.resources import asset_path
+from cvip_sim.sim.signal_chain import SignalChainConfig
 
 HOLD = PlatformParams(simulation=SimulationParams(piezo_hold_correction=True))
 FREQS = np.array([1.0, 5.0, 20.0, 50.0, 100.0, 200.0, 300.0, 400.0, 500.0])

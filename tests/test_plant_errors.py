@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cvip_sim.errors import PlantDivergedError
-from cvip_sim.model import build_model, equilibrium_state
-from cvip_sim.plant import Plant
-from cvip_sim.signal_chain import SignalChainConfig
+from cvip_sim.sim.errors import PlantDivergedError
+from cvip_sim.sim.model import build_model, equilibrium_state
+from cvip_sim.sim.plant import Plant
+from cvip_sim.sim.signal_chain import SignalChainConfig
 
 
 @pytest.fixture(scope="module")

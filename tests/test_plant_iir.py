@@ -6,9 +6,9 @@ import control
 import numpy as np
 import pytest
 
-from cvip_sim.linearize import linearize
-from cvip_sim.plant import Plant
-from cvip_sim.signal_chain import SignalChainConfig
+from cvip_sim.sim.linearize import linearize
+from cvip_sim.sim.plant import Plant
+from cvip_sim.sim.signal_chain import SignalChainConfig
 
 BUTTER = SignalChainConfig.butterworth()
 QUIET = SignalChainConfig.butterworth(noise=False, quantisation=False, adc_range=False)

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from cvip_sim.params import ChargeAmplifierParams, PlatformParams
-from cvip_sim.plant import Plant
-from cvip_sim.signal_chain import SignalChainConfig, stage_filter
+from cvip_sim.sim.params import ChargeAmplifierParams, PlatformParams
+from cvip_sim.sim.plant import Plant
+from cvip_sim.sim.signal_chain import SignalChainConfig, stage_filter
 
 
 def _drive(n: int = 200) -> np.ndarray:

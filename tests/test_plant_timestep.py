@@ -15,9 +15,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from cvip_sim.params import PlatformParams
-from cvip_sim.plant import Plant
-from cvip_sim.signal_chain import SignalChainConfig
+from cvip_sim.sim.params import PlatformParams
+from cvip_sim.sim.plant import Plant
+from cvip_sim.sim.signal_chain import SignalChainConfig
 
 
 def timestep_convergence(
@@ -74,7 +74,7 @@ def test_readings_converge_in_the_timestep():
     pz = timestep_convergence(butter, 1e-4, inputs="pz")
     vc = timestep_convergence(butter, 1e-4, inputs="vc")
     fir_pz = timestep_convergence(SignalChainConfig(), 1e-4, inputs="pz")
-    # With SimulationParams.piezo_hold_correction (cvip_sim.model.stack_forces): 0.030
+    # With SimulationParams.piezo_hold_correction (cvip_sim.sim.model.stack_forces): 0.030
     # and 0.025; without it 0.74-0.75 and 1.68-1.70 (the half-step hold lead).
     assert np.all(pz[:3] < 0.05), pz
     assert np.all(fir_pz[:3] < 0.05), fir_pz
@@ -85,7 +85,7 @@ def test_readings_converge_in_the_timestep():
 
 def _piezo_response(timestep: float, freqs: np.ndarray) -> tuple[np.ndarray, float]:
     """pz_1 -> piezo_1 of the Butterworth chain's 1 kHz model, and the blocked-force gain."""
-    from cvip_sim.linearize import linearize
+    from cvip_sim.sim.linearize import linearize
 
     p = PlatformParams()
     chain = SignalChainConfig.butterworth(charge_amplifier=False)

@@ -5,7 +5,7 @@ force step; a point sample at the control rate keeps that ripple, in step with t
 and aliases it to the drive frequency. So does the velocity sampled at ``t_k``, and with
 it the plain period mean ``(v(t_k) - v(t_{k-1})) / T``. The truth is the difference of
 the periods' mean velocities, ``(vbar_k - vbar_{k-1}) / T``: under a slow coil sine it is
-``-w^2 x`` of the table (see the module docstring of :mod:`cvip_sim.plant`).
+``-w^2 x`` of the table (see the module docstring of :mod:`cvip_sim.sim.plant`).
 
 These checks run behind the FIR chain (:meth:`SignalChainConfig.fir`), whose reconstruction
 leaves the most staircase ripple, so that the wrong truths visibly alias (the plain period
@@ -24,10 +24,11 @@ import mujoco.rollout
 import numpy as np
 import pytest
 
-from cvip_sim.linearize import linearize
-from cvip_sim.params import STANDARD_GRAVITY, PlatformParams
-from cvip_sim.plant import TRUTH_COMPONENTS, Plant, truth_from_moments, truth_moments
-from cvip_sim.signal_chain import ReconstructionStage, SignalChainConfig
+from cvip_sim.sim.linearize import linearize
+from cvip_sim.sim.params import STANDARD_GRAVITY, PlatformParams
+from cvip_sim.sim.plant import TRUTH_COMPONENTS, Plant
+from cvip_sim.sim.signal_chain import ReconstructionStage, SignalChainConfig
+from cvip_sim.sim.truth import truth_from_moments, truth_moments
 
 F_SINE = 2.0  # Hz
 AMP = 0.2  # A, on all three coils (common mode: mostly z)

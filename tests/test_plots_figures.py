@@ -8,7 +8,7 @@ import pytest
 from matplotlib.figure import Figure
 from matplotlib.image import imread
 
-from cvip_sim import plots
+from cvip_sim.viz import plots
 
 FS = 1000.0
 

@@ -6,7 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from cvip_sim.recording.geometry import model_geometry, wxyz_to_xyzw
+from cvip_sim.viz.model_geometry import model_geometry, wxyz_to_xyzw
 
 XML = """
 <mujoco>

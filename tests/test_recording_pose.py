@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from cvip_sim.recording import magnify_poses, mean_pose
+from cvip_sim.viz.pose import magnify_poses, mean_pose
 
 
 def _poses(rng, t=50, nbody=3, angle=1e-5):

@@ -15,9 +15,9 @@ import rerun as rr
 from rerun.chunk import RrdReader
 from scipy.spatial.transform import Rotation
 
-from cvip_sim.recording import Recorder, magnify_poses
-from cvip_sim.recording import layout as L
-from cvip_sim.recording.recorder import ACTIVE_SITE_RGBA
+from cvip_sim.viz import layout as L
+from cvip_sim.viz.pose import magnify_poses
+from cvip_sim.viz.recorder import ACTIVE_SITE_RGBA, Recorder
 from ident.experiment import RovingExperiment
 
 XML = """
@@ -534,7 +534,7 @@ def test_order_and_state_errors(tmp_path, model, trajectory):
 
 def test_logs_the_cvip_model(tmp_path, no_viewer):
     """The real platform model: every body drawn and moving, the roving mount highlighted."""
-    from cvip_sim.model import build_model
+    from cvip_sim.sim.model import build_model
 
     mj = build_model(roving_position=8)
     data = mujoco.MjData(mj)

@@ -4,9 +4,9 @@ import json
 
 import pytest
 
-from cvip_sim.params import PlatformParams
-from cvip_sim.records import from_plain, to_plain
-from cvip_sim.signal_chain import SignalChainConfig
+from cvip_sim.sim.params import PlatformParams
+from cvip_sim.sim.records import from_plain, to_plain
+from cvip_sim.sim.signal_chain import SignalChainConfig
 
 
 def test_platform_params_round_trip_through_json():

@@ -16,8 +16,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cvip_sim.plant import INPUT_NAMES, TRUTH_COMPONENTS, Plant
-from cvip_sim.signal_chain import SignalChainConfig
+from cvip_sim.sim.plant import INPUT_NAMES, TRUTH_COMPONENTS, Plant
+from cvip_sim.sim.signal_chain import SignalChainConfig
 
 AMP = 0.1  # A, coil 1
 SECONDS = 4.0  # the last half is read (the start-up transient has died out)

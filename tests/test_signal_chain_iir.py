@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from cvip_sim.signal_chain import (
+from cvip_sim.sim.signal_chain import (
     AcquisitionStage,
     ChannelSpec,
     ReconstructionStage,

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from cvip_sim.signal_chain import (
+from cvip_sim.sim.signal_chain import (
     AcquisitionStage,
     ChannelSpec,
     ReconstructionStage,
@@ -199,7 +199,7 @@ def test_state_space_forms_match_the_filters():
 
 
 def test_streaming_fir_matches_lfilter_and_is_split_invariant():
-    from cvip_sim.signal_chain import StreamingFir
+    from cvip_sim.sim.signal_chain import StreamingFir
 
     rng = np.random.default_rng(1)
     x = rng.standard_normal((203, 3))

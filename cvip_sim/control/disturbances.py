@@ -13,7 +13,7 @@ import control
 import numpy as np
 from scipy import linalg, signal
 
-from cvip_sim.closed_loop import VOICE_COIL_NAMES
+from cvip_sim.control.ports import VOICE_COIL_NAMES
 
 __all__ = [
     "COLD_PLATE_OUTPUTS",
@@ -30,12 +30,13 @@ COLD_PLATE_OUTPUTS = ("cold_plate_a_x", "cold_plate_a_y", "cold_plate_a_z")
 def identify_coldplate_model(*, seed: int = 0, sample_rate: float = 1000.0):
     """The noise-generating model (thesis 2-1) at ``sample_rate``, as an ``ident`` NoiseModel.
 
-    Identified from a 10 s reference cold-plate recording (:func:`cvip_sim.coldplate.record`)
+    Identified from a 10 s reference cold-plate recording
+    (:func:`cvip_sim.experiments.coldplate.record`)
     with PO-MOESP on 100 block rows (the recording at 1 kHz is too short for the default
     250). Save it with :func:`ident.noise_model.save_noise_model` and pass the file to
     ``--noise-model`` to reuse it.
     """
-    from cvip_sim import coldplate
+    from cvip_sim.experiments import coldplate
     from ident.noise_model import NoiseModelSettings, identify_noise_model
 
     rec = coldplate.record(seed=seed)
@@ -91,7 +92,7 @@ def coldplate_noise_model(*, seed: int = 0, sample_rate: float = 1000.0) -> cont
 def noise_shaping_filter(
     rms: float, band: tuple[float, float] | None, sample_rate: float = 1000.0
 ) -> control.StateSpace:
-    """The voice-coil noise of :func:`cvip_sim.closed_loop.noise_disturbance` as a filter.
+    """The voice-coil noise of :func:`cvip_sim.control.closed_loop.noise_disturbance` as a filter.
 
     From unit white ``s1..s3`` to ``vc_1..3``: ``rms * I`` for white noise, otherwise the
     same 4th-order Butterworth band-pass per coil scaled to ``rms`` stationary RMS (the

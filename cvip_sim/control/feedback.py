@@ -23,7 +23,7 @@ column are not in the thesis: a control-effort weight and a sensor-noise term
 and the charge-amplifier high-pass of the piezo sensors put zeros at ``z = 1`` in
 ``J P_pl,pa`` and ``P_ps,vc``, so without them no outer factor has a stable inverse.
 The real measurement noise of the sensors enters as one more column of ``H_ys``
-(``noise_model``, e.g. :func:`cvip_sim.commands.closed_loop.sensor_noise_model`): on the
+(``noise_model``, e.g. :func:`cvip_sim.control.design.sensor_noise_model`): on the
 CVIP it is about ten times the RMS that the cold-plate disturbance leaves on the piezo
 sensors (2.9e-4 V against 3e-5 V), and a filter designed without it is far too
 aggressive (it saturated the stacks and diverged in MuJoCo).
@@ -511,7 +511,7 @@ def cautious_wiener(
         The sensor noise the plant adds to ``y``: a stable filter from its own unit white
         inputs to outputs named ``y`` (any order), in the units of ``y`` and per sample of
         the control rate, like ``C_vc`` for the disturbance (e.g.
-        :func:`cvip_sim.commands.closed_loop.sensor_noise_model`). It is one more column
+        :func:`cvip_sim.control.design.sensor_noise_model`). It is one more column
         block of ``H_ys`` (Fraanje 2004, 2.2.4), so the filter weighs the disturbance
         against the real measurement noise; ``sensor_noise`` then only regularises.
     reduction_rtol : float, optional

@@ -278,7 +278,7 @@ def shaker_feedforward(
         The selected block must be stable.
     noise_model : control.StateSpace
         ``G_n``: stable, from unit white noise ``s`` to the cold-plate acceleration, its
-        outputs in the order of ``y`` (e.g. the filter of :mod:`cvip_sim.coldplate`
+        outputs in the order of ``y`` (e.g. the filter of :mod:`cvip_sim.experiments.coldplate`
         resampled to the control rate, or one identified by :mod:`ident`).
     u, y : sequence of str
         Plant input names of the voice coils and output names of the table acceleration.

@@ -2,9 +2,9 @@
 
 A roving campaign identifies one model of every virtual sensor (:func:`ident.identify_roving`):
 the reference pool (piezo sensors, the fixed triad at mount 1) and one triad per roving
-position, in mount frames. The controller designs (:func:`cvip_sim.commands.closed_loop.
+position, in mount frames. The controller designs (:func:`cvip_sim.control.design.
 design_controller`) need what the linearisation gives instead
-(:func:`cvip_sim.commands.closed_loop.linear_outputs`): the piezo sensors and the 6-DOF
+(:func:`cvip_sim.control.design.linear_outputs`): the piezo sensors and the 6-DOF
 accelerations of the pedestal bottom (the cold-plate point) and of the POI. The rigid-body
 relation of thesis Eq. 2-91 / 2-102 is a static gain from the triads of one grid to those,
 so the design plant is the identified model with its triad outputs replaced by
@@ -92,7 +92,7 @@ def grid_gain(
     -------
     ndarray, shape (6, 3 len(positions))
         Rows ``alpha_x, alpha_y, alpha_z, a_x, a_y, a_z`` in world axes
-        (:data:`cvip_sim.plant.TRUTH_COMPONENTS`, the thesis' Eq. 2-102 order).
+        (:data:`cvip_sim.sim.plant.TRUTH_COMPONENTS`, the thesis' Eq. 2-102 order).
 
     Raises
     ------
@@ -141,10 +141,10 @@ def _grid_positions(model: RovingModel, grid: range, centre: int) -> list[int]:
 def platform_points(params=None) -> dict[str, np.ndarray]:
     """World positions of the pedestal-bottom (cold-plate) point and of the POI.
 
-    From :attr:`cvip_sim.params.PlatformParams.heights` (both on the platform axis), the
+    From :attr:`cvip_sim.sim.params.PlatformParams.heights` (both on the platform axis), the
     same numbers the model's ``cold_plate`` and ``poi`` sites are built from.
     """
-    from cvip_sim.params import PlatformParams
+    from cvip_sim.sim.params import PlatformParams
 
     h = (PlatformParams() if params is None else params).heights
     return {
@@ -193,7 +193,7 @@ def identified_plant(
         The states of ``model.system`` less the dropped modes, its inputs and sampling
         time; outputs
         ``piezo_1..3``, ``cold_plate_<c>`` and ``poi_<c>`` for ``c`` in
-        :data:`cvip_sim.plant.TRUTH_COMPONENTS` (rad/s^2, m/s^2, world axes).
+        :data:`cvip_sim.sim.plant.TRUTH_COMPONENTS` (rad/s^2, m/s^2, world axes).
 
     Raises
     ------
@@ -223,8 +223,8 @@ def identified_plant(
     ----------
     Thesis 2-2-8, Eqs. (2-91), (2-93), (2-102); Listing B.9.
     """
-    from cvip_sim.closed_loop import ACTUATOR_NAMES, SENSOR_NAMES, VOICE_COIL_NAMES
-    from cvip_sim.plant import TRUTH_COMPONENTS
+    from cvip_sim.control.ports import ACTUATOR_NAMES, SENSOR_NAMES, VOICE_COIL_NAMES
+    from cvip_sim.sim.plant import TRUTH_COMPONENTS
 
     if not isinstance(model, RovingModel):
         raise TypeError(f"model must be an ident RovingModel, got {type(model).__name__}")

@@ -1,11 +1,12 @@
 """A rerun recording and PSD plots of a roving campaign, fed while the campaign runs.
 
 :class:`CampaignLogger` is the ``on_result`` callback of
-:func:`cvip_sim.campaign.run_campaign`: it lives in the parent process (the only one that
-sees every finished experiment) and, for each :class:`~cvip_sim.campaign.ExperimentResult`,
+:func:`cvip_sim.experiments.campaign.run_campaign`: it lives in the parent process (the
+only one that sees every finished experiment) and, for each
+:class:`~cvip_sim.experiments.campaign.ExperimentResult`,
 
 - logs the experiment's inputs, reference and roving outputs and ground truth through
-  :meth:`cvip_sim.recording.Recorder.log_experiment` / ``log_series``, at a fixed place on
+  :meth:`cvip_sim.viz.Recorder.log_experiment` / ``log_series``, at a fixed place on
   the ``time`` line (experiment ``k`` of ``spec.experiment_keys()`` starts at
   ``k * (duration + gap)``, whatever order the workers finish in);
 - highlights the site carrying the roving triad (``mount_<position>``) from that time on;
@@ -27,14 +28,14 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy import signal
 
-from cvip_sim.campaign import ExperimentResult
-from cvip_sim.campaign_spec import CampaignSpec
+from cvip_sim.experiments.campaign import ExperimentResult
+from cvip_sim.experiments.spec import CampaignSpec
 from ident.experiment import RovingExperiment
 from ident.rigid_body import DOF_NAMES
 
 if TYPE_CHECKING:
-    from cvip_sim.params import PlatformParams
-    from cvip_sim.recording import Recorder
+    from cvip_sim.sim.params import PlatformParams
+    from cvip_sim.viz.recorder import Recorder
     from ident.data import ExperimentTruth
 
 __all__ = [
@@ -146,7 +147,7 @@ class CampaignLogger:
     ----------
     spec : CampaignSpec
         The campaign being run; fixes where each experiment sits on the time line.
-    recorder : cvip_sim.recording.Recorder or None
+    recorder : cvip_sim.viz.Recorder or None
         Where to log. ``log_model`` must have been called on it (the roving site is
         highlighted per experiment). ``None`` keeps only the PSDs (plots without a
         recording).
@@ -301,7 +302,7 @@ def plot_campaign_psds(
     """
     import matplotlib.pyplot as plt
 
-    from cvip_sim.plots import plot_psd, save
+    from cvip_sim.viz.plots import plot_psd, save
 
     if not psds:
         raise ValueError("psds is empty: no experiment to plot")
@@ -352,7 +353,7 @@ def run_recorded_campaign(
     Parameters
     ----------
     spec, out, params, workers, progress, overwrite
-        As for :func:`cvip_sim.campaign.run_campaign`.
+        As for :func:`cvip_sim.experiments.campaign.run_campaign`.
     rrd : path-like, optional
         ``.rrd`` file to write (atomically: nothing appears if the run fails).
     plots : path-like, optional
@@ -365,9 +366,9 @@ def run_recorded_campaign(
     (Path, Path or None, list of Path)
         The dataset, the recording and the figures written.
     """
-    from cvip_sim.campaign import run_campaign
-    from cvip_sim.model import build_model
-    from cvip_sim.recording import Recorder
+    from cvip_sim.experiments.campaign import run_campaign
+    from cvip_sim.sim.model import build_model
+    from cvip_sim.viz.recorder import Recorder
 
     if rrd is not None and Path(rrd).suffix != ".rrd":
         raise ValueError(f"rrd must end in .rrd, got {str(rrd)!r}")

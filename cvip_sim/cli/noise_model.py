@@ -1,7 +1,8 @@
 """``cvip-sim noise-model``: identify the cold-plate noise model and score it (thesis 2-1).
 
 Records a fresh synthetic cold-plate "measurement" from the reference process
-(:mod:`cvip_sim.coldplate`, 10 s at 20 kHz), runs the identification pipeline of Listing
+(:mod:`cvip_sim.experiments.coldplate`, 10 s at 20 kHz), runs the identification pipeline
+of Listing
 B.19 (:func:`ident.noise_model.identify_noise_model`), and prints the acceptance figures:
 third-octave band errors of 60 s of artificial vibration against the true spectrum, the
 envelope period and shape, the cross-correlation of the decorrelated inputs, stability and
@@ -23,7 +24,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy import signal
 
-from cvip_sim import coldplate
+from cvip_sim.experiments import coldplate
 from ident import noise_model as nm
 
 __all__ = [
@@ -66,7 +67,7 @@ def band_errors_db(
         Acceleration [m/s^2].
     sample_rate : float
     params : ColdPlateParams
-        The reference process whose :func:`cvip_sim.coldplate.true_psd` is the truth.
+        The reference process whose :func:`cvip_sim.experiments.coldplate.true_psd` is the truth.
     f_lo, f_hi : float
         Band centres considered.
     resolution : float

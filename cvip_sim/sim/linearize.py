@@ -1,14 +1,14 @@
 """The plant's discrete-time LTI model at the control rate, around the loaded equilibrium.
 
 This is the ground truth that identification and controller design are checked against:
-the same timing as :class:`cvip_sim.plant.Plant` (inputs held per control sample, the
+the same timing as :class:`cvip_sim.sim.plant.Plant` (inputs held per control sample, the
 reconstruction filter, one converter clock of DA latency, the physics, the charge
 amplifier, the anti-alias filter and the decimation), made linear and lifted to 1 kHz.
 Noise, clipping and quantisation are not linear and are left out; with those stages off
 the model reproduces :meth:`Plant.run` to the accuracy of the finite-difference Jacobians.
 The ground-truth outputs are the plant's: the difference of the mean velocities of the
 two control periods before ``t_k``, over ``T`` (a triangular mean of the physics-step
-accelerations, see :mod:`cvip_sim.plant`, "Ground truth"), lifted into the 1 kHz model
+accelerations, see :mod:`cvip_sim.sim.plant`, "Ground truth"), lifted into the 1 kHz model
 with two states per truth output (it depends on two periods' inputs, so ``C`` and ``D``
 alone cannot hold it).
 """
@@ -21,8 +21,8 @@ import control
 import mujoco
 import numpy as np
 
-from cvip_sim.plant import INPUT_NAMES, TRUTH_COMPONENTS, Plant
-from cvip_sim.signal_chain import (
+from cvip_sim.sim.plant import INPUT_NAMES, TRUTH_COMPONENTS, Plant
+from cvip_sim.sim.signal_chain import (
     charge_amplifier_coefficients,
     highpass_state_space,
     stage_filter,
@@ -111,7 +111,7 @@ def linearize(
     Notes
     -----
     From the physics Jacobians at the timestep ``dt`` (``mjd_transitionFD`` via
-    :func:`cvip_sim.model.physics_jacobians`), ``x+ = A x + B c``, ``s = C x + D c``:
+    :func:`cvip_sim.sim.model.physics_jacobians`), ``x+ = A x + B c``, ``s = C x + D c``:
 
     0. the triad rows read ``(s_n + s_{n-1}) / 2`` over physics steps, as the plant
        reads them: one delay state per such row, ``q+ = C_a x + D_a c``, with
@@ -126,7 +126,7 @@ def linearize(
        forces by the central-difference Jacobians of ``stack_forces``, times the sensor
        gain; triads selected), ``g = HP(a)`` on the piezo channels, ``y = F_a(g)``;
        no feedthrough from ``v[n]`` because of the DA latency. ``F_r``, ``F_a`` are the
-       state-space forms of :func:`cvip_sim.signal_chain.stage_filter` (FIR delay lines or
+       state-space forms of :func:`cvip_sim.sim.signal_chain.stage_filter` (FIR delay lines or
        second-order sections, plus the analogue filters when switched on);
     3. control rate: :func:`lift` over ``R`` converter samples (the hold of ``u_k``), and
        ``y_k`` the output at converter sample ``kR`` (the decimation). The accumulators
@@ -135,7 +135,7 @@ def linearize(
        (the weights of the earlier period) and ``g = Q_{k-1} + d`` (the truth times
        ``L^2``); the truth is ``g / L^2``, no anti-alias filter, no feedthrough.
     """
-    from cvip_sim.model import physics_jacobians
+    from cvip_sim.sim.model import physics_jacobians
 
     known = output_names()
     wanted = known if outputs is None else tuple(outputs)
@@ -183,7 +183,7 @@ def linearize(
     # the hold's mid-point): a delay state q_n = s_{n-1} per such row, at the physics
     # rate. The truth rows: two accumulators per row at the physics rate, c+ = c + s and
     # d+ = d + c + s (after L = R S steps from zero, c = P_k and d = L P_k - Q_k of
-    # cvip_sim.plant.truth_moments), turned into two control-rate states by _hold_truth.
+    # cvip_sim.sim.truth.truth_moments), turned into two control-rate states by _hold_truth.
     sens_x, sens_c = g_s @ c_p, g_s @ d_p + g_c
     avg = np.array([i for i, k in enumerate(kinds) if k == "acc"], dtype=int)
     tru = np.array([i for i, k in enumerate(kinds) if k == "truth"], dtype=int)

@@ -5,7 +5,7 @@ in Hz) give RMS values, Welch PSDs, reductions in dB against a reference, the we
 objective of thesis 3-2 (``e = J a_pl``) and the H1 transmissibility estimate. Discrete
 ``control.StateSpace`` models give the feedback interconnection with a controller, its
 poles, a stability verdict and the frequency/damping of the modes that dominate a chosen
-transfer path. Nothing here knows about MuJoCo or the plant; :mod:`cvip_sim.closed_loop`
+transfer path. Nothing here knows about MuJoCo or the plant; :mod:`cvip_sim.control.closed_loop`
 puts these together for a run.
 """
 

@@ -1,14 +1,14 @@
 """Build the MuJoCo model of the CVIP 2 on its shaker table, and read it by name.
 
 The MJCF in ``assets/cvip2.xml`` (with its includes) holds structure and names; every
-number is set here from a :class:`cvip_sim.params.PlatformParams` through ``MjSpec``.
+number is set here from a :class:`cvip_sim.sim.params.PlatformParams` through ``MjSpec``.
 
 Names in the compiled model (a contract with the plant, see ``CONTRACT_MODEL.md``):
 
 - bodies ``table``, ``pedestal``, ``ring``, ``payload`` and, when mounted,
   ``roving_sensor``;
 - sites ``mount_1`` .. ``mount_14`` (frames of thesis Eqs. 2-78/2-79, see
-  :mod:`cvip_sim.geometry`), ``cold_plate`` (pedestal bottom centre), ``poi``;
+  :mod:`cvip_sim.sim.geometry`), ``cold_plate`` (pedestal bottom centre), ``poi``;
 - actuators in this order: ``vc_1 .. vc_3`` (ctrl = coil current, A), ``pz_1 .. pz_3``
   (ctrl = piezo voltage deviation from the bias, V);
 - sensors ``acc_1`` .. ``acc_14`` (3 each, proper acceleration in the mount frame: an
@@ -32,9 +32,9 @@ import mujoco
 import numpy as np
 from numpy.typing import ArrayLike
 
-from cvip_sim.geometry import MOUNT_POSITIONS, MountGeometry, mount_geometry
-from cvip_sim.params import STANDARD_GRAVITY, TABLE_CONFIGS, PlatformParams
-from cvip_sim.resources import asset_path
+from cvip_sim.sim.geometry import MOUNT_POSITIONS, MountGeometry, mount_geometry
+from cvip_sim.sim.params import STANDARD_GRAVITY, TABLE_CONFIGS, PlatformParams
+from cvip_sim.sim.resources import asset_path
 
 __all__ = [
     "ACTUATOR_NAMES",
@@ -325,7 +325,7 @@ def _hold_lead_damping(model: mujoco.MjModel, stiffness: float) -> float:
     if i < 0:
         raise KeyError(
             f"model has no custom numeric {HOLD_CORRECTION_NUMERIC!r}: build it with "
-            "cvip_sim.model.build_model"
+            "cvip_sim.sim.model.build_model"
         )
     on = model.numeric_data[model.numeric_adr[i]] != 0.0
     if not on or model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4:
@@ -411,7 +411,7 @@ def stack_forces(model: mujoco.MjModel, sensordata, ctrl) -> np.ndarray:
     voltage (the ZOH sample right after the step reads 0.64 % of k d V at 20 Hz where
     the continuous, unheld response is 0.01 %); the term is opt-in until the tests that
     rely on the uncorrected reading follow (see
-    :class:`cvip_sim.params.SimulationParams`).
+    :class:`cvip_sim.sim.params.SimulationParams`).
     """
     data = np.asarray(sensordata, dtype=float)
     u = np.asarray(ctrl, dtype=float)

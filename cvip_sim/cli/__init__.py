@@ -1,6 +1,6 @@
 """The ``cvip-sim`` command line.
 
-Each subcommand lives in its own module under ``cvip_sim.commands`` and exposes
+Each subcommand lives in its own module of this package and exposes
 ``register(subparsers)``, which adds its parser and sets ``func`` to a callable taking the
 parsed arguments and returning an exit code. Modules are imported lazily by name so that
 ``cvip-sim --help`` stays fast and one broken subcommand cannot hide the others.
@@ -16,18 +16,18 @@ from collections.abc import Sequence
 
 #: Subcommand modules, in the order ``--help`` lists them.
 COMMAND_MODULES: tuple[str, ...] = (
-    "cvip_sim.commands.modes",
-    "cvip_sim.commands.roving",
-    "cvip_sim.commands.noise_model",
-    "cvip_sim.commands.identify",
-    "cvip_sim.commands.demo",
-    "cvip_sim.commands.closed_loop",
+    "cvip_sim.cli.modes",
+    "cvip_sim.cli.roving",
+    "cvip_sim.cli.noise_model",
+    "cvip_sim.cli.identify",
+    "cvip_sim.cli.demo",
+    "cvip_sim.cli.closed_loop",
 )
 
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the top-level parser with every subcommand registered."""
-    from cvip_sim import __version__
+    from cvip_sim._version import __version__
 
     parser = argparse.ArgumentParser(
         prog="cvip-sim",

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import argparse
 
-from cvip_sim.params import TABLE_CONFIGS
+from cvip_sim.sim.params import TABLE_CONFIGS
 
 __all__ = ["register", "run"]
 
@@ -58,8 +58,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Build the model, compute and print its modal table."""
-    from cvip_sim.model import build_model
-    from cvip_sim.modes import modes
+    from cvip_sim.sim.model import build_model
+    from cvip_sim.sim.modes import modes
 
     if args.ideal and args.position is None:
         raise ValueError("--ideal needs --position (without a roving sensor there is no mass)")

@@ -16,8 +16,8 @@ from __future__ import annotations
 import argparse
 from dataclasses import replace
 
-from cvip_sim.campaign_spec import TABLE_CONFIGS, CampaignSpec, parse_positions
-from cvip_sim.excitation import PHASE_KINDS
+from cvip_sim.experiments.excitation import PHASE_KINDS
+from cvip_sim.experiments.spec import TABLE_CONFIGS, CampaignSpec, parse_positions
 
 __all__ = ["register", "run"]
 
@@ -80,7 +80,7 @@ def spec_from_args(args: argparse.Namespace) -> CampaignSpec:
 
 def run(args: argparse.Namespace) -> int:
     """Run the campaign; print where the data went."""
-    from cvip_sim.campaign import run_campaign
+    from cvip_sim.experiments.campaign import run_campaign
 
     spec = spec_from_args(args)
     if args.save_spec:
@@ -91,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
         f"x {spec.duration:g} s = {n} experiments -> {args.out}"
     )
     if args.rrd or args.plots:
-        from cvip_sim.campaign_recording import run_recorded_campaign
+        from cvip_sim.viz.campaign import run_recorded_campaign
 
         path, rrd, figures = run_recorded_campaign(
             spec,

@@ -22,10 +22,10 @@ from pathlib import Path
 
 import numpy as np
 
-from cvip_sim import __version__
-from cvip_sim.campaign_spec import CampaignSpec
-from cvip_sim.excitation import PHASE_KINDS
-from cvip_sim.records import to_plain
+from cvip_sim._version import __version__
+from cvip_sim.experiments.excitation import PHASE_KINDS
+from cvip_sim.experiments.spec import CampaignSpec
+from cvip_sim.sim.records import to_plain
 from ident.data import (
     CampaignMeta,
     CampaignWriter,
@@ -46,13 +46,13 @@ __all__ = [
 
 
 def chain_config(spec: CampaignSpec):
-    """The :class:`~cvip_sim.signal_chain.SignalChainConfig` a spec asks for.
+    """The :class:`~cvip_sim.sim.signal_chain.SignalChainConfig` a spec asks for.
 
     ``signal_chain=False`` removes the converter and analogue filters, range and
     quantisation but keeps the sensors themselves (charge amplifier, gains);
     ``sensor_noise`` switches the noise.
     """
-    from cvip_sim.signal_chain import SignalChainConfig
+    from cvip_sim.sim.signal_chain import SignalChainConfig
 
     chain = SignalChainConfig(control_rate=spec.sample_rate, noise=spec.sensor_noise)
     if not spec.signal_chain:
@@ -74,7 +74,7 @@ def _reorder_truth(values: np.ndarray, names: tuple[str, ...]) -> np.ndarray:
 
 def _plant(spec: CampaignSpec, position: int, params):
     """The plant of the experiments at ``position``: roving mass there, the spec's chain."""
-    from cvip_sim.plant import Plant
+    from cvip_sim.sim.plant import Plant
 
     return Plant(
         params,
@@ -119,9 +119,9 @@ def true_model(spec: CampaignSpec, position: int, params=None) -> TrueModel:
     """The linearised true model seen by the experiments at ``position``.
 
     Outputs: the reference pool, the roving triad at ``position`` and the ground-truth
-    6-DOF accelerations, with the signal chain the spec uses (:func:`cvip_sim.linearize`).
+    6-DOF accelerations, with the signal chain the spec uses (:func:`cvip_sim.sim.linearize`).
     """
-    from cvip_sim.linearize import linearize
+    from cvip_sim.sim.linearize import linearize
 
     plant = _plant(spec, position, params)
     outputs = [f"piezo_{i}" for i in (1, 2, 3)]
@@ -132,10 +132,10 @@ def true_model(spec: CampaignSpec, position: int, params=None) -> TrueModel:
 
 
 def platform_frames(params=None) -> MountFrames:
-    """The 14 mount frames of ``params`` (default :class:`~cvip_sim.params.PlatformParams`)
+    """The 14 mount frames of ``params`` (default :class:`~cvip_sim.sim.params.PlatformParams`)
     as the datasets record them (:attr:`ident.data.CampaignMeta.geometry`)."""
-    from cvip_sim.model import mount_geometry_of
-    from cvip_sim.params import PlatformParams
+    from cvip_sim.sim.model import mount_geometry_of
+    from cvip_sim.sim.params import PlatformParams
 
     geo = mount_geometry_of(PlatformParams() if params is None else params)
     return MountFrames(tuple(range(1, 15)), geo.positions, geo.rotations)
@@ -143,7 +143,7 @@ def platform_frames(params=None) -> MountFrames:
 
 def campaign_meta(spec: CampaignSpec, params=None) -> CampaignMeta:
     """Dataset metadata of a campaign: spec, full parameter set, mount geometry, version."""
-    from cvip_sim.params import PlatformParams
+    from cvip_sim.sim.params import PlatformParams
 
     params = PlatformParams() if params is None else params
     frames = platform_frames(params)

@@ -11,9 +11,9 @@ offline, 3-1). This module holds
 - :class:`Disturbance` and its makers :func:`noise_disturbance` (white or band-limited
   voice-coil noise) and :func:`feedforward_disturbance` (white noise through a shaker
   feedforward ``C_vc``, e.g. the cold-plate replication of Eq. 3-2);
-- :func:`run_closed_loop` (one :meth:`cvip_sim.plant.Plant.step` per control sample) and
+- :func:`run_closed_loop` (one :meth:`cvip_sim.sim.plant.Plant.step` per control sample) and
   :func:`run_open_loop` (the same disturbance realisation with the piezo commands at zero,
-  through :meth:`~cvip_sim.plant.Plant.run`), both returning a :class:`LoopRecord`;
+  through :meth:`~cvip_sim.sim.plant.Plant.run`), both returning a :class:`LoopRecord`;
 - :func:`save_runs` / :func:`load_runs`: the HDF5 layout below.
 
 Sign convention
@@ -33,7 +33,7 @@ Saturation: each piezo command is clipped to ``(1 - saturation_margin)`` times t
 actuator range before it is applied, because the plant refuses a reconstructed command
 beyond the range and the reconstruction path has a peak gain ``sum |pulse response|`` of
 1.304 with the default Butterworth and analogue filters (1.217 with the FIR design,
-:func:`cvip_sim.batch.reconstruction_matrix`): a command sequence inside ``(1 - m) L``
+:func:`cvip_sim.sim.batch.reconstruction_matrix`): a command sequence inside ``(1 - m) L``
 then peaks at ``1.304 (1 - m) L`` at worst, inside ``L`` for ``m >= 0.234`` (FIR: 0.178);
 the default ``m = 0.25`` covers it. The record counts the clipped samples per channel.
 The controller state evolves on the readings ``y_k`` whatever the clipping (no
@@ -82,9 +82,10 @@ import control
 import numpy as np
 from scipy import signal
 
-from cvip_sim.atomic import atomic_target
-from cvip_sim.errors import PlantDivergedError
-from cvip_sim.plant import INPUT_NAMES, INPUT_UNITS, TRUTH_COMPONENTS, TRUTH_UNITS, Plant
+from cvip_sim.control.ports import ACTUATOR_NAMES, SENSOR_NAMES, VOICE_COIL_NAMES
+from cvip_sim.sim.errors import PlantDivergedError
+from cvip_sim.sim.plant import INPUT_NAMES, INPUT_UNITS, TRUTH_COMPONENTS, TRUTH_UNITS, Plant
+from ident.atomic import atomic_target
 
 __all__ = [
     "ACTUATOR_NAMES",
@@ -104,10 +105,6 @@ __all__ = [
     "simulate_statespace",
 ]
 
-#: Controller inputs (plant readings) and outputs (plant inputs), by name.
-SENSOR_NAMES: tuple[str, ...] = ("piezo_1", "piezo_2", "piezo_3")
-ACTUATOR_NAMES: tuple[str, ...] = ("pz_1", "pz_2", "pz_3")
-VOICE_COIL_NAMES: tuple[str, ...] = ("vc_1", "vc_2", "vc_3")
 FORMAT = "cvip-closed-loop-runs"
 FORMAT_VERSION = 1
 _LABEL = re.compile(r"^[A-Za-z0-9_-]+$")
@@ -569,7 +566,7 @@ def run_closed_loop(
     TypeError, ValueError, KeyError
         A bad controller (see :meth:`DiscreteController.from_statespace`) or disturbance
         (wrong rate, beyond the coil range).
-    cvip_sim.errors.PlantDivergedError
+    cvip_sim.sim.errors.PlantDivergedError
         The loop went unstable (runaway motion, NaN), with the time.
 
     Notes
@@ -1050,7 +1047,7 @@ def tune_leaky_iff(
     ----------
     linear_plant : control.StateSpace
         Discrete model with inputs ``pz_1..3`` and outputs ``piezo_1..3`` (other ports are
-        ignored), e.g. :func:`cvip_sim.linearize.linearize` of the plant.
+        ignored), e.g. :func:`cvip_sim.sim.linearize.linearize` of the plant.
     modes_hz : sequence of float
         Approximate frequencies of the modes to damp; each tracks the open-loop pole
         nearest to it (and so, with a pair of equal frequency, one pole of the pair).
@@ -1108,8 +1105,8 @@ def tune_leaky_iff(
     5 Hz leak and the margin 1.5: damping 0.034 / 0.030, -10.5 dB at 16 Hz and -15.5 dB
     at 30 Hz (a_x, a_y).
     """
+    from cvip_sim.control.metrics import feedback_interconnection, pole_frequency_damping
     from cvip_sim.control.statespace import select
-    from cvip_sim.metrics import feedback_interconnection, pole_frequency_damping
 
     dt = float(linear_plant.dt)
     ins, outs = list(linear_plant.input_labels), list(linear_plant.output_labels)
@@ -1228,7 +1225,7 @@ class LoopReport:
         the voice coils are the only independent sources).
     exact_open, exact_closed : metrics.Transmissibility or None
         The same quantity from the linear model on a fine grid
-        (:func:`cvip_sim.metrics.transmissibility_exact`, with each record's own input
+        (:func:`cvip_sim.control.metrics.transmissibility_exact`, with each record's own input
         scaling, so it is what the H1 estimate converges to); None without a linear
         model.
     actuator : metrics.ActuatorUsage
@@ -1280,7 +1277,7 @@ class LoopReport:
         ValueError
             ``exact=True`` on a report made without a linear model.
         """
-        from cvip_sim.metrics import band_peak_db
+        from cvip_sim.control.metrics import band_peak_db
 
         if component not in self.truth_names:
             raise KeyError(f"component must be one of {self.truth_names}, got {component!r}")
@@ -1371,7 +1368,7 @@ def evaluate(
         (plain RMS).
     linear_plant : control.StateSpace, optional
         Linear model with inputs ``vc_1..3, pz_1..3`` and outputs including ``piezo_1..3``
-        and ``poi_<component>`` (:func:`cvip_sim.linearize.linearize`): gives the stability
+        and ``poi_<component>`` (:func:`cvip_sim.sim.linearize.linearize`): gives the stability
         verdict and the passive-mode damping. Skipped if None.
     objective : sequence of str
         POI components that ``J`` weights (default the linear ones, m/s^2; the angular
@@ -1397,7 +1394,7 @@ def evaluate(
         Records of different length, rate or disturbance; a run without a controller
         passed as ``closed``; too little data after ``transient``.
     """
-    from cvip_sim import metrics
+    from cvip_sim.control import metrics
 
     if closed.controller is None:
         raise ValueError("closed has no controller: pass the open-loop run as open_loop")
@@ -1494,7 +1491,7 @@ def _exact_transmissibilities(
 ):
     """The exact pedestal-bottom -> POI transmissibility of open and closed loop on a grid
     over ``bands``, each with its record's input scaling; None if the model lacks a port."""
-    from cvip_sim import metrics
+    from cvip_sim.control import metrics
 
     if not (np.isfinite(step_hz) and step_hz > 0):
         raise ValueError(f"exact_step_hz must be > 0 Hz, got {step_hz!r}")

@@ -3,7 +3,7 @@
 A short ideal roving campaign (positions 2-7, voice coils only, thesis 2-2-10), PO-MOESP
 with sensor roving and its validation VAF table, IFF and Wiener controllers in closed
 loop against cold-plate vibration with the payload reduction in dB, a rerun recording and
-the figures: :func:`cvip_sim.demo.run_demo`.
+the figures: :func:`cvip_sim.cli.demo_pipeline.run_demo`.
 
 Examples
 --------
@@ -51,7 +51,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run the demo; 0 when every stage ran, 3 when a stage was skipped or a controller
     failed (its loop diverged, is unstable on the linear model, or made the payload worse)."""
-    from cvip_sim.demo import DemoConfig, run_demo
+    from cvip_sim.cli.demo_pipeline import DemoConfig, run_demo
 
     result = run_demo(args.out, DemoConfig(workers=args.workers, seed=args.seed))
     return 3 if result.skipped or result.failed else 0

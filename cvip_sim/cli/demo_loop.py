@@ -1,18 +1,18 @@
 """The closed-loop stage of ``cvip-sim demo``: IFF and Wiener against cold-plate vibration.
 
-The recipes are those of ``cvip-sim closed-loop`` (:mod:`cvip_sim.commands.closed_loop`),
+The recipes are those of ``cvip-sim closed-loop`` (:mod:`cvip_sim.control.design`),
 run once for both controllers on one disturbance realisation:
 
 1. the plant (tightened table, no roving sensor) and its linearisation with the signal
-   chain (:func:`cvip_sim.linearize.linearize`);
+   chain (:func:`cvip_sim.sim.linearize.linearize`);
 2. the cold-plate noise model ``G_n`` identified from the reference process (thesis 2-1,
    :func:`~cvip_sim.control.disturbances.coldplate_noise_model`) and the shaker
    feedforward ``C_vc`` (Eq. 3-2) so the table replicates it; the voice coils get ``C_vc s``;
-3. the passive run, then IFF (:func:`cvip_sim.closed_loop.tune_leaky_iff`) and the nominal
+3. the passive run, then IFF (:func:`cvip_sim.control.closed_loop.tune_leaky_iff`) and the nominal
    Wiener/IMC controller (Eqs. 3-3 .. 3-9, designed with the plant's piezo-sensor noise,
-   :func:`~cvip_sim.commands.closed_loop.sensor_noise_model`, on a balanced truncation of
+   :func:`~cvip_sim.control.design.sensor_noise_model`, on a balanced truncation of
    the generalised plant) in closed loop, each scored by
-   :func:`cvip_sim.closed_loop.evaluate` against the passive run: the reduction of the
+   :func:`cvip_sim.control.closed_loop.evaluate` against the passive run: the reduction of the
    weighted POI acceleration ``e = J a_poi`` and of each POI component, in dB.
 
 The controllers are designed on the linearised true plant, not on the demo's identified
@@ -34,8 +34,9 @@ from pathlib import Path
 
 import numpy as np
 
-from cvip_sim import closed_loop as cl
-from cvip_sim.commands.closed_loop import (
+from cvip_sim.control import closed_loop as cl
+from cvip_sim.control.design import (
+    CONTROLLER_LABELS,
     OBJECTIVE,
     design_controller,
     linear_outputs,
@@ -44,13 +45,10 @@ from cvip_sim.commands.closed_loop import (
 from cvip_sim.control.disturbances import COLD_PLATE_OUTPUTS, coldplate_noise_model
 from cvip_sim.control.feedforward import shaker_feedforward
 from cvip_sim.control.weighting import band_weighting
-from cvip_sim.demo import CONTROLLER_LABELS
-from cvip_sim.errors import PlantDivergedError
+from cvip_sim.sim.errors import PlantDivergedError
 
-__all__ = ["CONTROLLERS", "DemoLoop", "run", "verdict"]
+__all__ = ["DemoLoop", "run", "verdict"]
 
-#: Controllers of the demo: recipe name -> label printed.
-CONTROLLERS: dict[str, str] = CONTROLLER_LABELS
 
 #: Errors of a synthesis that cannot be done (no stabilising Riccati solution, an unstable
 #: factor, a singular problem): the design failed, which the demo reports and goes on.
@@ -60,7 +58,7 @@ DESIGN_ERRORS: tuple[type[Exception], ...] = (ValueError, np.linalg.LinAlgError)
 #: Name of the disturbance design in :attr:`DemoLoop.failures`.
 DISTURBANCE = "shaker feedforward C_vc"
 
-#: Grid step of the exact transmissibility of :func:`cvip_sim.closed_loop.evaluate` over
+#: Grid step of the exact transmissibility of :func:`cvip_sim.control.closed_loop.evaluate` over
 #: the passive bands: 0.05 Hz is a sixth of the piston mode's 0.32 Hz half-power band and a
 #: fifth of the frequencies (and of the time) of evaluate's default 0.01 Hz.
 EXACT_STEP_HZ = 0.05
@@ -90,7 +88,7 @@ class DemoLoop:
         Wall seconds of each part, in the order run: ``linearisation``, ``C_vc design``
         (the cold-plate model and the shaker feedforward), ``open-loop run``, then per
         controller ``<label> design``, ``<label> run`` (on the MuJoCo plant) and
-        ``<label> evaluation`` (:func:`cvip_sim.closed_loop.evaluate`; absent if the run
+        ``<label> evaluation`` (:func:`cvip_sim.control.closed_loop.evaluate`; absent if the run
         diverged).
     """
 
@@ -113,7 +111,7 @@ class DemoLoop:
         return out
 
     def save(self, path: str | os.PathLike[str]) -> Path:
-        """Write the runs with :func:`cvip_sim.closed_loop.save_runs` (atomic)."""
+        """Write the runs with :func:`cvip_sim.control.closed_loop.save_runs` (atomic)."""
         return cl.save_runs(path, {k.lower(): v for k, v in self.runs.items()})
 
     def log(self, recorder, t0: float = 0.0) -> None:
@@ -154,7 +152,7 @@ class DemoLoop:
         """
         import matplotlib.pyplot as plt
 
-        from cvip_sim.plots import plot_transmissibility, save
+        from cvip_sim.viz.plots import plot_transmissibility, save
 
         if not self.reports:
             return []
@@ -201,7 +199,7 @@ class DemoLoop:
 def run(
     duration: float,
     *,
-    controllers: tuple[str, ...] = tuple(CONTROLLERS),
+    controllers: tuple[str, ...] = tuple(CONTROLLER_LABELS),
     seed: int = 0,
     say: Callable[[str], None] = print,
     transient: float = 0.5,
@@ -213,7 +211,7 @@ def run(
     duration : float
         Seconds per run; must exceed ``transient + 1``.
     controllers : tuple of str
-        Recipes to run, from :data:`CONTROLLERS`.
+        Recipes to run, from :data:`CONTROLLER_LABELS`.
     seed : int
         Seed of the cold-plate recording, the feedforward noise and the sensor noise.
     say : callable
@@ -228,23 +226,23 @@ def run(
     Raises
     ------
     ValueError
-        If ``duration <= transient + 1`` or a controller is not in :data:`CONTROLLERS`.
+        If ``duration <= transient + 1`` or a controller is not in :data:`CONTROLLER_LABELS`.
 
     Notes
     -----
     A controller whose loop diverges on the MuJoCo plant (runaway motion or a command the
-    piezo range refuses, :class:`cvip_sim.errors.PlantDivergedError`; a non-finite command,
+    piezo range refuses, :class:`cvip_sim.sim.errors.PlantDivergedError`; a non-finite command,
     ``ValueError`` from the plant) is a result, not a crash of the demo: it is listed in
     :attr:`DemoLoop.failures` with the error, and the other controllers still run. A run
     that completes but fails :func:`verdict` is kept (report, figures, recording) and
     listed there too.
     """
-    from cvip_sim.linearize import linearize
-    from cvip_sim.plant import Plant
+    from cvip_sim.sim.linearize import linearize
+    from cvip_sim.sim.plant import Plant
 
-    unknown = [c for c in controllers if c not in CONTROLLERS]
+    unknown = [c for c in controllers if c not in CONTROLLER_LABELS]
     if unknown or not controllers:
-        raise ValueError(f"controllers must be a non-empty subset of {tuple(CONTROLLERS)}")
+        raise ValueError(f"controllers must be a non-empty subset of {tuple(CONTROLLER_LABELS)}")
     if not (np.isfinite(duration) and duration > transient + 1.0):
         raise ValueError(f"duration must exceed transient + 1 s, got {duration} and {transient}")
     start = time.perf_counter()
@@ -272,7 +270,7 @@ def run(
     except DESIGN_ERRORS as exc:
         # Without C_vc there is no disturbance to run against: no controller can run.
         failures = {DISTURBANCE: f"design failed: {exc}"}
-        failures.update({CONTROLLERS[k]: f"not run: no {DISTURBANCE}" for k in controllers})
+        failures.update({CONTROLLER_LABELS[k]: f"not run: no {DISTURBANCE}" for k in controllers})
         step(f"{DISTURBANCE}: FAILED: {failures[DISTURBANCE]}", "C_vc design")
         return DemoLoop(
             runs={}, reports={}, transient=transient, failures=failures, timings=timings
@@ -287,7 +285,7 @@ def run(
     noise = sensor_noise_model(plant)
     reports, failures = {}, {}
     for kind in controllers:
-        label = CONTROLLERS[kind]
+        label = CONTROLLER_LABELS[kind]
         try:
             k = design_controller(kind, lin, c_vc, noise_model=noise)
         except DESIGN_ERRORS as exc:
@@ -345,7 +343,7 @@ def verdict(report) -> str:
 
     Parameters
     ----------
-    report : cvip_sim.closed_loop.LoopReport
+    report : cvip_sim.control.closed_loop.LoopReport
 
     Returns
     -------

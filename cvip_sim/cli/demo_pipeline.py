@@ -14,7 +14,7 @@ identification      the records reduced to the voice-coil inputs, detrended, hig
                     data); the validation VAF table printed and saved (thesis 2-2-10)
 closed loop         IFF and Wiener controllers on the piezo pairs against cold-plate
                     vibration replicated by the shaker feedforward, the payload reduction
-                    in dB printed (:mod:`cvip_sim.demo_loop`) and the runs saved into
+                    in dB printed (:mod:`cvip_sim.cli.demo_loop`) and the runs saved into
                     ``closed_loop.h5``
 recording           ``demo.rrd``: rig geometry, every experiment's series with the active
                     roving sensor highlighted, the data PSDs, singular values, VAF table,
@@ -29,7 +29,7 @@ A stage that cannot run in this installation (a module missing) is reported by n
 the reason, on the terminal and in :attr:`DemoResult.skipped`; it is never passed over in
 silence. A controller that fails (its loop diverges on the plant, is unstable on the
 linearised plant, or does not reduce the weighted payload acceleration below the passive
-platform's: :func:`cvip_sim.demo_loop.verdict`) is reported in :attr:`DemoResult.failed`.
+platform's: :func:`cvip_sim.cli.demo_loop.verdict`) is reported in :attr:`DemoResult.failed`.
 The run closes with a summary: the lowest validation VAF per output, the reductions, and
 the wall and CPU time of every stage and closed-loop part.
 
@@ -59,7 +59,6 @@ from pathlib import Path
 import numpy as np
 
 __all__ = [
-    "CONTROLLER_LABELS",
     "DEMO_FILES",
     "PREPROCESS_STEPS",
     "DemoConfig",
@@ -89,9 +88,6 @@ PREPROCESS_STEPS: tuple[tuple[str, dict], ...] = (
 )
 
 VOICE_COILS: tuple[str, ...] = ("vc_1", "vc_2", "vc_3")
-
-#: Closed-loop recipes of the demo and the labels it prints.
-CONTROLLER_LABELS: dict[str, str] = {"iff": "IFF", "wiener": "Wiener"}
 
 
 @dataclass(frozen=True)
@@ -157,6 +153,8 @@ class DemoConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        from cvip_sim.control.design import CONTROLLER_LABELS
+
         controllers = tuple(self.controllers)
         unknown = [c for c in controllers if c not in CONTROLLER_LABELS]
         if unknown or len(set(controllers)) != len(controllers):
@@ -168,8 +166,8 @@ class DemoConfig:
             raise ValueError(f"workers must be None or >= 1, got {self.workers}")
 
     def campaign_spec(self):
-        """The :class:`~cvip_sim.campaign_spec.CampaignSpec` of the demo's campaign."""
-        from cvip_sim.campaign_spec import CampaignSpec
+        """The :class:`~cvip_sim.experiments.spec.CampaignSpec` of the demo's campaign."""
+        from cvip_sim.experiments.spec import CampaignSpec
 
         return CampaignSpec(
             positions=self.positions,
@@ -207,7 +205,7 @@ class DemoResult:
         Parts that ran and failed (e.g. a controller whose loop diverged), with the error.
     timings : dict of str to float
         Wall seconds per stage, in the order run; ``"closed loop: <part>"`` entries are
-        the parts of the closed-loop stage (:attr:`cvip_sim.demo_loop.DemoLoop.timings`).
+        the parts of the closed-loop stage (:attr:`cvip_sim.cli.demo_loop.DemoLoop.timings`).
     cpu_seconds : dict of str to float
         CPU seconds (user + system, this process and its campaign workers) per stage: on
         shared cores the wall time says more about the other load than about the demo.
@@ -332,10 +330,10 @@ def run_demo(
     NotADirectoryError
         If ``out_dir`` exists and is not a directory.
     """
-    from cvip_sim.campaign import run_campaign
-    from cvip_sim.campaign_recording import CampaignLogger, plot_campaign_psds
-    from cvip_sim.model import build_model
-    from cvip_sim.recording import Recorder
+    from cvip_sim.experiments.campaign import run_campaign
+    from cvip_sim.sim.model import build_model
+    from cvip_sim.viz.campaign import CampaignLogger, plot_campaign_psds
+    from cvip_sim.viz.recorder import Recorder
     from ident.data import PARTIAL_SUFFIX, load_campaign
 
     config = DemoConfig() if config is None else config
@@ -407,6 +405,8 @@ def run_demo(
         stages.end("identification", t)
 
         # -------------------------------------------------------- closed loop
+        from cvip_sim.control.design import CONTROLLER_LABELS
+
         names = " and ".join(CONTROLLER_LABELS[c] for c in config.controllers)
         t = stages.begin(
             "closed loop", f"{names or 'no'} controllers against cold-plate vibration"
@@ -543,12 +543,12 @@ def _announcing(logger, total: int, say: Callable[[str], None], started: float):
 def closed_loop_stage(
     config: DemoConfig, recorder, say: Callable[[str], None], *, t0: float = 0.0
 ):
-    """Run the closed-loop comparison of :mod:`cvip_sim.demo_loop` if it can run here.
+    """Run the closed-loop comparison of :mod:`cvip_sim.cli.demo_loop` if it can run here.
 
     Returns
     -------
     (loop, None) or (None, reason)
-        ``loop`` (:class:`cvip_sim.demo_loop.DemoLoop`) has ``reductions_db``,
+        ``loop`` (:class:`cvip_sim.cli.demo_loop.DemoLoop`) has ``reductions_db``,
         ``save(path)`` and ``plots(dir)``; it has logged its runs to ``recorder`` from
         ``t0`` s on. ``reason`` says which module is missing.
 
@@ -560,7 +560,7 @@ def closed_loop_stage(
     if not config.controllers:
         return None, "no controller asked for (DemoConfig.controllers is empty)"
     try:
-        demo_loop = importlib.import_module("cvip_sim.demo_loop")
+        demo_loop = importlib.import_module("cvip_sim.cli.demo_loop")
     except ModuleNotFoundError as exc:
         return None, (
             f"module {exc.name!r} is not in this installation, so the closed-loop runner "
@@ -677,7 +677,7 @@ def structural_subsystem(sys, inputs: list[str], outputs: list[str]):
 def _identification_plots(ident: _Identified, campaign, plot_dir: Path) -> list[Path]:
     import matplotlib.pyplot as plt
 
-    from cvip_sim.plots import plot_bode, plot_singular_values, plot_vaf_heatmap, save
+    from cvip_sim.viz.plots import plot_bode, plot_singular_values, plot_vaf_heatmap, save
 
     written = []
     model = ident.model

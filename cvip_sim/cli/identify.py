@@ -24,7 +24,7 @@ import os
 import warnings
 from pathlib import Path
 
-from cvip_sim.campaign_spec import parse_positions
+from cvip_sim.experiments.spec import parse_positions
 
 __all__ = ["register", "run", "save_model"]
 

@@ -1,4 +1,4 @@
-"""Fast closed-loop stepping of one or many copies of a :class:`cvip_sim.plant.Plant`.
+"""Fast closed-loop stepping of one or many copies of a :class:`cvip_sim.sim.plant.Plant`.
 
 :class:`PlantBatch` steps ``n`` independent copies of a plant's physics and signal chain
 one control sample at a time; :meth:`Plant.step` is its single-copy case. A control
@@ -13,17 +13,17 @@ period costs:
 - physics, from :data:`ROLLOUT_MIN_COPIES` copies on: one ``mujoco.rollout`` call over
   all copies on ``nthread`` threads with ``R S + 1`` steps (the last step's sensors are
   the end-of-period reading, its state is discarded);
-- signal chain: the stages of :mod:`cvip_sim.signal_chain` (reconstruction FIR or IIR
+- signal chain: the stages of :mod:`cvip_sim.sim.signal_chain` (reconstruction FIR or IIR
   sections, analogue filters, one-clock DA latency, charge-amplifier high-pass, noise,
   ADC range, quantisation, anti-alias FIR or IIR sections, decimation) on a batch axis,
   a fixed handful of numpy calls per control period; with an FIR only the one decimated
   output is computed.
 
-The arithmetic is that of :class:`~cvip_sim.signal_chain.ReconstructionStage` and
-:class:`~cvip_sim.signal_chain.AcquisitionStage`, operation for operation: each FIR sums
-its taps in :class:`~cvip_sim.signal_chain.StreamingFir`'s order (a reduction over a
+The arithmetic is that of :class:`~cvip_sim.sim.signal_chain.ReconstructionStage` and
+:class:`~cvip_sim.sim.signal_chain.AcquisitionStage`, operation for operation: each FIR sums
+its taps in :class:`~cvip_sim.sim.signal_chain.StreamingFir`'s order (a reduction over a
 non-contiguous axis adds sequentially), the IIR sections run through ``sosfilt``'s kernel
-with their state carried as :class:`~cvip_sim.signal_chain.StreamingSos` carries it, and
+with their state carried as :class:`~cvip_sim.sim.signal_chain.StreamingSos` carries it, and
 the noise is drawn from one ``numpy.random.Generator`` per copy in the plant's order. A
 copy therefore gives :meth:`Plant.run`'s numbers bit for bit. That matters more than it
 seems: the stiff implicit step amplifies a 1-ulp change of a coil current to ~4e-9 of the
@@ -44,17 +44,17 @@ import mujoco.rollout
 import numpy as np
 from scipy import signal
 
-from cvip_sim.plant import truth_from_moments, truth_moments
-from cvip_sim.signal_chain import (
+from cvip_sim.sim.signal_chain import (
     SignalChainConfig,
     StageFilter,
     charge_amplifier_coefficients,
     quantise,
     stage_filter,
 )
+from cvip_sim.sim.truth import truth_from_moments, truth_moments
 
 if TYPE_CHECKING:
-    from cvip_sim.plant import Plant
+    from cvip_sim.sim.plant_setup import PlantSetup
 
 __all__ = ["ROLLOUT_MIN_COPIES", "PlantBatch", "StepResult", "reconstruction_matrix"]
 
@@ -144,7 +144,7 @@ def reconstruction_matrix(chain: SignalChainConfig, tol: float = 1e-13) -> np.nd
 
     Parameters
     ----------
-    chain : cvip_sim.signal_chain.SignalChainConfig
+    chain : cvip_sim.sim.signal_chain.SignalChainConfig
     tol : float
         For IIR sections (Butterworth design, analogue filters): the columns kept hold all
         but ``tol`` of the pulse response's absolute sum (the rest is dropped). An FIR
@@ -217,7 +217,7 @@ class StepResult:
         Ground-truth ``[alpha (rad/s^2), a (m/s^2)]`` at ``t_{k+1}`` (gravity included,
         the accelerometer convention of the model): the triangular mean over the
         physics steps of the periods ending at ``t_k`` and ``t_{k+1}``, the difference
-        of their mean velocities over ``T`` (see :mod:`cvip_sim.plant`, "Ground truth").
+        of their mean velocities over ``T`` (see :mod:`cvip_sim.sim.plant`, "Ground truth").
     stroke : ndarray, shape (n, 3)
         Piezo stack length minus its equilibrium length, m (extension positive).
     ctrl_peak : ndarray, shape (n, 6)
@@ -228,7 +228,7 @@ class StepResult:
     sensordata : ndarray, shape (n, nsensordata)
         All sensor values at ``t_{k+1}`` (under the ctrl then applied); the triads as the
         mean of the physics steps either side of ``t_{k+1}``, the ground-truth columns
-        as ``poi_acc`` / ``cold_plate_acc``, as :class:`~cvip_sim.plant.Plant` reads them.
+        as ``poi_acc`` / ``cold_plate_acc``, as :class:`~cvip_sim.sim.plant.Plant` reads them.
     """
 
     y: np.ndarray
@@ -257,7 +257,8 @@ class PlantBatch:
 
     Parameters
     ----------
-    plant : cvip_sim.plant.Plant
+    plant : cvip_sim.sim.plant_setup.PlantSetup
+        A :class:`~cvip_sim.sim.plant.Plant` (any set-up: its model, chain and equilibrium).
         Supplies the model, its initial state, the signal-chain configuration, the channel
         specs, the stack-force map, the actuator ranges and the runaway bound. Not
         modified.
@@ -282,7 +283,7 @@ class PlantBatch:
 
     Notes
     -----
-    Timing is the plant's (see :mod:`cvip_sim.plant`): the command ``u_k`` is held for
+    Timing is the plant's (see :mod:`cvip_sim.sim.plant`): the command ``u_k`` is held for
     ``R`` converter samples and filtered, ``w = F v``; physics steps of converter sample
     ``n`` run with ``w[n - 1]``; the reading ``y_{k+1}`` is the anti-alias output at
     converter sample ``(k + 1) R``, which samples the state at ``t_{k+1}`` under
@@ -292,7 +293,7 @@ class PlantBatch:
 
     def __init__(
         self,
-        plant: Plant,
+        plant: PlantSetup,
         n: int = 1,
         *,
         nthread: int | None = None,
@@ -448,7 +449,7 @@ class PlantBatch:
         self._truth_cols = np.sort(plant._truth_cols)
         self._truth_sel = _as_slice(self._truth_cols)
         # Ground-truth sensors of every physics step of the period, the equilibrium's,
-        # and Q of the period before (see cvip_sim.plant.truth_moments).
+        # and Q of the period before (see cvip_sim.sim.truth.truth_moments).
         self._truth_steps = np.empty((n, r * self.substeps, self._truth_cols.size))
         self._truth_rest = sensor_eq[self._truth_cols].copy()
         self._truth_q = np.zeros((n, self._truth_cols.size))

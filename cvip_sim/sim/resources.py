@@ -17,7 +17,7 @@ def assets_dir() -> Path:
     packaged = Path(str(resources.files("cvip_sim") / "assets"))
     if packaged.is_dir():
         return packaged
-    checkout = Path(__file__).resolve().parent.parent / "assets"
+    checkout = Path(__file__).resolve().parents[2] / "assets"
     if checkout.is_dir():
         return checkout
     raise FileNotFoundError(

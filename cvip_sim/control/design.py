@@ -1,4 +1,7 @@
-"""``cvip-sim closed-loop``: run a piezo feedback controller on the plant and print its figures.
+"""The controller recipes of ``cvip-sim closed-loop`` and the demo: IFF, Wiener, cautious Wiener.
+
+The command itself is :mod:`cvip_sim.cli.closed_loop`; these functions are its recipes,
+also used by the demo, the envs and the acceptance tests.
 
 Examples
 --------
@@ -9,19 +12,19 @@ Examples
     cvip-sim closed-loop --controller my_controller.npz      # see closed_loop.save_controller
     cvip-sim closed-loop --controller wiener --disturbance coldplate --design-model model.npz
 
-Recipes (the functions below, also used by the acceptance tests)
------------------------------------------------------------------
-- The linear model is :func:`cvip_sim.linearize.linearize` of the same plant (the true
+Recipes
+-------
+- The linear model is :func:`cvip_sim.sim.linearize.linearize` of the same plant (the true
   linearisation, signal chain included).
 - ``--disturbance coldplate``: the noise-generating model ``G_n`` at the control rate is
   identified (thesis 2-1, :func:`ident.noise_model.identify_noise_model`) from a 10 s
-  recording of the reference cold-plate process (:func:`cvip_sim.coldplate.record`),
+  recording of the reference cold-plate process (:func:`cvip_sim.experiments.coldplate.record`),
   then the shaker feedforward ``C_vc`` (Eq. 3-2,
   :func:`cvip_sim.control.feedforward.shaker_feedforward`) is designed on the linear
   model; the voice coils get ``C_vc s``. ``--disturbance noise``: Gaussian voice-coil noise
   (white, or band-limited by ``--noise-band``), whose shaping filter stands in for ``C_vc``
   in the Wiener designs.
-- ``iff``: :func:`cvip_sim.closed_loop.tune_leaky_iff` (the gain that maximises the smaller
+- ``iff``: :func:`cvip_sim.control.closed_loop.tune_leaky_iff` (the gain that maximises the smaller
   damping of the piston and tilt modes).
 - ``wiener``: :func:`cvip_sim.control.feedback.nominal_wiener` (Eqs. 3-3 .. 3-9) for
   ``e = J a_poi`` with ``J`` the band weighting of :mod:`cvip_sim.control.weighting`, the
@@ -41,7 +44,6 @@ Recipes (the functions below, also used by the acceptance tests)
 
 from __future__ import annotations
 
-import argparse
 import warnings
 from collections.abc import Sequence
 from dataclasses import replace
@@ -50,30 +52,17 @@ from pathlib import Path
 import control
 import numpy as np
 
-from cvip_sim.closed_loop import ACTUATOR_NAMES, SENSOR_NAMES, VOICE_COIL_NAMES
-
-# The disturbance models live in the library; the CLI's recipes are named after them.
-from cvip_sim.control.disturbances import (
-    COLD_PLATE_OUTPUTS,
-    coldplate_noise_model,
-    identify_coldplate_model,
-    noise_model_statespace,
-    noise_shaping_filter,
-)
+from cvip_sim.control.ports import ACTUATOR_NAMES, SENSOR_NAMES
 
 __all__ = [
+    "CONTROLLERS",
+    "CONTROLLER_LABELS",
     "DESIGN_RTOL",
     "OBJECTIVE",
-    "coldplate_noise_model",
     "design_controller",
-    "identify_coldplate_model",
     "linear_outputs",
     "load_design_plant",
-    "noise_model_statespace",
-    "noise_shaping_filter",
     "payload_variant",
-    "register",
-    "run",
     "sensor_noise_model",
 ]
 
@@ -102,12 +91,16 @@ EFFORT_STEPS = 5
 PEAK_FACTOR = 6.0
 #: POI components weighted by ``J`` (the linear accelerations, m/s^2).
 OBJECTIVE: tuple[str, ...] = ("a_x", "a_y", "a_z")
+#: The recipes ``design_controller`` knows.
 CONTROLLERS = ("iff", "wiener", "cautious")
+#: The recipes the demo runs, with the labels it prints (the cautious design needs
+#: payload-mass variants of the plant, which the demo does not linearise).
+CONTROLLER_LABELS: dict[str, str] = {"iff": "IFF", "wiener": "Wiener"}
 
 
 def linear_outputs() -> list[str]:
     """Outputs of the linear model the recipes need: piezo sensors, 6-DOF truth at both ends."""
-    from cvip_sim.plant import TRUTH_COMPONENTS
+    from cvip_sim.sim.plant import TRUTH_COMPONENTS
 
     return [
         *SENSOR_NAMES,
@@ -121,7 +114,7 @@ def sensor_noise_model(plant=None, names: Sequence[str] = SENSOR_NAMES) -> contr
 
     Parameters
     ----------
-    plant : cvip_sim.plant.Plant, optional
+    plant : cvip_sim.sim.plant.Plant, optional
         Its signal-chain configuration and channel specs (noise density, ADC step);
         default those of ``Plant()`` (default parameters and chain), without building it.
     names : sequence of str
@@ -141,7 +134,7 @@ def sensor_noise_model(plant=None, names: Sequence[str] = SENSOR_NAMES) -> contr
 
     Notes
     -----
-    :class:`cvip_sim.signal_chain.AcquisitionStage` adds ``sigma e[n]`` at the converter
+    :class:`cvip_sim.sim.signal_chain.AcquisitionStage` adds ``sigma e[n]`` at the converter
     rate after the charge amplifier (and analogue filter), with ``sigma^2 = rho^2 f_c / 2``
     for the one-sided density ``rho`` (if ``chain.noise``), then rounds to the ADC step
     ``q``, which adds ``q^2 / 12`` of white noise (if ``chain.quantisation``; the
@@ -161,12 +154,12 @@ def sensor_noise_model(plant=None, names: Sequence[str] = SENSOR_NAMES) -> contr
     measures 2.87-2.92e-4 V and -0.07..-0.09).
     """
     from cvip_sim.control.statespace import make_ss, series
-    from cvip_sim.signal_chain import fir_state_space, sos_state_space, stage_filter
+    from cvip_sim.sim.signal_chain import fir_state_space, sos_state_space, stage_filter
 
     if plant is None:
-        from cvip_sim.params import PlatformParams
-        from cvip_sim.plant import sensor_channels
-        from cvip_sim.signal_chain import SignalChainConfig
+        from cvip_sim.sim.params import PlatformParams
+        from cvip_sim.sim.plant import sensor_channels
+        from cvip_sim.sim.signal_chain import SignalChainConfig
 
         chain = SignalChainConfig()
         channels = sensor_channels(PlatformParams(), chain, (1,))
@@ -302,7 +295,7 @@ def design_controller(
     if kind not in CONTROLLERS:
         raise ValueError(f"controller kind must be one of {CONTROLLERS}, got {kind!r}")
     if kind == "iff":
-        from cvip_sim.closed_loop import tune_leaky_iff
+        from cvip_sim.control.ports import tune_leaky_iff
 
         return tune_leaky_iff(linear_plant).controller
     if disturbance_model is None:
@@ -319,7 +312,7 @@ def design_controller(
     if kind == "cautious" and not variants:
         raise ValueError("the cautious design needs at least one variant model")
     if command_limit is None:
-        from cvip_sim.params import PlatformParams
+        from cvip_sim.sim.params import PlatformParams
 
         command_limit = min(np.abs(PlatformParams().stacks.voltage_range)) * 0.8
     if not (np.isfinite(command_limit) and command_limit > 0):
@@ -367,7 +360,7 @@ def load_design_plant(path: str | Path, params=None) -> control.StateSpace:
 
     :func:`ident.load_roving_file`, then
     :func:`cvip_sim.control.identified.identified_plant` with the mount geometry and the
-    target points of ``params`` (default :class:`cvip_sim.params.PlatformParams`). The
+    target points of ``params`` (default :class:`cvip_sim.sim.params.PlatformParams`). The
     preprocessing recorded with the model is undone where it changed the input-output
     relation: a removed delay of ``d`` samples (the thesis' two) is put back as ``z^-d``
     on every input, or the design would expect the plant two samples early. Detrending
@@ -394,11 +387,11 @@ def load_design_plant(path: str | Path, params=None) -> control.StateSpace:
         triads on a grid), or preprocessing that cannot be undone (a high-pass of the
         outputs only, an unknown step), naming the file.
     """
-    from cvip_sim.campaign import platform_frames
     from cvip_sim.control.feedforward import delay_line
     from cvip_sim.control.identified import identified_plant, platform_points
     from cvip_sim.control.statespace import matrices, series
-    from cvip_sim.params import PlatformParams
+    from cvip_sim.experiments.campaign import platform_frames
+    from cvip_sim.sim.params import PlatformParams
     from ident.roving_file import load_roving_file
 
     params = PlatformParams() if params is None else params
@@ -481,190 +474,3 @@ def _tightening(rtol: float | None) -> list[float | None]:
     if not (np.isfinite(rtol) and rtol > 0):
         raise ValueError(f"reduction_rtol must be finite and > 0 or None, got {rtol!r}")
     return [rtol, rtol / 10, rtol / 100, None]
-
-
-def register(subparsers: argparse._SubParsersAction) -> None:
-    """Add the ``closed-loop`` subcommand."""
-    parser = subparsers.add_parser(
-        "closed-loop",
-        help="run a piezo feedback controller against the plant and print its figures",
-        description=(
-            "Design (or load) a controller from the piezo sensors to the piezo stacks, run it "
-            "in MuJoCo against a voice-coil disturbance and the passive reference with the same "
-            "disturbance, and print POI acceleration RMS and reduction, the weighted objective, "
-            "transmissibility peaks, passive-mode damping, actuator use and a stability "
-            "verdict from the linearisation."
-        ),
-    )
-    parser.add_argument(
-        "--controller",
-        required=True,
-        metavar="iff|wiener|cautious|FILE",
-        help="controller recipe, or a .npz file written by closed_loop.save_controller",
-    )
-    parser.add_argument("--duration", type=float, default=10.0, metavar="S", help="seconds")
-    parser.add_argument(
-        "--disturbance", choices=("coldplate", "noise"), default="noise", help="voice-coil drive"
-    )
-    parser.add_argument("--seed", type=int, default=0, metavar="N", help="seed of every draw")
-    parser.add_argument("--out", type=Path, default=None, metavar="FILE", help="HDF5 runs file")
-    parser.add_argument("--table", default="tightened", help="table suspension")
-    parser.add_argument(
-        "--noise-rms", type=float, default=0.05, metavar="A", help="noise RMS per coil"
-    )
-    parser.add_argument(
-        "--noise-band",
-        type=float,
-        nargs=2,
-        default=None,
-        metavar=("LO", "HI"),
-        help="band-limit the voice-coil noise (Hz); white if omitted",
-    )
-    parser.add_argument(
-        "--ideal-sensors",
-        action="store_true",
-        help="switch sensor noise and quantisation off",
-    )
-    parser.add_argument(
-        "--noise-model",
-        type=Path,
-        default=None,
-        metavar="FILE",
-        help="cold-plate noise model (.npz) to use instead of identifying one",
-    )
-    parser.add_argument(
-        "--save-noise-model",
-        type=Path,
-        default=None,
-        metavar="FILE",
-        help="write the cold-plate noise model used (.npz) for later --noise-model runs",
-    )
-    parser.add_argument(
-        "--rho",
-        type=float,
-        default=1.0,
-        metavar="R",
-        help="weight of the feedback-uncertainty path of the cautious design (Eq. 3-19)",
-    )
-    parser.add_argument(
-        "--design-model",
-        type=Path,
-        default=None,
-        metavar="FILE",
-        help="design iff or wiener on this identified roving model (cvip-sim identify --out)",
-    )
-    parser.add_argument(
-        "--transient",
-        type=float,
-        default=0.5,
-        metavar="S",
-        help="seconds dropped from the figures",
-    )
-    parser.set_defaults(func=run)
-
-
-def run(args: argparse.Namespace) -> int:
-    """Build everything the options ask for, run both loops and print the report."""
-    from cvip_sim import closed_loop as cl
-    from cvip_sim.linearize import linearize
-    from cvip_sim.params import PlatformParams
-    from cvip_sim.plant import Plant
-    from cvip_sim.signal_chain import SignalChainConfig
-
-    if not (np.isfinite(args.duration) and args.duration > args.transient + 1.0):
-        raise ValueError(
-            f"--duration must exceed --transient + 1 s, got {args.duration} and {args.transient}"
-        )
-    kind = args.controller
-    is_file = kind not in CONTROLLERS
-    if is_file and not Path(kind).is_file():
-        raise ValueError(
-            f"--controller must be one of {CONTROLLERS} or an existing .npz file, got {kind!r}"
-        )
-    if args.design_model is not None and kind not in ("iff", "wiener"):
-        raise ValueError(
-            f"--design-model designs iff or wiener, not {kind!r} (the cautious design's "
-            "payload variants are linearisations of the simulator)"
-        )
-    chain = SignalChainConfig(noise=False, quantisation=False) if args.ideal_sensors else None
-    params = PlatformParams()
-    design_plant = None
-    if args.design_model is not None:
-        design_plant = load_design_plant(args.design_model, params)
-    plant = Plant(params, table=args.table, chain=chain)
-    lin = linearize(plant, outputs=linear_outputs())
-    rate = plant.control_rate
-    band = tuple(args.noise_band) if args.noise_band is not None else None
-    if args.disturbance == "coldplate":
-        from cvip_sim.control.feedforward import shaker_feedforward
-        from ident.noise_model import load_noise_model, save_noise_model
-
-        if args.noise_model is not None:
-            noise_model = load_noise_model(args.noise_model)
-        else:
-            noise_model = identify_coldplate_model(seed=args.seed, sample_rate=rate)
-        if args.save_noise_model is not None:
-            print(f"wrote {save_noise_model(noise_model, args.save_noise_model)}")
-        g_n = noise_model_statespace(noise_model, rate)
-        dist_model = shaker_feedforward(
-            lin, g_n, u=list(VOICE_COIL_NAMES), y=list(COLD_PLATE_OUTPUTS)
-        )
-        dist = cl.feedforward_disturbance(
-            dist_model, args.duration, sample_rate=rate, seed=args.seed
-        )
-    else:
-        dist_model = noise_shaping_filter(args.noise_rms, band, rate)
-        dist = cl.noise_disturbance(
-            args.duration, rms=args.noise_rms, band=band, sample_rate=rate, seed=args.seed
-        )
-    if is_file:
-        k = cl.load_controller(kind)
-    else:
-        variants = []
-        if kind == "cautious":
-            for scale in (0.8, 1.2):
-                varied = Plant(payload_variant(params, scale), table=args.table, chain=chain)
-                variants.append(linearize(varied, outputs=linear_outputs()))
-        k = design_controller(
-            kind,
-            lin if design_plant is None else design_plant,
-            dist_model,
-            variants=variants,
-            rho=args.rho,
-            noise_model=sensor_noise_model(plant),
-        )
-    if design_plant is not None:
-        print(f"designed on {args.design_model} ({design_plant.nstates} states)")
-    closed = cl.run_closed_loop(plant, k, dist, seed=args.seed + 1, stop_on_divergence=True)
-    open_ = cl.run_open_loop(plant, dist, seed=args.seed + 1)
-    print(f"disturbance: {dist.description}; {args.duration:g} s, seed {args.seed}")
-    if closed.divergence is not None:
-        from cvip_sim import metrics
-
-        loop = metrics.feedback_interconnection(lin, closed.controller.to_statespace())
-        st = metrics.stability(np.linalg.eigvals(np.asarray(loop.A)), float(loop.dt))
-        print(f"closed loop {closed.controller.name} stopped: {closed.divergence}")
-        print(
-            f"linear-model loop: {'stable' if st.stable else 'UNSTABLE'}, spectral radius "
-            f"{st.spectral_radius:.6f}; piezo commands clipped on "
-            f"{', '.join(str(int(x)) for x in closed.saturated)} samples"
-        )
-        if args.out is not None:
-            cl.save_runs(args.out, {"open_loop": open_, "closed_loop": closed})
-        return 1
-    from cvip_sim.control.weighting import band_weighting
-
-    weighting = band_weighting([f"poi_{c}" for c in OBJECTIVE], 1.0 / rate)
-    report = cl.evaluate(
-        closed,
-        open_,
-        weighting=weighting,
-        linear_plant=lin,
-        objective=OBJECTIVE,
-        transient=args.transient,
-    )
-    print(report.format())
-    if args.out is not None:
-        cl.save_runs(args.out, {"open_loop": open_, "closed_loop": closed})
-        print(f"runs written to {args.out}")
-    return 0

@@ -33,11 +33,11 @@ Two designs of the digital filters (:attr:`SignalChainConfig.filter_design`):
   (60 Hz: 1.8x); with the Butterworth chain 1.00x (1.03x). Kept for comparison with the
   first sessions' results.
 
-Timing (what the plant does with these stages, see :mod:`cvip_sim.plant`): the AD sample at
+Timing (what the plant does with these stages, see :mod:`cvip_sim.sim.plant`): the AD sample at
 ``t_n`` sees the DA value written at ``t_{n-1}`` (one converter clock of pipeline latency),
 so the sampled system is strictly proper. The delay this chain adds to the physics sampled
 with a zero-order hold (the 1 kHz staircase, readings at ``t_k``: the "no chain" model of
-:func:`cvip_sim.linearize.linearize`), in converter samples of 0.1 ms
+:func:`cvip_sim.sim.linearize.linearize`), in converter samples of 0.1 ms
 (:meth:`SignalChainConfig.delay_samples`, group delays at DC):
 
 - default (Butterworth): reconstruction Butterworth 8.25 + analogue 0.97 + DA latency 1 +
@@ -271,7 +271,7 @@ class SignalChainConfig:
         """Every stage off: plain 1 kHz hold on the inputs, plain sampling on the outputs.
 
         This is not an ideal sensor. It is the zero-order-hold sampled physics (the "no
-        chain" model of :func:`cvip_sim.linearize.linearize`) plus one converter clock of
+        chain" model of :func:`cvip_sim.sim.linearize.linearize`) plus one converter clock of
         DA latency, :meth:`delay_samples` 0.1: the reference for the chain's timing and
         for the sampled model, not the truth of the motion. Its readings are point
         samples of the sensors under the held command, so the hold's images at

@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from cvip_sim.atomic import atomic_target
-from cvip_sim.excitation import PHASE_KINDS, WhiteNoiseExcitation
+from cvip_sim.experiments.excitation import PHASE_KINDS, WhiteNoiseExcitation
+from ident.atomic import atomic_target
 
 #: Roving positions of the rig (Figure 2-7): 2..7 on the table top, 8..14 on the payload.
 ROVING_POSITIONS: tuple[int, ...] = tuple(range(2, 15))

@@ -1,7 +1,7 @@
 """Physical parameters of the CVIP 2 on its shaker table: the one source of truth.
 
 Every number the MuJoCo model uses is a field of a frozen dataclass in this module; the
-MJCF in ``assets/`` only holds structure and names, and :func:`cvip_sim.model.build_model`
+MJCF in ``assets/`` only holds structure and names, and :func:`cvip_sim.sim.model.build_model`
 overwrites every numeric value in it from a :class:`PlatformParams`.
 
 Where the numbers come from
@@ -63,7 +63,7 @@ __all__ = [
 #: Standard gravity, m/s^2 (also the accelerometer's "g").
 STANDARD_GRAVITY = 9.80665
 
-#: Shaker-table configurations :func:`cvip_sim.model.build_model` accepts.
+#: Shaker-table configurations :func:`cvip_sim.sim.model.build_model` accepts.
 TABLE_CONFIGS: tuple[str, ...] = ("tightened", "loose", "rigid")
 
 
@@ -801,7 +801,7 @@ class SimulationParams:
         explicitly, which warps a mode at f upwards by about (omega dt)^2 / 24, while
         the implicit velocity (damping) treatment shifts it slightly down and keeps the
         damping of the lightly damped modes right ("rk4" is accepted here but slow, and
-        mjd_transitionFD, hence :func:`cvip_sim.model.physics_jacobians`, rejects it).
+        mjd_transitionFD, hence :func:`cvip_sim.sim.model.physics_jacobians`, rejects it).
         Measured with ``cvip-sim modes`` at dt = 1e-4 s (tightened table): every mode
         below 500 Hz within 0.09 % of the continuous (M, C, K) analysis (-0.085 % at
         372 Hz, +0.010 % at 400 Hz), damping ratios within 0.6 %, so 1e-4 s meets the
@@ -812,7 +812,7 @@ class SimulationParams:
         3.2 kHz; the highest here is 2.4 kHz. At 2.5e-4 s the 400 Hz modes already miss
         the budget and the stack modes go unstable (tests/test_model_modes.py).
     piezo_hold_correction : bool
-        True (default): :func:`cvip_sim.model.stack_forces` adds k dt / 2 dL/dt to the
+        True (default): :func:`cvip_sim.sim.model.stack_forces` adds k dt / 2 dL/dt to the
         tendon force k (L0 - L) - c dL/dt + k d V, the zero-order hold's half-step lag of
         the stack extension that the semi-implicit step misses (derivation there). Only
         the reading changes, not the dynamics. Why: below 400 Hz the collocated sensor

@@ -1,7 +1,7 @@
 """Modal analysis of the compiled model: continuous (M, C, K) and the discrete-time check.
 
 :func:`modes` linearises the model at its loaded static equilibrium
-(:func:`cvip_sim.model.equilibrium_state`), solves the damped eigenproblem of
+(:func:`cvip_sim.sim.model.equilibrium_state`), solves the damped eigenproblem of
 M q'' + C q' + K q = 0, labels every mode by the body and direction that holds most of its
 kinetic energy, and compares each mode with the eigenvalue of the physics-rate discrete
 linearisation (``mjd_transitionFD``) mapped back to continuous time, s = log(z) / dt.
@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from cvip_sim.model import equilibrium_state, physics_jacobians
+from cvip_sim.sim.model import equilibrium_state, physics_jacobians
 
 __all__ = ["DOF_LABELS", "ModalTable", "mass_damping_stiffness", "modes"]
 
@@ -222,9 +222,9 @@ def modes(model: mujoco.MjModel, data: mujoco.MjData | None = None) -> ModalTabl
     Parameters
     ----------
     model : mujoco.MjModel
-        A model from :func:`cvip_sim.model.build_model` (or any model with scalar joints).
+        A model from :func:`cvip_sim.sim.model.build_model` (or any model with scalar joints).
     data : mujoco.MjData, optional
-        Linearisation point; default :func:`cvip_sim.model.equilibrium_state`.
+        Linearisation point; default :func:`cvip_sim.sim.model.equilibrium_state`.
 
     Returns
     -------

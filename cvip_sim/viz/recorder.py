@@ -21,9 +21,9 @@ import mujoco
 import numpy as np
 import rerun as rr
 
-from cvip_sim.recording import layout
-from cvip_sim.recording.geometry import BodyGeometry, mesh_arrays, model_geometry
-from cvip_sim.recording.pose import magnify_poses, mean_pose
+from cvip_sim.viz import layout
+from cvip_sim.viz.model_geometry import BodyGeometry, mesh_arrays, model_geometry
+from cvip_sim.viz.pose import magnify_poses, mean_pose
 from ident.experiment import RovingExperiment
 
 #: Colour (RGBA, 0..255) and size factor of the active roving sensor.
@@ -122,7 +122,7 @@ class Recorder:
 
     Notes
     -----
-    What goes where (entity paths in :mod:`cvip_sim.recording.layout`):
+    What goes where (entity paths in :mod:`cvip_sim.viz.layout`):
 
     ========================  =====================================================
     method                    logged as
@@ -442,7 +442,7 @@ class Recorder:
 
         Notes
         -----
-        Displayed pose (see :func:`cvip_sim.recording.pose.magnify_poses`):
+        Displayed pose (see :func:`cvip_sim.viz.pose.magnify_poses`):
         ``p_s = p_0 + m (p - p_0)`` and ``R_s = exp(m log(R R_0^T)) R_0``. One
         ``send_columns`` call per body carries all ``T`` transforms.
         """

@@ -1,1 +1,0 @@
-"""Subcommands of the ``cvip-sim`` command line, one module each."""
