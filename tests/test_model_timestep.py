@@ -33,6 +33,19 @@ HOLD = PlatformParams(simulation=SimulationParams(piezo_hold_correction=True))
 FREQS = np.array([1.0, 5.0, 20.0, 50.0, 100.0, 200.0, 300.0, 400.0, 500.0])
 
 
+def _tendon_jacobian(m, d) -> np.ndarray:
+    """The dense (ntendon, nv) tendon Jacobian, on every supported MuJoCo.
+
+    MuJoCo 4.2 stores ``d.ten_J`` sparse, with its row and column indices on the model;
+    earlier releases stored it dense. MuJoCo's own converter does the sparse case.
+    """
+    if hasattr(m, "ten_J_rownnz"):
+        out = np.zeros((m.ntendon, m.nv))
+        mujoco.mju_sparse2dense(out, d.ten_J, m.ten_J_rownnz, m.ten_J_rowadr, m.ten_J_colind)
+        return out
+    return np.asarray(d.ten_J).reshape(m.ntendon, m.nv)
+
+
 def _transfer(a, b, c, d, z):
     return c @ np.linalg.solve(z * np.eye(a.shape[0]) - a, b) + d
 
@@ -47,7 +60,7 @@ def stack_1_responses():
     k, c, kd = p.stacks.stiffness, p.stacks.damping, p.stacks.force_per_volt
     # Continuous model: M q'' + C q' + K q = kd J^T V, F = -k J q - c J q' + kd V.
     mass, damp, stiff = mass_damping_stiffness(m, d)
-    jac = np.asarray(d.ten_J).reshape(m.ntendon, nv)[0]
+    jac = _tendon_jacobian(m, d)[0]
     minv = np.linalg.inv(mass)
     ac = np.block([[np.zeros((nv, nv)), np.eye(nv)], [-minv @ stiff, -minv @ damp]])
     bc = np.concatenate([np.zeros(nv), minv @ (kd * jac)])[:, None]
