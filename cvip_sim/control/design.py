@@ -3,15 +3,6 @@
 The command itself is :mod:`cvip_sim.cli.closed_loop`; these functions are its recipes,
 also used by the demo, the envs and the acceptance tests.
 
-Examples
---------
-::
-
-    cvip-sim closed-loop --controller iff --duration 20 --disturbance noise
-    cvip-sim closed-loop --controller wiener --disturbance coldplate --seed 3 --out run.h5
-    cvip-sim closed-loop --controller my_controller.npz      # see closed_loop.save_controller
-    cvip-sim closed-loop --controller wiener --disturbance coldplate --design-model model.npz
-
 Recipes
 -------
 - The linear model is :func:`cvip_sim.sim.linearize.linearize` of the same plant (the true
