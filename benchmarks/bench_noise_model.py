@@ -5,7 +5,7 @@ Usage: ``python benchmarks/bench_noise_model.py [--seed 0] [--minutes 10]``
 1. Identification of the noise-generating model from one 10 s, 20 kHz synthetic recording
    (``ident.noise_model.identify_noise_model``, thesis Listing B.19).
 2. ``--minutes`` of artificial vibration at the model rate (Listing B.20) with the modal
-   ``lfilter`` simulation of ``ident.noise_model.simulate``, against the baseline of the
+   ``lfilter`` simulation of ``ident.statespace.simulate``, against the baseline of the
    same model run by ``scipy.signal.dlsim`` (a per-sample Python loop) on a 10 s slice,
    scaled to the same length; the ratio is printed.
 

@@ -1,9 +1,18 @@
-"""Ordinary PO-MOESP for one experiment, with or without inputs (thesis 2-2-4, 2-1).
+"""PO-MOESP for one experiment, with or without inputs (thesis 2-2-4, 2-1-2).
 
-With inputs it returns the deterministic model ``(A, B, C, D)``; with ``u`` of zero
-columns it is output-only PO-MOESP and returns ``(A, C)`` plus a Kalman gain ``K`` and
-innovation covariance, i.e. the innovation model ``x(k+1) = A x(k) + K e(k)``,
-``y(k) = C x(k) + e(k)``.
+:func:`po_moesp`
+    Ordinary PO-MOESP. With inputs it returns the deterministic model ``(A, B, C, D)``;
+    with ``u`` of zero columns it is output-only PO-MOESP and returns ``(A, C)`` plus a
+    Kalman gain ``K`` and innovation covariance, i.e. the innovation model
+    ``x(k+1) = A x(k) + K e(k)``, ``y(k) = C x(k) + e(k)`` (the ``K`` that ``dmodpo``
+    gives in Listing B.19 line 175, which Eqs. 2-1/2-2 need).
+:func:`po_moesp_output_only`
+    The innovation model of a stationary output sequence as the noise-generating model
+    needs it (Listing B.19 l. 145-182): :func:`po_moesp` with an input of zero columns,
+    plus the per-channel scaling to unit variance, the order from the singular values of
+    ``R_32`` (:func:`output_only_singular_values`, thesis Figure 2-2; chosen by
+    :func:`candidate_orders` / :func:`select_order`), and the refusal of models that are
+    unstable or not invertible. Returns an :class:`OutputOnlyModel`.
 """
 
 from __future__ import annotations
@@ -15,12 +24,21 @@ import numpy as np
 import scipy.linalg as sla
 
 from ident.bd import bd_compressed, bd_regression
+from ident.checks import as_signal
 from ident.compress import compress
 from ident.factorise import local_factorisation
 from ident.hankel import hankel_gramian
-from ident.shift import ac_from_observability
+from ident.shift import StabilityWarning, ac_from_observability
 
-__all__ = ["PoMoespResult", "po_moesp"]
+__all__ = [
+    "OutputOnlyModel",
+    "PoMoespResult",
+    "candidate_orders",
+    "output_only_singular_values",
+    "po_moesp",
+    "po_moesp_output_only",
+    "select_order",
+]
 
 
 @dataclass(frozen=True)
@@ -207,3 +225,232 @@ def po_moesp(
             warnings.simplefilter("ignore", sla.LinAlgWarning)
             k_gain, re = _kalman_output_only(y, s, l11, fac.state(0), a, c)
     return PoMoespResult(a, b, c, d, fac.singular_values, k_gain, re, int(s), int(order))
+
+
+@dataclass(frozen=True)
+class OutputOnlyModel:
+    """Innovation model ``x+ = A x + K e, y = C x + e`` from output-only PO-MOESP.
+
+    Attributes
+    ----------
+    a, c, k : ndarray
+        State-space matrices (physical output units).
+    noise_cov : ndarray, shape (l, l)
+        Covariance of the innovation ``e``.
+    singular_values : ndarray, shape (s l,)
+        Singular values of ``R_32`` (thesis Figure 2-2), outputs scaled to unit variance.
+    order : int
+    block_rows : int
+    """
+
+    a: np.ndarray
+    c: np.ndarray
+    k: np.ndarray
+    noise_cov: np.ndarray
+    singular_values: np.ndarray
+    order: int
+    block_rows: int
+
+
+def candidate_orders(
+    singular_values: np.ndarray, max_order: int, gap_ratio: float = 0.7
+) -> list[int]:
+    """Orders at which the singular values show a near-largest gap, highest first.
+
+    Parameters
+    ----------
+    singular_values : array_like, shape (q,)
+        Descending singular values (thesis Figure 2-2).
+    max_order : int
+        Largest order considered.
+    gap_ratio : float
+        A gap counts if it is at least this fraction of the largest one.
+
+    Returns
+    -------
+    list of int
+        Every ``n <= max_order`` with
+        :math:`\\log(\\sigma_n/\\sigma_{n+1}) \\ge \\rho \\max_m \\log(\\sigma_m/\\sigma_{m+1})`,
+        in descending order.
+
+    Notes
+    -----
+    Output-only singular values have no clear noise floor: they decay gradually after the
+    "signal" ones, often in steps (Figure 2-2). The single largest gap is fragile (on the
+    reference process it is at 8 or at 14 depending on the realisation, and 8 misses the
+    low-frequency resonances by 12 dB), while one step too many only costs states; hence
+    the highest of the nearly-largest gaps comes first.
+    """
+    sv = np.asarray(singular_values, dtype=float)
+    if sv.ndim != 1 or sv.size < 2 or np.any(sv < 0) or np.any(np.diff(sv) > 0):
+        raise ValueError("singular_values must be a descending 1-D array of length >= 2")
+    if isinstance(max_order, bool) or int(max_order) != max_order or max_order < 1:
+        raise ValueError(f"max_order must be a positive integer, got {max_order}")
+    if not 0 < gap_ratio <= 1:
+        raise ValueError(f"gap_ratio must lie in (0, 1], got {gap_ratio}")
+    top = min(int(max_order), sv.size - 1)
+    floor = np.finfo(float).tiny
+    gaps = np.log(np.maximum(sv[:top], floor)) - np.log(np.maximum(sv[1 : top + 1], floor))
+    return [int(i) + 1 for i in np.flatnonzero(gaps >= gap_ratio * gaps.max())[::-1]]
+
+
+def select_order(singular_values: np.ndarray, max_order: int, gap_ratio: float = 0.7) -> int:
+    """The first of :func:`candidate_orders`: the highest order with a near-largest gap."""
+    return candidate_orders(singular_values, max_order, gap_ratio)[0]
+
+
+def output_only_singular_values(y: np.ndarray, s: int) -> np.ndarray:
+    """Singular values of ``R_32`` for output-only PO-MOESP (``dordpo``, Figure 2-2).
+
+    Parameters
+    ----------
+    y : array_like, shape (N, l)
+    s : int
+        Block rows of past and future.
+
+    Returns
+    -------
+    ndarray, shape (s l,)
+
+    Notes
+    -----
+    With the Cholesky factor ``L`` of the Gramian of ``[Y_p; Y_f]``
+    (:func:`ident.hankel.hankel_gramian`, no Hankel matrix formed), ``L_21 Q_1 = Y_f/Y_p``
+    and its singular values are those of the projection whose column space is the
+    extended observability matrix.
+    """
+    y = as_signal("y", y)
+    if isinstance(s, bool) or int(s) != s or s < 2:
+        raise ValueError(f"s must be an integer >= 2, got {s}")
+    s = int(s)
+    sl = s * y.shape[1]
+    gram = hankel_gramian(y - y.mean(axis=0), 2 * s) / (y.shape[0] - 2 * s + 1)
+    try:
+        lower = sla.cholesky(gram, lower=True)
+    except sla.LinAlgError:
+        raise ValueError(
+            "the Gramian of the output Hankel matrix is not positive definite: the outputs "
+            "are linearly dependent or s is too large for the data"
+        ) from None
+    return sla.svd(lower[sl:, :sl], compute_uv=False)
+
+
+def _innovation_model(
+    yn: np.ndarray, s: int, n: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(A, C, K, innovation covariance)`` of order ``n``, refused unless usable.
+
+    Raises
+    ------
+    ValueError
+        If :func:`po_moesp` warns that ``A`` is unstable, or ``A`` or the predictor
+        ``A - K C`` is not stable (the model could not serve Eq. 2-2).
+    """
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", StabilityWarning)
+        try:
+            res = po_moesp(np.zeros((yn.shape[0], 0)), yn, s, n)
+        except StabilityWarning as exc:
+            raise ValueError(f"order {n}: {exc}") from None
+    a, c, k = res.A, res.C, res.K
+    rho_a = np.max(np.abs(np.linalg.eigvals(a)))
+    rho = np.max(np.abs(np.linalg.eigvals(a - k @ c)))
+    if rho_a >= 1 or rho >= 1:
+        raise ValueError(
+            f"order {n}: the innovation model is not stable and minimum phase (spectral "
+            f"radius of A {rho_a:.4f}, of A - K C {rho:.4f})"
+        )
+    return a, c, k, res.innovation_cov
+
+
+def po_moesp_output_only(
+    y: np.ndarray,
+    s: int,
+    order: int | None = None,
+    *,
+    max_order: int | None = None,
+    gap_ratio: float = 0.7,
+) -> OutputOnlyModel:
+    """Output-only PO-MOESP: innovation model of a stationary sequence (Listing B.19 l.145-182).
+
+    Parameters
+    ----------
+    y : array_like, shape (N, l)
+        Output sequence.
+    s : int
+        Block rows of the past and of the future Hankel matrix.
+    order : int, optional
+        Model order. By default the orders of :func:`candidate_orders` are tried, highest
+        first, and the first that gives a stable model with a stable predictor is kept
+        (a model that is not both cannot serve Eq. 2-2).
+    max_order : int, optional
+        Upper bound for the automatic order (default ``s l // 2``).
+    gap_ratio : float
+        See :func:`candidate_orders`.
+
+    Returns
+    -------
+    OutputOnlyModel
+
+    Raises
+    ------
+    ValueError
+        On too short data, or when the model of the given order (or of every candidate
+        order) is not stable or its predictor ``A - K C`` is not stable (not invertible,
+        so Eq. 2-2 would diverge); the message lists the spectral radii.
+
+    Notes
+    -----
+    Each channel is scaled to unit variance (so nothing depends on the units), the order
+    is chosen from :func:`output_only_singular_values`, and ``(A, C, K)`` come from
+    :func:`ident.po_moesp` with an input of zero columns: ``(A, C)`` by shift invariance of
+    the estimated observability matrix and ``K`` from the Riccati equation of the
+    state-sequence residual covariances (the ``dordpo``/``dmodpo`` pair of the thesis).
+    The scaling is undone on the result: ``C <- S C``, ``K <- K S^{-1}``.
+
+    References
+    ----------
+    M. Verhaegen, Automatica 30(1), 1994; P. van Overschee, B. De Moor, "Subspace
+    Identification for Linear Systems", 1996; thesis 2-1-2.
+    """
+    y = as_signal("y", y)
+    if isinstance(s, bool) or int(s) != s or s < 2:
+        raise ValueError(f"s must be an integer >= 2, got {s}")
+    s = int(s)
+    n_samples, l = y.shape
+    if n_samples < 20 * s * l:
+        raise ValueError(
+            f"y has {n_samples} samples; output-only PO-MOESP with s = {s} block rows and "
+            f"{l} outputs needs at least {20 * s * l}"
+        )
+    scale = np.std(y, axis=0)
+    if np.any(scale == 0):
+        raise ValueError("y has a constant channel")
+    yn = (y - y.mean(axis=0)) / scale
+    sv = output_only_singular_values(yn, s)
+    if order is None:
+        top = max_order if max_order is not None else s * l // 2
+        orders = [n for n in candidate_orders(sv, top, gap_ratio) if n <= (s - 1) * l]
+    else:
+        if isinstance(order, bool) or int(order) != order or not 1 <= order <= (s - 1) * l:
+            raise ValueError(f"order must be an integer in [1, {(s - 1) * l}], got {order}")
+        orders = [int(order)]
+    failures = []
+    for n in orders:
+        try:
+            a, c, k, cov = _innovation_model(yn, s, n)
+            break
+        except ValueError as exc:
+            failures.append(str(exc))
+    else:
+        raise ValueError("; ".join(failures))
+    d_scale = np.diag(scale)
+    return OutputOnlyModel(
+        a=a,
+        c=d_scale @ c,
+        k=k / scale[None, :],
+        noise_cov=d_scale @ cov @ d_scale,
+        singular_values=sv,
+        order=n,
+        block_rows=s,
+    )

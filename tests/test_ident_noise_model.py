@@ -13,6 +13,10 @@ from cvip_sim.cli import noise_model as cmd
 from cvip_sim.experiments import coldplate as cp
 from ident import noise_model as nm
 from ident.envelope import PeriodicEnvelope
+from ident.input_noise import decorrelate, inverse_filter
+from ident.pomoesp import candidate_orders, po_moesp_output_only, select_order
+from ident.statespace import invert, series, simulate
+from ident.weighting_filter import output_weighting, remove_weighting
 
 FS = 5000.0
 
@@ -46,7 +50,7 @@ def test_simulate_matches_dlsim():
     b, c, d = rng.standard_normal((6, 2)), rng.standard_normal((3, 6)), rng.standard_normal((3, 2))
     u = rng.standard_normal((40_000, 2))  # more than one internal chunk
     _, ref, _ = signal.dlsim((a, b, c, d, 1.0), u)
-    np.testing.assert_allclose(nm.simulate(a, b, c, d, u), ref, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(simulate(a, b, c, d, u), ref, rtol=1e-9, atol=1e-9)
 
 
 def test_simulate_handles_a_defective_a_matrix():
@@ -55,18 +59,18 @@ def test_simulate_handles_a_defective_a_matrix():
     b, c, d = np.array([[0.0], [1.0]]), np.array([[1.0, 0.0]]), np.array([[0.5]])
     u = np.random.default_rng(5).standard_normal((3000, 1))
     _, ref, _ = signal.dlsim((a, b, c, d, 1.0), u)
-    np.testing.assert_allclose(nm.simulate(a, b, c, d, u), ref, rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(simulate(a, b, c, d, u), ref, rtol=1e-10, atol=1e-10)
 
 
 def test_output_weighting_matches_the_thesis_filter():
-    w = nm.output_weighting(FS, 3)
+    w = output_weighting(FS, 3)
     resp = _freq(w, [0.0, 100.0, 2500.0 - 1e-9])
     np.testing.assert_allclose(resp[0], np.eye(3), atol=1e-12)
     assert 20 * np.log10(abs(resp[2, 0, 0])) == pytest.approx(-25.0, abs=1e-6)
     assert -4.0 < 20 * np.log10(abs(resp[1, 1, 1])) < -2.5  # passband edge at 100 Hz
     assert np.all(resp[:, 0, 1] == 0)  # diagonal
     # Minimum phase, so W^-1 of Eq. (2-1) is stable.
-    zeros = np.linalg.eigvals(nm.invert(*w)[0])
+    zeros = np.linalg.eigvals(invert(*w)[0])
     assert np.max(np.abs(zeros)) < 1
 
 
@@ -85,12 +89,12 @@ def test_precondition_detrends_and_resamples():
 
 def test_candidate_orders_prefer_the_highest_near_largest_gap():
     sv = np.array([1.0, 0.9, 0.8, 0.4, 0.38, 0.36, 0.17, 0.16, 0.15, 0.14])
-    assert nm.candidate_orders(sv, 8) == [6, 3]
-    assert nm.select_order(sv, 8) == 6
-    assert nm.select_order(sv, 8, gap_ratio=1.0) == 6 or nm.select_order(sv, 8, 1.0) == 3
-    assert nm.select_order(sv, 4) == 3
+    assert candidate_orders(sv, 8) == [6, 3]
+    assert select_order(sv, 8) == 6
+    assert select_order(sv, 8, gap_ratio=1.0) == 6 or select_order(sv, 8, 1.0) == 3
+    assert select_order(sv, 4) == 3
     with pytest.raises(ValueError, match="descending"):
-        nm.select_order(sv[::-1], 4)
+        select_order(sv[::-1], 4)
 
 
 def test_po_moesp_output_only_recovers_a_known_innovation_model():
@@ -100,10 +104,10 @@ def test_po_moesp_output_only_recovers_a_known_innovation_model():
     # Predictor A - K C = F with eigenvalues 0.5, 0.3: the minimum-phase spectral factor.
     k = (a - np.array([[0.5, 0.1], [0.0, 0.3]])) @ np.linalg.inv(c)
     e = rng.standard_normal((40_000, 2)) * [1.0, 0.5]
-    y = nm.simulate(a, k, c, np.eye(2), e) * [1e-3, 1e3]  # scale must not matter
+    y = simulate(a, k, c, np.eye(2), e) * [1e-3, 1e3]  # scale must not matter
     c = c * np.array([[1e-3], [1e3]])
     k = k / np.array([1e-3, 1e3])
-    est = nm.po_moesp_output_only(y, 10, 2)
+    est = po_moesp_output_only(y, 10, 2)
     np.testing.assert_allclose(
         np.sort_complex(np.linalg.eigvals(est.a)), np.sort_complex(np.linalg.eigvals(a)), atol=0.01
     )
@@ -112,14 +116,14 @@ def test_po_moesp_output_only_recovers_a_known_innovation_model():
     np.testing.assert_allclose(zeros_est, zeros_true, atol=0.03)
     np.testing.assert_allclose(np.diag(est.noise_cov), [1e-6, 0.25e6], rtol=0.05)
     # Automatic order from the singular values finds the two states.
-    assert nm.po_moesp_output_only(y, 10).order == 2
+    assert po_moesp_output_only(y, 10).order == 2
 
 
 def test_remove_weighting_inverts_w():
     g = _small_model()
-    w = nm.output_weighting(FS, 3)
-    weighted = nm._series((g.a, g.b, g.c, g.d), w)  # W G
-    back = nm.remove_weighting(weighted, w)
+    w = output_weighting(FS, 3)
+    weighted = series((g.a, g.b, g.c, g.d), w)  # W G
+    back = remove_weighting(weighted, w)
     f = [1.0, 40.0, 400.0, 2000.0]
     np.testing.assert_allclose(_freq(back, f), _freq((g.a, g.b, g.c, g.d), f), atol=1e-10)
     assert back[0].shape[0] == g.order + 2 * 3
@@ -129,24 +133,24 @@ def test_inverse_filter_recovers_the_input_and_refuses_non_minimum_phase():
     g = _small_model()
     rng = np.random.default_rng(3)
     u = rng.standard_normal((5_000, 3))
-    y = nm.simulate(g.a, g.b, g.c, g.d, u)
-    np.testing.assert_allclose(nm.inverse_filter((g.a, g.b, g.c, g.d), y), u, atol=1e-9)
+    y = simulate(g.a, g.b, g.c, g.d, u)
+    np.testing.assert_allclose(inverse_filter((g.a, g.b, g.c, g.d), y), u, atol=1e-9)
     nmp = (np.array([[0.5]]), np.array([[1.0]]), np.array([[3.0]]), np.array([[1.0]]))
     with pytest.raises(ValueError, match="not minimum phase"):
-        nm.inverse_filter(nmp, y[:, :1])
+        inverse_filter(nmp, y[:, :1])
 
 
 def test_decorrelate_gives_unit_uncorrelated_inputs_and_the_gain():
     rng = np.random.default_rng(4)
     mix = np.array([[1.0, 0.0, 0.0], [0.8, 0.5, 0.0], [0.3, -0.2, 0.2]])
     s_corr = rng.standard_normal((20_000, 3)) @ mix.T
-    s, m = nm.decorrelate(s_corr)
+    s, m = decorrelate(s_corr)
     np.testing.assert_allclose(np.cov(s.T), np.eye(3), atol=1e-10)
     np.testing.assert_allclose(s @ m.T, s_corr - s_corr.mean(axis=0), atol=1e-10)
     assert cmd.max_cross_correlation(s_corr, 50) > 0.5
     assert cmd.max_cross_correlation(s, 50) < 0.05
     with pytest.raises(ValueError, match="linearly dependent"):
-        nm.decorrelate(np.column_stack([s[:, 0], s[:, 0], s[:, 1]]))
+        decorrelate(np.column_stack([s[:, 0], s[:, 0], s[:, 1]]))
 
 
 def test_generate_is_seeded_and_has_the_model_spectrum():
