@@ -166,7 +166,7 @@ def breakdown(plant: Plant, steps: int, repeat: int) -> None:
     timer.wrap(ph, "simulate", "physics + triad/truth bookkeeping")
     timer.wrap(ph, "read", "AD side (read)")
     timer.wrap(ph, "_physical", "  stack forces, triads")
-    timer.wrap(ph, "_acquire", "  converters, noise, ADC, anti-alias FIR")
+    timer.wrap(ph._acquisition, "process", "  converters, noise, ADC, anti-alias FIR")
     timer.wrap(ph, "_result", "  StepResult, truth columns")
     timer.wrap_callable_object(core, "j_filter", "  reward J filter")
     truth_moments = batch_module.truth_moments

@@ -7,6 +7,7 @@ everything lives in :mod:`cvip_sim.sim.batch`.
 
 from __future__ import annotations
 
-from cvip_sim.sim.batch import ROLLOUT_MIN_COPIES, PlantBatch, StepResult, reconstruction_matrix
+from cvip_sim.sim.batch import ROLLOUT_MIN_COPIES, PlantBatch, StepResult
+from cvip_sim.sim.batch_chain import reconstruction_matrix
 
 __all__ = ["ROLLOUT_MIN_COPIES", "PlantBatch", "StepResult", "reconstruction_matrix"]

@@ -13,7 +13,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import envs
-from cvip_sim.sim.batch import reconstruction_matrix
+from cvip_sim.sim.batch_chain import reconstruction_matrix
 from cvip_sim.sim.plant import Plant
 from envs.isolation import IsolationEnv
 

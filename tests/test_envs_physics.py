@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from cvip_sim.sim.chain_stages import ReconstructionStage
 from cvip_sim.sim.plant import Plant
-from cvip_sim.sim.signal_chain import ReconstructionStage, SignalChainConfig
+from cvip_sim.sim.signal_chain import SignalChainConfig
 from envs.physics import PlantBatch, reconstruction_matrix
 
 

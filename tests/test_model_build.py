@@ -12,6 +12,8 @@ import pytest
 from cvip_sim.sim import params as P
 from cvip_sim.sim.model import ACTUATOR_NAMES, MODEL_FILE, build_model, sensor_slices, stack_forces
 from cvip_sim.sim.params import PlatformParams
+from cvip_sim.sim.params.isolator import PAYLOAD_LATERAL_TARGET_HZ, PISTON_TARGET_HZ
+from cvip_sim.sim.params.shaker import TIGHTENED_TARGET_HZ
 from cvip_sim.sim.resources import asset_path
 
 
@@ -143,10 +145,10 @@ def test_derived_stiffnesses_follow_their_targets():
     p = PlatformParams()
     m_moving = p.ring.mass + p.payload.mass
     f_piston = math.sqrt(p.passive_layer.piston_stiffness / m_moving) / (2 * math.pi)
-    assert f_piston == pytest.approx(P.PISTON_TARGET_HZ)
+    assert f_piston == pytest.approx(PISTON_TARGET_HZ)
     f_lat = math.sqrt(p.stacks.lateral_stiffness / p.payload.mass) / (2 * math.pi)
-    assert f_lat == pytest.approx(P.PAYLOAD_LATERAL_TARGET_HZ)
-    assert p.tightened.target_hz == P.TIGHTENED_TARGET_HZ
+    assert f_lat == pytest.approx(PAYLOAD_LATERAL_TARGET_HZ)
+    assert p.tightened.target_hz == TIGHTENED_TARGET_HZ
     assert all(15.0 <= f <= 40.0 for f in p.loose.target_hz)
 
 

@@ -8,10 +8,11 @@ import mujoco.rollout
 import numpy as np
 import pytest
 
+from cvip_sim.sim.chain_stages import ReconstructionStage
 from cvip_sim.sim.linearize import linearize
 from cvip_sim.sim.params import PlatformParams, SimulationParams
 from cvip_sim.sim.plant import INPUT_NAMES, TRUTH_COMPONENTS, Plant
-from cvip_sim.sim.signal_chain import ReconstructionStage, SignalChainConfig
+from cvip_sim.sim.signal_chain import SignalChainConfig
 
 
 @pytest.fixture(scope="module")

@@ -24,10 +24,11 @@ import mujoco.rollout
 import numpy as np
 import pytest
 
+from cvip_sim.sim.chain_stages import ReconstructionStage
 from cvip_sim.sim.linearize import linearize
 from cvip_sim.sim.params import STANDARD_GRAVITY, PlatformParams
 from cvip_sim.sim.plant import TRUTH_COMPONENTS, Plant
-from cvip_sim.sim.signal_chain import ReconstructionStage, SignalChainConfig
+from cvip_sim.sim.signal_chain import SignalChainConfig
 from cvip_sim.sim.truth import truth_from_moments, truth_moments
 
 F_SINE = 2.0  # Hz

@@ -6,17 +6,9 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from cvip_sim.sim.signal_chain import (
-    AcquisitionStage,
-    ChannelSpec,
-    ReconstructionStage,
-    SignalChainConfig,
-    StreamingSos,
-    butterworth_lowpass,
-    dc_group_delay,
-    sos_state_space,
-    stage_filter,
-)
+from cvip_sim.sim.chain_filters import butterworth_lowpass, dc_group_delay, sos_state_space
+from cvip_sim.sim.chain_stages import AcquisitionStage, ReconstructionStage, StreamingSos
+from cvip_sim.sim.signal_chain import ChannelSpec, SignalChainConfig, stage_filter
 
 BUTTER = SignalChainConfig.butterworth()
 DIGITAL = SignalChainConfig(analog=False)  # the digital Butterworths alone

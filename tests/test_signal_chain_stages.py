@@ -13,17 +13,14 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from cvip_sim.sim.signal_chain import (
-    AcquisitionStage,
-    ChannelSpec,
-    ReconstructionStage,
-    SignalChainConfig,
+from cvip_sim.sim.chain_filters import (
     charge_amplifier_coefficients,
     fir_lowpass,
     fir_state_space,
     highpass_state_space,
-    quantise,
 )
+from cvip_sim.sim.chain_stages import AcquisitionStage, ReconstructionStage, quantise
+from cvip_sim.sim.signal_chain import ChannelSpec, SignalChainConfig
 
 ACC = ChannelSpec("acc_1_z", "m/s^2", noise_density=1e-3, full_scale=50.0, lsb=100.0 / 2**16)
 PIEZO = ChannelSpec("piezo_1", "V", gain=2e-3, highpass=0.5, noise_density=1e-4,
@@ -199,7 +196,7 @@ def test_state_space_forms_match_the_filters():
 
 
 def test_streaming_fir_matches_lfilter_and_is_split_invariant():
-    from cvip_sim.sim.signal_chain import StreamingFir
+    from cvip_sim.sim.chain_stages import StreamingFir
 
     rng = np.random.default_rng(1)
     x = rng.standard_normal((203, 3))

@@ -145,7 +145,8 @@ def sensor_noise_model(plant=None, names: Sequence[str] = SENSOR_NAMES) -> contr
     measures 2.87-2.92e-4 V and -0.07..-0.09).
     """
     from cvip_sim.control.statespace import make_ss, series
-    from cvip_sim.sim.signal_chain import fir_state_space, sos_state_space, stage_filter
+    from cvip_sim.sim.chain_filters import fir_state_space, sos_state_space
+    from cvip_sim.sim.signal_chain import stage_filter
 
     if plant is None:
         from cvip_sim.sim.params import PlatformParams

@@ -13,26 +13,21 @@ period costs:
 - physics, from :data:`ROLLOUT_MIN_COPIES` copies on: one ``mujoco.rollout`` call over
   all copies on ``nthread`` threads with ``R S + 1`` steps (the last step's sensors are
   the end-of-period reading, its state is discarded);
-- signal chain: the stages of :mod:`cvip_sim.sim.signal_chain` (reconstruction FIR or IIR
-  sections, analogue filters, one-clock DA latency, charge-amplifier high-pass, noise,
-  ADC range, quantisation, anti-alias FIR or IIR sections, decimation) on a batch axis,
-  a fixed handful of numpy calls per control period; with an FIR only the one decimated
-  output is computed.
+- signal chain: the stages of :mod:`cvip_sim.sim.chain_stages` on a batch axis
+  (:mod:`cvip_sim.sim.batch_chain`: reconstruction FIR or IIR sections, analogue filters,
+  charge-amplifier high-pass, noise, ADC range, quantisation, anti-alias FIR or IIR
+  sections, decimation), a fixed handful of numpy calls per control period; with an FIR
+  only the one decimated output is computed. The one-clock DA latency is here.
 
-The arithmetic is that of :class:`~cvip_sim.sim.signal_chain.ReconstructionStage` and
-:class:`~cvip_sim.sim.signal_chain.AcquisitionStage`, operation for operation: each FIR sums
-its taps in :class:`~cvip_sim.sim.signal_chain.StreamingFir`'s order (a reduction over a
-non-contiguous axis adds sequentially), the IIR sections run through ``sosfilt``'s kernel
-with their state carried as :class:`~cvip_sim.sim.signal_chain.StreamingSos` carries it, and
-the noise is drawn from one ``numpy.random.Generator`` per copy in the plant's order. A
-copy therefore gives :meth:`Plant.run`'s numbers bit for bit. That matters more than it
-seems: the stiff implicit step amplifies a 1-ulp change of a coil current to ~4e-9 of the
-RMS of the true POI acceleration within 0.15 s.
+The chain's arithmetic is that of the streaming stages, operation for operation, its
+noise drawn from one ``numpy.random.Generator`` per copy in the plant's order (see
+:mod:`cvip_sim.sim.batch_chain`). A copy therefore gives :meth:`Plant.run`'s numbers bit
+for bit. That matters more than it seems: the stiff implicit step amplifies a 1-ulp change
+of a coil current to ~4e-9 of the RMS of the true POI acceleration within 0.15 s.
 """
 
 from __future__ import annotations
 
-import math
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -42,21 +37,14 @@ from typing import TYPE_CHECKING
 import mujoco
 import mujoco.rollout
 import numpy as np
-from scipy import signal
 
-from cvip_sim.sim.signal_chain import (
-    SignalChainConfig,
-    StageFilter,
-    charge_amplifier_coefficients,
-    quantise,
-    stage_filter,
-)
+from cvip_sim.sim.batch_chain import BatchAcquisition, BatchReconstruction
 from cvip_sim.sim.truth import truth_from_moments, truth_moments
 
 if TYPE_CHECKING:
     from cvip_sim.sim.plant_setup import PlantSetup
 
-__all__ = ["ROLLOUT_MIN_COPIES", "PlantBatch", "StepResult", "reconstruction_matrix"]
+__all__ = ["ROLLOUT_MIN_COPIES", "PlantBatch", "StepResult"]
 
 _STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
 #: From this many copies on, one threaded ``mujoco.rollout`` call beats the Python loop
@@ -69,138 +57,6 @@ def _as_slice(index: np.ndarray) -> slice | np.ndarray:
     if index.size and np.array_equal(index, np.arange(index[0], index[0] + index.size)):
         return slice(int(index[0]), int(index[0]) + index.size)
     return index
-
-
-def _probe(kernel, reference, *args) -> bool:
-    """True when a private scipy kernel returns exactly what its public wrapper returns."""
-    try:
-        got = kernel(*args[0])
-    except Exception:
-        return False
-    want = reference(*args[1])
-    got = got if isinstance(got, tuple) else (got,)
-    want = want if isinstance(want, tuple) else (want,)
-    return len(got) == len(want) and all(
-        np.array_equal(g_, w_) for g_, w_ in zip(got, want, strict=True)
-    )
-
-
-def _fast_lfilter():
-    """``(b, a, x, axis, zi) -> (y, zf)``: ``lfilter``'s compiled kernel without its checks.
-
-    The kernel (private scipy API, 5x less overhead) is used only where it returns
-    exactly what ``scipy.signal.lfilter`` returns on a test block; otherwise ``lfilter``.
-    """
-
-    def public(b, a, x, axis, zi):
-        return signal.lfilter(b, a, x, axis=axis, zi=zi)
-
-    kernel = getattr(getattr(signal, "_sigtools", None), "_linear_filter", None)
-    if kernel is None:
-        return public
-    b, a = charge_amplifier_coefficients(1.0, 1e4)
-    rng = np.random.default_rng(0)
-    x, zi = rng.standard_normal((2, 10, 3)), rng.standard_normal((2, 1, 3))
-    ok = _probe(kernel, public, (b, a, x, 1, zi), (b, a, x, 1, zi))
-    return kernel if ok else public
-
-
-def _fast_sosfilt():
-    """``(sos, x, zi) -> (y, zf)`` along axis 1 of ``x`` (m, L, p), ``zi`` (k, m, 2, p).
-
-    ``sosfilt`` moves the filtered axis last, makes the arrays contiguous and calls its
-    compiled kernel on ``(signals, samples)`` rows; done here with the layout fixed, its
-    argument checks (most of its cost on a 10-sample block) are skipped. Used only where
-    it returns exactly what ``scipy.signal.sosfilt`` returns on a test block.
-    """
-
-    def public(sos, x, zi):
-        return signal.sosfilt(sos, x, axis=1, zi=zi)
-
-    module = getattr(signal, "_sosfilt", None)
-    kernel = getattr(module, "_sosfilt", None)
-    if kernel is None:
-        return public
-
-    def fast(sos, x, zi):
-        m, n, p = x.shape
-        k = sos.shape[0]
-        # Copies (the kernel works in place): rows are (copy, channel), zi (row, section, 2).
-        xt = np.array(x.transpose(0, 2, 1), order="C").reshape(m * p, n)
-        zt = np.array(zi.transpose(1, 3, 0, 2), order="C").reshape(m * p, k, 2)
-        kernel(sos, xt, zt)
-        y = xt.reshape(m, p, n).transpose(0, 2, 1)
-        return y, zt.reshape(m, p, k, 2).transpose(2, 0, 3, 1)
-
-    sos = signal.butter(4, 0.1, output="sos")
-    rng = np.random.default_rng(0)
-    x, zi = rng.standard_normal((2, 10, 3)), rng.standard_normal((2, 2, 2, 3))
-    ok = _probe(fast, public, (sos, x.copy(), zi.copy()), (sos, x, zi))
-    return fast if ok else public
-
-
-def reconstruction_matrix(chain: SignalChainConfig, tol: float = 1e-13) -> np.ndarray:
-    """``G`` (R, nc): converter sample ``j`` of period ``k`` is ``sum_c G[j, c] u_{k-c}``.
-
-    Parameters
-    ----------
-    chain : cvip_sim.sim.signal_chain.SignalChainConfig
-    tol : float
-        For IIR sections (Butterworth design, analogue filters): the columns kept hold all
-        but ``tol`` of the pulse response's absolute sum (the rest is dropped). An FIR
-        reconstruction gives the exact, finite ``G`` and ignores ``tol``.
-
-    Returns
-    -------
-    ndarray, shape (R, nc)
-
-    Notes
-    -----
-    The command is held for ``R`` converter samples, ``v[n] = u[floor(n / R)]``, and
-    filtered, ``w = F v``; ``G[j, c] = p[c R + j]`` with ``p`` the response of ``F`` to a
-    unit pulse of ``R`` samples. For the FIR ``w[n] = sum_i h_r[i] v[n - i]`` this is
-    ``G[j, c] = sum {h_r[i] : -floor((j - i) / R) = c}``, summed exactly as written; with
-    sections, ``p`` comes from ``sosfilt`` and decays geometrically.
-    """
-    if not isinstance(chain, SignalChainConfig):
-        raise TypeError(f"chain must be a SignalChainConfig, got {type(chain).__name__}")
-    if not (math.isfinite(tol) and 0 < tol < 1):
-        raise ValueError(f"tol must be in (0, 1), got {tol!r}")
-    r = chain.decimation
-    stage = stage_filter(chain, "reconstruction")
-    h_r = stage.fir
-    if not stage.sos.size:
-        nc = (h_r.size - 1 + r - 1) // r + 1
-        g = np.zeros((r, nc))
-        for j in range(r):
-            for i, hi in enumerate(h_r):
-                g[j, -((j - i) // r)] += hi
-        return g
-    # The slowest pole sets the length: |p| falls by max|pole| per converter sample.
-    poles = np.concatenate([np.roots(sec[3:]) for sec in stage.sos])
-    rho = float(np.max(np.abs(poles)))
-    length = h_r.size + r + math.ceil(math.log(tol * (1 - rho) / 1e3) / math.log(rho))
-    pulse = np.zeros(length)
-    pulse[:r] = 1.0
-    p = signal.sosfilt(stage.sos, np.convolve(pulse, h_r)[:length])
-    tail = np.cumsum(np.abs(p[::-1]))[::-1]  # tail[n] = sum |p[n:]|
-    keep = int(np.argmax(tail <= tol * tail[0])) if np.any(tail <= tol * tail[0]) else length
-    nc = max(1, -(-keep // r))
-    p = np.concatenate([p, np.zeros(nc * r - min(nc * r, length))])[: nc * r]
-    return np.ascontiguousarray(p.reshape(nc, r).T)
-
-
-def _impulse_l1(stage, tol: float = 1e-15) -> float:
-    """``sum |h|`` of a stage's whole impulse response (FIR then sections)."""
-    if not stage.sos.size:
-        return float(np.sum(np.abs(stage.fir)))
-    poles = np.concatenate([np.roots(sec[3:]) for sec in stage.sos])
-    rho = float(np.max(np.abs(poles)))
-    length = stage.fir.size + math.ceil(math.log(tol * (1 - rho)) / math.log(rho))
-    x = np.zeros(length)
-    x[: stage.fir.size] = stage.fir
-    # The dropped tail is below tol of the peak's geometric bound: a relative 1e-9 covers it.
-    return float(np.sum(np.abs(signal.sosfilt(stage.sos, x)))) * (1 + 1e-9)
 
 
 @dataclass(frozen=True)
@@ -287,8 +143,9 @@ class PlantBatch:
     ``R`` converter samples and filtered, ``w = F v``; physics steps of converter sample
     ``n`` run with ``w[n - 1]``; the reading ``y_{k+1}`` is the anti-alias output at
     converter sample ``(k + 1) R``, which samples the state at ``t_{k+1}`` under
-    ``w[(k+1)R - 1]``. With the FIR, because ``v`` is constant over a control period, the
-    taps act on a history of ``R`` repeated rows per command, gathered in one index.
+    ``w[(k+1)R - 1]``. The chain's two sides are a
+    :class:`~cvip_sim.sim.batch_chain.BatchReconstruction` and a
+    :class:`~cvip_sim.sim.batch_chain.BatchAcquisition` of ``n`` copies.
     """
 
     def __init__(
@@ -334,81 +191,19 @@ class PlantBatch:
         self._physical_plant = plant._physical
         self._physical_eq = physical_eq = plant._physical_eq.copy()
 
-        # ---- reconstruction (ReconstructionStage, batched)
-        recon = stage_filter(chain, "reconstruction")
-        g = reconstruction_matrix(chain)
+        # ---- signal chain (ReconstructionStage and AcquisitionStage, batched)
+        self._reconstruction = BatchReconstruction(chain, n, model.nu)
         #: Bound on |w| / max|u|: commands scaled below 1 / recon_gain never overshoot.
-        self.recon_gain = float(np.max(np.abs(g).sum(axis=1)))
-        if recon.sos.size:
-            self.recon_gain *= 1 + 1e-9  # covers the IIR tail reconstruction_matrix drops
-        h_r = recon.fir
-        self._recon_taps = h_r[None, :, None, None]
-        kr = h_r.size - 1
-        # ext rows: kr history samples then the R new ones; output j reads ext[kr + j - i].
-        self._recon_gather = kr + np.arange(r)[None, :] - np.arange(h_r.size)[:, None]
-        self._recon_ext = np.zeros((n, kr + r, model.nu))
-        self._recon_prod = np.empty((n, *self._recon_gather.shape, model.nu))
-        self._kr = kr
-        self._recon_sos = np.ascontiguousarray(recon.sos)
-        self._sosfilt = _fast_sosfilt()
-        self._recon_zi = np.zeros((recon.sos.shape[0], n, 2, model.nu)) if recon.sos.size else None
-
-        # ---- acquisition (AcquisitionStage, batched)
-        channels = plant.channels
-        self.channel_names = tuple(c.name for c in channels)
-        self.p = p = len(channels)
-        self._gain = np.array([c.gain for c in channels])
-        self._full_scale = np.array([c.full_scale for c in channels])
-        self._lsb = np.array([c.lsb for c in channels])
-        limit = self._full_scale.copy()
-        if chain.quantisation:
-            coded = self._lsb > 0
-            limit[coded] = np.floor(self._full_scale[coded] / self._lsb[coded]) * self._lsb[coded]
-        self._limit = limit
-        self._lim_min = float(np.min(limit))
-        self._sigma = np.array([c.noise_density for c in channels]) * math.sqrt(
-            chain.converter_rate / 2
-        )
-        self._noise = chain.noise
-        self._adc_range = chain.adc_range
-        self._quantise = chain.quantisation
-        self._all_lsb = bool(np.all(self._lsb > 0))
-        groups: dict[float, list[int]] = {}
-        for i, c in enumerate(channels):
-            if chain.charge_amplifier and c.highpass is not None:
-                groups.setdefault(c.highpass, []).append(i)
-        # Contiguous channel groups index by a slice (a view, no gather).
-        self._hp_groups = [
-            (
-                slice(ix[0], ix[-1] + 1) if ix == list(range(ix[0], ix[-1] + 1)) else np.array(ix),
-                *charge_amplifier_coefficients(fc, chain.converter_rate),
-            )
-            for fc, ix in groups.items()
-        ]
-        self._lfilter = _fast_lfilter()
-        scaled = self._gain * physical_eq
-        self._hp_zi_eq = []
-        for ix, bb, aa in self._hp_groups:
-            self._hp_zi_eq.append(signal.lfilter_zi(bb, aa)[:, None] * scaled[None, ix])
-            scaled[ix] = 0.0
-        acq = stage_filter(chain, "anti_alias")
-        self._analog_sos = np.ascontiguousarray(acq.analog_sos)
-        self._analog_zi_eq = self._sos_zi(acq.analog_sos, scaled)
-        if self._adc_range:
-            scaled = np.clip(scaled, -limit, limit)
-        if self._quantise:
-            scaled = quantise(scaled, self._lsb)
-        self._aa_eq = scaled
-        self._digital_sos = np.ascontiguousarray(acq.digital_sos)
-        self._digital_zi_eq = self._sos_zi(acq.digital_sos, scaled)
-        h_a = acq.fir
-        self.na = h_a.size
-        self._aa_taps = h_a[None, :, None]
-        self._aa_gather = (h_a.size - 1) - np.arange(h_a.size)  # newest first
+        self.recon_gain = self._reconstruction.gain
+        self._acquisition = acq = BatchAcquisition(chain, plant.channels, physical_eq, n)
+        self.channel_names = acq.channel_names
+        self.p = acq.p
+        self.na = acq.na
         #: Largest possible |reading| per channel: the ADC range times the digital
         #: anti-alias filter's peak gain (its impulse response's absolute sum).
-        peak = _impulse_l1(StageFilter(h_a, acq.digital_sos, np.zeros((0, 6))))
-        self.reading_bound = self._full_scale * peak if self._adc_range else np.full(p, np.inf)
+        self.reading_bound = acq.reading_bound
+        #: Converter samples clipped by the ADC range since each copy's reset (n, p).
+        self.clipped = acq.clipped
 
         # ---- per-copy state
         self._data = [mujoco.MjData(model) for _ in range(0 if self.use_rollout else n)]
@@ -426,12 +221,6 @@ class PlantBatch:
             self._sens_out = np.empty((n, nstep, model.nsensordata))
         self._nstep = nstep
         self._w_prev = np.zeros((n, model.nu))
-        self._hp_zi = [np.repeat(z[None], n, axis=0) for z in self._hp_zi_eq]
-        self._analog_zi = self._batched(self._analog_zi_eq)
-        self._digital_zi = self._batched(self._digital_zi_eq)
-        self._aa_ext = np.zeros((n, self.na - 1 + r, p))
-        # The same rows for a whole period as a reversed view (no gather).
-        self._aa_period = slice(r + self.na - 2, r - 2 if r >= 2 else None, -1)
         # Raw sensors of the period before's last converter sample (row 0), then this
         # period's (rows 1..R). With one physics step per converter sample, row i is what
         # sensordata holds after the integration of step kR + i (the integrators leave it
@@ -454,9 +243,6 @@ class PlantBatch:
         self._truth_rest = sensor_eq[self._truth_cols].copy()
         self._truth_q = np.zeros((n, self._truth_cols.size))
         self._sim_time = np.empty(n)
-        self._rngs: list[np.random.Generator] = []
-        self._noise_buf = np.empty((n, r, p))
-        self.clipped = np.zeros((n, p), dtype=np.int64)
         #: Control samples since each copy's reset.
         self.k = np.zeros(n, dtype=np.int64)
         self.qpos = np.empty((n, model.nq))
@@ -466,82 +252,11 @@ class PlantBatch:
         self.time_trace = np.empty((n, r)) if self.trace else None
 
     # ------------------------------------------------------------------ helpers
-    @staticmethod
-    def _sos_zi(sos: np.ndarray, initial: np.ndarray) -> np.ndarray | None:
-        """StreamingSos's steady state at ``initial`` (k, 2, p), None without sections."""
-        if not sos.size:
-            return None
-        return signal.sosfilt_zi(sos)[:, :, None] * initial[None, None, :]
-
-    def _batched(self, zi: np.ndarray | None) -> np.ndarray | None:
-        return None if zi is None else np.repeat(zi[:, None], self.n, axis=1)
-
     def _physical(self, sensordata: np.ndarray, ctrl: np.ndarray) -> np.ndarray:
         """The plant's ``_physical`` (stack forces, triads) on (m, R, .) blocks."""
         m, rows = sensordata.shape[:2]
         flat = self._physical_plant(sensordata.reshape(m * rows, -1), ctrl.reshape(m * rows, -1))
         return flat.reshape(m, rows, -1)
-
-    def _sos(self, sos, x, zi_all, idx):
-        """Sections over axis 1 of ``x`` for the copies ``idx``, their state carried."""
-        if isinstance(idx, slice):
-            y, zi_all[:] = self._sosfilt(sos, x, zi_all)
-        else:
-            y, zi_all[:, idx] = self._sosfilt(sos, x, zi_all[:, idx])
-        return y
-
-    def _acquire(self, x: np.ndarray, idx) -> np.ndarray:
-        """AD side for blocks ``x`` (m_copies, m, p) ending at a control instant: readings.
-
-        ``idx`` selects the copies (their filter states, noise generators and counters).
-        """
-        m = x.shape[1]
-        g = np.multiply(x, self._gain, out=x)  # x is the caller's fresh block
-        for k, (ch, bb, aa) in enumerate(self._hp_groups):
-            zi = self._hp_zi[k]
-            g[:, :, ch], zi[idx] = self._lfilter(bb, aa, g[:, :, ch], 1, zi[idx])
-        if self._analog_zi is not None:
-            g = self._sos(self._analog_sos, g, self._analog_zi, idx)
-        if self._noise:
-            if isinstance(idx, slice) and self.n == 1:
-                g += self._rngs[0].standard_normal((m, self.p)) * self._sigma
-            else:
-                copies = range(self.n)[idx] if isinstance(idx, slice) else idx
-                buf = self._noise_buf[: len(copies), :m]
-                for j, i in enumerate(copies):
-                    buf[j] = self._rngs[i].standard_normal((m, self.p))
-                g += buf * self._sigma
-        if self._adc_range and (g.max() > self._lim_min or g.min() < -self._lim_min):
-            over = np.abs(g) > self._limit
-            if over.any():
-                self.clipped[idx] += over.sum(axis=1)
-                g = np.clip(g, -self._limit, self._limit)
-        if self._quantise:
-            # quantise() with every step > 0 is exactly this (its safe step is the step).
-            if self._all_lsb:
-                np.divide(g, self._lsb, out=g)
-                np.round(g, out=g)
-                np.multiply(g, self._lsb, out=g)
-            else:
-                g = quantise(g, self._lsb)
-        if self._digital_zi is not None:
-            # Every output feeds the recursion; the reading is the block's last one.
-            return self._sos(self._digital_sos, g, self._digital_zi, idx)[:, -1]
-        # The output is the block's last row: taps on it and the na - 1 rows before it.
-        # _aa_ext holds the na - 1 history rows, then room for a control period.
-        keep = self.na - 1
-        if isinstance(idx, slice) and m == self.decimation:
-            ext = self._aa_ext
-            ext[:, keep:] = g
-            # A C-ordered product, so the reduction adds the taps in StreamingFir's order.
-            prod = np.multiply(self._aa_taps, ext[:, self._aa_period], order="C")
-            y = np.add.reduce(prod, axis=1)
-            ext[:, :keep] = ext[:, m:]
-            return y
-        ext = np.concatenate([self._aa_ext[idx, :keep], g], axis=1)
-        y = np.add.reduce(self._aa_taps * ext[:, ext.shape[1] - self.na + self._aa_gather], axis=1)
-        self._aa_ext[idx, :keep] = ext[:, ext.shape[1] - keep :]
-        return y
 
     def _result(self, last: np.ndarray, ctrl_peak: np.ndarray, diverged: np.ndarray, y):
         truth = last[:, self._truth_index]
@@ -589,11 +304,11 @@ class PlantBatch:
             )
         if idx.size and (idx.min() < 0 or idx.max() >= self.n or np.unique(idx).size != idx.size):
             raise ValueError(f"index must hold distinct copies in 0..{self.n - 1}, got {idx}")
-        model = self.model
-        if not self._rngs:
-            self._rngs = [np.random.default_rng(0) for _ in range(self.n)]
+        model, acq = self.model, self._acquisition
+        if not acq.rngs:
+            acq.rngs = [np.random.default_rng(0) for _ in range(self.n)]
         for i, sd in zip(idx, seeds, strict=True):
-            self._rngs[i] = np.random.default_rng(sd)
+            acq.rngs[i] = np.random.default_rng(sd)
             if not self.use_rollout:
                 d = self._data[i]
                 mujoco.mj_setState(model, d, self._x0, _STATE_SPEC)
@@ -602,26 +317,17 @@ class PlantBatch:
                 self._sens_ext[i, 0] = d.sensordata
         if self.use_rollout:
             self._state[idx] = self._x0
-        self._recon_ext[idx] = 0.0
-        if self._recon_zi is not None:
-            self._recon_zi[:, idx] = 0.0
+        self._reconstruction.reset(idx)
         self._w_prev[idx] = 0.0
-        for zi, zi_eq in zip(self._hp_zi, self._hp_zi_eq, strict=True):
-            zi[idx] = zi_eq
-        sections = (self._analog_zi, self._analog_zi_eq), (self._digital_zi, self._digital_zi_eq)
-        for zi, zi_eq in sections:
-            if zi is not None:
-                zi[:, idx] = zi_eq[:, None]
-        self._aa_ext[idx] = self._aa_eq
+        acq.reset(idx)
         self._truth_q[idx] = 0.0  # at rest before t_0
-        self.clipped[idx] = 0
         self.k[idx] = 0
         self.qpos[idx] = self.qpos_eq
         self.qvel[idx] = self._qvel0
         # y_0: the reading of the equilibrium under zero ctrl, as Plant.reset reads it.
         m = idx.size
         x = np.repeat(self._physical_eq[None, None], m, axis=0)
-        y = self._acquire(x, idx if index is not None else slice(None))
+        y = acq.process(x, idx if index is not None else slice(None))
         sens = np.repeat(self._sensor_eq[None], m, axis=0)
         return self._result(sens, np.zeros((m, model.nu)), np.zeros(m, dtype=bool), y)
 
@@ -631,15 +337,7 @@ class PlantBatch:
         Advances the reconstruction filter's state; :meth:`simulate` then :meth:`read`
         finish the period (:meth:`step` does all three).
         """
-        ext, kr, r = self._recon_ext, self._kr, self.decimation
-        ext[:, :kr] = ext[:, r:]
-        ext[:, kr:] = u[:, None, :]
-        prod = np.take(ext, self._recon_gather, axis=1, out=self._recon_prod)
-        np.multiply(self._recon_taps, prod, out=prod)
-        w = np.add.reduce(prod, axis=1)  # (n, R, nu)
-        if self._recon_zi is not None:
-            w = self._sos(self._recon_sos, w, self._recon_zi, slice(None))
-        return w
+        return self._reconstruction.process(u)
 
     def command(self, w: np.ndarray) -> np.ndarray:
         """What the DA converter writes over the period: ``[w_prev, w[:-1]]`` (n, R, 6)."""
@@ -773,7 +471,7 @@ class PlantBatch:
                 np.abs(sim_time - expected) > 1e-6 * np.maximum(1.0, expected)
             )
         # Converter samples kR + 1 .. (k + 1)R ran under ctrl w[kR .. kR + R - 1].
-        y = self._acquire(self._physical(sensed, w), slice(None))
+        y = self._acquisition.process(self._physical(sensed, w), slice(None))
         peak = np.abs(w).max(axis=1) if ctrl_peak is None else ctrl_peak
         return self._result(last, peak, diverged, y)
 

@@ -21,12 +21,9 @@ import control
 import mujoco
 import numpy as np
 
+from cvip_sim.sim.chain_filters import charge_amplifier_coefficients, highpass_state_space
 from cvip_sim.sim.plant import INPUT_NAMES, TRUTH_COMPONENTS, Plant
-from cvip_sim.sim.signal_chain import (
-    charge_amplifier_coefficients,
-    highpass_state_space,
-    stage_filter,
-)
+from cvip_sim.sim.signal_chain import stage_filter
 
 __all__ = ["lift", "linearize", "output_names"]
 

@@ -102,6 +102,7 @@ import mujoco
 import mujoco.rollout
 import numpy as np
 
+from cvip_sim.sim.chain_stages import AcquisitionStage, ReconstructionStage
 from cvip_sim.sim.errors import PlantDivergedError
 from cvip_sim.sim.plant_setup import (
     INPUT_NAMES,
@@ -114,11 +115,7 @@ from cvip_sim.sim.plant_setup import (
     sensor_channels,
     stack_force_map,
 )
-from cvip_sim.sim.signal_chain import (
-    AcquisitionStage,
-    ReconstructionStage,
-    SignalChainConfig,
-)
+from cvip_sim.sim.signal_chain import SignalChainConfig
 from cvip_sim.sim.truth import truth_from_moments, truth_moments
 
 if TYPE_CHECKING:

@@ -1,0 +1,133 @@
+"""The sensors: triaxial accelerometers, piezo sensor elements and their charge amplifier.
+
+Also the roving accelerometer's own mass (thesis 2-2-9, Step 2). The reading chain these
+feed (gains, noise, ranges) is built in :func:`cvip_sim.sim.plant_setup.sensor_channels`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from cvip_sim.sim.params.base import STANDARD_GRAVITY, _check_nonnegative, _check_positive
+
+__all__ = [
+    "AccelerometerParams",
+    "ChargeAmplifierParams",
+    "PiezoSensorParams",
+    "RovingSensorParams",
+]
+
+
+@dataclass(frozen=True)
+class AccelerometerParams:
+    """A Kistler 8688A5-like triaxial accelerometer (thesis 2-2-1: SN2155905, SN4973067).
+
+    Attributes
+    ----------
+    sensitivity : float
+        Nominal 1000 mV/g = 1.0 / 9.80665 V/(m/s^2). The thesis' own calibration
+        (Listing B.10, lines 50-55) gives 0.935 .. 1.065 V/g per axis and unit.
+    range_g : float
+        +-5 g full scale (the "A5" of the type code: 5 g range; the 1 V/g sensitivity and a
+        +-5 V IEPE output swing give the same number).
+    highpass_hz : float
+        0.5 Hz lower corner of the IEPE coupling (assumption: typical for this class; the
+        datasheet could not be consulted here). The plant engineer's signal chain may use it.
+    bandwidth_hz : float
+        5000 Hz upper limit of the flat response (assumption, typical PiezoBeam value;
+        far above the 500 Hz passband, so the model treats the sensor as ideal above DC).
+    noise_density : float
+        3e-5 (m/s^2)/sqrt(Hz), i.e. about 3 ug/sqrt(Hz), white (assumption for a 1 V/g
+        IEPE accelerometer above 10 Hz).
+    """
+
+    sensitivity: float = 1.0 / STANDARD_GRAVITY
+    range_g: float = 5.0
+    highpass_hz: float = 0.5
+    bandwidth_hz: float = 5000.0
+    noise_density: float = 3.0e-5
+
+    def __post_init__(self) -> None:
+        _check_positive(self, "sensitivity", "range_g", "highpass_hz", "bandwidth_hz")
+        _check_nonnegative(self, "noise_density")
+
+    @property
+    def range(self) -> float:
+        """Full-scale acceleration, m/s^2."""
+        return self.range_g * STANDARD_GRAVITY
+
+
+@dataclass(frozen=True)
+class PiezoSensorParams:
+    """The sensor element of a piezo stack: charge proportional to the axial force.
+
+    Attributes
+    ----------
+    charge_constant : float
+        2.0e-8 C/N. Derivation (assumption): a 9 mm multilayer element with 200 um layers
+        has n = 45 layers electrically in parallel; with d33 = 450 pC/N for soft PZT the
+        charge per force is n d33 = 2.0e-8 C/N.
+    """
+
+    charge_constant: float = 2.0e-8
+
+    def __post_init__(self) -> None:
+        _check_positive(self, "charge_constant")
+
+
+@dataclass(frozen=True)
+class ChargeAmplifierParams:
+    """Charge amplifier that reads a piezo sensor element (blocks DC).
+
+    Attributes
+    ----------
+    feedback_capacitance : float
+        C_f = 100 nF: output u = -q / C_f, so with :class:`PiezoSensorParams` the gain is
+        0.2 V/N (assumption, sized so that the ~1 N dynamic force of a 20 N peak shaker
+        drive stays inside +-10 V).
+    highpass_hz : float
+        0.1 Hz corner 1 / (2 pi R_f C_f) of the feedback resistor (sub-Hz: no static
+        force reaches the output, DESIGN.md).
+    output_range : float
+        +-10 V.
+    noise_density : float
+        1e-5 V/sqrt(Hz) at the output (assumption).
+    """
+
+    feedback_capacitance: float = 100e-9
+    highpass_hz: float = 0.1
+    output_range: float = 10.0
+    noise_density: float = 1.0e-5
+
+    def __post_init__(self) -> None:
+        _check_positive(self, "feedback_capacitance", "highpass_hz", "output_range")
+        _check_nonnegative(self, "noise_density")
+
+
+@dataclass(frozen=True)
+class RovingSensorParams:
+    """The roving accelerometer's own mass (a body at the mounted position).
+
+    Attributes
+    ----------
+    mass_fraction : float
+        0.01: thesis 2-2-9 Step 2, the roving sensor weighs "in the order of magnitude of
+        only one percent of the total moving mass"; the default mass is this fraction of
+        :attr:`PlatformParams.moving_mass` (6.65 kg -> 0.067 kg, a triax with its mounting
+        block and cable).
+    mass : float or None
+        Explicit mass in kg; None (default) uses ``mass_fraction``. 0 is the ideal case.
+    size : float
+        0.02 m edge of the sensor cube (its inertia, solid cube about its centre, which is
+        placed at the mount's measuring point).
+    """
+
+    mass_fraction: float = 0.01
+    mass: float | None = None
+    size: float = 0.02
+
+    def __post_init__(self) -> None:
+        _check_nonnegative(self, "mass_fraction")
+        _check_positive(self, "size")
+        if self.mass is not None:
+            _check_nonnegative(self, "mass")

@@ -1,0 +1,201 @@
+"""The shaker table's suspension (tightened or loose nuts) and its voice coils.
+
+The suspension stiffnesses are derived from uncoupled target frequencies
+(:data:`TIGHTENED_TARGET_HZ`, :data:`LOOSE_TARGET_HZ`) and the mass that moves with the
+table, so from the default bodies and stacks (``_suspension``); the voice coils' numbers
+are assumptions.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from cvip_sim.sim.params.base import _check_finite, _check_positive, _damping, _stiffness
+from cvip_sim.sim.params.bodies import PayloadParams, PedestalParams, RingParams, TableParams
+from cvip_sim.sim.params.isolator import PiezoStackParams, _heights
+
+__all__ = [
+    "LOOSE_SUSPENSION",
+    "LOOSE_TARGET_HZ",
+    "TABLE_CONFIGS",
+    "TABLE_DAMPING_RATIO",
+    "TIGHTENED_SUSPENSION",
+    "TIGHTENED_TARGET_HZ",
+    "SuspensionParams",
+    "VoiceCoilParams",
+]
+
+#: Shaker-table configurations :func:`cvip_sim.sim.model.build_model` accepts.
+TABLE_CONFIGS: tuple[str, ...] = ("tightened", "loose", "rigid")
+#: Tightened table, uncoupled targets (x, y, z, rx, ry, rz), Hz. Thesis 2-2-9: "a couple of
+#: severe shaker table modes near 225 Hz", horizontal ones (their effect on payload z
+#: dominated), the rest "higher". The horizontal suspension couples with the table's
+#: rocking (the supported mass sits above the elastic centre), which lowers the coupled
+#: horizontal pair from the uncoupled 240 Hz to 225 Hz (checked by the modal tests). The
+#: others are assumptions: 400 Hz piston, 330 Hz rocking (372 Hz coupled), 300 Hz twist,
+#: all below 500 Hz so that they appear in the 1 kHz data as the thesis found.
+TIGHTENED_TARGET_HZ = (240.0, 240.0, 400.0, 330.0, 330.0, 300.0)
+#: Loose table (leaf spring only), uncoupled targets (x, y, z, rx, ry, rz), Hz: "in the same
+#: frequency band as those of the CVIP 2" (2-2-1); assumption inside 15-40 Hz. The table
+#: and CVIP modes then couple strongly and the coupled modes spread over 14-55 Hz (the
+#: rocking pair is pushed up to ~54 Hz by the payload tilting against the table).
+LOOSE_TARGET_HZ = (18.0, 18.0, 30.0, 22.0, 22.0, 24.0)
+#: Damping ratio of the table suspension modes (assumption: bolted rods / leaf spring).
+TABLE_DAMPING_RATIO = 0.02
+
+
+@dataclass(frozen=True)
+class SuspensionParams:
+    """Diagonal 6-DOF suspension of the table top at its elastic centre.
+
+    Attributes
+    ----------
+    stiffness : tuple of 6 float
+        (k_x, k_y, k_z [N/m], k_rx, k_ry, k_rz [N m/rad]) about the elastic centre.
+    damping : tuple of 6 float
+        Matching viscous coefficients (N s/m, N m s/rad).
+    target_hz : tuple of 6 float
+        The frequencies the stiffnesses were derived from (documentation; the model reads
+        only ``stiffness`` and ``damping``).
+
+    Notes
+    -----
+    Derived by :func:`_suspension` as k_i = (2 pi f_i)^2 m_i, c_i = 2 zeta sqrt(k_i m_i),
+    with m_i the mass (or inertia about the elastic centre) that moves with the table in
+    direction i: see ``TIGHTENED_SUSPENSION`` and ``LOOSE_SUSPENSION``.
+    """
+
+    stiffness: tuple[float, float, float, float, float, float]
+    damping: tuple[float, float, float, float, float, float]
+    target_hz: tuple[float, float, float, float, float, float] = (0.0,) * 6
+
+    def __post_init__(self) -> None:
+        for name in ("stiffness", "damping"):
+            value = getattr(self, name)
+            if len(value) != 6 or not all(math.isfinite(v) and v >= 0 for v in value):
+                raise ValueError(
+                    f"SuspensionParams.{name} must be 6 finite numbers >= 0, got {value!r}"
+                )
+        if not all(v > 0 for v in self.stiffness):
+            raise ValueError(
+                f"SuspensionParams.stiffness must be > 0 in every direction, got "
+                f"{self.stiffness!r} (use table='rigid' for a fixed table)"
+            )
+
+
+@dataclass(frozen=True)
+class VoiceCoilParams:
+    """The three voice coils under the table top (the shaker's input, current in A).
+
+    Attributes
+    ----------
+    force_constant : float
+        10 N/A, assumption (a moving-coil actuator of the size that fits under a 0.3 m
+        table; the thesis gives none).
+    current_range : tuple of 2 float
+        (-2, 2) A (assumption: amplifier limit; 20 N peak per coil).
+    radius : float
+        0.12 m: radius at which the coils push the table (assumption).
+    attach_height : float
+        -0.030 m: the coils push the table's lower face (``surface_height - thickness``).
+    angles_deg : tuple of 3 float
+        90, 210, 330 deg (assumption; any 120 deg pattern works).
+    inclination_deg : float
+        45 deg between vertical and tangential. Why: three parallel vertical forces can
+        only produce z, rx and ry, never the horizontal acceleration of the cold plate that
+        the feedforward of thesis 3-1 must reproduce. Tilting each coil towards the
+        tangent t_j = (-sin a_j, cos a_j, 0) gives the force directions
+        d_j = cos(b) e_z + sin(b) t_j; the three t_j span the horizontal plane (their
+        only null combination is equal currents, which the vertical parts pick up), so
+        the 3x3 map from currents to (F_x, F_y, F_z) is invertible, with equal singular
+        values sqrt(3/2) sin(b) (x, y) and sqrt(3) cos(b) (z): b = 45 deg gives a force
+        map of condition number sqrt(2). Equal currents also twist the table (rz), which
+        the stiff suspension resists. The conditioning of the full current-to-cold-plate
+        acceleration transfer over 5-400 Hz is tested in tests/test_model_modes.py.
+    """
+
+    force_constant: float = 10.0
+    current_range: tuple[float, float] = (-2.0, 2.0)
+    radius: float = 0.12
+    attach_height: float = -0.030
+    angles_deg: tuple[float, float, float] = (90.0, 210.0, 330.0)
+    inclination_deg: float = 45.0
+
+    def __post_init__(self) -> None:
+        _check_positive(self, "force_constant", "radius")
+        _check_finite(self, "attach_height", "inclination_deg")
+        lo, hi = self.current_range
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo < 0 < hi):
+            raise ValueError(
+                f"VoiceCoilParams.current_range must be (low < 0 < high), got "
+                f"{self.current_range!r}"
+            )
+        if not 0.0 < self.inclination_deg < 90.0:
+            raise ValueError(
+                "VoiceCoilParams.inclination_deg must lie strictly between 0 (vertical) and "
+                f"90 (tangential) to drive x, y and z, got {self.inclination_deg!r}"
+            )
+
+
+def _suspension(
+    target_hz: tuple[float, ...],
+    zeta: float,
+    table: TableParams,
+    pedestal: PedestalParams,
+    ring: RingParams,
+    payload: PayloadParams,
+    stack: PiezoStackParams,
+    *,
+    isolated: bool,
+) -> SuspensionParams:
+    """Table suspension from uncoupled target frequencies and the mass it carries.
+
+    Notes
+    -----
+    k_i = (2 pi f_i)^2 m_i, c_i = 2 zeta sqrt(k_i m_i). For x, y and rz the CVIP 2 is stiff
+    (passive layer guided, stacks stiff laterally), so m_i is the whole set-up: table,
+    pedestal, ring and payload (rz: their Izz). For z, rx, ry the passive layer is soft:
+    above 16-30 Hz the payload and ring are isolated and do not load the table, so with
+    ``isolated=True`` (tightened table, modes of hundreds of Hz) m_i is table plus
+    pedestal only; with ``isolated=False`` (loose table, modes in the CVIP band) the
+    whole set-up is counted, the best one can do for modes that strongly couple.
+    Rotational m_i are inertias about the elastic centre, taken at the table's mid-plane.
+    """
+    h = _heights(table, pedestal, ring, stack)
+    zc = table.com_height
+    ped_com = h["pedestal_bottom"] + 0.5 * pedestal.height
+    pay_com = h["payload_frame"] + payload.com_height
+    bodies = [
+        (table.mass, table.inertia, table.com_height),
+        (pedestal.mass, pedestal.inertia, ped_com),
+        (ring.mass, ring.inertia, h["ring_com"]),
+        (payload.mass, payload.inertia, pay_com),
+    ]
+
+    def mass_inertia(parts: list) -> tuple[float, float, float]:
+        m = sum(p[0] for p in parts)
+        ixx = sum(p[1][0] + p[0] * (p[2] - zc) ** 2 for p in parts)
+        izz = sum(p[1][2] for p in parts)
+        return m, ixx, izz
+
+    m_all, i_all, izz_all = mass_inertia(bodies)
+    m_v, i_v, _ = mass_inertia(bodies[:2]) if isolated else (m_all, i_all, izz_all)
+    masses = (m_all, m_all, m_v, i_v, i_v, izz_all)
+    k = tuple(_stiffness(f, mi) for f, mi in zip(target_hz, masses, strict=True))
+    c = tuple(_damping(zeta, ki, mi) for ki, mi in zip(k, masses, strict=True))
+    return SuspensionParams(stiffness=k, damping=c, target_hz=tuple(target_hz))
+
+
+_TABLE = TableParams()
+_PEDESTAL = PedestalParams()
+_RING = RingParams()
+_PAYLOAD = PayloadParams()
+_STACK = PiezoStackParams()
+_BODIES = (_TABLE, _PEDESTAL, _RING, _PAYLOAD, _STACK)
+#: Default tightened-nuts suspension (leaf spring plus three stiff rods).
+TIGHTENED_SUSPENSION = _suspension(
+    TIGHTENED_TARGET_HZ, TABLE_DAMPING_RATIO, *_BODIES, isolated=True
+)
+#: Default loose-nuts suspension (leaf spring only).
+LOOSE_SUSPENSION = _suspension(LOOSE_TARGET_HZ, TABLE_DAMPING_RATIO, *_BODIES, isolated=False)
