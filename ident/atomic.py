@@ -5,7 +5,7 @@ through :func:`atomic_target`: in ``ident`` the noise-model and roving-model fil
 (:mod:`ident.npzfile`), in ``cvip_sim`` spec files, closed-loop runs and controllers
 (they import it from here). It lives in ``ident`` because ``ident`` must not
 import ``cvip_sim``. Campaign datasets grow under ``<path>.partial`` instead, so that an
-interrupted campaign can be resumed (:mod:`ident.data`).
+interrupted campaign can be resumed (:mod:`ident.campaign_writer`).
 """
 
 from __future__ import annotations

@@ -13,10 +13,11 @@ Mount numbering follows thesis Figure 2-7: positions 1..7 on the shaker-table to
 rotated by ``a_j`` about z (Eq. 2-79), with ``a_j = (j - 2) pi / 3`` on the table and
 ``a_j = (j - 9) pi / 3`` on the payload, so every rim x-axis points at the centre.
 
-The 6-DOF acceleration vector is ordered ``[a_x, a_y, a_z, alpha_x, alpha_y, alpha_z]``
-(:data:`DOF_NAMES`; linear first, the order of the ground-truth channels in
-``ident.data``). The thesis writes the same quantities angular first (Eq. 2-91); the
-matrices here are the thesis' matrices with their rows permuted accordingly.
+The 6-DOF acceleration vector is ordered ``[alpha_x, alpha_y, alpha_z, a_x, a_y, a_z]``
+(:data:`DOF_NAMES`): angular first, as the thesis writes it (Eqs. 2-91 and 2-102), so the
+matrices here are the thesis' matrices row for row. The simulator's ground truth, the
+campaign datasets (:mod:`ident.campaign_format`) and the closed-loop records use the
+same order.
 
 Accelerometers read proper acceleration (an upright triad at rest reads +9.81 m/s^2 on
 z). Gravity is the same vector at every mount, so it enters the linear acceleration only
@@ -49,10 +50,11 @@ __all__ = [
     "triads_to_rigid_body",
 ]
 
-#: Names of the 6-DOF acceleration components, in the order every function here uses.
-DOF_NAMES: tuple[str, ...] = ("a_x", "a_y", "a_z", "alpha_x", "alpha_y", "alpha_z")
+#: Names of the 6-DOF acceleration components, in the order every function here uses:
+#: angular first, as thesis Eq. 2-102.
+DOF_NAMES: tuple[str, ...] = ("alpha_x", "alpha_y", "alpha_z", "a_x", "a_y", "a_z")
 #: SI units of :data:`DOF_NAMES`.
-DOF_UNITS: tuple[str, ...] = ("m/s^2",) * 3 + ("rad/s^2",) * 3
+DOF_UNITS: tuple[str, ...] = ("rad/s^2",) * 3 + ("m/s^2",) * 3
 #: The elements of ``y_s = vec(A(1:3, [1, 2, 4]))`` (Eq. 2-83), ``A`` the acceleration
 #: matrix of Eq. 2-80: its first two columns and its translational column.
 MEASURABLE_NAMES: tuple[str, ...] = ("A11", "A21", "A31", "A12", "A22", "A32", "a_x", "a_y", "a_z")
@@ -328,7 +330,7 @@ def measurable_to_rigid_body(height: float = 0.0) -> np.ndarray:
     Returns
     -------
     S : ndarray, shape (6, 9)
-        ``[a_x, a_y, a_z, alpha_x, alpha_y, alpha_z] ~= S @ y_s``.
+        ``[alpha_x, alpha_y, alpha_z, a_x, a_y, a_z] ~= S @ y_s`` (the matrix of Eq. 2-102).
 
     Notes
     -----
@@ -360,12 +362,12 @@ def measurable_to_rigid_body(height: float = 0.0) -> np.ndarray:
     if not np.isfinite(h):
         raise ValueError(f"height must be a finite number of metres, got {height}")
     s = np.zeros((6, 9))
-    s[0, 6], s[0, 2] = 1.0, -h  # a_x   (2-99)
-    s[1, 7], s[1, 5] = 1.0, -h  # a_y   (2-100)
-    s[2, 8], s[2, 0], s[2, 4] = 1.0, h, h  # a_z  (2-101)
-    s[3, 5] = 1.0  # alpha_x (2-96)
-    s[4, 2] = -1.0  # alpha_y (2-97)
-    s[5, 1], s[5, 3] = 0.5, -0.5  # alpha_z (2-98)
+    s[0, 5] = 1.0  # alpha_x (2-96)
+    s[1, 2] = -1.0  # alpha_y (2-97)
+    s[2, 1], s[2, 3] = 0.5, -0.5  # alpha_z (2-98)
+    s[3, 6], s[3, 2] = 1.0, -h  # a_x   (2-99)
+    s[4, 7], s[4, 5] = 1.0, -h  # a_y   (2-100)
+    s[5, 8], s[5, 0], s[5, 4] = 1.0, h, h  # a_z  (2-101)
     return s
 
 
@@ -414,7 +416,7 @@ def triads_to_rigid_body(readings: Any, frames: MountFrames, height: float = 0.0
     Returns
     -------
     ndarray, shape (..., 6)
-        ``[a_x, a_y, a_z, alpha_x, alpha_y, alpha_z]`` per sample.
+        ``[alpha_x, alpha_y, alpha_z, a_x, a_y, a_z]`` per sample (:data:`DOF_NAMES`).
 
     Raises
     ------
@@ -452,8 +454,8 @@ def height_transfer_gain(height: float) -> np.ndarray:
     if not np.isfinite(h):
         raise ValueError(f"height must be a finite number of metres, got {height}")
     g = np.eye(6)
-    g[0, 4] = h  # a_x += h alpha_y
-    g[1, 3] = -h  # a_y -= h alpha_x
+    g[3, 1] = h  # a_x += h alpha_y
+    g[4, 0] = -h  # a_y -= h alpha_x
     return g
 
 

@@ -9,9 +9,10 @@ from scipy import signal
 from cvip_sim.experiments.campaign import chain_config, run_campaign, run_experiment
 from cvip_sim.experiments.spec import CampaignSpec
 from cvip_sim.sim.params import PlatformParams
-from cvip_sim.sim.plant import Plant
+from cvip_sim.sim.plant import TRUTH_COMPONENTS, TRUTH_UNITS, Plant
 from cvip_sim.sim.records import from_plain
 from ident.data import iter_tree, load_campaign
+from ident.rigid_body import DOF_NAMES, DOF_UNITS
 
 SHORT = {"duration": 1.0, "settle": 0.2}
 
@@ -46,6 +47,11 @@ def small_campaign(tmp_path_factory):
     path = tmp_path_factory.mktemp("campaign") / "c.h5"
     run_campaign(spec, path, workers=1)
     return spec, path
+
+
+def test_plant_truth_columns_are_the_dataset_order():
+    # run_experiment stores the plant's truth columns as they come: one order (Eq. 2-102).
+    assert TRUTH_COMPONENTS == DOF_NAMES and TRUTH_UNITS == DOF_UNITS
 
 
 def test_round_trip_of_every_field(small_campaign):

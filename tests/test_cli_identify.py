@@ -5,7 +5,8 @@ import pytest
 from ident_systems import campaign
 
 from cvip_sim.cli import main
-from ident.data import CampaignMeta, write_campaign
+from ident.campaign_format import CampaignMeta
+from ident.campaign_writer import write_campaign
 from ident.experiment import RovingExperiment
 from ident.rigid_body import MountFrames, mount_frames
 

@@ -6,20 +6,19 @@ import h5py
 import numpy as np
 import pytest
 
-import ident.data as data
-from ident.data import (
+import ident.campaign_writer as campaign_writer
+from ident.campaign_format import (
+    FORMAT_NAME,
     PARTIAL_SUFFIX,
     CampaignMeta,
-    CampaignWriter,
     DatasetError,
     ExperimentTruth,
     TrueModel,
-    iter_tree,
-    load_campaign,
-    write_campaign,
 )
+from ident.campaign_writer import CampaignWriter, write_campaign
+from ident.data import iter_tree, load_campaign
 from ident.experiment import RovingExperiment
-from ident.rigid_body import DOF_NAMES, MountFrames, mount_frames
+from ident.rigid_body import DOF_NAMES, DOF_UNITS, MountFrames, mount_frames
 
 POSITIONS = (2, 3, 8)
 PHASES = ("all", "piezo")
@@ -228,7 +227,7 @@ def test_interrupted_experiment_is_rewritten(tmp_path, monkeypatch):
     whole = tmp_path / "whole.h5"
     _write_all(whole)
     path = tmp_path / "c.h5"
-    real = data._write_array
+    real = campaign_writer._write_array
     calls = {"n": 0}
 
     def dying(*args, **kwargs):
@@ -237,10 +236,10 @@ def test_interrupted_experiment_is_rewritten(tmp_path, monkeypatch):
             raise KeyboardInterrupt
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(data, "_write_array", dying)
+    monkeypatch.setattr(campaign_writer, "_write_array", dying)
     with pytest.raises(KeyboardInterrupt):
         _write_all(path)
-    monkeypatch.setattr(data, "_write_array", real)
+    monkeypatch.setattr(campaign_writer, "_write_array", real)
     partial = tmp_path / ("c.h5" + PARTIAL_SUFFIX)
     with h5py.File(partial, "r") as f:
         assert "experiments/all/pos03/u" in f  # half-written group is there ...
@@ -340,8 +339,8 @@ def test_wrong_shape_is_named(good_file):
     def edit(f):
         del f["experiments/all/pos03/y_rov"]
         ds = f.create_dataset("experiments/all/pos03/y_rov", data=np.zeros((N - 1, 3)))
-        ds.attrs["names"] = data._str_array(["a", "b", "c"])
-        ds.attrs["units"] = data._str_array(["", "", ""])
+        ds.attrs["names"] = campaign_writer._str_array(["a", "b", "c"])
+        ds.attrs["units"] = campaign_writer._str_array(["", "", ""])
 
     err = _tamper_and_load(good_file, edit)
     assert err.where == "/experiments/all/pos03/y_rov" and "299 samples" in str(err)
@@ -356,9 +355,59 @@ def test_wrong_truth_shape_and_names_are_named(good_file):
     assert err.where == "/truth/experiments/all/pos02/poi" and "(300, 6)" in str(err)
 
 
+#: The ground-truth column order of files written before the thesis' angular-first order.
+OLD_ORDER = ("a_x", "a_y", "a_z", "alpha_x", "alpha_y", "alpha_z")
+OLD_UNITS = ("m/s^2",) * 3 + ("rad/s^2",) * 3
+
+
+def test_truth_of_the_old_linear_first_order_reads_in_dof_order(tmp_path):
+    path = tmp_path / "old.h5"
+    items, _ = _write_all(path)
+    e, _, truth = items[0]
+    assert DOF_NAMES == ("alpha_x", "alpha_y", "alpha_z", "a_x", "a_y", "a_z")  # Eq. 2-102
+    old = [DOF_NAMES.index(n) for n in OLD_ORDER]
+    with h5py.File(path, "r+") as f:  # the group as the old writer wrote it
+        g = f[f"truth/experiments/{e.phase}/pos{e.position:02d}"]
+        for name in ("pedestal_bottom", "poi"):
+            del g[name]
+            ds = g.create_dataset(name, data=getattr(truth, name)[:, old])
+            ds.attrs["names"] = campaign_writer._str_array(OLD_ORDER)
+            ds.attrs["units"] = campaign_writer._str_array(OLD_UNITS)
+        assert list(g["poi"].attrs["names"]) == list(OLD_ORDER)
+        np.testing.assert_array_equal(g["poi"][:, 2], truth.poi[:, DOF_NAMES.index("a_z")])
+    got = load_campaign(path).truth.experiment(e.position, e.phase)
+    np.testing.assert_array_equal(got.pedestal_bottom, truth.pedestal_bottom)
+    np.testing.assert_array_equal(got.poi, truth.poi)
+    assert DOF_UNITS == ("rad/s^2",) * 3 + ("m/s^2",) * 3
+
+
+@pytest.mark.parametrize(
+    ("names", "match"),
+    [
+        (
+            ("a_x", "a_y", "a_z", "alpha_x", "alpha_y", "omega_z"),
+            r"unknown column names \['omega_z'\]",
+        ),
+        (("a_x", "a_x", "a_z", "alpha_x", "alpha_y", "alpha_z"), r"columns \['a_x', 'a_x'"),
+    ],
+)
+def test_truth_with_unknown_column_names_is_refused(tmp_path, names, match):
+    path = tmp_path / "c.h5"
+    _write_all(path)
+    campaign = load_campaign(path)
+    where = "/truth/experiments/all/pos02/poi"
+    with h5py.File(path, "r+") as f:
+        f[where].attrs["names"] = campaign_writer._str_array(names)
+    with pytest.raises(DatasetError, match=match) as info:
+        load_campaign(path)
+    assert info.value.where == where and "must be ('alpha_x'" in str(info.value)
+    with pytest.raises(DatasetError, match=match):  # a campaign opened before the edit
+        campaign.truth.experiment(2, "all")
+
+
 def test_wrong_channel_names_are_named(good_file):
     def edit(f):
-        f["experiments/all/pos02/u"].attrs["names"] = data._str_array(["only_one"])
+        f["experiments/all/pos02/u"].attrs["names"] = campaign_writer._str_array(["only_one"])
 
     err = _tamper_and_load(good_file, edit)
     assert err.where == "/experiments/all/pos02/u" and "2 strings" in str(err)
@@ -368,7 +417,7 @@ def test_foreign_format_and_version(good_file):
     err = _tamper_and_load(good_file, lambda f: f.attrs.__setitem__("format", "something"))
     assert "expected 'cvip-roving-campaign'" in str(err)
     with h5py.File(good_file, "r+") as f:
-        f.attrs["format"] = data.FORMAT_NAME
+        f.attrs["format"] = FORMAT_NAME
         f.attrs["format_version"] = 99
     with pytest.raises(DatasetError, match="format_version 99"):
         load_campaign(good_file)

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from ident.data import CampaignMeta
+from ident.campaign_format import CampaignMeta
 from ident.experiment import RovingExperiment
 from ident.preprocess import (
     THESIS_STEPS,

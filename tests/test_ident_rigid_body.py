@@ -45,12 +45,12 @@ def _readings(frames, a, alpha, omega):
 def _approx_error(omega, h):
     """Closed-form error of the thesis approximation (Eqs. 2-85/86, 2-94) at height h."""
     wx, wy, wz = omega.T
-    err = np.zeros((omega.shape[0], 6))
-    err[:, 0] = -2 * h * wx * wz
-    err[:, 1] = -2 * h * wy * wz
-    err[:, 2] = -2 * h * wz**2
-    err[:, 3] = wy * wz
-    err[:, 4] = -wx * wz
+    err = np.zeros((omega.shape[0], 6))  # columns alpha_x .. alpha_z, a_x .. a_z
+    err[:, 0] = wy * wz
+    err[:, 1] = -wx * wz
+    err[:, 3] = -2 * h * wx * wz
+    err[:, 4] = -2 * h * wy * wz
+    err[:, 5] = -2 * h * wz**2
     return err
 
 
@@ -83,18 +83,18 @@ def test_full_grid_gain_equals_closed_form_of_listing_b9():
 def test_full_grid_rows_match_eq_2_91():
     f = mount_frames(R_S)
     t = rigid_body_gain(f)
-    np.testing.assert_allclose(t[:, 0:3], np.vstack([np.eye(3) / 7, np.zeros((3, 3))]), atol=1e-14)
+    np.testing.assert_allclose(t[:, 0:3], np.vstack([np.zeros((3, 3)), np.eye(3) / 7]), atol=1e-14)
     for j in range(2, 8):
         a = (j - 2) * np.pi / 3
         cj, sj = np.cos(a), np.sin(a)
         block = np.array(
             [
-                [cj / 7, -sj / 7, 0],
-                [sj / 7, cj / 7, 0],
-                [0, 0, 1 / 7],
                 [0, 0, -2 * sj / (6 * R_S)],
                 [0, 0, 2 * cj / (6 * R_S)],
                 [0, -1 / (6 * R_S), 0],
+                [cj / 7, -sj / 7, 0],
+                [sj / 7, cj / 7, 0],
+                [0, 0, 1 / 7],
             ]
         )
         k = 3 * (j - 1)
@@ -106,7 +106,7 @@ def test_full_grid_recovers_motion_without_angular_velocity():
     f = mount_frames(R_S)
     a, alpha, omega = _motion(rng, 200, 0.0)
     acc = triads_to_rigid_body(_readings(f, a, alpha, omega), f)
-    np.testing.assert_allclose(acc, np.hstack([a, alpha]), atol=1e-10, rtol=0)
+    np.testing.assert_allclose(acc, np.hstack([alpha, a]), atol=1e-10, rtol=0)
 
 
 def test_full_grid_with_angular_velocity_has_the_documented_error():
@@ -114,13 +114,13 @@ def test_full_grid_with_angular_velocity_has_the_documented_error():
     f = mount_frames(R_S)
     a, alpha, omega = _motion(rng, 200, 0.1)
     acc = triads_to_rigid_body(_readings(f, a, alpha, omega), f)
-    err = acc - np.hstack([a, alpha])
+    err = acc - np.hstack([alpha, a])
     np.testing.assert_allclose(err, _approx_error(omega, 0.0), atol=1e-10, rtol=0)
     # the error is second order: nonzero for this motion, vanishing for omega_z = 0
     assert np.max(np.abs(err)) > 1e-4
     omega[:, 2] = 0.0
     acc = triads_to_rigid_body(_readings(f, a, alpha, omega), f)
-    np.testing.assert_allclose(acc, np.hstack([a, alpha]), atol=1e-10, rtol=0)
+    np.testing.assert_allclose(acc, np.hstack([alpha, a]), atol=1e-10, rtol=0)
 
 
 @pytest.mark.parametrize(
@@ -131,7 +131,7 @@ def test_subsets_recover_motion(positions):
     f = mount_frames(R_S).select(positions)
     a, alpha, omega = _motion(rng, 100, 0.1)
     acc = triads_to_rigid_body(_readings(f, a, alpha, omega), f, height=0.3)
-    exact = np.hstack([_point_acc(a, alpha, omega, [0, 0, 0.3]), alpha])
+    exact = np.hstack([alpha, _point_acc(a, alpha, omega, [0, 0, 0.3])])
     np.testing.assert_allclose(acc - exact, _approx_error(omega, 0.3), atol=1e-10, rtol=0)
 
 
@@ -154,7 +154,7 @@ def test_payload_subset_with_world_frames():
     f = rel.select((9, 11, 13))
     a, alpha, omega = _motion(rng, 50, 0.0)
     acc = triads_to_rigid_body(_readings(f, a, alpha, omega), f, height=0.1)
-    exact = np.hstack([a + np.cross(alpha, [0, 0, 0.1]), alpha])
+    exact = np.hstack([alpha, a + np.cross(alpha, [0, 0, 0.1])])
     np.testing.assert_allclose(acc, exact, atol=1e-10, rtol=0)
 
 
@@ -165,15 +165,15 @@ def test_height_transfer_matches_kinematics():
     for h in (-0.12, 0.0, 0.25):
         acc = triads_to_rigid_body(_readings(f, a, alpha, omega), f, height=h)
         a_p = a + np.cross(alpha, np.array([0.0, 0.0, h]))
-        np.testing.assert_allclose(acc, np.hstack([a_p, alpha]), atol=1e-10, rtol=0)
+        np.testing.assert_allclose(acc, np.hstack([alpha, a_p]), atol=1e-10, rtol=0)
         # the 6-DOF transfer gives the same point from the sensor-plane acceleration
-        moved = transfer_to_height(np.hstack([a, alpha]), h)
-        np.testing.assert_allclose(moved, np.hstack([a_p, alpha]), atol=1e-12, rtol=0)
+        moved = transfer_to_height(np.hstack([alpha, a]), h)
+        np.testing.assert_allclose(moved, np.hstack([alpha, a_p]), atol=1e-12, rtol=0)
     # with angular velocity the thesis' a_z keeps h (y1 + y5); the 6-DOF transfer drops it
     s_h = measurable_to_rigid_body(0.2)
     extra = s_h - height_transfer_gain(0.2) @ measurable_to_rigid_body(0.0)
     expected = np.zeros((6, 9))
-    expected[2, 0] = expected[2, 4] = 0.2
+    expected[5, 0] = expected[5, 4] = 0.2
     np.testing.assert_allclose(extra, expected, atol=1e-15)
 
 
@@ -191,7 +191,7 @@ def test_gravity_enters_linear_acceleration_only():
     f = mount_frames(R_S)
     at_rest = np.tile([0.0, 0.0, 9.81], 7)
     acc = triads_to_rigid_body(at_rest, f)
-    np.testing.assert_allclose(acc, [0, 0, 9.81, 0, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(acc, [0, 0, 0, 0, 0, 9.81], atol=1e-12)
 
 
 def test_accuracy_does_not_depend_on_grid_scale():
@@ -200,7 +200,7 @@ def test_accuracy_does_not_depend_on_grid_scale():
     for radius in (1e-3, 1.0, 1e3):
         f = mount_frames(radius).select((1, 2, 3))
         acc = triads_to_rigid_body(_readings(f, a, alpha, omega), f)
-        np.testing.assert_allclose(acc, np.hstack([a, alpha]), rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(acc, np.hstack([alpha, a]), rtol=1e-9, atol=1e-9)
 
 
 def test_apply_output_gain_to_statespace():

@@ -136,5 +136,5 @@ def test_ident_rigid_body_agrees_with_the_model_geometry_and_ground_truth():
     readings = _grid(y, sl, 1).ravel()
     h_st = p.heights["pedestal_bottom"]
     est = triads_to_rigid_body(readings, mount_frames(p.table.mount_radius, "table"), h_st)
-    truth = np.r_[y[sl["cold_plate_linacc"]], y[sl["cold_plate_angacc"]]]
+    truth = np.r_[y[sl["cold_plate_angacc"]], y[sl["cold_plate_linacc"]]]  # DOF_NAMES order
     np.testing.assert_allclose(est, truth, rtol=1e-8, atol=1e-8)

@@ -20,7 +20,7 @@ import numpy as np
 
 from cvip_sim.control.reduction import drop_slow_modes
 from cvip_sim.control.statespace import matrices
-from ident.rigid_body import DOF_NAMES, MountFrames, rigid_body_gain
+from ident.rigid_body import MountFrames, rigid_body_gain
 from ident.roving import RovingModel
 
 __all__ = [
@@ -79,7 +79,7 @@ def grid_gain(
     ----------
     frames : MountFrames
         Mount frames in world coordinates, including ``centre`` and ``positions`` (e.g.
-        :attr:`ident.data.CampaignMeta.geometry`).
+        :attr:`ident.campaign_format.CampaignMeta.geometry`).
     positions : sequence of int
         The measured mounts of one grid (three or more, not collinear).
     centre : int
@@ -92,7 +92,8 @@ def grid_gain(
     -------
     ndarray, shape (6, 3 len(positions))
         Rows ``alpha_x, alpha_y, alpha_z, a_x, a_y, a_z`` in world axes
-        (:data:`cvip_sim.sim.plant.TRUTH_COMPONENTS`, the thesis' Eq. 2-102 order).
+        (:data:`ident.rigid_body.DOF_NAMES`, the order of
+        :data:`cvip_sim.sim.plant.TRUTH_COMPONENTS` and thesis Eq. 2-102).
 
     Raises
     ------
@@ -125,9 +126,7 @@ def grid_gain(
     rot = np.zeros((6, 6))
     rot[:3, :3] = rc
     rot[3:, 3:] = rc
-    t = rot @ t
-    order = [DOF_NAMES.index(c) for c in ("alpha_x", "alpha_y", "alpha_z", "a_x", "a_y", "a_z")]
-    return t[order]
+    return rot @ t
 
 
 def _grid_positions(model: RovingModel, grid: range, centre: int) -> list[int]:
@@ -174,7 +173,7 @@ def identified_plant(
         the centre triad ``acc_1_x/y/z``, and roving positions covering three
         non-collinear mounts of each grid.
     frames : MountFrames
-        World mount frames (:attr:`ident.data.CampaignMeta.geometry`).
+        World mount frames (:attr:`ident.campaign_format.CampaignMeta.geometry`).
     cold_plate, poi : (3,) array_like
         World positions of the two target points (:func:`platform_points`).
     table_positions, payload_positions : sequence of int, optional

@@ -3,8 +3,9 @@
 Every experiment ``(position, phase)`` is an independent simulation: the plant is built
 with the roving triad (and its mass) at ``position``, driven by the phase's input record
 (the same for every position, 2-2-2), and its readings are written to the dataset through
-:class:`ident.data.CampaignWriter`. Experiments run in worker processes, one per core by
-default; the parent process is the only writer, so the HDF5 file never sees two writers.
+:class:`ident.campaign_writer.CampaignWriter`. Experiments run in worker processes, one per
+core by default; the parent process is the only writer, so the HDF5 file never sees two
+writers.
 An interrupted campaign leaves ``<out>.partial`` with its completed experiments; running
 the same spec again resumes it and skips what is complete.
 """
@@ -26,12 +27,8 @@ from cvip_sim._version import __version__
 from cvip_sim.experiments.excitation import PHASE_KINDS
 from cvip_sim.experiments.spec import CampaignSpec
 from cvip_sim.sim.records import to_plain
-from ident.data import (
-    CampaignMeta,
-    CampaignWriter,
-    ExperimentTruth,
-    TrueModel,
-)
+from ident.campaign_format import CampaignMeta, ExperimentTruth, TrueModel
+from ident.campaign_writer import CampaignWriter
 from ident.experiment import RovingExperiment
 from ident.rigid_body import DOF_NAMES, MountFrames
 
@@ -65,11 +62,6 @@ def chain_config(spec: CampaignSpec):
 def _experiment_seed(spec: CampaignSpec, position: int, phase: str) -> np.random.SeedSequence:
     # One independent noise stream per experiment, fixed by the campaign seed alone.
     return np.random.SeedSequence([spec.seed, position, list(PHASE_KINDS).index(phase), 1])
-
-
-def _reorder_truth(values: np.ndarray, names: tuple[str, ...]) -> np.ndarray:
-    index = [names.index(n) for n in DOF_NAMES]
-    return np.ascontiguousarray(values[:, index])
 
 
 def _plant(spec: CampaignSpec, position: int, params):
@@ -108,10 +100,8 @@ def run_experiment(spec: CampaignSpec, position: int, phase: str, params=None) -
     record = plant.run(u, seed=np.random.default_rng(_experiment_seed(spec, position, phase)))
     keep = slice(spec.n_settle, None)
     experiment = record.to_experiment(phase).segment(spec.n_settle, len(record.time))
-    truth = ExperimentTruth(
-        pedestal_bottom=_reorder_truth(record.cold_plate_acc[keep], record.truth_names),
-        poi=_reorder_truth(record.poi_acc[keep], record.truth_names),
-    )
+    # The plant's truth columns are in the dataset's order (DOF_NAMES, thesis Eq. 2-102).
+    truth = ExperimentTruth(pedestal_bottom=record.cold_plate_acc[keep], poi=record.poi_acc[keep])
     return ExperimentResult(experiment, truth, float(record.time[spec.n_settle]), record.clipped)
 
 
@@ -133,7 +123,7 @@ def true_model(spec: CampaignSpec, position: int, params=None) -> TrueModel:
 
 def platform_frames(params=None) -> MountFrames:
     """The 14 mount frames of ``params`` (default :class:`~cvip_sim.sim.params.PlatformParams`)
-    as the datasets record them (:attr:`ident.data.CampaignMeta.geometry`)."""
+    as the datasets record them (:attr:`ident.campaign_format.CampaignMeta.geometry`)."""
     from cvip_sim.sim.model import mount_geometry_of
     from cvip_sim.sim.params import PlatformParams
 

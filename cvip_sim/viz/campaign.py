@@ -31,12 +31,12 @@ from scipy import signal
 from cvip_sim.experiments.campaign import ExperimentResult
 from cvip_sim.experiments.spec import CampaignSpec
 from ident.experiment import RovingExperiment
-from ident.rigid_body import DOF_NAMES
+from ident.rigid_body import DOF_NAMES, DOF_UNITS
 
 if TYPE_CHECKING:
     from cvip_sim.sim.params import PlatformParams
     from cvip_sim.viz.recorder import Recorder
-    from ident.data import ExperimentTruth
+    from ident.campaign_format import ExperimentTruth
 
 __all__ = [
     "TRUTH_UNITS",
@@ -50,7 +50,7 @@ __all__ = [
 ]
 
 #: Units of the ground-truth columns, in :data:`ident.rigid_body.DOF_NAMES` order.
-TRUTH_UNITS: tuple[str, ...] = ("m/s^2",) * 3 + ("rad/s^2",) * 3
+TRUTH_UNITS: tuple[str, ...] = DOF_UNITS
 
 
 def roving_label(position: int) -> str:
@@ -209,7 +209,7 @@ class CampaignLogger:
         self.log(result.experiment, result.truth if self.truth else None)
 
     def log(self, experiment: RovingExperiment, truth: ExperimentTruth | None = None) -> None:
-        """Log an experiment (and optionally its :class:`ident.data.ExperimentTruth`)."""
+        """Log an experiment (and its :class:`~ident.campaign_format.ExperimentTruth`, if any)."""
         key = (int(experiment.position), experiment.phase)
         t0 = self.t0(*key)
         if key in self.psds:
