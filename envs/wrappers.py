@@ -10,13 +10,11 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
+from cvip_sim.sim.plant import TRUTH_COMPONENTS, TRUTH_UNITS
 from cvip_sim.viz.recorder import Recorder
 from envs.isolation import IsolationEnv
 
 __all__ = ["RerunRecording"]
-
-_TRUTH = ("alpha_x", "alpha_y", "alpha_z", "a_x", "a_y", "a_z")
-_TRUTH_UNITS = ("rad/s^2",) * 3 + ("m/s^2",) * 3
 
 
 class RerunRecording(gym.Wrapper):
@@ -146,10 +144,20 @@ class RerunRecording(gym.Wrapper):
                     ["A"] * 3 + ["V"] * 3,
                 )
                 rec.log_series(
-                    "ground_truth", ts, np.array(b["poi"]), _TRUTH, _TRUTH_UNITS, label="poi"
+                    "ground_truth",
+                    ts,
+                    np.array(b["poi"]),
+                    TRUTH_COMPONENTS,
+                    TRUTH_UNITS,
+                    label="poi",
                 )
                 rec.log_series(
-                    "ground_truth", ts, np.array(b["table"]), _TRUTH, _TRUTH_UNITS, label="table"
+                    "ground_truth",
+                    ts,
+                    np.array(b["table"]),
+                    TRUTH_COMPONENTS,
+                    TRUTH_UNITS,
+                    label="table",
                 )
                 rec.log_series(
                     "controller",

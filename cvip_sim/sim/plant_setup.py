@@ -18,6 +18,7 @@ import numpy as np
 
 from cvip_sim.sim.errors import PlantDivergedError
 from cvip_sim.sim.signal_chain import ChannelSpec, SignalChainConfig
+from ident.rigid_body import DOF_NAMES, DOF_UNITS
 
 __all__ = [
     "INPUT_NAMES",
@@ -34,8 +35,8 @@ __all__ = [
 INPUT_NAMES: tuple[str, ...] = ("vc_1", "vc_2", "vc_3", "pz_1", "pz_2", "pz_3")
 INPUT_UNITS: tuple[str, ...] = ("A", "A", "A", "V", "V", "V")
 #: Ground-truth 6-DOF acceleration components (thesis Eq. 2-102 order).
-TRUTH_COMPONENTS: tuple[str, ...] = ("alpha_x", "alpha_y", "alpha_z", "a_x", "a_y", "a_z")
-TRUTH_UNITS: tuple[str, ...] = ("rad/s^2",) * 3 + ("m/s^2",) * 3
+TRUTH_COMPONENTS: tuple[str, ...] = DOF_NAMES
+TRUTH_UNITS: tuple[str, ...] = DOF_UNITS
 _STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
 _AXES = ("x", "y", "z")
 
