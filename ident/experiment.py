@@ -12,22 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-
-def _as_2d(name: str, value: object, *, allow_empty: bool = False) -> np.ndarray:
-    arr = np.array(value, dtype=float, copy=True)
-    if arr.ndim == 1:
-        arr = arr[:, None]
-    if arr.ndim != 2:
-        raise ValueError(f"{name} must be an (N, channels) array, got shape {arr.shape}")
-    if arr.shape[1] == 0 and not allow_empty:
-        raise ValueError(f"{name} must have at least one channel, got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        bad = np.argwhere(~np.isfinite(arr))[0]
-        raise ValueError(
-            f"{name} contains NaN or inf (first at sample {bad[0]}, channel {bad[1]})"
-        )
-    arr.setflags(write=False)
-    return arr
+from ident.arrays import as_2d
 
 
 @dataclass(frozen=True)
@@ -71,9 +56,9 @@ class RovingExperiment:
     rov_units: tuple[str, ...] = field(default=())
 
     def __post_init__(self) -> None:
-        u = _as_2d("u", self.u, allow_empty=True)
-        y_ref = _as_2d("y_ref", self.y_ref)
-        y_rov = _as_2d("y_rov", self.y_rov, allow_empty=True)
+        u = as_2d(self.u, "u", min_columns=0, read_only=True)
+        y_ref = as_2d(self.y_ref, "y_ref", read_only=True)
+        y_rov = as_2d(self.y_rov, "y_rov", min_columns=0, read_only=True)
         n = y_ref.shape[0]
         if u.shape[0] != n and not (u.shape[1] == 0 and u.shape[0] in (0, n)):
             raise ValueError(f"u has {u.shape[0]} samples but y_ref has {n}")

@@ -25,8 +25,9 @@ from cvip_sim.viz.campaign import (
     roving_site,
     run_recorded_campaign,
 )
-from cvip_sim.viz.recorder import ACTIVE_SITE_RGBA, Recorder
-from ident.data import ExperimentTruth
+from cvip_sim.viz.recorder import Recorder
+from cvip_sim.viz.rerun_scene import ACTIVE_SITE_RGBA
+from ident.campaign_format import ExperimentTruth
 from ident.experiment import RovingExperiment
 from ident.rigid_body import DOF_NAMES
 

@@ -11,7 +11,8 @@ import pytest
 
 from cvip_sim.cli import demo as demo_cmd
 from cvip_sim.cli import demo_pipeline as demo_mod
-from cvip_sim.cli.demo_pipeline import structural_subsystem, summary_lines
+from cvip_sim.cli.demo_identify import structural_subsystem
+from cvip_sim.cli.demo_pipeline import summary_lines
 
 
 def chain_system() -> control.StateSpace:

@@ -17,7 +17,8 @@ from scipy.spatial.transform import Rotation
 
 from cvip_sim.viz import layout as L
 from cvip_sim.viz.pose import magnify_poses
-from cvip_sim.viz.recorder import ACTIVE_SITE_RGBA, Recorder
+from cvip_sim.viz.recorder import Recorder
+from cvip_sim.viz.rerun_scene import ACTIVE_SITE_RGBA
 from ident.experiment import RovingExperiment
 
 XML = """

@@ -11,7 +11,8 @@ campaign            an ideal roving campaign (massless roving triad), voice coil
 identification      the records reduced to the voice-coil inputs, detrended, high-passed at
                     3 Hz, the 2-sample delay removed, split into training and validation;
                     PO-MOESP with sensor roving (merge IIb, (B, D) from the compressed
-                    data); the validation VAF table printed and saved (thesis 2-2-10)
+                    data); the validation VAF table printed and saved (thesis 2-2-10;
+                    :mod:`cvip_sim.cli.demo_identify`)
 closed loop         IFF and Wiener controllers on the piezo pairs against cold-plate
                     vibration replicated by the shaker feedforward, the payload reduction
                     in dB printed (:mod:`cvip_sim.cli.demo_loop`) and the runs saved into
@@ -51,7 +52,6 @@ from __future__ import annotations
 import importlib
 import os
 import time
-import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -60,15 +60,11 @@ import numpy as np
 
 __all__ = [
     "DEMO_FILES",
-    "PREPROCESS_STEPS",
     "DemoConfig",
     "DemoResult",
     "closed_loop_stage",
-    "identification_steps",
     "run_demo",
-    "structural_subsystem",
     "summary_lines",
-    "voice_coil_experiments",
 ]
 
 #: Names of the files a demo run writes into its output directory.
@@ -79,15 +75,6 @@ DEMO_FILES: dict[str, str] = {
     "closed_loop": "closed_loop.h5",
     "plots": "plots",
 }
-
-#: The preprocessing of the proof of concept (thesis 2-2-9), before the train/valid split.
-PREPROCESS_STEPS: tuple[tuple[str, dict], ...] = (
-    ("detrend", {"type": "linear"}),
-    ("highpass", {"cutoff": 3.0}),
-    ("remove_delay", {"delay": 2}),
-)
-
-VOICE_COILS: tuple[str, ...] = ("vc_1", "vc_2", "vc_3")
 
 
 @dataclass(frozen=True)
@@ -225,44 +212,6 @@ class DemoResult:
     cpu_seconds: dict[str, float] = field(default_factory=dict)
 
 
-def voice_coil_experiments(experiments):
-    """The experiments with only the voice-coil inputs ``vc_1..3`` kept.
-
-    In the voice-coil phase the piezo inputs are identically zero; PO-MOESP would see a
-    rank-deficient input and (B, D) of those columns would be undetermined.
-
-    Raises
-    ------
-    KeyError
-        If an experiment lacks one of ``vc_1..3``.
-    """
-    import dataclasses
-
-    out = []
-    for e in experiments:
-        missing = [n for n in VOICE_COILS if n not in e.input_names]
-        if missing:
-            raise KeyError(
-                f"experiment at position {e.position} has no inputs {missing}; "
-                f"its inputs are {e.input_names}"
-            )
-        idx = [e.input_names.index(n) for n in VOICE_COILS]
-        out.append(
-            dataclasses.replace(
-                e,
-                u=e.u[:, idx],
-                input_names=VOICE_COILS,
-                input_units=tuple(e.input_units[i] for i in idx),
-            )
-        )
-    return out
-
-
-def identification_steps(config: DemoConfig) -> list[tuple[str, dict]]:
-    """Preprocessing steps of the demo: :data:`PREPROCESS_STEPS` then the split."""
-    return [*PREPROCESS_STEPS, ("split", {"train_seconds": config.train_seconds})]
-
-
 def _cpu_seconds() -> float:
     """User + system CPU of this process and of its finished children (campaign workers)."""
     t = os.times()
@@ -330,11 +279,13 @@ def run_demo(
     NotADirectoryError
         If ``out_dir`` exists and is not a directory.
     """
+    from cvip_sim.cli.demo_identify import identification_plots, identify
     from cvip_sim.experiments.campaign import run_campaign
     from cvip_sim.sim.model import build_model
     from cvip_sim.viz.campaign import CampaignLogger, plot_campaign_psds
     from cvip_sim.viz.recorder import Recorder
-    from ident.data import PARTIAL_SUFFIX, load_campaign
+    from ident.campaign_format import PARTIAL_SUFFIX
+    from ident.data import load_campaign
 
     config = DemoConfig() if config is None else config
     if not isinstance(config, DemoConfig):
@@ -387,7 +338,7 @@ def run_demo(
             "validation",
         )
         campaign = load_campaign(files["campaign"])
-        ident = _identify(campaign, config)
+        ident = identify(campaign, config)
         say("")
         say("Validation VAF (thesis Table 2-1 layout):")
         say(ident.table)
@@ -439,7 +390,7 @@ def run_demo(
     t = stages.begin("plots", f"writing figures into {plot_dir}")
     for p in plot_campaign_psds(logger.psds, plot_dir):
         files[f"plot:{p.stem}"] = p
-    for p in _identification_plots(ident, campaign, plot_dir):
+    for p in identification_plots(ident, campaign, plot_dir):
         files[f"plot:{p.stem}"] = p
     if loop is not None:
         for p in loop.plots(plot_dir):
@@ -571,137 +522,6 @@ def closed_loop_stage(
     )
     loop.log(recorder, t0=t0)
     return loop, None
-
-
-@dataclass(frozen=True)
-class _Identified:
-    model: object
-    vaf: np.ndarray
-    rows: tuple[str, ...]
-    positions: tuple[int, ...]
-    table: str
-    warnings: tuple[str, ...]
-
-
-def _identify(campaign, config: DemoConfig) -> _Identified:
-    from ident import identify_roving
-    from ident.preprocess import preprocess
-    from ident.simulate import vaf_table
-
-    experiments = voice_coil_experiments(campaign.experiments("voice_coil"))
-    prep = preprocess(experiments, identification_steps(config))
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        model = identify_roving(
-            list(prep.experiments), order=config.order, s=config.s, merge="IIb", bd="compressed"
-        )
-    valid = list(prep.validation)
-    # One simulation of the validation data: RovingModel.vaf_table would simulate again.
-    vaf = model.vaf(valid)
-    rows = (*model.ref_names, *(f"roving {r}" for r in model.rov_names))
-    positions = tuple(e.position for e in valid)
-    return _Identified(
-        model=model,
-        vaf=vaf,
-        rows=rows,
-        positions=positions,
-        table=vaf_table(vaf, rows, positions),
-        warnings=tuple(dict.fromkeys(str(w.message) for w in caught)),
-    )
-
-
-def structural_subsystem(sys, inputs: list[str], outputs: list[str]):
-    """The ``inputs -> outputs`` block of ``sys`` without its structurally idle states.
-
-    A state is kept if the sparsity pattern of ``(A, B)`` lets some of ``inputs`` reach it
-    and that of ``(A, C)`` lets it reach some of ``outputs``; the others cannot take part
-    in the transfer, so the block's transfer function is unchanged (exactly, no
-    tolerance). The linearised rig carries a converter and anti-alias filter per output
-    channel: for one voice coil to the six reference channels this keeps about half of
-    its 333 states, and evaluating the frequency response (one LU per frequency) becomes
-    about 8 times cheaper.
-
-    Parameters
-    ----------
-    sys : control.StateSpace
-        With named inputs and outputs.
-    inputs, outputs : list of str
-        Names of the block's ports.
-
-    Returns
-    -------
-    control.StateSpace
-        Same ``dt``, ports ``inputs`` and ``outputs``.
-
-    Raises
-    ------
-    KeyError
-        On a name ``sys`` does not have.
-    """
-    import control
-
-    def index(names, have, what):
-        missing = [n for n in names if n not in have]
-        if missing:
-            raise KeyError(f"{what} {missing} not in the model's {what} {list(have)}")
-        return [list(have).index(n) for n in names]
-
-    i = index(inputs, sys.input_labels, "inputs")
-    o = index(outputs, sys.output_labels, "outputs")
-    a, b, c, d = (np.asarray(m) for m in (sys.A, sys.B, sys.C, sys.D))
-    coupled = a != 0
-
-    def closure(start: np.ndarray, step: np.ndarray) -> np.ndarray:
-        seen = start.copy()
-        while True:
-            grown = seen | np.any(step[:, seen], axis=1)
-            if np.array_equal(grown, seen):
-                return seen
-            seen = grown
-
-    # x_k reaches x_j if A[j, k] != 0; x_j is seen by x_k if A[j, k] != 0.
-    reached = closure(np.any(b[:, i] != 0, axis=1), coupled)
-    observed = closure(np.any(c[o] != 0, axis=0), coupled.T)
-    keep = np.flatnonzero(reached & observed)
-    return control.ss(
-        a[np.ix_(keep, keep)],
-        b[np.ix_(keep, i)],
-        c[np.ix_(o, keep)],
-        d[np.ix_(o, i)],
-        sys.dt,
-        inputs=list(inputs),
-        outputs=list(outputs),
-    )
-
-
-def _identification_plots(ident: _Identified, campaign, plot_dir: Path) -> list[Path]:
-    import matplotlib.pyplot as plt
-
-    from cvip_sim.viz.plots import plot_bode, plot_singular_values, plot_vaf_heatmap, save
-
-    written = []
-    model = ident.model
-    fig = plot_singular_values(
-        model.singular_values, order=model.A.shape[0], title="Singular values (merged, IIb)"
-    )
-    written.append(save(fig, plot_dir / "singular_values.png"))
-    plt.close(fig)
-    fig = plot_vaf_heatmap(ident.vaf, ident.rows, ident.positions, title="Validation VAF [%]")
-    written.append(save(fig, plot_dir / "vaf.png"))
-    plt.close(fig)
-    # Bode of the reference-pool outputs, identified against the linearised rig at the
-    # first position (the reference channels' names are the same in both models).
-    refs = list(model.ref_names)
-    true = structural_subsystem(
-        campaign.truth.models[ident.positions[0]].to_statespace(), ["vc_1"], refs
-    )
-    pairs = [("vc_1", name) for name in refs]
-    fig = plot_bode(
-        model.system, true, pairs, title="Voice coil 1 -> reference pool: identified vs true"
-    )
-    written.append(save(fig, plot_dir / "bode.png"))
-    plt.close(fig)
-    return written
 
 
 def _write_text(path: Path, text: str) -> Path:

@@ -7,6 +7,8 @@ experiments (``cvip_sim.experiments``) and writes files; nothing below imports i
   (optionally also to a spawned or served viewer) with a blueprint laid out for the
   platform: a 3D view of the model with magnified motion, time-series panels per signal
   group and an analysis tab (PSDs, transmissibility, singular values, VAF tables);
+  what it logs is built by ``rerun_scene`` (geometry, poses, sensor sites) and
+  ``rerun_signals`` (series, spectra, bar charts, tables);
 - ``layout``: every entity path, the timelines and the blueprint;
 - ``model_geometry``: the drawable primitives of an ``MjModel``; ``pose``: the motion
   magnification;

@@ -27,6 +27,8 @@ from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from ident.arrays import as_2d
+
 __all__ = [
     "plot_bode",
     "plot_psd",
@@ -65,17 +67,6 @@ def _freqs(name: str, value: object) -> np.ndarray:
     if f[0] < 0:
         raise ValueError(f"{name} must be >= 0 Hz")
     return f
-
-
-def _columns(name: str, value: object, rows: int, *, dtype: type = float) -> np.ndarray:
-    v = np.array(value, dtype=dtype, copy=True)
-    if v.ndim == 1:
-        v = v[:, None]
-    if v.ndim != 2 or v.shape[0] != rows or v.shape[1] == 0:
-        raise ValueError(f"{name} must have shape ({rows}, channels) or ({rows},), got {v.shape}")
-    if not np.all(np.isfinite(v)):
-        raise ValueError(f"{name} contains NaN or inf")
-    return v
 
 
 def _names(name: str, value: Sequence[str], count: int) -> tuple[str, ...]:
@@ -231,19 +222,19 @@ def plot_psd(
         On shape mismatches, non-positive PSD values or non-finite input.
     """
     f = _freqs("freqs", freqs)
-    d = _columns("data", data, f.size)
+    d = as_2d(data, "data", rows=f.size)
     n = d.shape[1]
     labels = _names("names", names, n)
     units_ = _names("units", units, n)
     spectra = {}
     for label, psd in (models or {}).items():
-        m = _columns(f"models[{label!r}]", psd, f.size)
+        m = as_2d(psd, f"models[{label!r}]", rows=f.size)
         if m.shape != d.shape:
             raise ValueError(f"models[{label!r}] must have shape {d.shape}, got {m.shape}")
         spectra[label] = m
     w = None
     if weighting is not None:
-        w = _columns("weighting", weighting, f.size)
+        w = as_2d(weighting, "weighting", rows=f.size)
         if w.shape[1] not in (1, n):
             raise ValueError(f"weighting must have 1 or {n} columns, got {w.shape[1]}")
         w = np.broadcast_to(np.abs(w), (f.size, n))
@@ -317,11 +308,7 @@ def plot_vaf_heatmap(
     The colour scale spans 0 .. 100 %; values below 0 take the lowest colour but the
     annotation shows the true value.
     """
-    v = np.array(vaf, dtype=float, copy=True)
-    if v.ndim != 2 or v.size == 0:
-        raise ValueError(f"vaf must be a 2-D array (outputs, positions), got shape {v.shape}")
-    if not np.all(np.isfinite(v)):
-        raise ValueError("vaf contains NaN or inf")
+    v = as_2d(vaf, "vaf", min_rows=1, promote=False, axes=("outputs", "positions"))
     rows = _names("outputs", outputs, v.shape[0])
     if isinstance(positions, str):
         raise TypeError("positions must be a sequence, not a single str")
@@ -509,8 +496,8 @@ def plot_transmissibility(
         On shape mismatches, zero magnitudes or non-finite input.
     """
     f = _freqs("freqs", freqs)
-    ol = np.abs(_columns("open_loop", open_loop, f.size, dtype=complex))
-    cl = np.abs(_columns("closed_loop", closed_loop, f.size, dtype=complex))
+    ol = np.abs(as_2d(open_loop, "open_loop", rows=f.size, dtype=complex))
+    cl = np.abs(as_2d(closed_loop, "closed_loop", rows=f.size, dtype=complex))
     if ol.shape != cl.shape:
         raise ValueError(
             f"open_loop and closed_loop must have the same shape, got {ol.shape} and {cl.shape}"

@@ -5,6 +5,10 @@ several recordings can be written side by side and nothing leaks between tests. 
 data goes through ``send_columns`` (one call per entity, not one ``log`` per sample).
 Headless by default: the file is the product; a viewer can be spawned or served on
 request.
+
+This module holds the recording's life cycle and its public ``log_*`` methods; what they
+log is built by :mod:`cvip_sim.viz.rerun_scene` (model geometry, poses, sensor sites)
+and :mod:`cvip_sim.viz.rerun_signals` (series, spectra, bar charts, tables).
 """
 
 from __future__ import annotations
@@ -15,79 +19,29 @@ import weakref
 from collections.abc import Sequence
 from pathlib import Path
 from types import TracebackType
-from typing import Literal
 
 import mujoco
 import numpy as np
 import rerun as rr
 
 from cvip_sim.viz import layout
-from cvip_sim.viz.model_geometry import BodyGeometry, mesh_arrays, model_geometry
-from cvip_sim.viz.pose import magnify_poses, mean_pose
+from cvip_sim.viz.rerun_scene import (
+    ModelInfo,
+    RestLike,
+    checked_poses,
+    log_scene,
+    send_poses,
+    send_site_styles,
+)
+from cvip_sim.viz.rerun_signals import (
+    sample_times,
+    send_psd,
+    send_series,
+    send_transmissibility,
+    singular_value_charts,
+    vaf_document,
+)
 from ident.experiment import RovingExperiment
-
-#: Colour (RGBA, 0..255) and size factor of the active roving sensor.
-ACTIVE_SITE_RGBA = np.array([255, 0, 200, 255], dtype=np.uint8)
-ACTIVE_SITE_SCALE = 3.0
-#: Colours of the singular values kept (model order) and discarded.
-KEPT_RGBA = (31, 119, 180, 255)
-DISCARDED_RGBA = (170, 170, 170, 255)
-
-RestLike = Literal["first", "mean", "model"] | tuple[np.ndarray, np.ndarray]
-
-
-def _times(name: str, value: object, *, nonnegative: bool = False) -> np.ndarray:
-    t = np.array(value, dtype=float, copy=True)
-    if t.ndim != 1 or t.size == 0:
-        raise ValueError(f"{name} must be a non-empty 1-D array, got shape {t.shape}")
-    if not np.all(np.isfinite(t)):
-        raise ValueError(f"{name} contains NaN or inf")
-    if t.size > 1 and np.any(np.diff(t) <= 0):
-        raise ValueError(f"{name} must be strictly increasing")
-    if nonnegative and t[0] < 0:
-        raise ValueError(f"{name} must be >= 0, got minimum {t[0]:g}")
-    return t
-
-
-def _matrix(name: str, value: object, rows: int, *, dtype: type = float) -> np.ndarray:
-    v = np.array(value, dtype=dtype, copy=True)
-    if v.ndim == 1:
-        v = v[:, None]
-    if v.ndim != 2 or v.shape[0] != rows or v.shape[1] == 0:
-        raise ValueError(f"{name} must have shape ({rows}, channels) or ({rows},), got {v.shape}")
-    if not np.all(np.isfinite(v)):
-        bad = np.argwhere(~np.isfinite(v))[0]
-        raise ValueError(f"{name} contains NaN or inf (first at row {bad[0]}, column {bad[1]})")
-    return v
-
-
-def _labels(name: str, value: Sequence[str], count: int) -> tuple[str, ...]:
-    if isinstance(value, str):
-        raise TypeError(f"{name} must be a sequence of str, not a single str")
-    labels = tuple(value)
-    if len(labels) != count or not all(isinstance(s, str) for s in labels):
-        raise ValueError(f"{name} must hold {count} strings, got {labels!r}")
-    return labels
-
-
-def _rgba8(rgba: np.ndarray) -> np.ndarray:
-    return np.round(np.clip(rgba, 0.0, 1.0) * 255).astype(np.uint8)
-
-
-def _time_column(seconds: np.ndarray) -> rr.TimeColumn:
-    # rerun truncates float seconds to whole nanoseconds (0.004 - 2e-18 s -> 3999999 ns);
-    # rounding here keeps sample times on their exact nanosecond grid.
-    ns = np.round(seconds * 1e9).astype(np.int64).astype("timedelta64[ns]")
-    return rr.TimeColumn(layout.TIME, duration=ns)
-
-
-def _frequency_index(freqs: np.ndarray) -> np.ndarray:
-    mhz = np.round(freqs * 1000.0).astype(np.int64)
-    if np.any(np.diff(mhz) <= 0):
-        raise ValueError(
-            "freqs must be spaced by at least 1 mHz (the frequency timeline is in integer mHz)"
-        )
-    return mhz
 
 
 class Recorder:
@@ -181,7 +135,7 @@ class Recorder:
         self._server_uri: str | None = None
         self._closed = False
         self._series_meta: dict[str, tuple[tuple[str, ...], int]] = {}
-        self._model: _ModelInfo | None = None
+        self._model: ModelInfo | None = None
         # A recorder dropped without close() must not leave its temporary file behind.
         self._finalizer = weakref.finalize(self, _discard, self._stream, self._tmp)
         try:
@@ -310,102 +264,13 @@ class Recorder:
         self._check_open()
         if self._model is not None:
             raise RuntimeError("log_model was already called on this recorder")
-        if not np.isfinite(magnification) or magnification <= 0:
-            raise ValueError(f"magnification must be a finite number > 0, got {magnification}")
-        if not np.isfinite(site_radius) or site_radius <= 0:
-            raise ValueError(f"site_radius must be > 0, got {site_radius}")
-        bodies = model_geometry(model)
-        info = _ModelInfo.from_model(model, bodies, float(magnification), float(site_radius))
-        if active_site is not None:
-            info.check_site(active_site)
-        s = self._stream
-        s.log(layout.WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-        for body in bodies:
-            self._log_body_geometry(model, body)
-        self._model = info
-        self._send_poses(
-            np.zeros(1),
-            info.rest_pos[None],
-            info.rest_quat[None],
-            rest=(info.rest_pos, info.rest_quat),
+        self._model = log_scene(
+            self._stream,
+            model,
+            magnification=magnification,
+            active_site=active_site,
+            site_radius=site_radius,
         )
-        self._send_site_styles(np.zeros(1), [active_site])
-        s.log(
-            layout.SUMMARY,
-            rr.TextDocument(info.summary(), media_type="text/markdown"),
-            static=True,
-        )
-
-    def _log_body_geometry(self, model: mujoco.MjModel, body: BodyGeometry) -> None:
-        s = self._stream
-        for g in body.groups:
-            path = layout.geom_path(body.name, g.kind)
-            colors = _rgba8(g.rgba)
-            if g.kind in ("box", "plane"):
-                arch = rr.Boxes3D(
-                    half_sizes=g.dims,
-                    centers=g.centers,
-                    quaternions=g.quats_xyzw,
-                    colors=colors,
-                    labels=list(g.names),
-                    fill_mode="solid",
-                )
-            elif g.kind == "ellipsoid":
-                arch = rr.Ellipsoids3D(
-                    half_sizes=g.dims,
-                    centers=g.centers,
-                    quaternions=g.quats_xyzw,
-                    colors=colors,
-                    labels=list(g.names),
-                    fill_mode="solid",
-                )
-            elif g.kind == "cylinder":
-                arch = rr.Cylinders3D(
-                    lengths=g.dims[:, 0],
-                    radii=g.dims[:, 1],
-                    centers=g.centers,
-                    quaternions=g.quats_xyzw,
-                    colors=colors,
-                    labels=list(g.names),
-                    fill_mode="solid",
-                )
-            elif g.kind == "capsule":
-                arch = rr.Capsules3D(
-                    lengths=g.dims[:, 0],
-                    radii=g.dims[:, 1],
-                    translations=g.centers,
-                    quaternions=g.quats_xyzw,
-                    colors=colors,
-                    labels=list(g.names),
-                    fill_mode="solid",
-                )
-            else:  # mesh: one entity per geom, placed by its own static transform
-                for i, name in enumerate(g.names):
-                    verts, faces = mesh_arrays(model, int(g.mesh_ids[i]))
-                    mpath = layout.mesh_path(body.name, name)
-                    s.log(
-                        mpath,
-                        rr.Transform3D(translation=g.centers[i], quaternion=g.quats_xyzw[i]),
-                        static=True,
-                    )
-                    s.log(
-                        mpath,
-                        rr.Mesh3D(
-                            vertex_positions=verts,
-                            triangle_indices=faces,
-                            albedo_factor=colors[i],
-                        ),
-                        static=True,
-                    )
-                continue
-            s.log(path, arch, static=True)
-        sites = body.sites
-        for i, name in enumerate(sites.names):
-            s.log(
-                layout.site_path(body.name, name),
-                rr.Points3D.from_fields(positions=sites.positions[i : i + 1], labels=[name]),
-                static=True,
-            )
 
     # ---------------------------------------------------------------- trajectory
     def log_trajectory(
@@ -448,50 +313,9 @@ class Recorder:
         """
         self._check_open()
         info = self._require_model()
-        t = _times("times", times)
-        pos = np.array(body_pos, dtype=float, copy=True)
-        quat = np.array(body_quat, dtype=float, copy=True)
-        expect = (t.size, info.nbody)
-        if pos.shape != (*expect, 3):
-            raise ValueError(f"body_pos must have shape {(*expect, 3)}, got {pos.shape}")
-        if quat.shape != (*expect, 4):
-            raise ValueError(f"body_quat must have shape {(*expect, 4)}, got {quat.shape}")
-        if isinstance(rest, str):
-            if rest == "first":
-                rest_pose = (pos[0], quat[0])
-            elif rest == "mean":
-                rest_pose = mean_pose(pos, quat)
-            elif rest == "model":
-                rest_pose = (info.rest_pos, info.rest_quat)
-            else:
-                raise ValueError(
-                    f"rest must be 'first', 'mean', 'model' or (pos, quat), got {rest!r}"
-                )
-        elif isinstance(rest, tuple) and len(rest) == 2:
-            rest_pose = (np.asarray(rest[0], dtype=float), np.asarray(rest[1], dtype=float))
-        else:
-            raise ValueError(f"rest must be 'first', 'mean', 'model' or (pos, quat), got {rest!r}")
-        self._send_poses(t, pos, quat, rest=rest_pose)
-
-    def _send_poses(
-        self,
-        t: np.ndarray,
-        pos: np.ndarray,
-        quat: np.ndarray,
-        *,
-        rest: tuple[np.ndarray, np.ndarray],
-    ) -> None:
-        info = self._require_model()
-        shown_pos, shown_quat = magnify_poses(pos, quat, rest[0], rest[1], info.magnification)
-        index = [_time_column(t)]
-        for b in range(1, info.nbody):
-            self._stream.send_columns(
-                layout.body_path(info.body_names[b]),
-                indexes=index,
-                columns=rr.Transform3D.columns(
-                    translation=shown_pos[:, b], quaternion=shown_quat[:, b]
-                ),
-            )
+        t = sample_times("times", times)
+        pos, quat, rest_pose = checked_poses(info, t, body_pos, body_quat, rest)
+        send_poses(self._stream, info, t, pos, quat, rest=rest_pose)
 
     def log_active_site(self, times: np.ndarray, sites: Sequence[str | None]) -> None:
         """Highlight the roving sensor's site over time.
@@ -509,30 +333,14 @@ class Recorder:
             On a name that is not a site of the logged model.
         """
         self._check_open()
-        self._require_model()
-        t = _times("times", times)
+        info = self._require_model()
+        t = sample_times("times", times)
         names = list(sites)
         if len(names) != t.size:
             raise ValueError(f"sites must have {t.size} entries (one per time), got {len(names)}")
-        self._send_site_styles(t, names)
+        send_site_styles(self._stream, info, t, names)
 
-    def _send_site_styles(self, t: np.ndarray, active: Sequence[str | None]) -> None:
-        info = self._require_model()
-        for name in active:
-            if name is not None:
-                info.check_site(name)
-        index = [_time_column(t)]
-        for site, (body, rgba) in info.sites.items():
-            on = np.array([a == site for a in active])
-            colors = np.where(on[:, None], ACTIVE_SITE_RGBA, _rgba8(rgba))
-            radii = np.where(on, ACTIVE_SITE_SCALE * info.site_radius, info.site_radius)
-            self._stream.send_columns(
-                layout.site_path(body, site),
-                indexes=index,
-                columns=rr.Points3D.columns(colors=colors.astype(np.uint8), radii=radii),
-            )
-
-    def _require_model(self) -> _ModelInfo:
+    def _require_model(self) -> ModelInfo:
         if self._model is None:
             raise RuntimeError("call log_model(model) before logging poses or sites")
         return self._model
@@ -578,16 +386,9 @@ class Recorder:
             earlier block on the same entity (later blocks append in time).
         """
         self._check_open()
-        path = layout.series_path(group, label)
-        t = _times("times", times)
-        v = _matrix("values", values, t.size)
-        n = v.shape[1]
-        legend = tuple(
-            f"{a} [{b}]" if b else a
-            for a, b in zip(_labels("names", names, n), _labels("units", units, n), strict=True)
+        return send_series(
+            self._stream, self._series_meta, group, times, values, names, units, label=label
         )
-        self._send_scalars(path, layout.TIME, t, v, legend)
-        return path
 
     def log_experiment(
         self,
@@ -643,24 +444,6 @@ class Recorder:
             self.log_active_site([t0], [site])
         return t
 
-    def _send_scalars(
-        self, path: str, timeline: str, index: np.ndarray, v: np.ndarray, legend: tuple[str, ...]
-    ) -> None:
-        known = self._series_meta.get(path)
-        if known is not None and known != (legend, v.shape[1]):
-            raise ValueError(
-                f"{path} was first logged with channels {known[0]}, now {legend}: "
-                "use a different label for different channels"
-            )
-        if known is None:
-            self._stream.log(path, rr.SeriesLines(names=list(legend)), static=True)
-            self._series_meta[path] = (legend, v.shape[1])
-        if timeline == layout.TIME:
-            col = _time_column(index)
-        else:
-            col = rr.TimeColumn(timeline, sequence=index)
-        self._stream.send_columns(path, indexes=[col], columns=rr.Scalars.columns(scalars=v))
-
     # ------------------------------------------------------------------ analysis
     def log_psd(
         self,
@@ -697,18 +480,7 @@ class Recorder:
         ``frequency_mHz`` (``round(1000 f)``); pick it in the viewer's time panel.
         """
         self._check_open()
-        f = _times("freqs", freqs, nonnegative=True)
-        p = _matrix("psd", psd, f.size)
-        if np.any(p <= 0):
-            raise ValueError("psd must be > 0 everywhere (it is shown in dB)")
-        n = p.shape[1]
-        legend = tuple(
-            f"{a} ({source}) [dB re 1 ({b})^2/Hz]"
-            for a, b in zip(_labels("names", names, n), _labels("units", units, n), strict=True)
-        )
-        path = layout.psd_path(source)
-        self._send_scalars(path, layout.FREQUENCY, _frequency_index(f), 10 * np.log10(p), legend)
-        return path
+        return send_psd(self._stream, self._series_meta, freqs, psd, names, units, source=source)
 
     def log_transmissibility(
         self,
@@ -738,24 +510,9 @@ class Recorder:
         Logged value: ``20 log10 |T(f)|`` on the ``frequency_mHz`` timeline.
         """
         self._check_open()
-        f = _times("freqs", freqs, nonnegative=True)
-        ol = np.abs(_matrix("open_loop", open_loop, f.size, dtype=complex))
-        cl = np.abs(_matrix("closed_loop", closed_loop, f.size, dtype=complex))
-        if ol.shape != cl.shape:
-            raise ValueError(
-                f"open_loop and closed_loop must have the same shape, got {ol.shape}, {cl.shape}"
-            )
-        if np.any(ol == 0) or np.any(cl == 0):
-            raise ValueError("transmissibility magnitudes must be nonzero (they are shown in dB)")
-        labels = _labels("names", names, ol.shape[1])
-        idx = _frequency_index(f)
-        paths = []
-        for loop, mag in (("open_loop", ol), ("closed_loop", cl)):
-            path = layout.transmissibility_path(loop)
-            legend = tuple(f"{a} ({loop.replace('_', ' ')}) [dB]" for a in labels)
-            self._send_scalars(path, layout.FREQUENCY, idx, 20 * np.log10(mag), legend)
-            paths.append(path)
-        return paths[0], paths[1]
+        return send_transmissibility(
+            self._stream, self._series_meta, freqs, open_loop, closed_loop, names
+        )
 
     def log_singular_values(self, sv: np.ndarray, *, order: int | None = None) -> None:
         """Log singular values as a bar chart of ``log10`` values (thesis Fig. 2-2).
@@ -775,37 +532,8 @@ class Recorder:
             ``1..s``.
         """
         self._check_open()
-        s = np.array(sv, dtype=float, copy=True)
-        if s.ndim != 1 or s.size == 0:
-            raise ValueError(f"sv must be a non-empty 1-D array, got shape {s.shape}")
-        if not np.all(np.isfinite(s)) or np.any(s <= 0):
-            raise ValueError("sv must be finite and > 0 (shown as log10)")
-        if np.any(np.diff(s) > 0):
-            raise ValueError("sv must be non-increasing (singular values in SVD order)")
-        idx = np.arange(1, s.size + 1, dtype=float)
-        logs = np.log10(s)
-        if order is None:
-            self._stream.log(
-                layout.singular_values_path("all"),
-                rr.BarChart(logs, abscissa=idx, color=KEPT_RGBA),
-                static=True,
-            )
-            return
-        if isinstance(order, bool) or not isinstance(order, int | np.integer):
-            raise TypeError(f"order must be an int, got {type(order).__name__}")
-        if not 1 <= order <= s.size:
-            raise ValueError(f"order must be in 1..{s.size}, got {order}")
-        self._stream.log(
-            layout.singular_values_path("kept"),
-            rr.BarChart(logs[:order], abscissa=idx[:order], color=KEPT_RGBA),
-            static=True,
-        )
-        if order < s.size:
-            self._stream.log(
-                layout.singular_values_path("discarded"),
-                rr.BarChart(logs[order:], abscissa=idx[order:], color=DISCARDED_RGBA),
-                static=True,
-            )
+        for path, chart in singular_value_charts(sv, order):
+            self._stream.log(path, chart, static=True)
 
     def log_vaf_table(
         self,
@@ -836,21 +564,7 @@ class Recorder:
             The markdown logged.
         """
         self._check_open()
-        if isinstance(table, str):
-            if row_labels is not None or col_labels is not None:
-                raise ValueError("row_labels/col_labels apply to an array table, not markdown")
-            text = table
-        else:
-            if row_labels is None or col_labels is None:
-                raise ValueError("an array table needs row_labels and col_labels")
-            vaf = np.array(table, dtype=float, copy=True)
-            if vaf.ndim != 2 or vaf.size == 0:
-                raise ValueError(f"table must be a 2-D array (outputs, columns), got {vaf.shape}")
-            if not np.all(np.isfinite(vaf)):
-                raise ValueError("table contains NaN or inf")
-            text = vaf_markdown(vaf, row_labels, col_labels)
-        if title:
-            text = f"### {title}\n\n{text}"
+        text = vaf_document(table, row_labels, col_labels, title)
         self._stream.log(
             layout.vaf_path(key), rr.TextDocument(text, media_type="text/markdown"), static=True
         )
@@ -863,87 +577,3 @@ def _discard(stream: rr.RecordingStream, tmp: Path | None) -> None:
     finally:
         if tmp is not None:
             tmp.unlink(missing_ok=True)
-
-
-def vaf_markdown(vaf: np.ndarray, row_labels: Sequence[str], col_labels: Sequence[str]) -> str:
-    """Format a VAF array (percent) as a markdown table, one row per output."""
-    rows = _labels("row_labels", row_labels, vaf.shape[0])
-    cols = _labels("col_labels", col_labels, vaf.shape[1])
-    lines = [
-        "| output | " + " | ".join(cols) + " |",
-        "|---|" + "---:|" * len(cols),
-    ]
-    for name, row in zip(rows, vaf, strict=True):
-        lines.append(f"| {name} | " + " | ".join(f"{x:.1f} %" for x in row) + " |")
-    return "\n".join(lines) + "\n"
-
-
-class _ModelInfo:
-    """What the recorder keeps of a logged model: names, rest pose, site styles."""
-
-    def __init__(
-        self,
-        body_names: tuple[str, ...],
-        rest_pos: np.ndarray,
-        rest_quat: np.ndarray,
-        sites: dict[str, tuple[str, np.ndarray]],
-        skipped: tuple[str, ...],
-        magnification: float,
-        site_radius: float,
-    ) -> None:
-        self.body_names = body_names
-        self.nbody = len(body_names)
-        self.rest_pos = rest_pos
-        self.rest_quat = rest_quat
-        self.sites = sites
-        self.skipped = skipped
-        self.magnification = magnification
-        self.site_radius = site_radius
-
-    @classmethod
-    def from_model(
-        cls,
-        model: mujoco.MjModel,
-        bodies: tuple[BodyGeometry, ...],
-        magnification: float,
-        site_radius: float,
-    ) -> _ModelInfo:
-        data = mujoco.MjData(model)
-        mujoco.mj_kinematics(model, data)
-        names = tuple(b.name for b in bodies)
-        if len(set(names)) != len(names):
-            raise ValueError(f"body names must be unique to name entities, got {names}")
-        sites: dict[str, tuple[str, np.ndarray]] = {}
-        for b in bodies:
-            for name, rgba in zip(b.sites.names, b.sites.rgba, strict=True):
-                if name in sites:
-                    raise ValueError(f"site names must be unique, {name!r} repeats")
-                sites[name] = (b.name, rgba)
-        skipped = tuple(f"{b.name}: {s}" for b in bodies for s in b.skipped)
-        return cls(
-            names,
-            np.array(data.xpos),
-            np.array(data.xquat),
-            sites,
-            skipped,
-            magnification,
-            site_radius,
-        )
-
-    def check_site(self, name: str) -> None:
-        if name not in self.sites:
-            raise KeyError(f"unknown site {name!r}; the model's sites are {sorted(self.sites)}")
-
-    def summary(self) -> str:
-        lines = [
-            f"**Motion magnified x{self.magnification:g}** about the rest pose "
-            "(position and rotation vector).",
-            "",
-            f"Bodies ({self.nbody - 1} moving): " + ", ".join(self.body_names[1:]),
-            "",
-            f"Sites: {len(self.sites)}; the active roving sensor is drawn magenta and "
-            f"{ACTIVE_SITE_SCALE:g}x larger.",
-        ]
-        if self.skipped:
-            lines += ["", "Not drawn: " + "; ".join(self.skipped)]
-        return "\n".join(lines) + "\n"
