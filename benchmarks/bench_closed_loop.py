@@ -26,6 +26,7 @@ import control
 import numpy as np
 
 from cvip_sim.control import closed_loop as cl
+from cvip_sim.control.iff import leaky_iff
 from cvip_sim.sim.plant import Plant
 
 
@@ -71,7 +72,7 @@ def main() -> None:
     plant = Plant()
     dist = cl.noise_disturbance(args.seconds, rms=0.05, seed=0)
     n = dist.n_samples
-    iff = cl.leaky_iff(1e4)
+    iff = leaky_iff(1e4)
     big = _random_controller(args.states)
 
     def baseline() -> float:

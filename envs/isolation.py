@@ -12,17 +12,14 @@ import numpy as np
 from gymnasium import spaces
 
 from cvip_sim.sim.plant import Plant
-from envs.physics import PlantBatch, StepResult
-from envs.task import (
-    OBSERVATIONS,
+from envs.disturbances import (
     Disturbance,
-    JFilter,
     ShakerFeedforward,
     VoiceCoilNoise,
-    calibrate_reward_scale,
     check_disturbance,
-    poi_weighting,
 )
+from envs.physics import PlantBatch, StepResult
+from envs.task import OBSERVATIONS, JFilter, calibrate_reward_scale, poi_weighting
 
 __all__ = ["IsolationCore", "IsolationEnv"]
 
@@ -321,9 +318,9 @@ class IsolationEnv(gym.Env):
     | ``width``, ``height`` | 480, 480 | image size |
 
     ``disturbance`` is ``callable(rng, n, rate) -> (n, 3)`` currents (A) of ``vc_1..3``,
-    drawn once per episode; None is :class:`envs.task.VoiceCoilNoise` (0.2 A rms,
+    drawn once per episode; None is :class:`envs.disturbances.VoiceCoilNoise` (0.2 A rms,
     5-200 Hz). The cold-plate replication of thesis 3-1 is
-    :class:`envs.task.ShakerFeedforward`: white noise (with the pulse-tube envelope)
+    :class:`envs.disturbances.ShakerFeedforward`: white noise (with the pulse-tube envelope)
     through a feedforward ``C_vc`` you synthesise (``disturbance=ShakerFeedforward(C_vc,
     limit=...)``); the reward scale is then again the exact stationary value.
     ``noise_model`` does that synthesis for you, as ``cvip-sim closed-loop --noise-model

@@ -2,7 +2,8 @@
 one control sample at a time (the plant's own closed-loop path, bit for bit).
 
 Kept as the envs' import point (dm_control's Physics side of the Physics/Task split);
-everything lives in :mod:`cvip_sim.sim.batch`.
+the classes live in :mod:`cvip_sim.sim.batch` and the reconstruction matrix in
+:mod:`cvip_sim.sim.batch_chain`; nothing is defined here.
 """
 
 from __future__ import annotations

@@ -12,8 +12,8 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from cvip_sim.sim.plant import Plant
+from envs.disturbances import Disturbance
 from envs.isolation import IsolationCore
-from envs.task import Disturbance
 
 __all__ = ["IsolationVectorEnv"]
 

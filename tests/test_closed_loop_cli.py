@@ -10,6 +10,8 @@ from cvip_sim.cli import closed_loop as cmd
 from cvip_sim.control import closed_loop as cl
 from cvip_sim.control import design as recipes
 from cvip_sim.control import disturbances
+from cvip_sim.control.iff import leaky_iff
+from cvip_sim.control.runs_file import load_controller, load_runs, save_controller
 from cvip_sim.sim.params import PlatformParams
 
 DT = 1e-3
@@ -27,8 +29,8 @@ def test_controller_file_round_trip(tmp_path):
         outputs=list(cl.ACTUATOR_NAMES),
         name="mine",
     )
-    path = cl.save_controller(tmp_path / "k.npz", k)
-    back = cl.load_controller(path)
+    path = save_controller(tmp_path / "k.npz", k)
+    back = load_controller(path)
     assert list(back.input_labels) == ["piezo_2", "piezo_1", "piezo_3"]
     assert back.name == "mine" and back.dt == DT
     for m in ("A", "B", "C", "D"):
@@ -36,14 +38,14 @@ def test_controller_file_round_trip(tmp_path):
     static = control.ss(
         [], [], [], np.eye(3), DT, inputs=list(cl.SENSOR_NAMES), outputs=list(cl.ACTUATOR_NAMES)
     )
-    assert cl.load_controller(cl.save_controller(tmp_path / "s.npz", static)).nstates == 0
+    assert load_controller(save_controller(tmp_path / "s.npz", static)).nstates == 0
     with pytest.raises(ValueError, match="npz"):
-        cl.save_controller(tmp_path / "k.txt", k)
+        save_controller(tmp_path / "k.txt", k)
     np.savez(tmp_path / "bad.npz", A=np.eye(1))
     with pytest.raises(ValueError, match="lacks"):
-        cl.load_controller(tmp_path / "bad.npz")
+        load_controller(tmp_path / "bad.npz")
     with pytest.raises(FileNotFoundError):
-        cl.load_controller(tmp_path / "none.npz")
+        load_controller(tmp_path / "none.npz")
 
 
 def test_noise_shaping_filter_has_the_requested_stationary_rms():
@@ -99,7 +101,7 @@ def test_cli_runs_a_controller_file_and_writes_the_runs(tmp_path, capsys):
     pytest.importorskip("cvip_sim.control.weighting")
     from cvip_sim.cli import main
 
-    k = cl.save_controller(tmp_path / "iff.npz", cl.leaky_iff(3e4))
+    k = save_controller(tmp_path / "iff.npz", leaky_iff(3e4))
     out = tmp_path / "runs.h5"
     code = main(
         [
@@ -119,7 +121,7 @@ def test_cli_runs_a_controller_file_and_writes_the_runs(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "linear-model loop: stable" in text
     assert "weighted J a_poi" in text and "passive band" in text
-    runs = cl.load_runs(out)
+    runs = load_runs(out)
     assert list(runs) == ["open_loop", "closed_loop"]
     assert runs["closed_loop"].controller.n_states == 3
     assert main(["closed-loop", "--controller", "nope", "--duration", "2"]) == 2

@@ -11,6 +11,10 @@ import pytest
 from scipy import signal
 
 from cvip_sim.control import closed_loop as cl
+from cvip_sim.control.discrete_controller import DiscreteController
+from cvip_sim.control.evaluation import evaluate
+from cvip_sim.control.iff import leaky_iff, tune_leaky_iff
+from cvip_sim.control.runs_file import load_runs, save_runs
 from cvip_sim.sim.plant import Plant
 from cvip_sim.sim.signal_chain import SignalChainConfig
 
@@ -34,7 +38,7 @@ def test_controller_ports_are_reordered_by_name():
     ins = ["piezo_3", "piezo_1", "piezo_2"]
     outs = ["pz_2", "pz_3", "pz_1"]
     k = control.ss(a, b, c, d, DT, inputs=ins, outputs=outs)
-    ctl = cl.DiscreteController.from_statespace(k, name="k")
+    ctl = DiscreteController.from_statespace(k, name="k")
     # Column i of the frozen B is the input named SENSOR_NAMES[i].
     for i, nm in enumerate(cl.SENSOR_NAMES):
         np.testing.assert_array_equal(ctl.b[:, i], b[:, ins.index(nm)])
@@ -57,7 +61,7 @@ def test_controller_ports_are_reordered_by_name():
 
 def test_controller_checks_time_base_names_and_values():
     with pytest.raises(ValueError, match="discrete"):
-        cl.DiscreteController.from_statespace(
+        DiscreteController.from_statespace(
             control.ss(
                 [],
                 [],
@@ -69,7 +73,7 @@ def test_controller_checks_time_base_names_and_values():
             )
         )
     with pytest.raises(ValueError, match="dt"):
-        cl.DiscreteController.from_statespace(
+        DiscreteController.from_statespace(
             control.ss(
                 [],
                 [],
@@ -81,17 +85,17 @@ def test_controller_checks_time_base_names_and_values():
             )
         )
     with pytest.raises(KeyError, match="inputs"):
-        cl.DiscreteController.from_statespace(_static(np.eye(3), inputs=["u[0]", "u[1]", "u[2]"]))
+        DiscreteController.from_statespace(_static(np.eye(3), inputs=["u[0]", "u[1]", "u[2]"]))
     with pytest.raises(KeyError, match="outputs"):
-        cl.DiscreteController.from_statespace(_static(np.eye(3), outputs=["pz_1", "pz_2", "vc_1"]))
+        DiscreteController.from_statespace(_static(np.eye(3), outputs=["pz_1", "pz_2", "vc_1"]))
     with pytest.raises(TypeError, match="StateSpace"):
-        cl.DiscreteController.from_statespace(np.eye(3))
+        DiscreteController.from_statespace(np.eye(3))
     with pytest.raises(ValueError, match="NaN"):
-        cl.DiscreteController(
+        DiscreteController(
             np.zeros((0, 0)), np.zeros((0, 3)), np.zeros((3, 0)), np.full((3, 3), np.nan), DT
         )
     with pytest.raises(ValueError, match="shape"):
-        cl.DiscreteController(
+        DiscreteController(
             np.zeros((1, 1)), np.zeros((1, 2)), np.zeros((3, 1)), np.zeros((3, 3)), DT
         )
 
@@ -186,12 +190,12 @@ def test_runner_refuses_a_bad_disturbance(plant):
 # ------------------------------------------------------------------------------ files
 def test_runs_round_trip_through_hdf5(plant, tmp_path):
     d = cl.noise_disturbance(0.05, rms=0.1, seed=10)
-    k = cl.leaky_iff(1e3)
+    k = leaky_iff(1e3)
     closed = cl.run_closed_loop(plant, k, d, seed=11)
     open_ = cl.run_open_loop(plant, d, seed=11)
-    path = cl.save_runs(tmp_path / "runs.h5", {"open_loop": open_, "iff": closed})
+    path = save_runs(tmp_path / "runs.h5", {"open_loop": open_, "iff": closed})
     assert [p.name for p in tmp_path.iterdir()] == ["runs.h5"]
-    back = cl.load_runs(path)
+    back = load_runs(path)
     assert list(back) == ["open_loop", "iff"]
     assert back["open_loop"].controller is None
     for key in ("u", "y_ref", "cold_plate_acc", "poi_acc", "time"):
@@ -210,31 +214,31 @@ def test_save_refuses_bad_input_and_load_names_what_is_wrong(plant, tmp_path):
     d = cl.noise_disturbance(0.02, rms=0.1, seed=12)
     rec = cl.run_open_loop(plant, d, seed=0)
     with pytest.raises(ValueError, match="label"):
-        cl.save_runs(tmp_path / "x.h5", {"bad label": rec})
+        save_runs(tmp_path / "x.h5", {"bad label": rec})
     with pytest.raises(TypeError, match="LoopRecord"):
-        cl.save_runs(tmp_path / "x.h5", {"a": object()})
+        save_runs(tmp_path / "x.h5", {"a": object()})
     with pytest.raises(ValueError, match="empty"):
-        cl.save_runs(tmp_path / "x.h5", {})
+        save_runs(tmp_path / "x.h5", {})
     assert not any(tmp_path.iterdir())
-    path = cl.save_runs(tmp_path / "ok.h5", {"a": rec})
+    path = save_runs(tmp_path / "ok.h5", {"a": rec})
     with h5py.File(path, "r+") as f:
         del f["runs/a/poi_acc"]
     with pytest.raises(ValueError, match="runs/a/poi_acc"):
-        cl.load_runs(path)
+        load_runs(path)
     with h5py.File(path, "r+") as f:
         f.attrs["format"] = "cvip-roving-campaign"
     with pytest.raises(ValueError, match="format"):
-        cl.load_runs(path)
+        load_runs(path)
     (tmp_path / "junk.h5").write_bytes(b"not hdf5")
     with pytest.raises(ValueError, match="HDF5"):
-        cl.load_runs(tmp_path / "junk.h5")
+        load_runs(tmp_path / "junk.h5")
     with pytest.raises(FileNotFoundError):
-        cl.load_runs(tmp_path / "missing.h5")
+        load_runs(tmp_path / "missing.h5")
 
 
 # ---------------------------------------------------------------------- IFF and report
 def test_leaky_iff_is_an_integrator_with_a_leak():
-    k = cl.leaky_iff(2.0, leak_hz=1.0)
+    k = leaky_iff(2.0, leak_hz=1.0)
     # At 100 Hz it integrates: |K| ~ g / w; at DC it is g / beta.
     f = 100.0
     mag = abs(k(np.exp(2j * np.pi * f * DT))[0, 0])
@@ -242,7 +246,7 @@ def test_leaky_iff_is_an_integrator_with_a_leak():
     assert abs(k(1.0)[0, 0]) == pytest.approx(2.0 / (2 * np.pi), rel=1e-6)
     assert abs(k(1.0)[0, 1]) == 0.0
     with pytest.raises(ValueError, match="leak_hz"):
-        cl.leaky_iff(1.0, leak_hz=0.0)
+        leaky_iff(1.0, leak_hz=0.0)
 
 
 LINEAR_X = ["cold_plate_a_x", "cold_plate_a_y", "cold_plate_a_z"]
@@ -260,22 +264,22 @@ def ideal_linear():
 
 @pytest.fixture(scope="module")
 def iff_tuning(ideal_linear):
-    return cl.tune_leaky_iff(ideal_linear[1], n_gains=21)
+    return tune_leaky_iff(ideal_linear[1], n_gains=21)
 
 
 def _linear_transmissibility_peaks(sys, band):
     """Peak dB of the (well-posed, 3 coils -> 3 DOF) linear-acceleration diagonal."""
-    from cvip_sim.control import metrics
+    from cvip_sim.control.metrics import signals, transmissibility
 
     f = np.arange(band[0], band[1], 0.01)
-    t = metrics.transmissibility_exact(
+    t = transmissibility.transmissibility_exact(
         sys, f, inputs=list(cl.VOICE_COIL_NAMES), x_outputs=LINEAR_X, y_outputs=LINEAR_Y
     )
-    return np.array([metrics.band_peak_db(f, t.h[:, i, i], band)[0] for i in range(3)])
+    return np.array([signals.band_peak_db(f, t.h[:, i, i], band)[0] for i in range(3)])
 
 
 def test_tuned_iff_lowers_the_exact_16_and_30_hz_peaks_by_10_db(ideal_linear, iff_tuning):
-    from cvip_sim.control.metrics import feedback_interconnection, stability
+    from cvip_sim.control.metrics.loops import feedback_interconnection, stability
 
     _, lin = ideal_linear
     tuning = iff_tuning
@@ -295,7 +299,7 @@ def test_tuned_iff_lowers_the_exact_16_and_30_hz_peaks_by_10_db(ideal_linear, if
 
 
 def test_iff_tuning_keeps_its_gain_margin_to_the_root_locus_limit(ideal_linear, iff_tuning):
-    from cvip_sim.control.metrics import feedback_interconnection, stability
+    from cvip_sim.control.metrics.loops import feedback_interconnection, stability
 
     _, lin = ideal_linear
     tuning = iff_tuning
@@ -304,33 +308,35 @@ def test_iff_tuning_keeps_its_gain_margin_to_the_root_locus_limit(ideal_linear, 
 
     # The limit is where the loop really goes unstable: a table mode near 230 Hz.
     def radius(g: float) -> float:
-        k = cl.leaky_iff(np.sign(tuning.gain) * g)
+        k = leaky_iff(np.sign(tuning.gain) * g)
         return stability(np.linalg.eigvals(feedback_interconnection(lin, k).A), DT)
 
     assert radius(0.995 * tuning.stability_limit).stable
     assert not radius(1.005 * tuning.stability_limit).stable
     assert 150.0 < tuning.limit_hz < 300.0
     with pytest.raises(ValueError, match="gain_margin"):
-        cl.tune_leaky_iff(lin, gain_margin=0.5)
+        tune_leaky_iff(lin, gain_margin=0.5)
 
 
 def test_the_gain_margin_keeps_sensor_noise_off_the_232_hz_table_pole(ideal_linear, iff_tuning):
     # Sensor noise (the charge amplifier's 1e-5 V/sqrt(Hz)) enters at the piezo readings;
     # near the stability limit it rings the barely damped closed-loop table pole, which
     # made IFF worse than passive on the POI RMS with the default chain.
-    from cvip_sim.control import metrics
+    from cvip_sim.control.metrics import transmissibility
     from cvip_sim.sim.params import ChargeAmplifierParams
 
     _, lin = ideal_linear
     density = ChargeAmplifierParams().noise_density
     f = np.arange(1.0, 500.0, 0.1)
-    g = metrics.frequency_response(
+    g = transmissibility.frequency_response(
         lin, f, inputs=list(cl.ACTUATOR_NAMES), outputs=list(cl.SENSOR_NAMES)
     )
-    gp = metrics.frequency_response(lin, f, inputs=list(cl.ACTUATOR_NAMES), outputs=LINEAR_Y)
+    gp = transmissibility.frequency_response(
+        lin, f, inputs=list(cl.ACTUATOR_NAMES), outputs=LINEAR_Y
+    )
 
     def noise_rms(k):
-        kf = metrics.frequency_response(k, f)
+        kf = transmissibility.frequency_response(k, f)
         t = gp @ np.linalg.solve(np.eye(3) - kf @ g, kf)
         psd = density**2 * np.sum(np.abs(t) ** 2, axis=2)
         band = (f > 150) & (f < 300)
@@ -338,7 +344,7 @@ def test_the_gain_margin_keeps_sensor_noise_off_the_232_hz_table_pole(ideal_line
 
     sign = np.sign(iff_tuning.gain)
     tuned, _ = noise_rms(iff_tuning.controller)
-    edge, share = noise_rms(cl.leaky_iff(sign * 0.99 * iff_tuning.stability_limit, leak_hz=5.0))
+    edge, share = noise_rms(leaky_iff(sign * 0.99 * iff_tuning.stability_limit, leak_hz=5.0))
     assert np.all(share[:2] > 0.9)
     # Measured edge / tuned: 4.0, 4.0, 3.6 behind the default Butterworth chain (its loop
     # goes unstable at a 273 Hz table mode, gain 1.36e5); 9.0, 9.0, 7.7 behind the FIRs
@@ -354,7 +360,7 @@ def test_mujoco_h1_resolves_the_16_hz_reduction_of_the_tuned_iff(ideal_linear, i
     d = cl.noise_disturbance(41.0, rms=0.05, band=(5.0, 60.0), seed=13)
     closed = cl.run_closed_loop(p, iff_tuning.controller, d, seed=14)
     open_ = cl.run_open_loop(p, d, seed=14)
-    rep = cl.evaluate(closed, open_, linear_plant=lin, objective=("a_z",), nperseg=8192)
+    rep = evaluate(closed, open_, linear_plant=lin, objective=("a_z",), nperseg=8192)
     assert rep.stability.stable
     o, c = rep.transmissibility_peak_db("a_z", (5.0, 22.0))
     eo, ec = rep.transmissibility_peak_db("a_z", (5.0, 22.0), exact=True)
@@ -366,9 +372,9 @@ def test_mujoco_h1_resolves_the_16_hz_reduction_of_the_tuned_iff(ideal_linear, i
     assert "linear model" in text and "stable" in text
     other = replace(open_, disturbance=replace(d, vc=0.5 * d.vc))
     with pytest.raises(ValueError, match="different disturbance"):
-        cl.evaluate(closed, other)
+        evaluate(closed, other)
     with pytest.raises(ValueError, match="no controller"):
-        cl.evaluate(open_, open_)
+        evaluate(open_, open_)
 
 
 def test_an_unstable_loop_raises_or_stops_with_the_reason(plant, tmp_path):
@@ -389,10 +395,10 @@ def test_an_unstable_loop_raises_or_stops_with_the_reason(plant, tmp_path):
     assert 0 < rec.n_samples < d.n_samples
     assert rec.u.shape[0] == rec.poi_acc.shape[0] == rec.disturbance.n_samples == rec.n_samples
     assert np.all(np.isfinite(rec.poi_acc))
-    back = cl.load_runs(cl.save_runs(tmp_path / "bad.h5", {"unstable": rec}))["unstable"]
+    back = load_runs(save_runs(tmp_path / "bad.h5", {"unstable": rec}))["unstable"]
     assert back.divergence == rec.divergence
     with pytest.raises(ValueError, match="did not complete"):
-        cl.evaluate(rec, cl.run_open_loop(plant, d, seed=16))
+        evaluate(rec, cl.run_open_loop(plant, d, seed=16))
 
 
 def _synthetic(poi: np.ndarray, controller) -> cl.LoopRecord:
@@ -420,11 +426,11 @@ def test_evaluate_figures_on_known_signals():
     n = 4000
     t = np.arange(n) / 1000.0
     base = np.sin(2 * np.pi * 30 * t)[:, None] * np.ones(6) + 9.81 * (np.arange(6) == 5)
-    ctl = cl.DiscreteController.from_statespace(_static(np.zeros((3, 3))), name="half")
+    ctl = DiscreteController.from_statespace(_static(np.zeros((3, 3))), name="half")
     closed = _synthetic(0.5 * base, ctl)
     open_ = _synthetic(base, None)
     j = control.ss([], [], [], 0.1 * np.eye(2), DT)
-    rep = cl.evaluate(closed, open_, weighting=j, objective=("a_x", "a_z"), transient=0.5)
+    rep = evaluate(closed, open_, weighting=j, objective=("a_x", "a_z"), transient=0.5)
     np.testing.assert_allclose(rep.poi_reduction_db, 20 * np.log10(2), atol=1e-9)
     # Gravity is removed before J; J = 0.1 on two unit-amplitude sines.
     assert rep.weighted_rms_open == pytest.approx(0.1 * np.sqrt(2 * 0.5), rel=1e-3)
@@ -432,9 +438,9 @@ def test_evaluate_figures_on_known_signals():
     np.testing.assert_allclose(rep.actuator.rms, [10.0, 0.0, 0.0])
     assert rep.stability is None and rep.modes_closed == []
     with pytest.raises(KeyError, match="objective"):
-        cl.evaluate(closed, open_, objective=("a_w",))
+        evaluate(closed, open_, objective=("a_w",))
     with pytest.raises(ValueError, match="transient"):
-        cl.evaluate(closed, open_, transient=10.0)
+        evaluate(closed, open_, transient=10.0)
 
 
 def test_a_controller_that_overflows_stops_the_run_with_its_reason(plant):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from test_control_models import cold_plate_noise_model, cvip_test_plant
 
-from cvip_sim.control.baselines import iff_controller, tune_dvf, tune_iff
+from cvip_sim.control.baselines import tune_dvf
 from cvip_sim.control.feedback import (
     augmented_problem,
     cautious_wiener,
@@ -14,9 +14,9 @@ from cvip_sim.control.feedback import (
     uncertainty_from_models,
 )
 from cvip_sim.control.feedforward import shaker_feedforward
+from cvip_sim.control.iff import iff_controller, tune_iff
+from cvip_sim.control.interconnect import close_loop, closed_loop_poles
 from cvip_sim.control.statespace import (
-    close_loop,
-    closed_loop_poles,
     freqresp,
     h2_norm_squared,
     modal_damping,

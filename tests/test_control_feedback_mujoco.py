@@ -11,6 +11,7 @@ def test_the_wiener_filter_runs_with_sensor_noise_and_beats_iff():
     from cvip_sim.control import closed_loop as cl
     from cvip_sim.control import design as recipes
     from cvip_sim.control import disturbances
+    from cvip_sim.control.evaluation import evaluate
     from cvip_sim.control.feedforward import shaker_feedforward
     from cvip_sim.control.weighting import band_weighting
     from cvip_sim.sim.linearize import linearize
@@ -34,7 +35,7 @@ def test_the_wiener_filter_runs_with_sensor_noise_and_beats_iff():
         rec = cl.run_closed_loop(plant, k, dist, seed=1)
         assert rec.divergence is None
         assert np.all(rec.saturated == 0), name
-        reports[name] = cl.evaluate(
+        reports[name] = evaluate(
             rec, open_loop, weighting=j, linear_plant=lin, objective=recipes.OBJECTIVE
         )
     assert reports["wiener"].stability.stable

@@ -7,17 +7,18 @@ import pytest
 from test_control_models import cold_plate_noise_model, cvip_test_plant
 
 from cvip_sim.control import design as recipes
-from cvip_sim.control.baselines import iff_controller, tune_iff
 from cvip_sim.control.feedback import (
+    FeedbackOptions,
     augmented_problem,
     cautious_wiener,
-    cvip_problem,
     nominal_wiener,
     uncertainty_from_models,
 )
 from cvip_sim.control.feedforward import shaker_feedforward
+from cvip_sim.control.iff import iff_controller, tune_iff
+from cvip_sim.control.interconnect import closed_loop_poles
+from cvip_sim.control.problem import cvip_problem
 from cvip_sim.control.statespace import (
-    closed_loop_poles,
     freqresp,
     gain,
     h2_norm_squared,
@@ -48,7 +49,10 @@ def noise(plant, cvc):
 def true_cost(plant, cvc, noise, controller):
     """E|J a_pl|^2 with the disturbance and the real sensor noise, nothing else."""
     exact = augmented_problem(
-        plant, cvc, effort_weight=0.0, sensor_noise=0.0, noise_model=noise, **CVIP
+        plant,
+        cvc,
+        options=FeedbackOptions(effort_weight=0.0, sensor_noise=0.0, noise_model=noise),
+        **CVIP,
     )
     return exact.cost(controller)
 
@@ -109,7 +113,7 @@ def test_ideal_sensors_have_no_noise_and_unknown_channels_are_refused():
 def test_designing_with_the_real_sensor_noise_beats_the_regulariser(plant, cvc, noise):
     iff = tune_iff(plant, mode_hz=16.0, **LOOP).controller
     old = nominal_wiener(plant, cvc, **CVIP)  # only the tiny relative sensor-noise term
-    new = nominal_wiener(plant, cvc, noise_model=noise, **CVIP)
+    new = nominal_wiener(plant, cvc, options=FeedbackOptions(noise_model=noise), **CVIP)
     assert np.max(np.abs(closed_loop_poles(plant, new))) < 1
     passive = iff_controller(0.0, dt=plant.dt, inputs=["piezo_1"], outputs=["pz_1"], leak_hz=1.6)
     c_open, c_iff = true_cost(plant, cvc, noise, passive), true_cost(plant, cvc, noise, iff)
@@ -123,13 +127,16 @@ def test_designing_with_the_real_sensor_noise_beats_the_regulariser(plant, cvc, 
 def test_the_noise_model_is_checked(plant, cvc, noise):
     with pytest.raises(KeyError, match="sensor names"):
         nominal_wiener(
-            plant, cvc, noise_model=select(cvip_test_plant(), outputs=["poi_az"]), **CVIP
+            plant,
+            cvc,
+            options=FeedbackOptions(noise_model=select(cvip_test_plant(), outputs=["poi_az"])),
+            **CVIP,
         )
     with pytest.raises(TypeError, match="StateSpace"):
-        nominal_wiener(plant, cvc, noise_model=np.eye(1), **CVIP)
+        nominal_wiener(plant, cvc, options=FeedbackOptions(noise_model=np.eye(1)), **CVIP)
     slow = gain([[1e-3]], 2 * plant.dt, outputs=["piezo_1"])
     with pytest.raises(ValueError, match="dt"):
-        nominal_wiener(plant, cvc, noise_model=slow, **CVIP)
+        nominal_wiener(plant, cvc, options=FeedbackOptions(noise_model=slow), **CVIP)
 
 
 def test_the_reduced_design_plant_keeps_every_block_within_its_bound(plant, cvc):
@@ -157,8 +164,10 @@ def test_the_reduced_design_plant_keeps_every_block_within_its_bound(plant, cvc)
 
 
 def test_a_design_on_the_reduced_plant_loses_little(plant, cvc, noise):
-    full = nominal_wiener(plant, cvc, noise_model=noise, **CVIP)
-    red = nominal_wiener(plant, cvc, noise_model=noise, reduction_rtol=1e-3, **CVIP)
+    full = nominal_wiener(plant, cvc, options=FeedbackOptions(noise_model=noise), **CVIP)
+    red = nominal_wiener(
+        plant, cvc, options=FeedbackOptions(noise_model=noise, reduction_rtol=1e-3), **CVIP
+    )
     assert red.nstates < full.nstates
     assert np.max(np.abs(closed_loop_poles(plant, red))) < 1
     c_full = true_cost(plant, cvc, noise, full)
@@ -195,7 +204,12 @@ def test_a_reduced_cautious_design_stays_stable_on_the_variants(plant, cvc, nois
     variants = [cvip_test_plant(0.8, delay=2), cvip_test_plant(1.2, delay=2)]
     unc = uncertainty_from_models(plant, variants, cvc, reduction_rtol=1e-3, **CVIP)
     k = cautious_wiener(
-        plant, cvc, uncertainty=unc, rho_pa=1.0, noise_model=noise, reduction_rtol=1e-3, **CVIP
+        plant,
+        cvc,
+        uncertainty=unc,
+        rho_pa=1.0,
+        options=FeedbackOptions(noise_model=noise, reduction_rtol=1e-3),
+        **CVIP,
     )
     for v in (plant, *variants):
         assert np.max(np.abs(closed_loop_poles(v, k))) < 1
@@ -206,9 +220,11 @@ def test_the_command_rms_of_the_recipes_is_that_of_the_youla_parameter(plant, cv
     from cvip_sim.control.statespace import series
     from cvip_sim.control.wiener import youla_parameter
 
-    k = nominal_wiener(plant, cvc, noise_model=noise, **CVIP)
+    k = nominal_wiener(plant, cvc, options=FeedbackOptions(noise_model=noise), **CVIP)
     # u = W (P_ps,vc C_vc s + n) with W = C (I - P C)^-1: an independent route
-    prob = augmented_problem(plant, cvc, effort_weight=0.0, sensor_noise=0.0, **CVIP)
+    prob = augmented_problem(
+        plant, cvc, options=FeedbackOptions(effort_weight=0.0, sensor_noise=0.0), **CVIP
+    )
     w = youla_parameter(k, prob.p_yu)
     expected = h2_norm_squared(series(w, cvip_problem(plant, cvc, **CVIP).h_ys))
     expected += h2_norm_squared(series(w, noise))

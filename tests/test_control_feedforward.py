@@ -11,6 +11,7 @@ from cvip_sim.control.feedforward import (
     EFFORT_CORNER_HZ,
     EFFORT_WEIGHT,
     EFFORT_WEIGHT_D2,
+    FeedforwardOptions,
     advance,
     coil_rms,
     delay_line,
@@ -99,12 +100,12 @@ def test_feedforward_rejects_bad_input():
     with pytest.raises(ValueError, match="mismatch"):
         shaker_feedforward(plant, slow, u=U, y=Y)
     with pytest.raises(ValueError, match="effort_weight"):
-        shaker_feedforward(plant, gn, u=U, y=Y, effort_weight=-1.0)
+        shaker_feedforward(plant, gn, u=U, y=Y, options=FeedforwardOptions(effort_weight=-1.0))
     with pytest.raises(ValueError, match="delay"):
         delay_line(1, 1.5, DT, ["s"])
     # without effort weighting the zeros of acceleration at z = 1 make Eq. 3-2 singular
     with pytest.raises(ValueError, match=r"unit circle|regularise"):
-        shaker_feedforward(plant, gn, u=U, y=Y, effort_weight=0.0)
+        shaker_feedforward(plant, gn, u=U, y=Y, options=FeedforwardOptions(effort_weight=0.0))
 
 
 def test_effort_filter_is_the_low_passed_dc_weight_plus_the_second_difference():
@@ -150,7 +151,7 @@ def test_reproduction_db_and_coil_rms_agree_with_a_simulation():
     with pytest.raises(ValueError, match="freqs_hz"):
         reproduction_db(plant, cvc, gn, np.array([np.nan]), u=U, y=Y)
     with pytest.raises(ValueError, match="effort_weight_d2"):
-        shaker_feedforward(plant, gn, u=U, y=Y, effort_weight_d2=-1.0)
+        shaker_feedforward(plant, gn, u=U, y=Y, options=FeedforwardOptions(effort_weight_d2=-1.0))
 
 
 def test_advance_is_z_to_the_lag_times_the_system():

@@ -8,13 +8,13 @@ import control
 import numpy as np
 import pytest
 
-from cvip_sim.control import metrics
 from cvip_sim.control.identified import (
     MIN_MODE_HZ,
     grid_gain,
     identified_plant,
     platform_points,
 )
+from cvip_sim.control.metrics import loops, transmissibility
 from cvip_sim.control.ports import SENSOR_NAMES
 from cvip_sim.experiments.campaign import platform_frames
 from cvip_sim.sim.plant import TRUTH_COMPONENTS, Plant
@@ -111,12 +111,12 @@ def test_triads_of_the_true_model_give_its_6_dof_truth(truth_and_model):
     assert list(plant.output_labels) == [*SENSOR_NAMES, *TRUTH]
     assert list(plant.input_labels) == list(lin.input_labels)
     f = np.array([8.0, 16.0, 30.0, 60.0, 120.0, 228.0])
-    got = metrics.frequency_response(plant, f, outputs=TRUTH)
-    want = metrics.frequency_response(lin, f, outputs=TRUTH)
+    got = transmissibility.frequency_response(plant, f, outputs=TRUTH)
+    want = transmissibility.frequency_response(lin, f, outputs=TRUTH)
     np.testing.assert_allclose(got, want, rtol=1e-7, atol=1e-9 * np.abs(want).max())
     np.testing.assert_array_equal(
-        metrics.frequency_response(plant, f, outputs=list(SENSOR_NAMES)),
-        metrics.frequency_response(lin, f, outputs=list(SENSOR_NAMES)),
+        transmissibility.frequency_response(plant, f, outputs=list(SENSOR_NAMES)),
+        transmissibility.frequency_response(lin, f, outputs=list(SENSOR_NAMES)),
     )
     # Any three non-collinear mounts of a grid do (here without the payload centre).
     other = identified_plant(
@@ -125,7 +125,7 @@ def test_triads_of_the_true_model_give_its_6_dof_truth(truth_and_model):
         cold_plate=pts["cold_plate"],
         poi=pts["poi"],
     )
-    got = metrics.frequency_response(other, f, outputs=TRUTH)
+    got = transmissibility.frequency_response(other, f, outputs=TRUTH)
     np.testing.assert_allclose(got, want, rtol=1e-7, atol=1e-9 * np.abs(want).max())
 
 
@@ -137,8 +137,8 @@ def test_a_wrong_rigid_body_relation_is_detected(truth_and_model):
         model, _world_frames(), cold_plate=pts["cold_plate"], poi=[0.0, 0.0, 0.184]
     )
     f = np.array([30.0])
-    got = metrics.frequency_response(shifted, f, outputs=["poi_a_x"])
-    want = metrics.frequency_response(lin, f, outputs=["poi_a_x"])
+    got = transmissibility.frequency_response(shifted, f, outputs=["poi_a_x"])
+    want = transmissibility.frequency_response(lin, f, outputs=["poi_a_x"])
     assert np.max(np.abs(got - want)) > 0.1 * np.max(np.abs(want))
 
 
@@ -210,18 +210,19 @@ def test_iff_designed_on_an_identified_model_keeps_80_percent_of_its_improvement
     # on one coil-noise disturbance.
     from cvip_sim.control import closed_loop as cl
     from cvip_sim.control.design import design_controller
+    from cvip_sim.control.evaluation import evaluate
 
     plant, lin, ident_plant, _ = ideal_campaign_designs
     k_true = design_controller("iff", lin)
     k_ident = design_controller("iff", ident_plant)
-    loop = metrics.feedback_interconnection(lin, k_ident)
-    assert metrics.stability(np.linalg.eigvals(loop.A), 1e-3).stable
+    loop = loops.feedback_interconnection(lin, k_ident)
+    assert loops.stability(np.linalg.eigvals(loop.A), 1e-3).stable
     d = cl.noise_disturbance(8.0, rms=0.05, band=(5.0, 60.0), seed=21)
     open_ = cl.run_open_loop(plant, d, seed=22)
     gains = {}
     for name, k in (("true", k_true), ("identified", k_ident)):
         closed = cl.run_closed_loop(plant, k, d, seed=22)
-        rep = cl.evaluate(closed, open_, objective=("a_x", "a_y", "a_z"), transient=1.0)
+        rep = evaluate(closed, open_, objective=("a_x", "a_y", "a_z"), transient=1.0)
         gains[name] = rep.weighted_reduction_db
     assert gains["true"] > 3.0
     assert gains["identified"] >= 0.8 * gains["true"]
@@ -240,6 +241,7 @@ def test_wiener_designed_on_an_identified_model_keeps_80_percent_of_its_improvem
     from cvip_sim.control import closed_loop as cl
     from cvip_sim.control import design as recipes
     from cvip_sim.control import disturbances
+    from cvip_sim.control.evaluation import evaluate
     from cvip_sim.control.feedforward import shaker_feedforward
     from cvip_sim.control.weighting import band_weighting
 
@@ -254,11 +256,11 @@ def test_wiener_designed_on_an_identified_model_keeps_80_percent_of_its_improvem
     gains = {}
     for name, plant_model in (("true", lin), ("identified", ident_plant)):
         k = recipes.design_controller("wiener", plant_model, c_vc)
-        loop = metrics.feedback_interconnection(lin, k)
-        assert metrics.stability(np.linalg.eigvals(loop.A), lin.dt).stable, name
+        loop = loops.feedback_interconnection(lin, k)
+        assert loops.stability(np.linalg.eigvals(loop.A), lin.dt).stable, name
         rec = cl.run_closed_loop(plant, k, dist, seed=1)
         assert rec.divergence is None, name
-        rep = cl.evaluate(rec, open_loop, weighting=j, objective=recipes.OBJECTIVE)
+        rep = evaluate(rec, open_loop, weighting=j, objective=recipes.OBJECTIVE)
         gains[name] = rep.weighted_reduction_db
     assert gains["true"] > 6.0
     assert gains["identified"] >= 0.8 * gains["true"]
@@ -301,12 +303,15 @@ def test_the_design_plant_drops_the_drift_modes_the_data_cannot_place(truth_and_
     assert clean.nstates == lin.nstates  # the true model has no mode below 0.05 Hz
     assert (kept.nstates, raw.nstates) == (n, n + 1)
     f = np.array([0.0, 0.01, 1.0, 16.0, 228.0])
-    want = metrics.frequency_response(clean, f)
+    want = transmissibility.frequency_response(clean, f)
     np.testing.assert_allclose(
-        metrics.frequency_response(kept, f), want, rtol=1e-6, atol=1e-9 * np.abs(want).max()
+        transmissibility.frequency_response(kept, f),
+        want,
+        rtol=1e-6,
+        atol=1e-9 * np.abs(want).max(),
     )
     # without the drop the drift dominates the piezo path at DC
-    dc = metrics.frequency_response(raw, f[:1], outputs=list(SENSOR_NAMES))
+    dc = transmissibility.frequency_response(raw, f[:1], outputs=list(SENSOR_NAMES))
     assert np.abs(dc).max() > 1e3 * np.abs(want[:1, :3]).max()
 
 
@@ -319,13 +324,8 @@ def test_a_drift_mode_left_in_the_design_plant_spoils_the_wiener_design(truth_an
     from cvip_sim.control import design as recipes
     from cvip_sim.control import disturbances
     from cvip_sim.control.feedforward import shaker_feedforward
-    from cvip_sim.control.statespace import (
-        close_loop,
-        closed_loop_poles,
-        h2_norm_squared,
-        select,
-        series,
-    )
+    from cvip_sim.control.interconnect import close_loop, closed_loop_poles
+    from cvip_sim.control.statespace import h2_norm_squared, select, series
     from cvip_sim.control.weighting import band_weighting
 
     lin, model = truth_and_model
@@ -393,8 +393,8 @@ def test_a_design_model_file_gets_back_the_delay_its_data_lost(truth_and_model, 
     assert list(delayed.output_labels) == list(plain.output_labels)
     f = np.array([5.0, 30.0, 120.0])
     shift = np.exp(-2j * np.pi * f * 2 * float(lin.dt))[:, None, None]
-    want = metrics.frequency_response(plain, f) * shift
-    got = metrics.frequency_response(delayed, f)
+    want = transmissibility.frequency_response(plain, f) * shift
+    got = transmissibility.frequency_response(delayed, f)
     # 1e-4 of rounding in the 200-state response; a delay of one sample too few or too
     # many would be off by 0.19 .. 0.75 rad
     np.testing.assert_allclose(got, want, rtol=1e-3, atol=1e-6 * np.abs(want).max())

@@ -5,15 +5,15 @@ from __future__ import annotations
 import control
 import numpy as np
 import pytest
+from scipy import linalg
 
 from cvip_sim.control.factorization import inner_outer, outer_inner, pinv
+from cvip_sim.control.interconnect import close_loop
+from cvip_sim.control.realization import diagonal_scaling, minimal_realization
 from cvip_sim.control.statespace import (
-    close_loop,
-    diagonal_scaling,
     freqresp,
     h2_norm_squared,
     make_ss,
-    minimal_realization,
     select,
     series,
     stein,
@@ -204,6 +204,68 @@ def test_stein_and_h2_norm():
     g = random_stable(rng, 4, 2, 2)
     h = [g.D] + [g.C @ np.linalg.matrix_power(g.A, k) @ g.B for k in range(800)]
     assert np.isclose(h2_norm_squared(g), sum(np.sum(x * x) for x in h), rtol=1e-9)
+
+
+def kronecker_stein(A, B, Q):
+    """``X = A X B + Q`` by the dense Kronecker system (row-major ``vec``)."""
+    n, m = Q.shape
+    return np.linalg.solve(np.eye(n * m) - np.kron(A, B.T), Q.ravel()).reshape(n, m)
+
+
+def stable_matrix(rng, n, radius):
+    A = rng.standard_normal((n, n))
+    return A * (radius / np.max(np.abs(np.linalg.eigvals(A))))
+
+
+def test_stein_balances_badly_scaled_states():
+    # A plant realisation with states from 1e-6 to 1e6 (positions in m next to filter
+    # states): A = T A0 T^-1, B = T B0, so P = T P0 T^T with P0 the Gramian of (A0, B0).
+    rng = np.random.default_rng(21)
+    n = 24
+    A0, B0 = stable_matrix(rng, n, 0.99), rng.standard_normal((n, 2))
+    t = np.logspace(-6, 6, n)
+    rng.shuffle(t)
+    A, Q = A0 * t[:, None] / t[None, :], (B0 * t[:, None]) @ (B0 * t[:, None]).T
+    P0 = kronecker_stein(A0, A0.T, B0 @ B0.T)
+
+    def scaled_residual(X):  # the residual in the states' own scale
+        R = (X - A @ X @ A.T - Q) / np.outer(t, t)
+        return np.linalg.norm(R) / np.linalg.norm(B0 @ B0.T)
+
+    X = stein(A, A.T, Q)
+    plain = linalg.solve_discrete_lyapunov(A, Q)
+    assert scaled_residual(X) < 1e-12
+    assert np.linalg.norm(X / np.outer(t, t) - P0) < 1e-11 * np.linalg.norm(P0)
+    assert scaled_residual(plain) > 1e3 * scaled_residual(X)
+    np.testing.assert_array_equal(X, X.T)
+    # the general equation, both sides scaled: Y = T^-1 X S solves Y = A0 Y M0 + G0
+    m = 5
+    M0, G0 = stable_matrix(rng, m, 0.9), rng.standard_normal((n, m))
+    s = np.logspace(-3, 3, m)
+    X = stein(A, M0 * s[:, None] / s[None, :], G0 * t[:, None] / s[None, :])
+    Y0 = kronecker_stein(A0, M0, G0)
+    assert np.linalg.norm(X / t[:, None] * s[None, :] - Y0) < 1e-12 * np.linalg.norm(Y0)
+
+
+@pytest.mark.parametrize("n", [4, 12])
+def test_stein_matches_a_kronecker_solve(n):
+    # n = 12 takes scipy's bilinear path (n >= 10), n = 4 its direct one
+    rng = np.random.default_rng(22 + n)
+    A, B = stable_matrix(rng, n, 0.95), stable_matrix(rng, 3, 0.8)
+    Q = rng.standard_normal((n, 3))
+    np.testing.assert_allclose(stein(A, B, Q), kronecker_stein(A, B, Q), rtol=0, atol=1e-12)
+    S = rng.standard_normal((n, n))
+    S = S @ S.T
+    want = kronecker_stein(A, A.T, S)
+    np.testing.assert_allclose(stein(A, A.T, S), want, rtol=0, atol=1e-12 * np.abs(want).max())
+    # poles at z = -0.999 and z = 0.999 (A + I and A - I both nearly singular)
+    D = np.diag(np.resize([0.999, -0.999, 0.5, -0.2], n))
+    V = np.eye(n) + 0.1 * rng.standard_normal((n, n))
+    A = V @ D @ np.linalg.inv(V)
+    want = kronecker_stein(A, A.T, S)
+    np.testing.assert_allclose(stein(A, A.T, S), want, rtol=0, atol=1e-10 * np.abs(want).max())
+    want = kronecker_stein(A, B, Q)
+    np.testing.assert_allclose(stein(A, B, Q), want, rtol=0, atol=1e-10 * np.abs(want).max())
 
 
 def test_minimal_realization_keeps_states_behind_a_large_input_matrix():

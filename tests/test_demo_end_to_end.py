@@ -10,11 +10,13 @@ import pytest
 import rerun
 from test_demo_campaign_rrd import blueprint_origins, read_rrd, scalars, static
 
+from cvip_sim.cli import demo_identify
 from cvip_sim.cli import demo_pipeline as demo_mod
-from cvip_sim.cli.demo_pipeline import DEMO_FILES, DemoConfig, run_demo, voice_coil_experiments
+from cvip_sim.cli.demo_identify import voice_coil_experiments
+from cvip_sim.cli.demo_pipeline import DEMO_FILES, DemoConfig, run_demo
 from cvip_sim.viz import layout as L
 from cvip_sim.viz.campaign import roving_label
-from cvip_sim.viz.recorder import vaf_markdown
+from cvip_sim.viz.rerun_signals import vaf_markdown
 from ident.experiment import RovingExperiment
 
 #: The reduced demo of CI: 2 positions, 4 s (3 s train), order 8, s = 20, both controllers
@@ -69,7 +71,7 @@ def demo_run(tmp_path_factory):
 
 @pytest.mark.slow
 def test_demo_writes_every_output(demo_run):
-    from cvip_sim.control.closed_loop import load_runs
+    from cvip_sim.control.runs_file import load_runs
     from ident.data import load_campaign
 
     out, result, _ = demo_run
@@ -172,7 +174,7 @@ def test_demo_recording_holds_the_campaign_and_the_identification(demo_run):
 
 @pytest.mark.slow
 def test_demo_closed_loop_is_printed_saved_and_recorded(demo_run):
-    from cvip_sim.control.closed_loop import load_runs
+    from cvip_sim.control.runs_file import load_runs
 
     out, result, lines = demo_run
     assert not result.skipped and not result.failed
@@ -194,8 +196,8 @@ def test_demo_closed_loop_is_printed_saved_and_recorded(demo_run):
     # Three pedestal -> POI paths per controller, on increasing frequencies.
     assert ol.shape == clo.shape and ol.shape[1] == 3 * len(LABELS) and np.all(np.diff(f) > 0)
     # The weighted reductions printed are those of the saved runs.
-    from cvip_sim.control.closed_loop import evaluate
     from cvip_sim.control.design import OBJECTIVE
+    from cvip_sim.control.evaluation import evaluate
     from cvip_sim.control.weighting import band_weighting
 
     j = band_weighting([f"poi_{c}" for c in OBJECTIVE], 1e-3)
@@ -298,7 +300,7 @@ def test_a_failed_controller_makes_the_demo_incomplete_with_its_outputs(tmp_path
 
     # The figures are checked above; here they would only cost time.
     monkeypatch.setattr(demo_mod, "closed_loop_stage", stage)
-    monkeypatch.setattr(demo_mod, "_identification_plots", lambda *a: [])
+    monkeypatch.setattr(demo_identify, "identification_plots", lambda *a: [])
     monkeypatch.setattr(campaign_recording, "plot_campaign_psds", lambda *a: [])
     tiny = replace(SMALL, duration=2.0, train_seconds=1.5, order=4, s=10)
     lines: list[str] = []

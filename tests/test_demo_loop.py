@@ -168,7 +168,8 @@ def test_verdict_fails_unstable_and_worse_controllers():
 def test_a_worse_controller_is_a_failure_with_its_run_kept(monkeypatch):
     import control
 
-    from cvip_sim import closed_loop, demo_loop
+    from cvip_sim.cli import demo_loop
+    from cvip_sim.control import closed_loop, evaluation
     from cvip_sim.sim.errors import PlantDivergedError
 
     designed = {}
@@ -193,7 +194,7 @@ def test_a_worse_controller_is_a_failure_with_its_run_kept(monkeypatch):
 
     monkeypatch.setattr(demo_loop, "design_controller", design)
     monkeypatch.setattr(closed_loop, "run_closed_loop", run_closed_loop)
-    monkeypatch.setattr(closed_loop, "evaluate", evaluate)
+    monkeypatch.setattr(evaluation, "evaluate", evaluate)
     lines: list[str] = []
     loop = demo_loop.run(2.0, say=lines.append)
     assert set(loop.runs) == {"open_loop", "Wiener"} and set(loop.reports) == {"Wiener"}
@@ -268,7 +269,8 @@ def test_a_design_that_cannot_be_done_is_a_named_failure(monkeypatch):
 
 @pytest.mark.slow
 def test_a_diverging_loop_is_a_named_failure_not_a_crash(monkeypatch):
-    from cvip_sim import closed_loop, demo_loop
+    from cvip_sim.cli import demo_loop
+    from cvip_sim.control import closed_loop
     from cvip_sim.sim.errors import PlantDivergedError
 
     def diverge(*args, **kwargs):

@@ -1,6 +1,6 @@
 """The env's cold-plate disturbance with the real C_vc (issue #6 design, issue #7 env).
 
-``envs.task.ShakerFeedforward`` replays white noise, modulated by the pulse-tube envelope
+``envs.disturbances.ShakerFeedforward`` replays white noise, modulated by the pulse-tube envelope
 (mean square 1), through ``C_vc``; here ``C_vc`` is the causal Wiener filter designed on
 the true linearisation of the env's own plant, and the table's true acceleration from the
 env's ``info`` arrays must have the cold-plate model's PSD within 3 dB over 5-400 Hz (the
@@ -14,8 +14,8 @@ import pytest
 from test_control_feedforward_plant import real_design, welch_db
 
 from cvip_sim.control.feedforward import coil_rms
+from envs.disturbances import ShakerFeedforward
 from envs.isolation import IsolationEnv
-from envs.task import ShakerFeedforward
 
 
 @pytest.mark.slow

@@ -15,8 +15,9 @@ from cvip_sim.control.feedforward import shaker_feedforward
 from cvip_sim.control.ports import VOICE_COIL_NAMES
 from cvip_sim.sim.linearize import linearize
 from cvip_sim.sim.plant import Plant
+from envs.disturbances import ShakerFeedforward, VoiceCoilNoise
 from envs.isolation import IsolationEnv
-from envs.task import ShakerFeedforward, VoiceCoilNoise, stationary_power
+from envs.task import stationary_power
 from ident.envelope import PeriodicEnvelope
 from ident.noise_model import NoiseModel, save_noise_model
 

@@ -1,4 +1,4 @@
-"""envs.task: disturbances, the weighting J and the reward scale."""
+"""envs.disturbances and envs.task: disturbances, the weighting J and the reward scale."""
 
 from __future__ import annotations
 
@@ -15,12 +15,11 @@ from cvip_sim.control.weighting import band_weighting
 from cvip_sim.experiments import coldplate
 from cvip_sim.sim.plant import Plant
 from cvip_sim.sim.signal_chain import SignalChainConfig
+from envs.disturbances import ShakerFeedforward, VoiceCoilNoise
 from envs.isolation import IsolationEnv
 from envs.task import (
     POI_NAMES,
     JFilter,
-    ShakerFeedforward,
-    VoiceCoilNoise,
     measured_power,
     poi_weighting,
     stationary_power,

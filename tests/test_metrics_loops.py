@@ -6,7 +6,7 @@ import control
 import numpy as np
 import pytest
 
-from cvip_sim.control import metrics
+from cvip_sim.control.metrics import loops
 
 DT = 1e-3
 
@@ -34,7 +34,7 @@ def test_interconnection_matches_python_control_positive_feedback():
     ctrl = control.ss(
         [[0.9]], [[0.5]], [[0.2]], [[0.4]], DT, inputs=["y"], outputs=["u"], name="k"
     )
-    loop = metrics.feedback_interconnection(plant, ctrl)
+    loop = loops.feedback_interconnection(plant, ctrl)
     assert list(loop.input_labels) == ["w"]
     assert list(loop.output_labels) == ["y", "z", "cmd:u"]
     # Reference, frequency by frequency: u = K y, y = G_yw w + G_yu u.
@@ -53,29 +53,29 @@ def test_interconnection_refuses_unknown_ports_ill_posed_loops_and_dt_mismatch()
     plant = _plant()
     wrong = control.ss([], [], [], [[1.0]], DT, inputs=["nope"], outputs=["u"])
     with pytest.raises(KeyError, match="nope"):
-        metrics.feedback_interconnection(plant, wrong)
+        loops.feedback_interconnection(plant, wrong)
     # D_yu = 0.3, so a static K = 1 / 0.3 makes I - K D_yu singular.
     algebraic = control.ss([], [], [], [[1 / 0.3]], DT, inputs=["y"], outputs=["u"])
     with pytest.raises(ValueError, match="ill-posed"):
-        metrics.feedback_interconnection(plant, algebraic)
+        loops.feedback_interconnection(plant, algebraic)
     other_dt = control.ss([], [], [], [[0.1]], 2 * DT, inputs=["y"], outputs=["u"])
     with pytest.raises(ValueError, match="dt"):
-        metrics.feedback_interconnection(plant, other_dt)
+        loops.feedback_interconnection(plant, other_dt)
 
 
 def test_pole_frequency_damping_inverts_the_zoh_map():
     w, zeta = 2 * np.pi * 16.0, 0.05
     s = -zeta * w + 1j * w * np.sqrt(1 - zeta**2)
-    f, z = metrics.pole_frequency_damping(np.exp(np.array([s]) * DT), DT)
+    f, z = loops.pole_frequency_damping(np.exp(np.array([s]) * DT), DT)
     assert f[0] == pytest.approx(16.0)
     assert z[0] == pytest.approx(0.05)
 
 
 def test_stability_verdict_from_poles():
-    stable = metrics.stability(np.array([0.5, 0.9 + 0.1j, 0.9 - 0.1j]), DT)
+    stable = loops.stability(np.array([0.5, 0.9 + 0.1j, 0.9 - 0.1j]), DT)
     assert stable.stable and stable.unstable_poles == 0
     assert stable.spectral_radius == pytest.approx(abs(0.9 + 0.1j))
-    bad = metrics.stability(np.array([0.5, 1.01 * np.exp(0.2j), 1.01 * np.exp(-0.2j)]), DT)
+    bad = loops.stability(np.array([0.5, 1.01 * np.exp(0.2j), 1.01 * np.exp(-0.2j)]), DT)
     assert not bad.stable and bad.unstable_poles == 2
     assert bad.worst_damping < 0
     assert bad.worst_frequency_hz == pytest.approx(abs(np.log(1.01) + 0.2j) / (2 * np.pi * DT))
@@ -92,12 +92,12 @@ def test_dominant_modes_ignore_a_pole_cancelled_from_the_path():
     sys = control.ss(sys.A, sys.B, sys.C, sys.D, DT, inputs=["w"], outputs=["z"])
     pole16 = np.linalg.eigvals(lightly.A)[0]
     assert np.sum(np.abs(np.linalg.eigvals(sys.A) - pole16) < 1e-9) == 2
-    (mode,) = metrics.dominant_modes(sys, [(10.0, 25.0)])
+    (mode,) = loops.dominant_modes(sys, [(10.0, 25.0)])
     assert mode.frequency_hz == pytest.approx(18.0, rel=1e-6)
     assert mode.damping == pytest.approx(0.2, rel=1e-6)
-    empty = metrics.dominant_modes(sys, [(100.0, 200.0)])[0]
+    empty = loops.dominant_modes(sys, [(100.0, 200.0)])[0]
     assert np.isnan(empty.frequency_hz) and empty.peak == 0.0
     with pytest.raises(KeyError, match="unknown input"):
-        metrics.dominant_modes(sys, [(10.0, 25.0)], inputs=["x"])
+        loops.dominant_modes(sys, [(10.0, 25.0)], inputs=["x"])
     with pytest.raises(ValueError, match="band"):
-        metrics.dominant_modes(sys, [(25.0, 10.0)])
+        loops.dominant_modes(sys, [(25.0, 10.0)])

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from cvip_sim.control import metrics
+from cvip_sim.control.metrics import transmissibility
 
 DT = 1e-3
 
@@ -41,16 +41,16 @@ def _random_stable(n: int, m: int, p: int, seed: int) -> control.StateSpace:
 def test_frequency_response_equals_the_resolvent_formula_on_named_ports():
     sys = _random_stable(12, 3, 4, seed=0)
     f = np.array([0.0, 1.0, 16.0, 123.4, 499.0])
-    g = metrics.frequency_response(sys, f, inputs=["w2", "w0"], outputs=["o3", "o1"])
+    g = transmissibility.frequency_response(sys, f, inputs=["w2", "w0"], outputs=["o3", "o1"])
     a, b, c, d = (np.asarray(x) for x in (sys.A, sys.B, sys.C, sys.D))
     for k, fk in enumerate(f):
         z = np.exp(2j * np.pi * fk * DT)
         full = c @ np.linalg.solve(z * np.eye(12) - a, b) + d
         np.testing.assert_allclose(g[k], full[np.ix_([3, 1], [2, 0])], rtol=1e-8, atol=1e-10)
     with pytest.raises(KeyError, match="w9"):
-        metrics.frequency_response(sys, f, inputs=["w9"])
+        transmissibility.frequency_response(sys, f, inputs=["w9"])
     with pytest.raises(ValueError, match="freqs_hz"):
-        metrics.frequency_response(sys, [600.0])
+        transmissibility.frequency_response(sys, [600.0])
 
 
 def _base_and_payload() -> control.StateSpace:
@@ -86,8 +86,8 @@ def test_exact_transmissibility_is_the_minimum_norm_solution_in_scaled_channels(
     f = np.linspace(1.0, 200.0, 40)
     scale = np.array([1.0, 30.0, 0.2])
     kw = {"inputs": ["w0", "w1"], "x_outputs": ["x0", "x1", "x2"], "y_outputs": ["y0", "y1"]}
-    t = metrics.transmissibility_exact(sys, f, x_scale=scale, **kw)
-    g = metrics.frequency_response(sys, f, inputs=["w0", "w1"])
+    t = transmissibility.transmissibility_exact(sys, f, x_scale=scale, **kw)
+    g = transmissibility.frequency_response(sys, f, inputs=["w0", "w1"])
     gx, gy = g[:, :3], g[:, 3:]
     # It explains the response to every excitation ...
     np.testing.assert_allclose(t.h @ gx, gy, rtol=1e-8, atol=1e-10 * np.abs(gy).max())
@@ -99,10 +99,10 @@ def test_exact_transmissibility_is_the_minimum_norm_solution_in_scaled_channels(
         np.testing.assert_allclose(h_s @ (np.eye(3) - proj), 0.0, atol=1e-9 * np.abs(h_s).max())
     assert np.all(t.rank == 2) and np.all(t.coherence == 1.0)
     # Another scale gives another (equally valid) solution: the scale is part of the answer.
-    other = metrics.transmissibility_exact(sys, f, **kw)
+    other = transmissibility.transmissibility_exact(sys, f, **kw)
     assert np.max(np.abs(other.h - t.h)) > 1e-3 * np.abs(t.h).max()
     with pytest.raises(ValueError, match="x_scale"):
-        metrics.transmissibility_exact(sys, f, x_scale=[1.0, 0.0, 1.0], **kw)
+        transmissibility.transmissibility_exact(sys, f, x_scale=[1.0, 0.0, 1.0], **kw)
 
 
 def test_h1_converges_to_the_exact_value_only_with_the_source_count_as_rank():
@@ -113,9 +113,9 @@ def test_h1_converges_to_the_exact_value_only_with_the_source_count_as_rank():
     out = signal.dlsim((a, b, c, d, DT), w)[1]
     x, y = out[:, :3], out[:, 3:]
     scale = np.sqrt(np.mean((x - x.mean(axis=0)) ** 2, axis=0))
-    h1 = metrics.transmissibility_h1(x, y, 1.0 / DT, nperseg=1024, max_rank=2)
+    h1 = transmissibility.transmissibility_h1(x, y, 1.0 / DT, nperseg=1024, max_rank=2)
     sel = (h1.freqs > 2) & (h1.freqs < 400)
-    exact = metrics.transmissibility_exact(
+    exact = transmissibility.transmissibility_exact(
         sys,
         h1.freqs[sel],
         inputs=["w0", "w1"],
@@ -127,8 +127,8 @@ def test_h1_converges_to_the_exact_value_only_with_the_source_count_as_rank():
     assert np.median(err) < 0.05
     assert np.all(h1.rank == 2)
     # rcond alone keeps the leakage directions of a finite record and is far off.
-    loose = metrics.transmissibility_h1(x, y, 1.0 / DT, nperseg=1024, rcond=1e-9)
+    loose = transmissibility.transmissibility_h1(x, y, 1.0 / DT, nperseg=1024, rcond=1e-9)
     err_loose = np.abs(loose.h[sel] - exact.h) / np.abs(exact.h).max(axis=0)
     assert np.median(err_loose) > 5 * np.median(err)
     with pytest.raises(ValueError, match="max_rank"):
-        metrics.transmissibility_h1(x, y, 1.0 / DT, nperseg=1024, max_rank=4)
+        transmissibility.transmissibility_h1(x, y, 1.0 / DT, nperseg=1024, max_rank=4)

@@ -6,7 +6,7 @@ Examples
 
     cvip-sim closed-loop --controller iff --duration 20 --disturbance noise
     cvip-sim closed-loop --controller wiener --disturbance coldplate --seed 3 --out run.h5
-    cvip-sim closed-loop --controller my_controller.npz      # see closed_loop.save_controller
+    cvip-sim closed-loop --controller my_controller.npz  # see runs_file.save_controller
     cvip-sim closed-loop --controller wiener --disturbance coldplate --design-model model.npz
 
 The recipes behind ``--controller`` and ``--disturbance`` are :mod:`cvip_sim.control.design`.
@@ -56,7 +56,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--controller",
         required=True,
         metavar="iff|wiener|cautious|FILE",
-        help="controller recipe, or a .npz file written by closed_loop.save_controller",
+        help="controller recipe, or a .npz file written by control.runs_file.save_controller",
     )
     parser.add_argument("--duration", type=float, default=10.0, metavar="S", help="seconds")
     parser.add_argument(
@@ -122,6 +122,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     """Build everything the options ask for, run both loops and print the report."""
     from cvip_sim.control import closed_loop as cl
+    from cvip_sim.control.evaluation import evaluate
+    from cvip_sim.control.runs_file import load_controller, save_runs
     from cvip_sim.sim.linearize import linearize
     from cvip_sim.sim.params import PlatformParams
     from cvip_sim.sim.plant import Plant
@@ -174,7 +176,7 @@ def run(args: argparse.Namespace) -> int:
             args.duration, rms=args.noise_rms, band=band, sample_rate=rate, seed=args.seed
         )
     if is_file:
-        k = cl.load_controller(kind)
+        k = load_controller(kind)
     else:
         variants = []
         if kind == "cautious":
@@ -195,10 +197,10 @@ def run(args: argparse.Namespace) -> int:
     open_ = cl.run_open_loop(plant, dist, seed=args.seed + 1)
     print(f"disturbance: {dist.description}; {args.duration:g} s, seed {args.seed}")
     if closed.divergence is not None:
-        from cvip_sim.control import metrics
+        from cvip_sim.control.metrics import loops
 
-        loop = metrics.feedback_interconnection(lin, closed.controller.to_statespace())
-        st = metrics.stability(np.linalg.eigvals(np.asarray(loop.A)), float(loop.dt))
+        loop = loops.feedback_interconnection(lin, closed.controller.to_statespace())
+        st = loops.stability(np.linalg.eigvals(np.asarray(loop.A)), float(loop.dt))
         print(f"closed loop {closed.controller.name} stopped: {closed.divergence}")
         print(
             f"linear-model loop: {'stable' if st.stable else 'UNSTABLE'}, spectral radius "
@@ -206,12 +208,12 @@ def run(args: argparse.Namespace) -> int:
             f"{', '.join(str(int(x)) for x in closed.saturated)} samples"
         )
         if args.out is not None:
-            cl.save_runs(args.out, {"open_loop": open_, "closed_loop": closed})
+            save_runs(args.out, {"open_loop": open_, "closed_loop": closed})
         return 1
     from cvip_sim.control.weighting import band_weighting
 
     weighting = band_weighting([f"poi_{c}" for c in OBJECTIVE], 1.0 / rate)
-    report = cl.evaluate(
+    report = evaluate(
         closed,
         open_,
         weighting=weighting,
@@ -221,6 +223,6 @@ def run(args: argparse.Namespace) -> int:
     )
     print(report.format())
     if args.out is not None:
-        cl.save_runs(args.out, {"open_loop": open_, "closed_loop": closed})
+        save_runs(args.out, {"open_loop": open_, "closed_loop": closed})
         print(f"runs written to {args.out}")
     return 0

@@ -8,11 +8,11 @@ run once for both controllers on one disturbance realisation:
 2. the cold-plate noise model ``G_n`` identified from the reference process (thesis 2-1,
    :func:`~cvip_sim.control.disturbances.coldplate_noise_model`) and the shaker
    feedforward ``C_vc`` (Eq. 3-2) so the table replicates it; the voice coils get ``C_vc s``;
-3. the passive run, then IFF (:func:`cvip_sim.control.closed_loop.tune_leaky_iff`) and the nominal
+3. the passive run, then IFF (:func:`cvip_sim.control.iff.tune_leaky_iff`) and the nominal
    Wiener/IMC controller (Eqs. 3-3 .. 3-9, designed with the plant's piezo-sensor noise,
    :func:`~cvip_sim.control.design.sensor_noise_model`, on a balanced truncation of
    the generalised plant) in closed loop, each scored by
-   :func:`cvip_sim.control.closed_loop.evaluate` against the passive run: the reduction of the
+   :func:`cvip_sim.control.evaluation.evaluate` against the passive run: the reduction of the
    weighted POI acceleration ``e = J a_poi`` and of each POI component, in dB.
 
 The controllers are designed on the linearised true plant, not on the demo's identified
@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from cvip_sim.control import closed_loop as cl
+from cvip_sim.control import evaluation
 from cvip_sim.control.design import (
     CONTROLLER_LABELS,
     OBJECTIVE,
@@ -44,6 +45,7 @@ from cvip_sim.control.design import (
 )
 from cvip_sim.control.disturbances import COLD_PLATE_OUTPUTS, coldplate_noise_model
 from cvip_sim.control.feedforward import shaker_feedforward
+from cvip_sim.control.runs_file import save_runs
 from cvip_sim.control.weighting import band_weighting
 from cvip_sim.sim.errors import PlantDivergedError
 
@@ -58,7 +60,7 @@ DESIGN_ERRORS: tuple[type[Exception], ...] = (ValueError, np.linalg.LinAlgError)
 #: Name of the disturbance design in :attr:`DemoLoop.failures`.
 DISTURBANCE = "shaker feedforward C_vc"
 
-#: Grid step of the exact transmissibility of :func:`cvip_sim.control.closed_loop.evaluate` over
+#: Grid step of the exact transmissibility of :func:`cvip_sim.control.evaluation.evaluate` over
 #: the passive bands: 0.05 Hz is a sixth of the piston mode's 0.32 Hz half-power band and a
 #: fifth of the frequencies (and of the time) of evaluate's default 0.01 Hz.
 EXACT_STEP_HZ = 0.05
@@ -88,7 +90,7 @@ class DemoLoop:
         Wall seconds of each part, in the order run: ``linearisation``, ``C_vc design``
         (the cold-plate model and the shaker feedforward), ``open-loop run``, then per
         controller ``<label> design``, ``<label> run`` (on the MuJoCo plant) and
-        ``<label> evaluation`` (:func:`cvip_sim.control.closed_loop.evaluate`; absent if the run
+        ``<label> evaluation`` (:func:`cvip_sim.control.evaluation.evaluate`; absent if the run
         diverged).
     """
 
@@ -111,8 +113,8 @@ class DemoLoop:
         return out
 
     def save(self, path: str | os.PathLike[str]) -> Path:
-        """Write the runs with :func:`cvip_sim.control.closed_loop.save_runs` (atomic)."""
-        return cl.save_runs(path, {k.lower(): v for k, v in self.runs.items()})
+        """Write the runs with :func:`cvip_sim.control.runs_file.save_runs` (atomic)."""
+        return save_runs(path, {k.lower(): v for k, v in self.runs.items()})
 
     def log(self, recorder, t0: float = 0.0) -> None:
         """Log the runs from ``t0`` on: piezo commands per controller, POI per run, and
@@ -303,7 +305,7 @@ def run(
             step(f"{label}: FAILED: {failures[label]}", f"{label} run")
             continue
         lap(f"{label} run")
-        reports[label] = cl.evaluate(
+        reports[label] = evaluation.evaluate(
             runs[label],
             runs["open_loop"],
             weighting=weighting,
@@ -343,7 +345,7 @@ def verdict(report) -> str:
 
     Parameters
     ----------
-    report : cvip_sim.control.closed_loop.LoopReport
+    report : cvip_sim.control.evaluation.LoopReport
 
     Returns
     -------

@@ -15,7 +15,7 @@ Recipes
   model; the voice coils get ``C_vc s``. ``--disturbance noise``: Gaussian voice-coil noise
   (white, or band-limited by ``--noise-band``), whose shaping filter stands in for ``C_vc``
   in the Wiener designs.
-- ``iff``: :func:`cvip_sim.control.closed_loop.tune_leaky_iff` (the gain that maximises the smaller
+- ``iff``: :func:`cvip_sim.control.iff.tune_leaky_iff` (the gain that maximises the smaller
   damping of the piston and tilt modes).
 - ``wiener``: :func:`cvip_sim.control.feedback.nominal_wiener` (Eqs. 3-3 .. 3-9) for
   ``e = J a_poi`` with ``J`` the band weighting of :mod:`cvip_sim.control.weighting`, the
@@ -125,7 +125,7 @@ def sensor_noise_model(plant=None, names: Sequence[str] = SENSOR_NAMES) -> contr
 
     Notes
     -----
-    :class:`cvip_sim.sim.signal_chain.AcquisitionStage` adds ``sigma e[n]`` at the converter
+    :class:`cvip_sim.sim.chain_stages.AcquisitionStage` adds ``sigma e[n]`` at the converter
     rate after the charge amplifier (and analogue filter), with ``sigma^2 = rho^2 f_c / 2``
     for the one-sided density ``rho`` (if ``chain.noise``), then rounds to the ADC step
     ``q``, which adds ``q^2 / 12`` of white noise (if ``chain.quantisation``; the
@@ -287,13 +287,18 @@ def design_controller(
     if kind not in CONTROLLERS:
         raise ValueError(f"controller kind must be one of {CONTROLLERS}, got {kind!r}")
     if kind == "iff":
-        from cvip_sim.control.ports import tune_leaky_iff
+        from cvip_sim.control.iff import tune_leaky_iff
 
         return tune_leaky_iff(linear_plant).controller
     if disturbance_model is None:
         raise ValueError(f"the {kind} design needs the disturbance model C_vc")
-    from cvip_sim.control.feedback import cautious_wiener, nominal_wiener, uncertainty_from_models
-    from cvip_sim.control.statespace import closed_loop_poles
+    from cvip_sim.control.feedback import (
+        FeedbackOptions,
+        cautious_wiener,
+        nominal_wiener,
+        uncertainty_from_models,
+    )
+    from cvip_sim.control.interconnect import closed_loop_poles
     from cvip_sim.control.weighting import band_weighting
 
     z = [f"poi_{c}" for c in OBJECTIVE]
@@ -312,15 +317,20 @@ def design_controller(
     unc = {}
 
     def design(rtol, effort):
-        opts = {**ports, "reduction_rtol": rtol, "effort_weight": effort, "noise_model": noise}
+        opts = FeedbackOptions(effort_weight=effort, noise_model=noise, reduction_rtol=rtol)
         if kind == "wiener":
-            return nominal_wiener(linear_plant, disturbance_model, **opts)
+            return nominal_wiener(linear_plant, disturbance_model, **ports, options=opts)
         if rtol not in unc:
             unc[rtol] = uncertainty_from_models(
                 linear_plant, list(variants), disturbance_model, reduction_rtol=rtol, **ports
             )
         return cautious_wiener(
-            linear_plant, disturbance_model, uncertainty=unc[rtol], rho_pa=rho, **opts
+            linear_plant,
+            disturbance_model,
+            uncertainty=unc[rtol],
+            rho_pa=rho,
+            **ports,
+            options=opts,
         )
 
     effort = EFFORT_WEIGHT
@@ -428,9 +438,9 @@ def load_design_plant(path: str | Path, params=None) -> control.StateSpace:
 
 def _command_rms(linear_plant, controller, disturbance_model, noise) -> float:
     """Largest piezo-command RMS of the loop on ``linear_plant`` under ``C_vc s`` and noise."""
+    from cvip_sim.control.interconnect import close_loop
     from cvip_sim.control.statespace import (
         block_diag,
-        close_loop,
         gain,
         hstack,
         select,

@@ -11,9 +11,10 @@ from __future__ import annotations
 
 import control
 import numpy as np
-from scipy import linalg, signal
+from scipy import signal
 
 from cvip_sim.control.ports import VOICE_COIL_NAMES
+from cvip_sim.control.statespace import stein
 
 __all__ = [
     "COLD_PLATE_OUTPUTS",
@@ -105,7 +106,7 @@ def noise_shaping_filter(
     a, b, c, d = _sos_state_space(
         signal.butter(4, band, btype="bandpass", fs=sample_rate, output="sos")
     )
-    gram = linalg.solve_discrete_lyapunov(a, b @ b.T)
+    gram = stein(a, a.T, b @ b.T)
     power = float((c @ gram @ c.T + d @ d.T)[0, 0])
     c, d = c * rms / np.sqrt(power), d * rms / np.sqrt(power)
     eye = np.eye(n)

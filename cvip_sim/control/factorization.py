@@ -21,8 +21,8 @@ import control
 import numpy as np
 from scipy import linalg
 
+from cvip_sim.control.realization import diagonal_scaling
 from cvip_sim.control.statespace import (
-    diagonal_scaling,
     make_ss,
     matrices,
     require_stable,

@@ -28,9 +28,10 @@ CVIP it is about ten times the RMS that the cold-plate disturbance leaves on the
 sensors (2.9e-4 V against 3e-5 V), and a filter designed without it is far too
 aggressive (it saturated the stacks and diverged in MuJoCo).
 
-With ``reduction_rtol`` the design runs on a balanced truncation of the generalised plant
-(:func:`cvip_problem`, :mod:`cvip_sim.control.reduction`), and ``W`` and the IMC model
-``P_ps,pa`` are truncated too, so the controller has tens of states instead of hundreds.
+With ``reduction_rtol`` (of :class:`FeedbackOptions`) the design runs on a balanced
+truncation of the generalised plant (:func:`cvip_sim.control.problem.cvip_problem`,
+:mod:`cvip_sim.control.reduction`), and ``W`` and the IMC model ``P_ps,pa`` are truncated
+too, so the controller has tens of states instead of hundreds.
 
 Sign convention: ``u = C_pa y`` (the controller output is the piezo command as it is, no
 minus sign implied). Inputs are the sensor names ``y`` (e.g. ``"piezo_1".."piezo_3"``),
@@ -49,31 +50,28 @@ from dataclasses import dataclass
 import control
 import numpy as np
 
+from cvip_sim.control.problem import cvip_problem
 from cvip_sim.control.reduction import BalancedReduction, balanced_truncation
 from cvip_sim.control.statespace import (
-    block_diag,
     gain,
     hstack,
-    make_ss,
-    matrices,
     parallel,
     peak_gain,
+    relabel,
     require_discrete,
     require_stable,
+    scaled,
     select,
-    series,
     vstack,
 )
-from cvip_sim.control.weighting import band_weighting
 from cvip_sim.control.wiener import causal_wiener, imc_controller, wiener_error, youla_parameter
 
 __all__ = [
     "AugmentedProblem",
-    "CvipProblem",
+    "FeedbackOptions",
     "Uncertainty",
     "augmented_problem",
     "cautious_wiener",
-    "cvip_problem",
     "nominal_wiener",
     "uncertainty_from_models",
 ]
@@ -104,157 +102,48 @@ class Uncertainty:
 
 
 @dataclass(frozen=True)
-class CvipProblem:
-    """The blocks of thesis Eqs. 3-3 .. 3-5 for one plant model.
+class FeedbackOptions:
+    """Regularisation, sensor noise and reduction of the Wiener feedback designs.
+
+    The options :func:`nominal_wiener`, :func:`cautious_wiener` and
+    :func:`augmented_problem` share; ``FeedbackOptions()`` is their default. The
+    uncertainty and its weights ``rho_pa``, ``rho_ps`` stay keywords of the cautious
+    design, the ports ``u, y, z`` and the weighting ``J`` keywords of every design (they
+    define the problem, as for :func:`cvip_problem`). The shaker feedforward has its own
+    options (:class:`cvip_sim.control.feedforward.FeedforwardOptions`: its effort weight
+    is another weight, with another default).
 
     Attributes
     ----------
-    h_es : ``J P_pl,vc C_vc`` (Eq. 3-3).
-    h_ys : ``P_ps,vc C_vc`` (Eq. 3-4).
-    h_eu : ``J P_pl,pa`` (Eq. 3-5).
-    p_yu : ``P_ps,pa``, the feedback path of the IMC conversion (Eq. 3-9).
-    weighting : ``J``.
-    """
-
-    h_es: control.StateSpace
-    h_ys: control.StateSpace
-    h_eu: control.StateSpace
-    p_yu: control.StateSpace
-    weighting: control.StateSpace
-    reduction: BalancedReduction | None = None
-
-
-def cvip_problem(
-    plant: control.StateSpace,
-    disturbance: control.StateSpace,
-    *,
-    u: Sequence[str],
-    y: Sequence[str],
-    z: Sequence[str],
-    weighting: control.StateSpace | None = None,
-    reduction_rtol: float | None = None,
-) -> CvipProblem:
-    """Assemble ``H_es, H_ys, H_eu, P_ps,pa`` (Eqs. 3-3 .. 3-5) from a plant with named ports.
-
-    Parameters
-    ----------
-    plant : control.StateSpace
-        Discrete plant; must contain inputs ``u`` and the disturbance's outputs, outputs
-        ``y`` and ``z``. Selected blocks must be stable.
-    disturbance : control.StateSpace
-        From unit white noise ``s`` to plant inputs (its output names are plant input
-        names), e.g. the shaker feedforward ``C_vc``.
-    u, y, z : sequence of str
-        Piezo actuator inputs, piezo sensor outputs, payload (performance) outputs.
-    weighting : control.StateSpace, optional
-        ``J`` with inputs named ``z``; default :func:`band_weighting` (10-40 Hz).
+    effort_weight, sensor_noise : float
+        Relative regularisation ``>= 0`` (module docstring): ``eps_u = effort_weight *
+        max sigma(J P_pl,pa)``, ``eps_y = sensor_noise * max sigma(P_ps,vc C_vc)``.
+    noise_model : control.StateSpace, optional
+        The sensor noise the plant adds to ``y``: a stable filter from its own unit white
+        inputs to outputs named ``y`` (any order), in the units of ``y`` and per sample of
+        the control rate, like ``C_vc`` for the disturbance (e.g.
+        :func:`cvip_sim.control.design.sensor_noise_model`). It is one more column
+        block of ``H_ys`` (Fraanje 2004, 2.2.4), so the filter weighs the disturbance
+        against the real measurement noise; ``sensor_noise`` then only regularises.
     reduction_rtol : float, optional
-        Reduce the generalised plant (Notes) by balanced truncation with this relative
-        error bound (:func:`cvip_sim.control.reduction.balanced_truncation`); ``None``
-        keeps every state.
-
-    Returns
-    -------
-    CvipProblem
-        With ``reduction`` set to the :class:`BalancedReduction` of the scaled generalised
-        plant when ``reduction_rtol`` is given.
-
-    Raises
-    ------
-    KeyError
-        Unknown names, or a ``weighting`` whose inputs are not ``z``.
-    ValueError
-        Continuous-time or unstable models, dt mismatch, a non-positive ``reduction_rtol``.
-
-    Notes
-    -----
-    The reduction acts on the generalised plant
-
-    .. math::
-
-        G = \\begin{bmatrix} S_e^{-1} & \\\\ & S_y^{-1} \\end{bmatrix}
-            \\begin{bmatrix} J P_{pl,vc} C_{vc} & J P_{pl,pa} \\\\
-                P_{ps,vc} C_{vc} & P_{ps,pa} \\end{bmatrix}
-            \\begin{bmatrix} I & \\\\ & S_u \\end{bmatrix},
-
-    one realisation whose four blocks share the states of ``J``, the plant and
-    ``C_vc`` (so the reduced blocks share theirs too, and the IMC controller carries
-    them once). The static scalings make each block's size comparable, so that the
-    bound ``2 sum_{i>r} sigma_i <= rtol sigma_1`` is relative for every block:
-    ``S_e = max sigma(H_es)``, ``S_y = max sigma(H_ys)`` and ``S_u = S_e / max
-    sigma(H_eu)`` (peak gains on a frequency grid). The reduced blocks are scaled back.
+        Design on the balanced truncation of the generalised plant with this relative
+        error bound (:func:`cvip_problem`), then truncate the Youla parameter ``W`` with
+        the same relative bound; the controller's IMC model is the reduced ``P_ps,pa``.
+        The controller has the states of both. ``None`` keeps every state.
     """
-    u, y, z = list(u), list(y), list(z)
-    dt = require_discrete(plant, disturbance, names=["plant", "disturbance"])
-    require_stable(disturbance, "disturbance")
-    d_names = list(disturbance.output_labels)
-    overlap = set(d_names) & set(u)
-    if overlap:
-        raise ValueError(f"disturbance drives the actuator inputs {sorted(overlap)}")
-    if weighting is None:
-        weighting = band_weighting(z, dt)
-    require_discrete(plant, weighting, names=["plant", "weighting"])
-    if list(weighting.input_labels) != z:
-        raise KeyError(f"weighting inputs {list(weighting.input_labels)} must be the z names {z}")
-    require_stable(weighting, "weighting")
-    p_zd = select(plant, inputs=d_names, outputs=z)
-    p_zu = select(plant, inputs=u, outputs=z)
-    p_yd = select(plant, inputs=d_names, outputs=y)
-    p_yu = select(plant, inputs=u, outputs=y)
-    for sys, label in ((p_zd, "P_pl,vc"), (p_zu, "P_pl,pa"), (p_yd, "P_ps,vc"), (p_yu, "P_ps,pa")):
-        require_stable(sys, f"plant block {label}")
-    full = CvipProblem(
-        h_es=series(weighting, p_zd, disturbance),
-        h_ys=series(p_yd, disturbance),
-        h_eu=series(weighting, p_zu),
-        p_yu=p_yu,
-        weighting=weighting,
-    )
-    if reduction_rtol is None:
-        return full
-    if not (np.isfinite(reduction_rtol) and reduction_rtol > 0):
-        raise ValueError(f"reduction_rtol must be finite and > 0, got {reduction_rtol!r}")
-    return _reduced_problem(full, plant, disturbance, u=u, y=y, z=z, rtol=reduction_rtol)
+
+    effort_weight: float = 1e-3
+    sensor_noise: float = 1e-3
+    noise_model: control.StateSpace | None = None
+    reduction_rtol: float | None = None
 
 
-def _reduced_problem(full, plant, disturbance, *, u, y, z, rtol) -> CvipProblem:
-    dt = float(plant.dt)
-    d_names = list(disturbance.output_labels)
-    s_names = list(disturbance.input_labels)
-    weighting = full.weighting
-    e_names = list(weighting.output_labels)
-    s_e = peak_gain(full.h_es)
-    s_y = peak_gain(full.h_ys)
-    g_eu = peak_gain(full.h_eu)
-    if min(s_e, s_y, g_eu) <= 0:
-        raise ValueError(
-            "reduction: a block of the generalised plant is zero (H_es, H_ys or H_eu); "
-            "nothing to design"
-        )
-    s_u = s_e / g_eu
-    core = select(plant, inputs=[*d_names, *u], outputs=[*z, *y])
-    left = block_diag(
-        _scaled(weighting, 1.0 / s_e), gain(np.eye(len(y)) / s_y, dt, inputs=y, outputs=y)
-    )
-    right = block_diag(disturbance, gain(s_u * np.eye(len(u)), dt, inputs=u, outputs=u))
-    g = _named(series(left, core, right), inputs=[*s_names, *u], outputs=[*e_names, *y])
-    red = balanced_truncation(g, rtol=rtol)
-    g_r = red.system
-    unscale_e = gain(s_e * np.eye(len(e_names)), dt, inputs=e_names, outputs=e_names)
-    unscale_y = gain(s_y * np.eye(len(y)), dt, inputs=y, outputs=y)
-    unscale_u = gain(np.eye(len(u)) / s_u, dt, inputs=u, outputs=u)
-
-    def block(outs, ins):
-        return select(g_r, inputs=ins, outputs=outs)
-
-    return CvipProblem(
-        h_es=series(unscale_e, block(e_names, s_names)),
-        h_ys=series(unscale_y, block(y, s_names)),
-        h_eu=series(unscale_e, block(e_names, u), unscale_u),
-        p_yu=series(unscale_y, block(y, u), unscale_u),
-        weighting=weighting,
-        reduction=red,
-    )
+def _feedback_options(options: FeedbackOptions | None) -> FeedbackOptions:
+    if options is None:
+        return FeedbackOptions()
+    if not isinstance(options, FeedbackOptions):
+        raise TypeError(f"options must be a FeedbackOptions, got {type(options).__name__}")
+    return options
 
 
 def uncertainty_from_models(
@@ -332,19 +221,6 @@ def uncertainty_from_models(
     )
 
 
-def _scaled(sys: control.StateSpace, factor: float) -> control.StateSpace:
-    A, B, C, D = matrices(sys)
-    return make_ss(
-        A,
-        B,
-        factor * C,
-        factor * D,
-        sys.dt,
-        inputs=list(sys.input_labels),
-        outputs=list(sys.output_labels),
-    )
-
-
 @dataclass(frozen=True)
 class AugmentedProblem:
     """The stacked Wiener problem of Eq. 3-19 and the IMC feedback path.
@@ -382,18 +258,16 @@ def augmented_problem(
     uncertainty: Uncertainty | None = None,
     rho_pa: float = 0.0,
     rho_ps: float = 0.0,
-    effort_weight: float = 1e-3,
-    sensor_noise: float = 1e-3,
-    noise_model: control.StateSpace | None = None,
-    reduction_rtol: float | None = None,
+    options: FeedbackOptions | None = None,
 ) -> AugmentedProblem:
     """Stack the blocks of Eq. 3-19 (parameters as :func:`cautious_wiener`)."""
     u, y, z = list(u), list(y), list(z)
+    options = _feedback_options(options)
     for label, val in (
         ("rho_pa", rho_pa),
         ("rho_ps", rho_ps),
-        ("effort_weight", effort_weight),
-        ("sensor_noise", sensor_noise),
+        ("effort_weight", options.effort_weight),
+        ("sensor_noise", options.sensor_noise),
     ):
         if not (np.isfinite(val) and val >= 0):
             raise ValueError(f"cautious_wiener: {label} must be finite and >= 0, got {val!r}")
@@ -405,10 +279,16 @@ def augmented_problem(
     if rho_ps > 0 and unc.ps_pa_left is None:
         raise ValueError("cautious_wiener: rho_ps > 0 needs uncertainty.ps_pa_left")
     noise_block = None
-    if noise_model is not None:
-        noise_block = _noise_block(noise_model, y, float(plant.dt))
+    if options.noise_model is not None:
+        noise_block = _noise_block(options.noise_model, y, float(plant.dt))
     prob = cvip_problem(
-        plant, disturbance, u=u, y=y, z=z, weighting=weighting, reduction_rtol=reduction_rtol
+        plant,
+        disturbance,
+        u=u,
+        y=y,
+        z=z,
+        weighting=weighting,
+        reduction_rtol=options.reduction_rtol,
     )
     dt = float(plant.dt)
     m, l = len(u), len(y)
@@ -417,18 +297,18 @@ def augmented_problem(
     if unc.pl_pa is not None:
         row_blocks.append(unc.pl_pa)
     if rho_pa > 0:
-        row_blocks.append(_scaled(unc.ps_pa_right, np.sqrt(rho_pa)))
-    eps_u = effort_weight * peak_gain(prob.h_eu)
+        row_blocks.append(scaled(unc.ps_pa_right, np.sqrt(rho_pa)))
+    eps_u = options.effort_weight * peak_gain(prob.h_eu)
     if eps_u > 0:
         row_blocks.append(gain(eps_u * np.eye(m), dt, inputs=u))
     col_blocks = [prob.h_ys]
     if unc.ps_vc is not None:
         col_blocks.append(unc.ps_vc)
     if rho_ps > 0:
-        col_blocks.append(_scaled(unc.ps_pa_left, np.sqrt(rho_ps)))
+        col_blocks.append(scaled(unc.ps_pa_left, np.sqrt(rho_ps)))
     if noise_block is not None:
         col_blocks.append(noise_block)
-    eps_y = sensor_noise * peak_gain(prob.h_ys)
+    eps_y = options.sensor_noise * peak_gain(prob.h_ys)
     if eps_y > 0:
         col_blocks.append(gain(eps_y * np.eye(l), dt, outputs=y))
     for b in row_blocks:
@@ -445,15 +325,15 @@ def augmented_problem(
     n_cols = sum(b.ninputs for b in col_blocks)
     e_names = [f"e{i}" for i in range(n_rows)]
     s_names = [f"s{i}" for i in range(n_cols)]
-    h_eu = vstack(*[_named(b, inputs=u) for b in row_blocks], outputs=e_names)
-    h_ys = hstack(*[_named(b, outputs=y) for b in col_blocks], inputs=s_names)
+    h_eu = vstack(*[relabel(b, inputs=u) for b in row_blocks], outputs=e_names)
+    h_ys = hstack(*[relabel(b, outputs=y) for b in col_blocks], inputs=s_names)
     ne, ns = prob.h_es.noutputs, prob.h_es.ninputs
     h_es = prob.h_es
     if n_cols > ns:
         h_es = hstack(h_es, gain(np.zeros((ne, n_cols - ns)), dt), inputs=s_names)
     if n_rows > ne:
         h_es = vstack(h_es, gain(np.zeros((n_rows - ne, n_cols)), dt), outputs=e_names)
-    h_es = _named(h_es, inputs=s_names, outputs=e_names)
+    h_es = relabel(h_es, inputs=s_names, outputs=e_names)
     return AugmentedProblem(
         h_es=h_es, h_eu=h_eu, h_ys=h_ys, p_yu=prob.p_yu, reduction=prob.reduction
     )
@@ -486,10 +366,7 @@ def cautious_wiener(
     uncertainty: Uncertainty | None = None,
     rho_pa: float = 0.0,
     rho_ps: float = 0.0,
-    effort_weight: float = 1e-3,
-    sensor_noise: float = 1e-3,
-    noise_model: control.StateSpace | None = None,
-    reduction_rtol: float | None = None,
+    options: FeedbackOptions | None = None,
 ) -> control.StateSpace:
     """Cautious Wiener filter via IMC (thesis Eqs. 3-11/3-16, and 3-19 with ``rho``).
 
@@ -504,21 +381,9 @@ def cautious_wiener(
         Weights ``>= 0`` of the artificial feedback-uncertainty paths of Eq. 3-19:
         ``Delta P_ps,pa~`` as a control-effort weight and as a measurement-noise shaping
         filter. Nonzero values need the matching factor in ``uncertainty``.
-    effort_weight, sensor_noise : float
-        Relative regularisation (module docstring): ``eps_u = effort_weight *
-        max sigma(J P_pl,pa)``, ``eps_y = sensor_noise * max sigma(P_ps,vc C_vc)``.
-    noise_model : control.StateSpace, optional
-        The sensor noise the plant adds to ``y``: a stable filter from its own unit white
-        inputs to outputs named ``y`` (any order), in the units of ``y`` and per sample of
-        the control rate, like ``C_vc`` for the disturbance (e.g.
-        :func:`cvip_sim.control.design.sensor_noise_model`). It is one more column
-        block of ``H_ys`` (Fraanje 2004, 2.2.4), so the filter weighs the disturbance
-        against the real measurement noise; ``sensor_noise`` then only regularises.
-    reduction_rtol : float, optional
-        Design on the balanced truncation of the generalised plant with this relative
-        error bound (:func:`cvip_problem`), then truncate the Youla parameter ``W`` with
-        the same relative bound; the controller's IMC model is the reduced ``P_ps,pa``.
-        The controller has the states of both.
+    options : FeedbackOptions, optional
+        Effort weight, sensor-noise regularisation, the sensor noise model and the
+        reduction bound; default ``FeedbackOptions()``.
 
     Returns
     -------
@@ -530,7 +395,10 @@ def cautious_wiener(
     KeyError, ValueError
         As for :func:`cvip_problem`; negative weights; a ``rho`` without its factor;
         uncertainty factors of the wrong size; singular factorisations.
+    TypeError
+        ``options`` not a :class:`FeedbackOptions`.
     """
+    options = _feedback_options(options)
     prob = augmented_problem(
         plant,
         disturbance,
@@ -541,32 +409,17 @@ def cautious_wiener(
         uncertainty=uncertainty,
         rho_pa=rho_pa,
         rho_ps=rho_ps,
-        effort_weight=effort_weight,
-        sensor_noise=sensor_noise,
-        noise_model=noise_model,
-        reduction_rtol=reduction_rtol,
+        options=options,
     )
     w = causal_wiener(prob.h_es, prob.h_eu, prob.h_ys)
     p_yu = prob.p_yu
-    if reduction_rtol is not None:
+    rtol = options.reduction_rtol
+    if rtol is not None:
         # W is stable (a Youla parameter), so it is reduced like the plant; so is the IMC
         # model P_ps,pa, whose truncation error joins the model error the loop tolerates.
-        w = balanced_truncation(w, rtol=reduction_rtol).system
-        p_yu = balanced_truncation(p_yu, rtol=reduction_rtol).system
+        w = balanced_truncation(w, rtol=rtol).system
+        p_yu = balanced_truncation(p_yu, rtol=rtol).system
     return imc_controller(w, p_yu)
-
-
-def _named(sys, *, inputs=None, outputs=None):
-    A, B, C, D = matrices(sys)
-    return make_ss(
-        A,
-        B,
-        C,
-        D,
-        sys.dt,
-        inputs=list(inputs) if inputs is not None else list(sys.input_labels),
-        outputs=list(outputs) if outputs is not None else list(sys.output_labels),
-    )
 
 
 def nominal_wiener(
@@ -577,10 +430,7 @@ def nominal_wiener(
     y: Sequence[str],
     z: Sequence[str],
     weighting: control.StateSpace | None = None,
-    effort_weight: float = 1e-3,
-    sensor_noise: float = 1e-3,
-    noise_model: control.StateSpace | None = None,
-    reduction_rtol: float | None = None,
+    options: FeedbackOptions | None = None,
 ) -> control.StateSpace:
     """Nominal Wiener filter with IMC conversion, thesis Eqs. 3-3 .. 3-9.
 
@@ -590,15 +440,4 @@ def nominal_wiener(
     the regularised cost ``E[|e|^2 + eps_u^2 |u|^2]`` with sensor noise of level
     ``eps_y``.
     """
-    return cautious_wiener(
-        plant,
-        disturbance,
-        u=u,
-        y=y,
-        z=z,
-        weighting=weighting,
-        effort_weight=effort_weight,
-        sensor_noise=sensor_noise,
-        noise_model=noise_model,
-        reduction_rtol=reduction_rtol,
-    )
+    return cautious_wiener(plant, disturbance, u=u, y=y, z=z, weighting=weighting, options=options)

@@ -20,8 +20,9 @@ Two additions the thesis leaves implicit, both explicit parameters here:
 
   a DC weight ``effort_weight`` (``epsilon_0``) confined by the low-pass ``L`` (corner
   ``effort_corner_hz``, unit DC gain) to below the band, and a second-difference term
-  ``effort_weight_d2`` (``epsilon_2``; 0 at DC, 1 at Nyquist). ``effort_weight_d2 = 0``
-  and ``effort_corner_hz = None`` is the plain ``eps I`` of the previous design.
+  ``effort_weight_d2`` (``epsilon_2``; 0 at DC, 1 at Nyquist), the fields of
+  :class:`FeedforwardOptions`. ``effort_weight_d2 = 0`` and ``effort_corner_hz = None``
+  is the plain ``eps I`` of the previous design.
 * ``delay``: only the *spectrum* of ``G_n s`` matters on the shaker (``s`` is a fictitious
   noise), and ``G_n z^-d`` has the same spectrum. Targeting it lets a causal filter
   absorb the input-output delay of the plant (a fixed-lag smoother); ``delay=0`` is
@@ -72,6 +73,7 @@ The acceptance is tested on the linear model and in MuJoCo in
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import control
 import numpy as np
@@ -99,6 +101,7 @@ __all__ = [
     "EFFORT_CORNER_HZ",
     "EFFORT_WEIGHT",
     "EFFORT_WEIGHT_D2",
+    "FeedforwardOptions",
     "advance",
     "coil_rms",
     "delay_line",
@@ -118,6 +121,42 @@ EFFORT_WEIGHT_D2: float = 8.6e-3
 #: Samples of lag the causal filter needs to reproduce ``G_n``'s spectrum (the default
 #: ``delay`` of :func:`shaker_feedforward`; 0 is Eq. 3-2 as written).
 DELAY: int = 16
+
+
+@dataclass(frozen=True)
+class FeedforwardOptions:
+    """The effort weight ``W`` of the shaker feedforward designs (module docstring).
+
+    Shared by :func:`shaker_feedforward`, :func:`shaker_feedforward_noncausal` and
+    :func:`shaker_feedforward_offline`; ``FeedforwardOptions()`` is their default (the
+    weights for the default plant). The lag (``delay``, ``lag``) stays a keyword of each
+    design: its default differs (:data:`DELAY` causal, 0 non-causal) and it chooses the
+    target ``G_n z^-d``, not a weight. Not the options of the feedback designs
+    (:class:`cvip_sim.control.feedback.FeedbackOptions`): there ``effort_weight`` is a
+    flat weight relative to another plant block, with another default.
+
+    Attributes
+    ----------
+    effort_weight, effort_weight_d2 : float
+        DC and second-difference effort weights (``>= 0``) relative to the peak gain of
+        the selected plant. With ``effort_weight = 0`` the zeros of acceleration at
+        ``z = 1`` make the problem singular.
+    effort_corner_hz : float or None
+        Corner of the low-pass ``L`` on the DC weight; None: a flat ``effort_weight``
+        (``effort_weight_d2 = 0`` and None is the thesis-style ``eps I``).
+    """
+
+    effort_weight: float = EFFORT_WEIGHT
+    effort_weight_d2: float = EFFORT_WEIGHT_D2
+    effort_corner_hz: float | None = EFFORT_CORNER_HZ
+
+
+def _feedforward_options(options: FeedforwardOptions | None) -> FeedforwardOptions:
+    if options is None:
+        return FeedforwardOptions()
+    if not isinstance(options, FeedforwardOptions):
+        raise TypeError(f"options must be a FeedforwardOptions, got {type(options).__name__}")
+    return options
 
 
 def delay_line(n_channels: int, delay: int, dt: float, names: Sequence[str]) -> control.StateSpace:
@@ -263,10 +302,8 @@ def shaker_feedforward(
     *,
     u: Sequence[str],
     y: Sequence[str],
-    effort_weight: float = EFFORT_WEIGHT,
-    effort_weight_d2: float = EFFORT_WEIGHT_D2,
-    effort_corner_hz: float | None = EFFORT_CORNER_HZ,
     delay: int = DELAY,
+    options: FeedforwardOptions | None = None,
 ) -> control.StateSpace:
     """Causal Wiener feedforward ``C_vc`` from white noise to the voice coils (Eq. 3-2).
 
@@ -282,19 +319,14 @@ def shaker_feedforward(
         resampled to the control rate, or one identified by :mod:`ident`).
     u, y : sequence of str
         Plant input names of the voice coils and output names of the table acceleration.
-    effort_weight, effort_weight_d2 : float
-        DC and second-difference effort weights relative to the peak gain of the
-        selected plant (module docstring; defaults for the default plant). With
-        ``effort_weight = 0`` the zeros of acceleration at ``z = 1`` make the problem
-        singular.
-    effort_corner_hz : float or None
-        Corner of the low-pass ``L`` on the DC weight; None: a flat ``effort_weight``
-        (``effort_weight_d2 = 0`` and None is the thesis-style ``eps I``).
     delay : int
         Samples of lag allowed in the reproduction (module docstring). The default
         :data:`DELAY` meets the 3 dB spectrum acceptance of issue #6; 0 is Eq. 3-2 as
         written, with which the causal filter cannot follow the first samples of ``G_n``
         through the plant's delay (7-9 dB off on the default plant).
+    options : FeedforwardOptions, optional
+        The effort weights; default ``FeedforwardOptions()`` (the weights for the default
+        plant).
 
     Returns
     -------
@@ -309,6 +341,8 @@ def shaker_feedforward(
         Continuous-time or unstable models, dt mismatch, a bad effort weight or
         ``delay``, or a factorisation that fails (zeros on the unit circle, or weights so
         small that the Riccati equation is numerically singular).
+    TypeError
+        ``options`` not a :class:`FeedforwardOptions`.
 
     Notes
     -----
@@ -316,14 +350,15 @@ def shaker_feedforward(
     ``H_eu = [P; W]``, ``H_es = -[G_n z^-d; 0]`` and ``H_ys = I``, whose solution is
     Eq. 3-2 with the inner-outer factorisation of the stacked plant.
     """
+    opts = _feedforward_options(options)
     h_es, h_eu, h_ys = _problem(
         plant,
         noise_model,
         list(u),
         list(y),
-        effort_weight,
-        effort_weight_d2,
-        effort_corner_hz,
+        opts.effort_weight,
+        opts.effort_weight_d2,
+        opts.effort_corner_hz,
         delay,
     )
     return causal_wiener(h_es, h_eu, h_ys)
@@ -335,10 +370,8 @@ def shaker_feedforward_noncausal(
     *,
     u: Sequence[str],
     y: Sequence[str],
-    effort_weight: float = EFFORT_WEIGHT,
-    effort_weight_d2: float = EFFORT_WEIGHT_D2,
-    effort_corner_hz: float | None = EFFORT_CORNER_HZ,
     delay: int = 0,
+    options: FeedforwardOptions | None = None,
 ) -> TwoSided:
     """Non-causal Wiener feedforward ``C_vc = P_o^+ P_i~ G_n`` for offline drive signals.
 
@@ -359,19 +392,20 @@ def shaker_feedforward_noncausal(
     2.1 / 0.4 dB on x / y / z over 5-400 Hz; what is left sits at the 228 Hz table
     resonance, where the 3 x 3 plant is worst conditioned (the pointwise non-causal
     optimum is under 1 dB, so the remainder is numerical). It was 57-61 dB off while
-    :func:`cvip_sim.control.statespace.minimal_realization` used one rank threshold
+    :func:`cvip_sim.control.realization.minimal_realization` used one rank threshold
     for a coupling matrix 1e8 times larger than ``A``. :func:`shaker_feedforward_offline`
     (the lagged causal filter advanced by its lag) meets 3 dB and is the offline drive
     the acceptance tests use.
     """
+    opts = _feedforward_options(options)
     h_es, h_eu, h_ys = _problem(
         plant,
         noise_model,
         list(u),
         list(y),
-        effort_weight,
-        effort_weight_d2,
-        effort_corner_hz,
+        opts.effort_weight,
+        opts.effort_weight_d2,
+        opts.effort_corner_hz,
         delay,
     )
     return noncausal_wiener(h_es, h_eu, h_ys)
@@ -383,10 +417,8 @@ def shaker_feedforward_offline(
     *,
     u: Sequence[str],
     y: Sequence[str],
-    effort_weight: float = EFFORT_WEIGHT,
-    effort_weight_d2: float = EFFORT_WEIGHT_D2,
-    effort_corner_hz: float | None = EFFORT_CORNER_HZ,
     lag: int = DELAY,
+    options: FeedforwardOptions | None = None,
 ) -> TwoSided:
     """Offline (non-causal) ``C_vc``: the causal filter for ``G_n z^-lag``, advanced by ``lag``.
 
@@ -402,16 +434,7 @@ def shaker_feedforward_offline(
         Ports as for :func:`shaker_feedforward`; the anti-causal part holds the first
         ``lag`` Markov parameters of ``C_lag`` (a shift register of ``lag`` steps).
     """
-    causal = shaker_feedforward(
-        plant,
-        noise_model,
-        u=u,
-        y=y,
-        effort_weight=effort_weight,
-        effort_weight_d2=effort_weight_d2,
-        effort_corner_hz=effort_corner_hz,
-        delay=lag,
-    )
+    causal = shaker_feedforward(plant, noise_model, u=u, y=y, delay=lag, options=options)
     return advance(causal, lag)
 
 

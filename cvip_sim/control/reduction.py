@@ -7,10 +7,9 @@ largest Hankel singular values and comes with an a-priori bound on the error, wh
 the order a choice with a known price.
 
 python-control's ``balred`` would do this, but it needs slycot, which this project does
-not ship; the Gramians here come from :func:`cvip_sim.control.statespace.stein` (complex
-Schur, backward stable for lightly damped poles), because scipy's
-``solve_discrete_lyapunov`` returned wrong Gramians for more than about 10 states of
-these models.
+not ship; the Gramians here come from :func:`cvip_sim.control.statespace.stein`, which
+balances ``A`` before scipy's ``solve_discrete_lyapunov`` (unbalanced, scipy's solver
+returned wrong Gramians for more than about 10 states of these models).
 """
 
 from __future__ import annotations
@@ -21,8 +20,8 @@ import control
 import numpy as np
 from scipy import linalg
 
+from cvip_sim.control.realization import balance_states
 from cvip_sim.control.statespace import (
-    balance_states,
     make_ss,
     matrices,
     require_stable,

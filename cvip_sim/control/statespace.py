@@ -4,7 +4,10 @@ The synthesis code of :mod:`cvip_sim.control` multiplies, stacks and inverts man
 systems. python-control's operators drop the port names and accept continuous systems
 silently, so this module holds the few operations the synthesis needs, each of which
 checks that every operand is discrete-time with the same sampling time and keeps the
-names a user will look the ports up by.
+names a user will look the ports up by: building and combining systems, stability,
+frequency response, the Stein/Lyapunov solver :func:`stein` and the H2 norm.
+Closing loops is in :mod:`cvip_sim.control.interconnect`, rescaled and minimal
+realisations in :mod:`cvip_sim.control.realization`.
 
 Products are written in the order of the mathematics: ``series(G1, G2)`` is ``G1 G2``,
 i.e. ``G2`` acts first.
@@ -19,11 +22,7 @@ import numpy as np
 from scipy import linalg
 
 __all__ = [
-    "balance_states",
     "block_diag",
-    "close_loop",
-    "closed_loop_poles",
-    "diagonal_scaling",
     "freqresp",
     "gain",
     "h2_norm_squared",
@@ -31,14 +30,15 @@ __all__ = [
     "is_stable",
     "make_ss",
     "matrices",
-    "minimal_realization",
     "modal_damping",
     "negate",
     "parallel",
     "peak_gain",
+    "relabel",
     "require_discrete",
     "require_stable",
     "sampling_time",
+    "scaled",
     "select",
     "series",
     "stein",
@@ -252,15 +252,40 @@ def parallel(*systems: control.StateSpace, signs: Sequence[float] | None = None)
 
 def negate(sys: control.StateSpace) -> control.StateSpace:
     """``-G`` with the same names."""
+    return scaled(sys, -1.0)
+
+
+def scaled(sys: control.StateSpace, k: float, name: str | None = None) -> control.StateSpace:
+    """``k G``: the outputs scaled by ``k`` (``k C``, ``k D``), ports kept, optionally renamed."""
     A, B, C, D = matrices(sys)
     return make_ss(
         A,
         B,
-        -C,
-        -D,
+        k * C,
+        k * D,
         sampling_time(sys),
         inputs=list(sys.input_labels),
         outputs=list(sys.output_labels),
+        name=name,
+    )
+
+
+def relabel(
+    sys: control.StateSpace,
+    *,
+    inputs: Sequence[str] | None = None,
+    outputs: Sequence[str] | None = None,
+) -> control.StateSpace:
+    """The same realisation with new port names (None keeps that side's names)."""
+    A, B, C, D = matrices(sys)
+    return make_ss(
+        A,
+        B,
+        C,
+        D,
+        sampling_time(sys),
+        inputs=list(inputs) if inputs is not None else list(sys.input_labels),
+        outputs=list(outputs) if outputs is not None else list(sys.output_labels),
     )
 
 
@@ -405,6 +430,10 @@ def peak_gain(sys: control.StateSpace, n_freqs: int = 512) -> float:
 def stein(A: np.ndarray, B: np.ndarray, Q: np.ndarray) -> np.ndarray:
     """Solve the Stein (discrete Sylvester) equation ``X = A X B + Q``.
 
+    The one Lyapunov/Stein solver of the project: Gramians (``B = A^T``), H2 norms and
+    the causal parts of two-sided systems (``B`` the transposed ``A`` of another
+    system) all come from here.
+
     Parameters
     ----------
     A : (n, n) array
@@ -413,7 +442,8 @@ def stein(A: np.ndarray, B: np.ndarray, Q: np.ndarray) -> np.ndarray:
 
     Returns
     -------
-    X : (n, m) array, real when the data are real.
+    X : (n, m) array, real when the data are real; symmetric when ``B = A^T`` and ``Q``
+        is symmetric.
 
     Raises
     ------
@@ -422,10 +452,25 @@ def stein(A: np.ndarray, B: np.ndarray, Q: np.ndarray) -> np.ndarray:
 
     Notes
     -----
-    Bartels-Stewart: with complex Schur forms ``A = U S U^H`` and ``B = V T V^H`` the
-    equation becomes ``Y = S Y T + U^H Q V`` with ``T`` upper triangular, solved column by
-    column with triangular solves ``(I - T_jj S) y_j = q_j + S sum_{k<j} y_k T_kj``.
-    This is what ``dlyap(A, B, C)`` computes in Listings B.14/B.15 (MATLAB's
+    ``A`` (and ``B``) are first balanced by exact power-of-two diagonal similarities
+    (:func:`scipy.linalg.matrix_balance`, ``A = T_a A_b T_a^{-1}``); the equation for
+    ``Y = T_a^{-1} X T_b`` has the balanced matrices and ``T_a^{-1} Q T_b``, and
+    ``X = T_a Y T_b^{-1}``. Plant realisations with positions in m next to filter states
+    have ``||A|| ~ 1e10`` with O(1) poles; balanced, the solvers below are accurate to
+    rounding, unbalanced they lose up to seven digits.
+
+    * ``B = A^T`` (a Lyapunov equation): :func:`scipy.linalg.solve_discrete_lyapunov`
+      (Kronecker below 10 states, otherwise its bilinear map to a continuous Lyapunov
+      equation and Bartels-Stewart).
+    * General ``B``: the same bilinear (Cayley) map for two matrices,
+      ``S = (A + I)^{-1} (A - I)``, ``T = (B - I)(B + I)^{-1}``, turns the equation into
+      the Sylvester equation ``S X + X T = -2 (A + I)^{-1} Q (B + I)^{-1}``
+      (:func:`scipy.linalg.solve_sylvester`).
+
+    The bilinear map needs ``A + I`` and ``B + I`` well conditioned; when an eigenvalue
+    lies near ``-1`` the equation is solved for ``(w A, B / w)`` (the same ``X``) with a
+    unit ``w`` (``-1`` or ``i``) that moves the eigenvalues away from ``-1``. This is
+    what ``dlyap(A, B, C)`` computes in Listings B.14/B.15 (MATLAB's
     ``A X B - X + C = 0``), without needing slycot.
     """
     A = np.asarray(A, dtype=float)
@@ -436,24 +481,52 @@ def stein(A: np.ndarray, B: np.ndarray, Q: np.ndarray) -> np.ndarray:
         raise ValueError(f"stein: Q has shape {Q.shape}, expected {(n, m)}")
     if n == 0 or m == 0:
         return np.zeros((n, m))
-    S, U = linalg.schur(A, output="complex")
-    T, V = linalg.schur(B, output="complex")
-    F = U.conj().T @ Q @ V
-    Y = np.zeros((n, m), dtype=complex)
-    eye = np.eye(n)
-    sdiag = np.diag(S)
-    for j in range(m):
-        rhs = F[:, j] + S @ (Y[:, :j] @ T[:j, j])
-        lhs = eye - T[j, j] * S
-        pivots = 1.0 - T[j, j] * sdiag
-        if np.min(np.abs(pivots)) < 1e-13:
-            raise ValueError(
-                "stein: A and B have reciprocal eigenvalues; the equation X = A X B + Q "
-                "has no unique solution"
-            )
-        Y[:, j] = linalg.solve_triangular(lhs, rhs, lower=False)
-    X = U @ Y @ V.conj().T
-    return X.real
+    lyapunov = A.shape == B.shape and np.array_equal(B, A.T)
+    _, (sa, _) = linalg.matrix_balance(A, permute=False, separate=True)
+    Ab = A / sa[:, None] * sa[None, :]
+    if lyapunov:
+        sb, Bb = 1.0 / sa, Ab.T
+    else:
+        _, (sb, _) = linalg.matrix_balance(B, permute=False, separate=True)
+        Bb = B / sb[:, None] * sb[None, :]
+    la = linalg.eigvals(Ab)
+    lb = la if lyapunov else linalg.eigvals(Bb)
+    if np.min(np.abs(1.0 - np.outer(la, lb))) < 1e-13:
+        raise ValueError(
+            "stein: A and B have reciprocal eigenvalues; the equation X = A X B + Q "
+            "has no unique solution"
+        )
+    w = _rotation(la, lb)
+    Qb = Q / sa[:, None] * sb[None, :]
+    if lyapunov:
+        # w A X (w A)^H = A X A^T for |w| = 1: still a Lyapunov equation.
+        Y = linalg.solve_discrete_lyapunov(w * Ab, Qb)
+        if np.array_equal(Q, Q.T):
+            Y = 0.5 * (Y + Y.conj().T)
+    else:
+        Y = _cayley_stein(w * Ab, Bb / w, Qb)
+    return np.real(Y) * sa[:, None] / sb[None, :]
+
+
+def _rotation(la: np.ndarray, lb: np.ndarray) -> complex:
+    """Unit ``w`` keeping ``w la`` and ``lb / w`` away from ``-1`` (1 unless needed)."""
+
+    def margin(w):
+        return min(np.min(np.abs(1.0 + w * la)), np.min(np.abs(1.0 + lb / w)))
+
+    if margin(1.0) >= 0.1:
+        return 1.0
+    return max((1.0, -1.0, 1j), key=margin)
+
+
+def _cayley_stein(A: np.ndarray, B: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    """``X = A X B + Q`` as ``S X + X T = -2 (A + I)^{-1} Q (B + I)^{-1}`` (see stein)."""
+    ia = np.eye(A.shape[0])
+    ib = np.eye(B.shape[0])
+    S = linalg.solve(A + ia, A - ia)
+    T = linalg.solve((B + ib).T, (B - ib).T).T
+    R = -2.0 * linalg.solve(A + ia, linalg.solve((B + ib).T, Q.T).T)
+    return linalg.solve_sylvester(S, T, R)
 
 
 def h2_norm_squared(sys: control.StateSpace) -> float:
@@ -467,7 +540,7 @@ def h2_norm_squared(sys: control.StateSpace) -> float:
     Notes
     -----
     ``||G||_2^2 = trace(C P C^T + D D^T)`` with ``P = A P A^T + B B^T`` the controllability
-    Gramian (solved by :func:`stein`, backward stable for poles near ``|z| = 1``).
+    Gramian (solved by :func:`stein`).
     """
     require_stable(sys, "h2_norm_squared: sys")
     A, B, C, D = matrices(sys)
@@ -496,267 +569,3 @@ def modal_damping(sys: control.StateSpace) -> tuple[np.ndarray, np.ndarray]:
         zeta = np.where(wn > 0, -s.real / wn, -1.0)
     order = np.argsort(wn)
     return wn[order] / (2 * np.pi), zeta[order]
-
-
-def _loop_matrices(plant, controller, u, y):
-    dt = require_discrete(plant, controller, names=["plant", "controller"])
-    u = list(controller.output_labels) if u is None else list(u)
-    y = list(controller.input_labels) if y is None else list(y)
-    K = select(controller, inputs=y, outputs=u)
-    in_labels = list(plant.input_labels)
-    out_labels = list(plant.output_labels)
-    for nm in u:
-        if nm not in in_labels:
-            raise KeyError(f"close_loop: u name {nm!r} is not a plant input; inputs: {in_labels}")
-    for nm in y:
-        if nm not in out_labels:
-            raise KeyError(
-                f"close_loop: y name {nm!r} is not a plant output; outputs: {out_labels}"
-            )
-    w = [nm for nm in in_labels if nm not in u]
-    iw = [in_labels.index(nm) for nm in w]
-    iu = [in_labels.index(nm) for nm in u]
-    iy = [out_labels.index(nm) for nm in y]
-    A, B, C, D = matrices(plant)
-    Bw, Bu, Dw, Du = B[:, iw], B[:, iu], D[:, iw], D[:, iu]
-    Ak, Bk, Ck, Dk = matrices(K)
-    Cy, Dyw, Dyu = C[iy], Dw[iy], Du[iy]
-    M = np.eye(len(y)) - Dyu @ Dk
-    if np.linalg.cond(M) > 1e12:
-        raise ValueError("close_loop: the loop is ill-posed (I - D_yu D_k is singular)")
-    # y = M^{-1}(Cy x + Dyu Ck xk + Dyw w);  u = Ck xk + Dk y
-    Yx = np.linalg.solve(M, Cy)
-    Yk = np.linalg.solve(M, Dyu @ Ck)
-    Yw = np.linalg.solve(M, Dyw)
-    Ux, Uk, Uw = Dk @ Yx, Ck + Dk @ Yk, Dk @ Yw
-    Acl = np.block([[A + Bu @ Ux, Bu @ Uk], [Bk @ Yx, Ak + Bk @ Yk]])
-    Bcl = np.vstack([Bw + Bu @ Uw, Bk @ Yw])
-    Ccl = np.vstack([np.hstack([C + Du @ Ux, Du @ Uk]), np.hstack([Ux, Uk])])
-    Dcl = np.vstack([Dw + Du @ Uw, Uw])
-    outputs = [*out_labels, *[f"{nm}:cmd" for nm in u]]
-    return (Acl, Bcl, Ccl, Dcl), dt, w, outputs
-
-
-def closed_loop_poles(
-    plant: control.StateSpace,
-    controller: control.StateSpace,
-    *,
-    u: Sequence[str] | None = None,
-    y: Sequence[str] | None = None,
-) -> np.ndarray:
-    """Poles of the loop ``u = K y`` (as :func:`close_loop`, also when no input remains)."""
-    (Acl, _, _, _), _, _, _ = _loop_matrices(plant, controller, u, y)
-    return linalg.eigvals(Acl) if Acl.size else np.zeros(0, dtype=complex)
-
-
-def close_loop(
-    plant: control.StateSpace,
-    controller: control.StateSpace,
-    *,
-    u: Sequence[str] | None = None,
-    y: Sequence[str] | None = None,
-) -> control.StateSpace:
-    """Close ``u = K y`` (positive feedback: the controller output is the actuator command).
-
-    Parameters
-    ----------
-    plant : control.StateSpace
-        Generalised plant; its inputs named ``u`` are driven by the controller, the rest
-        remain closed-loop inputs (at least one must remain; see
-        :func:`closed_loop_poles` otherwise).
-    controller : control.StateSpace
-        ``K`` with inputs ``y`` (plant output names) and outputs ``u`` (plant input names).
-    u, y : sequence of str, optional
-        Defaults: the controller's output and input names.
-
-    Returns
-    -------
-    control.StateSpace
-        From the remaining plant inputs to all plant outputs followed by the actuator
-        commands (named ``"<u>:cmd"``). States: plant states, then controller states.
-
-    Raises
-    ------
-    KeyError
-        Unknown port names.
-    ValueError
-        Sampling-time mismatch, no remaining input, or an ill-posed algebraic loop
-        (``I - D_yu D_k`` singular).
-
-    Notes
-    -----
-    No sign is implied: ``u = K y``. A controller designed for negative feedback
-    ``u = -K y`` is passed as ``negate(K)``.
-    """
-    (Acl, Bcl, Ccl, Dcl), dt, w, outputs = _loop_matrices(plant, controller, u, y)
-    if not w:
-        raise ValueError(
-            "close_loop: every plant input is driven by the controller, so the closed loop "
-            "has no input (python-control cannot hold such a system); use closed_loop_poles"
-        )
-    return make_ss(Acl, Bcl, Ccl, Dcl, dt, inputs=w, outputs=outputs)
-
-
-def diagonal_scaling(sys: control.StateSpace) -> control.StateSpace:
-    """Equivalent realisation with states rescaled by powers of two (no rounding error).
-
-    Parameters
-    ----------
-    sys : control.StateSpace
-        Stable discrete-time system.
-
-    Returns
-    -------
-    control.StateSpace
-        Same transfer function and ports, ``x' = T^{-1} x`` with ``T`` diagonal.
-
-    Notes
-    -----
-    Physical plant states (positions in m next to velocities and filter states) and
-    products with inverses of outer factors span many decades. The scaling first makes
-    the diagonals of the controllability and observability Gramians equal
-    (``t_i = (Wo_ii / Wc_ii)^{1/4}``, a diagonal "balancing" that stays well defined for
-    non-minimal realisations, where a full balancing would divide by near-zero Hankel
-    singular values), then balances the rows and columns of ``A``
-    (:func:`scipy.linalg.matrix_balance`). Both are rounded to powers of two. On the test
-    plants this improves the all-pass accuracy of inner factors from 1e-6 to 1e-9.
-    """
-    require_stable(sys, "diagonal_scaling: sys")
-    A, B, C, D = matrices(sys)
-    n = A.shape[0]
-    if n == 0:
-        return sys
-    # Only the Gramian diagonals matter here: the fast LAPACK solver is accurate enough.
-    wc = np.abs(np.diag(linalg.solve_discrete_lyapunov(A, B @ B.T, method="bilinear")))
-    wo = np.abs(np.diag(linalg.solve_discrete_lyapunov(A.T, C.T @ C, method="bilinear")))
-    ok = (wc > 0) & (wo > 0)
-    t = np.ones(n)
-    t[ok] = (wc[ok] / wo[ok]) ** 0.25
-    t = 2.0 ** np.round(np.log2(t))
-    A1 = A * (1 / t)[:, None] * t[None, :]
-    _, (s, _) = linalg.matrix_balance(A1, permute=False, separate=True)
-    t = t * s
-    return make_ss(
-        A * (1 / t)[:, None] * t[None, :],
-        B / t[:, None],
-        C * t[None, :],
-        D,
-        sys.dt,
-        inputs=list(sys.input_labels),
-        outputs=list(sys.output_labels),
-    )
-
-
-def _controllable_part(A, B, C, rtol):
-    from scipy.linalg import lapack
-
-    n = A.shape[0]
-    A, B, C = (np.asfortranarray(M.copy()) for M in (A, B, C))
-    scale = max(np.linalg.norm(A, 2), np.linalg.norm(B, 2), 1e-300)
-    k = 0
-    Bk = B
-    while k < n and Bk.size:
-        # Householder QR with column pivoting reveals the rank of the coupling; its Q is
-        # applied implicitly (dormqr), so one step costs O(n^2 q), not O(n^3).
-        qr, _, tau, _, info = lapack.dgeqp3(np.asfortranarray(Bk))
-        if info != 0:
-            raise ValueError(f"minimal_realization: QR of the staircase failed (info={info})")
-        d = np.abs(np.diag(qr))
-        r = int(np.sum(d > rtol * scale))
-        if r == 0:
-            break
-        rows = slice(k, n)
-        qr = np.asfortranarray(qr[:, : tau.size])
-        lw = 64 * n + 64
-        A[rows, :], _, _ = lapack.dormqr("L", "T", qr, tau, A[rows, :], lw)
-        A[:, rows], _, _ = lapack.dormqr("R", "N", qr, tau, A[:, rows], lw)
-        B[rows], _, _ = lapack.dormqr("L", "T", qr, tau, B[rows], lw)
-        C[:, rows], _, _ = lapack.dormqr("R", "N", qr, tau, C[:, rows], lw)
-        Bk = A[k + r :, k : k + r]
-        k += r
-    return np.array(A[:k, :k]), np.array(B[:k]), np.array(C[:, :k])
-
-
-def _power_of_two_ratio(A: np.ndarray, M: np.ndarray) -> float:
-    """``2^k`` closest to ``||A|| / ||M||`` (1 when either is zero)."""
-    a, m = np.linalg.norm(A, 2), np.linalg.norm(M, 2)
-    if not (a > 0 and m > 0):
-        return 1.0
-    return float(2.0 ** np.round(np.log2(a / m)))
-
-
-def minimal_realization(sys: control.StateSpace, rtol: float = 1e-10) -> control.StateSpace:
-    """Remove uncontrollable and unobservable states by orthogonal staircase reductions.
-
-    Parameters
-    ----------
-    sys : control.StateSpace
-        Discrete-time system.
-    rtol : float
-        Rank threshold of the staircase steps, relative to ``||A||`` once ``B`` (``C``
-        for the observability step) is scaled to ``||A||`` by a power of two (so that a
-        large input matrix does not hide the later couplings, which are blocks of
-        ``A``). A stable system is first rescaled with
-        :func:`diagonal_scaling`, so that the threshold does not depend on the units of
-        the states (an unscaled position state in metres would otherwise look negligible).
-
-    Returns
-    -------
-    control.StateSpace
-        Same transfer function (up to the removed, ``rtol``-small couplings) and ports.
-
-    Notes
-    -----
-    The controllability staircase (Van Dooren 1981; Varga's ``tb01pd``) rotates the
-    state space with SVDs of the successive input couplings; the states never reached
-    are dropped, then the same is done on the dual ``(A^T, C^T)``. Only orthogonal
-    transformations are used, so nothing is inverted. Products and stacks of systems
-    that share a model (``[P_1 - P; P_2 - P]``, IMC loops) lose their duplicate states
-    exactly.
-    """
-    dt = sampling_time(sys, "minimal_realization: sys")
-    if not (np.isfinite(rtol) and 0 <= rtol < 1):
-        raise ValueError(f"minimal_realization: rtol must be in [0, 1), got {rtol!r}")
-    A, B, C, D = matrices(sys)
-    names = {"inputs": list(sys.input_labels), "outputs": list(sys.output_labels)}
-    if A.shape[0] == 0:
-        return sys
-    if is_stable(sys):
-        A, B, C, D = matrices(diagonal_scaling(sys))
-    # The staircase's threshold is relative to max(||A||, ||B||): an input (or, on the
-    # dual, output) matrix 1e8 times larger than A would make every later coupling, a
-    # block of A, look negligible. Scaling B and C to ||A|| by powers of two (exact)
-    # keeps one threshold meaningful for every step.
-    beta = _power_of_two_ratio(A, B)
-    A, B, C = _controllable_part(A, B * beta, C, rtol)
-    B = B / beta
-    if A.shape[0]:
-        gamma = _power_of_two_ratio(A, C)
-        At, Ct, Bt = _controllable_part(A.T, C.T * gamma, B.T, rtol)
-        A, B, C = At.T, Bt.T, Ct.T / gamma
-    if A.shape[0] == 0:
-        # python-control needs a realisation; one decoupled state keeps it a system.
-        A, B, C = np.zeros((1, 1)), np.zeros((1, D.shape[1])), np.zeros((D.shape[0], 1))
-    return make_ss(A, B, C, D, dt, **names)
-
-
-def balance_states(sys: control.StateSpace) -> control.StateSpace:
-    """Equivalent realisation with ``A`` balanced by an exact power-of-two diagonal scaling.
-
-    Unlike :func:`diagonal_scaling` it needs no Gramians, so it also applies to unstable
-    systems (IMC controllers may be unstable).
-    """
-    dt = sampling_time(sys, "balance_states: sys")
-    A, B, C, D = matrices(sys)
-    if A.shape[0] == 0:
-        return sys
-    _, (s, _) = linalg.matrix_balance(A, permute=False, separate=True)
-    return make_ss(
-        A * (1 / s)[:, None] * s[None, :],
-        B / s[:, None],
-        C * s[None, :],
-        D,
-        dt,
-        inputs=list(sys.input_labels),
-        outputs=list(sys.output_labels),
-    )

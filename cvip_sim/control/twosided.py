@@ -30,12 +30,12 @@ import control
 import numpy as np
 from scipy import linalg
 
+from cvip_sim.control.realization import minimal_realization
 from cvip_sim.control.statespace import (
     gain,
     h2_norm_squared,
     make_ss,
     matrices,
-    minimal_realization,
     negate,
     parallel,
     require_discrete,

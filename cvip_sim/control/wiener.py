@@ -24,14 +24,13 @@ import control
 import numpy as np
 
 from cvip_sim.control.factorization import inner_outer, outer_inner, pinv
+from cvip_sim.control.interconnect import close_loop
+from cvip_sim.control.realization import balance_states, minimal_realization
 from cvip_sim.control.statespace import (
-    balance_states,
-    close_loop,
     gain,
     hstack,
     make_ss,
     matrices,
-    minimal_realization,
     negate,
     parallel,
     require_discrete,
