@@ -142,3 +142,23 @@ def test_importing_the_package_loads_no_numpy():
     code = "import sys, cvip_sim, cvip_sim.cli; print('numpy' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+#: Longest module without a written reason (issue 13: one job per module).
+MAX_LINES = 600
+#: The marker a longer module must carry in its docstring, followed by the reason.
+LENGTH_REASON = "Length:"
+
+
+@pytest.mark.parametrize("name", sorted(MODULES))
+def test_long_modules_say_why(name):
+    path = MODULES[name]
+    text = path.read_text()
+    if text.count("\n") <= MAX_LINES:
+        return
+    doc = ast.get_docstring(ast.parse(text)) or ""
+    assert LENGTH_REASON in doc, (
+        f"{path.relative_to(ROOT)} has {text.count(chr(10))} lines (> {MAX_LINES}): split it "
+        f"into modules of one job each, or give the reason in its docstring after "
+        f"{LENGTH_REASON!r}"
+    )
