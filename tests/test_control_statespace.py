@@ -104,6 +104,37 @@ def test_factorisations_reject_bad_input():
         inner_outer(make_ss([[0.5]], [[1.0]], [[-0.5]], [[1.0]], DT))
 
 
+@pytest.mark.parametrize("weight", [0.0, 1e-3])
+def test_a_double_zero_at_dc_is_rejected_whatever_the_riccati_solver_returns(weight):
+    # [G; D2; w]: G = (z - 1)^2 / (z (z - 0.5)) has an acceleration-like double zero at
+    # DC, the second-difference weight D2 = (z - 1)^2 / (4 z^2) too, and only the flat
+    # weight w makes the stack regular. With w = 0 rounding splits the double zero into
+    # two zeros just inside the disk, which the spectral radius of A - B F misses.
+    def named(num, den, out):
+        s = control.ss(control.tf(num, den, DT))
+        return make_ss(s.A, s.B, s.C, s.D, DT, inputs=["u"], outputs=[out])
+
+    g = named([1.0, -2.0, 1.0], [1.0, -0.5, 0.0], "g")
+    d2 = named([0.25, -0.5, 0.25], [1.0, 0.0, 0.0], "d2")
+    flat = make_ss(
+        np.zeros((0, 0)),
+        np.zeros((0, 1)),
+        np.zeros((1, 0)),
+        [[weight]],
+        DT,
+        inputs=["u"],
+        outputs=["w"],
+    )
+    stacked = vstack(g, d2, flat)
+    if weight == 0.0:
+        with pytest.raises(ValueError, match="unit circle at 0 Hz"):
+            inner_outer(stacked)
+    else:
+        gi, go = inner_outer(stacked)
+        assert np.max(np.abs(np.linalg.eigvals(pinv(go).A))) < 1
+        assert rel_err(freqresp(series(gi, go), F), freqresp(stacked, F)) < 1e-8
+
+
 def test_adjoint_is_the_conjugate_transpose_on_the_unit_circle():
     rng = np.random.default_rng(4)
     g = random_stable(rng, 4, 2, 3)

@@ -115,6 +115,7 @@ def inner_outer(
                 outputs=inner_names,
             ),
         )
+    _require_full_column_rank_on_circle(A, B, C, D, dt)
     X = _solve_spectral_dare(A, B, C, D)
     R = D.T @ D + B.T @ X @ B
     R = 0.5 * (R + R.T)
@@ -211,6 +212,43 @@ def _solve_spectral_dare(A, B, C, D) -> np.ndarray:
             "numerically singular, regularise the problem"
         )
     return X
+
+
+#: Points of the unit circle where the column rank of ``G`` is checked: ``z = 1`` and
+#: ``z = -1``, where acceleration outputs, charge amplifiers and differences put their
+#: zeros, and a coarse grid between them that gives the gain scale.
+_RANK_POINTS = np.exp(1j * np.pi * np.linspace(0.0, 1.0, 33))
+#: ``sigma_min(G(z)) / max_z sigma_max(G(z))`` below which ``G`` counts as rank deficient.
+_RANK_RTOL = 1e-10
+
+
+def _require_full_column_rank_on_circle(A, B, C, D, dt: float) -> None:
+    """Raise if ``G(z)`` loses column rank at a point of :data:`_RANK_POINTS`.
+
+    The DARE alone does not tell: with a double zero at ``z = 1`` (an acceleration output
+    and a second-difference weight) rounding splits it into two zeros ``1 - O(1e-8)``
+    inside the disk, and the Riccati solver returns a "stabilising" solution whose outer
+    factor has an inverse of gain ``1e16`` (seen with scipy 1.17: the residual and the
+    spectral-radius checks below both pass).
+    """
+    n = A.shape[0]
+    eye = np.eye(n)
+    sv = np.array(
+        [
+            np.linalg.svd(C @ linalg.solve(z * eye - A, B) + D, compute_uv=False)
+            for z in _RANK_POINTS
+        ]
+    )
+    scale = sv.max()
+    worst = int(np.argmin(sv[:, -1]))
+    if not np.isfinite(scale) or sv[worst, -1] <= _RANK_RTOL * scale:
+        f = np.angle(_RANK_POINTS[worst]) / (2 * np.pi * dt)
+        raise ValueError(
+            f"inner_outer: sys loses column rank on the unit circle at {f:.4g} Hz "
+            f"(smallest singular value {sv[worst, -1]:.3g} against a peak "
+            f"of {scale:.3g}): it has transmission zeros on the unit circle, regularise "
+            "the problem"
+        )
 
 
 def _check_rank(R: np.ndarray, label: str) -> None:
