@@ -118,32 +118,47 @@ def test_linear_model_reproduces_the_cold_plate_psd_within_3_db():
     assert np.all(rms < limit / 10), rms  # measured 0.064 / 0.047 / 0.093 A
 
 
-@pytest.mark.slow
+def pointwise_optimum_db(
+    lin, g_n, f, dc=EFFORT_WEIGHT, d2=EFFORT_WEIGHT_D2, corner=EFFORT_CORNER_HZ
+):
+    """``|P C|^2 / |G_n|^2`` per output, dB, of the pointwise optimum
+    ``C = (P^H P + W^H W)^-1 P^H G_n``: what any C_vc can reach for the effort weight W."""
+    p, g = freqresp(lin, f), freqresp(g_n, f)
+    scale = peak_gain(lin)
+    w = freqresp(effort_filter(U, lin.dt, dc=dc * scale, d2=d2 * scale, corner_hz=corner), f)
+    ph = np.conj(np.swapaxes(p, 1, 2))
+    c = np.linalg.solve(ph @ p + np.conj(np.swapaxes(w, 1, 2)) @ w, ph @ g)
+    got = np.einsum("fij,fij->fi", p @ c, np.conj(p @ c)).real
+    return 10 * np.log10(got / np.einsum("fij,fij->fi", g, g.conj()).real)
+
+
 def test_the_non_causal_filter_reproduces_the_spectrum_on_the_real_plant():
-    # Before minimal_realization scaled its couplings it kept 3 of the filter's states
-    # here and missed the spectrum by 57 / 61 / 57 dB; what is left is the 228 Hz table
-    # resonance, where the 3 x 3 plant is worst conditioned.
-    _, lin, g_n, _ = real_design()
+    # The two-sided C_vc is the pointwise optimum P (P^H P + W^H W)^-1 P^H G_n as a
+    # system: measured 0.18 / 0.18 / 0.17 dB worst on x / y / z (the effort weight's
+    # floor), within 1e-6 dB of the pointwise optimum, with 1 and 2 BLAS threads; 96 + 85
+    # states, 0.3 s. It was 57-61 dB off while minimal_realization used one rank threshold
+    # for a coupling matrix 1e8 times larger than A; then 2.9-6.5 dB at the 228 Hz table
+    # resonance (by thread count and machine) while the Stein solves and the evaluation
+    # balanced A alone, with 362 + 1328 states and a minute's design while the products
+    # summed their terms and left the shared states to minimal_realization.
+    _, lin, g_n = real_models()
     offline = shaker_feedforward_noncausal(lin, g_n, u=U, y=Y)
-    db = reproduction_db(lin, offline, g_n, np.geomspace(*BAND, 400), u=U, y=Y)
+    f = np.geomspace(*BAND, 400)
+    db = reproduction_db(lin, offline, g_n, f, u=U, y=Y)
+    assert np.max(np.abs(db - pointwise_optimum_db(lin, g_n, f))) < 0.01
     worst = np.max(np.abs(db), axis=0)
-    assert np.all(worst < 6.0), worst  # measured 4.7 / 2.1 / 0.4 dB
+    assert np.all(worst < 0.5), worst
+    # the causal states are those of P_o^+ and G_n, the anti-causal ones those of P_i~
+    assert offline.causal.nstates + offline.anticausal.nstates < 2 * lin.nstates + 50
 
 
 def test_non_causal_optimum_needs_the_new_effort_weights():
     """Pointwise optimum ``P (P^H P + W^H W)^-1 P^H G_n``: what any C_vc can reach for W."""
     _, lin, g_n = real_models()
     f = np.geomspace(*BAND, 200)
-    p, g = freqresp(lin, f), freqresp(g_n, f)
-    scale = peak_gain(lin)
 
     def worst(dc, d2, corner=None):
-        w = freqresp(effort_filter(U, lin.dt, dc=dc * scale, d2=d2 * scale, corner_hz=corner), f)
-        ph = np.conj(np.swapaxes(p, 1, 2))
-        c = np.linalg.solve(ph @ p + np.conj(np.swapaxes(w, 1, 2)) @ w, ph @ g)
-        got = np.einsum("fij,fij->fi", p @ c, np.conj(p @ c)).real
-        want = np.einsum("fij,fij->fi", g, g.conj()).real
-        return np.max(np.abs(10 * np.log10(got / want)))
+        return np.max(np.abs(pointwise_optimum_db(lin, g_n, f, dc, d2, corner)))
 
     assert worst(1e-4, 0.0) > 20.0  # the old flat weight flattens 5 Hz
     assert worst(1e-5, 0.0) > 2.5  # and a flat one small enough does not factorise

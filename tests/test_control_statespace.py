@@ -9,7 +9,7 @@ from scipy import linalg
 
 from cvip_sim.control.factorization import inner_outer, outer_inner, pinv
 from cvip_sim.control.interconnect import close_loop
-from cvip_sim.control.realization import diagonal_scaling, minimal_realization
+from cvip_sim.control.realization import diagonal_scaling, minimal_realization, system_balance
 from cvip_sim.control.statespace import (
     freqresp,
     h2_norm_squared,
@@ -210,6 +210,81 @@ def test_two_sided_h2_norm_is_the_sum_of_both_parts():
     grid = np.arange(n) / n / DT
     mean_sq = np.mean(np.abs(g.freqresp(grid)) ** 2)  # Parseval on a fine grid
     assert abs(g.h2_norm_squared() - mean_sq) < 1e-6 * mean_sq
+
+
+def output_delayed(rng, noise=1e-13):
+    """Lightly damped modes (one at 0.5 Hz) read through one delay state per output.
+
+    The delay states only drive the outputs; their columns of ``A`` are ``noise``, what
+    an orthogonal reduction (:func:`minimal_realization`) leaves of exact zeros.
+    """
+    n = 6
+    lam = np.exp(DT * 2 * np.pi * np.array([0.5, 40.0, 220.0]) * (-0.02 + 1j))
+    A0 = linalg.block_diag(*[[[z.real, z.imag], [-z.imag, z.real]] for z in lam])
+    V = np.eye(n) + 0.3 * rng.standard_normal((n, n))
+    A = np.zeros((n + 2, n + 2))
+    A[:n, :n] = V @ A0 @ np.linalg.inv(V)
+    A[n:, :n] = rng.standard_normal((2, n))
+    A[:, n:] = noise * rng.standard_normal((n + 2, 2))
+    B = np.vstack([rng.standard_normal((n, 2)), np.zeros((2, 2))])
+    C = np.hstack([np.zeros((2, n)), np.eye(2)])
+    return make_ss(A, B, C, 0.1 * rng.standard_normal((2, 2)), DT)
+
+
+def test_system_balance_keeps_an_output_only_state_at_its_scale():
+    g = output_delayed(np.random.default_rng(0))
+    A, B, C = g.A, g.B, g.C
+    t = system_balance(A, B, C)
+    assert np.all(np.log2(t) == np.round(np.log2(t)))  # powers of two: exact
+    assert np.max(np.abs(np.log2(t[-2:]))) <= 2
+    # balancing A alone weighs the rounding-level column against the row: 2^20 and more
+    _, (s, _) = linalg.matrix_balance(A, permute=False, separate=True)
+    assert np.min(s[-2:]) >= 2.0**15
+
+
+def test_the_two_sided_product_keeps_its_digits_behind_output_only_states():
+    # G1 G2~ with a pole at 0.5 Hz: its causal and anti-causal parts are much larger than
+    # their sum in the band, so the split needs the digits that balancing A alone lost,
+    # in the Stein solve (3.4e-8 here) and in the evaluation of the parts (6.6e-10);
+    # 2.3e-11 with the system matrices balanced in both.
+    rng = np.random.default_rng(0)
+    g1 = output_delayed(rng, noise=1e-14)
+    A, B, C, D = g1.A, g1.B, g1.C, g1.D
+    # the same A up to rounding, as an outer factor's inverse and its inner factor have
+    g2 = make_ss(
+        A * (1 + 1e-15 * rng.standard_normal(A.shape)),
+        B,
+        C + 0.1 * rng.standard_normal(C.shape),
+        D,
+        DT,
+    )
+    f = np.geomspace(1, 499, 200)
+    want = freqresp(g1, f) @ ch(freqresp(g2, f))
+    got = split_adright(g1, g2).freqresp(f)
+    err = np.linalg.norm(got - want, axis=(1, 2)) / np.linalg.norm(want, axis=(1, 2))
+    assert np.max(err) < 1.5e-10, np.max(err)
+
+
+def test_products_merge_the_states_their_terms_share():
+    rng = np.random.default_rng(12)
+    p1, n1 = random_stable(rng, 4, 2, 3), random_stable(rng, 3, 3, 2, feedthrough=False)
+    p2, n2 = random_stable(rng, 5, 3, 2), random_stable(rng, 2, 2, 3, feedthrough=False)
+    left, right = TwoSided(p1, n1), TwoSided(p2, n2)
+    prod = left @ right
+    # P1 P2 + [P1 N2~]_+ + [N1~ P2]_+ on the states of P1 and P2, (N2 N1)~ + the rest on
+    # those of N1 and N2: no duplicates to remove, so no rank decision
+    assert (prod.causal.nstates, prod.anticausal.nstates) == (4 + 5, 3 + 2)
+    np.testing.assert_array_equal(prod.causal.A[:5, :5], p2.A)
+    np.testing.assert_array_equal(prod.causal.A[5:, 5:], p1.A)
+    want = left.freqresp(F) @ right.freqresp(F)
+    assert rel_err(prod.freqresp(F), want) < 1e-10
+    # a static factor adds no states, however many times it is applied
+    static = TwoSided.from_causal(
+        make_ss(np.zeros((0, 0)), np.zeros((0, 2)), np.zeros((2, 0)), [[1.0, 0.5], [0.0, 2.0]], DT)
+    )
+    chain = prod @ static @ static @ static
+    assert (chain.causal.nstates, chain.anticausal.nstates) == (9, 5)
+    assert rel_err(chain.freqresp(F), want @ np.linalg.matrix_power(static.causal.D, 3)) < 1e-10
 
 
 def test_pseudo_inverse_left_and_right():

@@ -388,14 +388,20 @@ def shaker_feedforward_noncausal(
 
     Notes
     -----
-    On the default plant's 3 x 3 voice-coil block it reproduces ``|G_n|^2`` within 4.7 /
-    2.1 / 0.4 dB on x / y / z over 5-400 Hz; what is left sits at the 228 Hz table
-    resonance, where the 3 x 3 plant is worst conditioned (the pointwise non-causal
-    optimum is under 1 dB, so the remainder is numerical). It was 57-61 dB off while
-    :func:`cvip_sim.control.realization.minimal_realization` used one rank threshold
-    for a coupling matrix 1e8 times larger than ``A``. :func:`shaker_feedforward_offline`
-    (the lagged causal filter advanced by its lag) meets 3 dB and is the offline drive
-    the acceptance tests use.
+    On the default plant's 3 x 3 voice-coil block it reproduces ``|G_n|^2`` within 0.18 /
+    0.18 / 0.17 dB on x / y / z over 5-400 Hz, the pointwise non-causal optimum
+    ``P (P^H P + W^H W)^-1 P^H G_n`` to 1e-6 dB (what is left is the effort weight), with
+    96 causal and 85 anti-causal states in 0.3 s. The remainder used to be numerical, 2.9
+    to 6.5 dB at the 228 Hz table resonance by BLAS thread count and machine: the Stein
+    solves of the two-sided products and the evaluation of their parts balanced ``A``
+    alone, which scaled the plant's output-only states by ``2^22``, where the parts are
+    100 times larger than their sum (:func:`cvip_sim.control.realization.system_balance`);
+    and the products left their shared states to
+    :func:`cvip_sim.control.realization.minimal_realization`, which kept 362 + 1328 states
+    and took a minute. Before that it was 57-61 dB off while ``minimal_realization`` used
+    one rank threshold for a coupling matrix 1e8 times larger than ``A``.
+    :func:`shaker_feedforward_offline` (the lagged causal filter advanced by its lag)
+    meets 3 dB, is causal up to its lag and is the offline drive the acceptance tests use.
     """
     opts = _feedforward_options(options)
     h_es, h_eu, h_ys = _problem(

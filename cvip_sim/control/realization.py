@@ -3,7 +3,8 @@
 Physical plant states (positions in m next to velocities and filter states) and the
 products of the synthesis span many decades, and products and stacks of systems that
 share a model carry duplicate states. This module rescales the states exactly (diagonal
-scalings by powers of two: :func:`diagonal_scaling`, :func:`balance_states`) and removes
+scalings by powers of two: :func:`diagonal_scaling`, :func:`balance_states`,
+:func:`system_balance`) and removes
 the uncontrollable and unobservable ones by orthogonal staircase reductions
 (:func:`minimal_realization`); the transfer function and the port names are kept.
 """
@@ -22,7 +23,7 @@ from cvip_sim.control.statespace import (
     sampling_time,
 )
 
-__all__ = ["balance_states", "diagonal_scaling", "minimal_realization"]
+__all__ = ["balance_states", "diagonal_scaling", "minimal_realization", "system_balance"]
 
 
 def diagonal_scaling(sys: control.StateSpace) -> control.StateSpace:
@@ -78,6 +79,48 @@ def diagonal_scaling(sys: control.StateSpace) -> control.StateSpace:
         inputs=list(sys.input_labels),
         outputs=list(sys.output_labels),
     )
+
+
+def system_balance(A: np.ndarray, B: np.ndarray, C: np.ndarray) -> np.ndarray:
+    """Power-of-two state scaling ``t`` that balances the system matrix ``[[A, B], [C, 0]]``.
+
+    Parameters
+    ----------
+    A, B, C : arrays of shapes (n, n), (n, m), (p, n)
+        A realisation (stable or not).
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        Powers of two; ``x = diag(t) x'`` gives ``A' = T^{-1} A T``, ``B' = T^{-1} B``,
+        ``C' = C T`` with the rows of ``[A', B']`` and the columns of ``[A'; C']`` of
+        comparable norms (SLICOT's ``TB01ID``, without the port scalings).
+
+    Notes
+    -----
+    :func:`scipy.linalg.matrix_balance` of ``[[A, 0, B], [C, 0, 0], [0, 0, 0]]``: the port
+    indices have a zero row or column, which LAPACK's ``gebal`` leaves unscaled. Unlike
+    balancing ``A`` alone (:func:`diagonal_scaling`, :func:`balance_states`) it leaves a
+    state that only drives the outputs at its scale: after an orthogonal reduction its
+    column of ``A`` is at rounding level, and balancing that against its row scaled three
+    such states of the default plant's voice-coil block by ``2^22`` (the inner factor then
+    has ``||C|| = 1.9e7`` against ``||B|| = 3.8``). The Stein solve for ``P_o^+ P_i~`` in
+    those coordinates has a residual of 7e-15 of ``||X|| = 6.6e6`` and still misses the
+    product by 2 % at 228 Hz and 5 % at 400 Hz (its causal part is 110 times the sum);
+    balanced with this scaling first, by 1.4e-8 and 1.7e-8
+    (:func:`cvip_sim.control.twosided.split_adright`). :func:`minimal_realization` keeps
+    :func:`diagonal_scaling` as it is: its rank decisions are at rounding level on this
+    plant, and with this balancing in ``diagonal_scaling`` it kept 85 or 86 of the
+    voice-coil block's 90 states by BLAS thread count.
+    """
+    A, B, C = (np.asarray(M, dtype=float) for M in (A, B, C))
+    n, m, p = A.shape[0], B.shape[1], C.shape[0]
+    M = np.zeros((n + p + m, n + p + m))
+    M[:n, :n] = A
+    M[:n, n + p :] = B
+    M[n : n + p, :n] = C
+    _, (s, _) = linalg.matrix_balance(M, permute=False, separate=True)
+    return s[:n]
 
 
 def _controllable_part(A, B, C, rtol):

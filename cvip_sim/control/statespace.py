@@ -427,7 +427,7 @@ def peak_gain(sys: control.StateSpace, n_freqs: int = 512) -> float:
     return float(np.max(np.linalg.svd(resp, compute_uv=False)))
 
 
-def stein(A: np.ndarray, B: np.ndarray, Q: np.ndarray) -> np.ndarray:
+def stein(A: np.ndarray, B: np.ndarray, Q: np.ndarray, *, balance: bool = True) -> np.ndarray:
     """Solve the Stein (discrete Sylvester) equation ``X = A X B + Q``.
 
     The one Lyapunov/Stein solver of the project: Gramians (``B = A^T``), H2 norms and
@@ -439,6 +439,10 @@ def stein(A: np.ndarray, B: np.ndarray, Q: np.ndarray) -> np.ndarray:
     A : (n, n) array
     B : (m, m) array
     Q : (n, m) array
+    balance : bool
+        Balance ``A`` and ``B`` first (below). A caller that knows the systems behind the
+        equation balances them with their input and output matrices instead
+        (:func:`cvip_sim.control.realization.system_balance`) and passes False.
 
     Returns
     -------
@@ -457,7 +461,14 @@ def stein(A: np.ndarray, B: np.ndarray, Q: np.ndarray) -> np.ndarray:
     ``Y = T_a^{-1} X T_b`` has the balanced matrices and ``T_a^{-1} Q T_b``, and
     ``X = T_a Y T_b^{-1}``. Plant realisations with positions in m next to filter states
     have ``||A|| ~ 1e10`` with O(1) poles; balanced, the solvers below are accurate to
-    rounding, unbalanced they lose up to seven digits.
+    rounding, unbalanced they lose up to seven digits. Balancing ``A`` alone can also
+    lose digits: a state whose column of ``A`` is at rounding level (one that only
+    drives the outputs, after an orthogonal reduction) is scaled by up to ``2^22``. For
+    ``P_o^+ P_i~`` of the default plant's voice-coil block, balanced by its system
+    matrices (``B`` equal to ``A^T`` up to rounding, poles at ``|z| = 0.9992``), balancing
+    ``A`` again made the relative residual 3e-9 instead of 1e-14 and the product 0.6 %
+    off at the 228 Hz table resonance; :func:`cvip_sim.control.twosided.split_adright`
+    therefore passes ``balance=False``.
 
     * ``B = A^T`` (a Lyapunov equation): :func:`scipy.linalg.solve_discrete_lyapunov`
       (Kronecker below 10 states, otherwise its bilinear map to a continuous Lyapunov
@@ -482,12 +493,16 @@ def stein(A: np.ndarray, B: np.ndarray, Q: np.ndarray) -> np.ndarray:
     if n == 0 or m == 0:
         return np.zeros((n, m))
     lyapunov = A.shape == B.shape and np.array_equal(B, A.T)
-    _, (sa, _) = linalg.matrix_balance(A, permute=False, separate=True)
+    sa = np.ones(n)
+    if balance:
+        _, (sa, _) = linalg.matrix_balance(A, permute=False, separate=True)
     Ab = A / sa[:, None] * sa[None, :]
     if lyapunov:
         sb, Bb = 1.0 / sa, Ab.T
     else:
-        _, (sb, _) = linalg.matrix_balance(B, permute=False, separate=True)
+        sb = np.ones(m)
+        if balance:
+            _, (sb, _) = linalg.matrix_balance(B, permute=False, separate=True)
         Bb = B / sb[:, None] * sb[None, :]
     la = linalg.eigvals(Ab)
     lb = la if lyapunov else linalg.eigvals(Bb)

@@ -30,7 +30,7 @@ import control
 import numpy as np
 from scipy import linalg
 
-from cvip_sim.control.realization import minimal_realization
+from cvip_sim.control.realization import system_balance
 from cvip_sim.control.statespace import (
     gain,
     h2_norm_squared,
@@ -41,7 +41,6 @@ from cvip_sim.control.statespace import (
     require_discrete,
     require_stable,
     sampling_time,
-    series,
     stein,
     transpose,
 )
@@ -133,11 +132,15 @@ class TwoSided:
         return cls(sys, zero)
 
     def freqresp(self, freqs_hz: np.ndarray) -> np.ndarray:
-        """``G(e^{j w})`` of shape ``(nf, p, m)``; ``N~(e^{jw}) = N(e^{jw})^H``."""
-        from cvip_sim.control.statespace import freqresp
+        """``G(e^{j w})`` of shape ``(nf, p, m)``; ``N~(e^{jw}) = N(e^{jw})^H``.
 
-        anti = freqresp(self.anticausal, freqs_hz)
-        return freqresp(self.causal, freqs_hz) + np.conj(np.swapaxes(anti, 1, 2))
+        Each part is evaluated in the realisation that balances its system matrix
+        (:func:`_response`): the parts of a non-causal Wiener filter can be 100 times
+        larger than their sum in the band, so they need more digits than
+        :func:`cvip_sim.control.statespace.freqresp` keeps there.
+        """
+        anti = _response(self.anticausal, freqs_hz)
+        return _response(self.causal, freqs_hz) + np.conj(np.swapaxes(anti, 1, 2))
 
     def h2_norm_squared(self) -> float:
         """``||G||_2^2 = ||G_+||_2^2 + ||N||_2^2`` (the two parts are orthogonal in L2)."""
@@ -219,6 +222,31 @@ class TwoSided:
         return forward + backward
 
 
+def _response(sys: control.StateSpace, freqs_hz: np.ndarray) -> np.ndarray:
+    """``G(e^{j 2 pi f dt})``, shape ``(nf, p, m)``, after balancing ``[[A, B], [C, 0]]``.
+
+    :func:`cvip_sim.control.statespace.freqresp` balances ``A`` alone, which scales a
+    state that only drives the outputs (its column of ``A`` at rounding level) by up to
+    ``2^22``; on the non-causal ``C_vc`` of the default plant that cost 0.5 % of the
+    response at 228-400 Hz (1e-9 with :func:`~cvip_sim.control.realization.system_balance`,
+    against an evaluation in extended precision). The rest is the same: a Hessenberg
+    reduction and one solve per frequency.
+    """
+    dt = sampling_time(sys)
+    f = np.asarray(freqs_hz, dtype=float).ravel()
+    A, B, C, D = matrices(sys)
+    if A.shape[0] == 0:
+        return np.broadcast_to(D, (f.size, *D.shape)).astype(complex)
+    t = system_balance(A, B, C)
+    H, Z = linalg.hessenberg(A / t[:, None] * t[None, :], calc_q=True)
+    Bz, Cz = Z.T @ (B / t[:, None]), (C * t[None, :]) @ Z
+    eye = np.eye(A.shape[0])
+    out = np.empty((f.size, *D.shape), dtype=complex)
+    for k, zk in enumerate(np.exp(2j * np.pi * f * dt)):
+        out[k] = Cz @ np.linalg.solve(zk * eye - H, Bz) + D
+    return out
+
+
 def _simulate(sys: control.StateSpace, u: np.ndarray) -> np.ndarray:
     A, B, C, D = matrices(sys)
     y = u @ D.T
@@ -248,7 +276,18 @@ def _as_two_sided(x: TwoSided | control.StateSpace) -> TwoSided:
 
 
 def _multiply(left: TwoSided, right: TwoSided) -> TwoSided:
-    """``(P1 + N1~)(P2 + N2~) = P1 P2 + [P1 N2~] + [N1~ P2] + (N2 N1)~``."""
+    """``(P1 + N1~)(P2 + N2~) = P1 P2 + [P1 N2~] + [N1~ P2] + (N2 N1)~``.
+
+    The four terms share the states of the factors exactly: ``[P1 N2~]_+`` has the
+    ``A`` and ``C`` of ``P1`` (Listing B.15), ``[N1~ P2]_+`` the ``A`` and ``B`` of
+    ``P2`` (B.14), and likewise for the anti-causal terms. They are merged into the
+    realisation of the series connection, so a product has ``n(P1) + n(P2)`` causal and
+    ``n(N1) + n(N2)`` anti-causal states, by construction and without rank decisions.
+    (Summing the terms and removing the duplicates with
+    :func:`~cvip_sim.control.realization.minimal_realization` left most of them in: the
+    non-causal ``C_vc`` of the default plant had 362 + 1328 states instead of 96 + 85
+    and took a minute.)
+    """
     require_discrete(left.causal, right.causal, names=["left", "right"])
     if left.shape[1] != right.shape[0]:
         raise ValueError(
@@ -258,14 +297,30 @@ def _multiply(left: TwoSided, right: TwoSided) -> TwoSided:
     p2, n2 = right.causal, right.anticausal
     a = split_adright(p1, n2)
     b = split_adleft(n1, p2)
-    # The four terms share the states of the factors; dropping the duplicates keeps chains
-    # of products (non-causal Wiener filters) from growing geometrically.
-    causal = minimal_realization(parallel(series(p1, p2), a.causal, b.causal))
-    anti = minimal_realization(parallel(series(n2, n1), a.anticausal, b.anticausal))
+    causal = _merged_series(p2, p1, a.causal.B, b.causal.C, a.causal.D + b.causal.D)
+    anti = _merged_series(n1, n2, a.anticausal.B, b.anticausal.C, 0.0)
     return TwoSided(
         _rename(causal, right.input_labels, left.output_labels),
         _rename(anti, left.output_labels, right.input_labels),
     )
+
+
+def _merged_series(
+    first: control.StateSpace,
+    second: control.StateSpace,
+    b_second: np.ndarray,
+    c_first: np.ndarray,
+    d: np.ndarray | float,
+) -> control.StateSpace:
+    """``second first + (A_2, b_second, C_2, 0) + (A_1, B_1, c_first, 0) + d`` in one
+    realisation: the states of ``first`` (acting first), then those of ``second``."""
+    A1, B1, C1, D1 = matrices(first)
+    A2, B2, C2, D2 = matrices(second)
+    n1, n2 = A1.shape[0], A2.shape[0]
+    A = np.block([[A1, np.zeros((n1, n2))], [B2 @ C1, A2]])
+    B = np.vstack([B1, B2 @ D1 + np.asarray(b_second, dtype=float)])
+    C = np.hstack([D2 @ C1 + np.asarray(c_first, dtype=float), C2])
+    return make_ss(A, B, C, D2 @ D1 + d, first.dt)
 
 
 def split_adright(g1: control.StateSpace, g2: control.StateSpace) -> TwoSided:
@@ -283,6 +338,10 @@ def split_adright(g1: control.StateSpace, g2: control.StateSpace) -> TwoSided:
     so the causal part is ``(A1, B1 D2^T + A1 X C2^T, C1, D1 D2^T + C1 X C2^T)``
     (Listing B.15) and the strictly anti-causal part is ``N~`` with
     ``N = (A2, B2 D1^T + A2 X^T C1^T, C2, 0)``.
+
+    The Stein equation is solved with both factors balanced by their system matrices
+    (:func:`~cvip_sim.control.realization.system_balance`, exact powers of two), not by
+    ``A`` alone; the parts keep the realisations of the factors.
     """
     dt = require_discrete(g1, g2, names=["G1", "G2"])
     require_stable(g1, "G1")
@@ -291,7 +350,7 @@ def split_adright(g1: control.StateSpace, g2: control.StateSpace) -> TwoSided:
         raise ValueError(f"G1 G2~: G1 has {g1.ninputs} inputs but G2~ has {g2.ninputs} outputs")
     A1, B1, C1, D1 = matrices(g1)
     A2, B2, C2, D2 = matrices(g2)
-    X = stein(A1, A2.T, B1 @ B2.T)
+    X = _balanced_stein(A1, B1, C1, A2, B2, C2)
     causal = make_ss(
         A1,
         B1 @ D2.T + A1 @ X @ C2.T,
@@ -311,6 +370,20 @@ def split_adright(g1: control.StateSpace, g2: control.StateSpace) -> TwoSided:
         outputs=list(g2.output_labels),
     )
     return TwoSided(causal, anti)
+
+
+def _balanced_stein(A1, B1, C1, A2, B2, C2) -> np.ndarray:
+    """``X = A1 X A2^T + B1 B2^T`` for ``x_i = T_i x_i'`` with ``T_i`` balancing system ``i``.
+
+    ``X = T1 X' T2`` with ``X' = A1' X' A2'^T + B1' B2'^T``; the scalings are powers of
+    two, so only the solve sees the balanced matrices.
+    """
+    if A1.shape[0] == 0 or A2.shape[0] == 0:
+        return np.zeros((A1.shape[0], A2.shape[0]))
+    t1, t2 = system_balance(A1, B1, C1), system_balance(A2, B2, C2)
+    A1s, A2s = A1 / t1[:, None] * t1[None, :], A2 / t2[:, None] * t2[None, :]
+    Xs = stein(A1s, A2s.T, (B1 / t1[:, None]) @ (B2 / t2[:, None]).T, balance=False)
+    return Xs * t1[:, None] * t2[None, :]
 
 
 def split_adleft(g2: control.StateSpace, g1: control.StateSpace) -> TwoSided:
