@@ -7,8 +7,18 @@ script with that venv's python). Target: >= 10x faster, <= 1/3 of the memory, eq
 better validation VAF.
 
 Case 2: thesis scale, J = 13 roving experiments, n = 60, s = 150, m = 6, l0 = 6, lj = 3,
-N = 40000 each: ``identify_roving`` with merge IIb and (B, D) by Algorithm 1 (target
-< 60 s) and Algorithm 2 (< 5 min), peak memory < 4 GiB for both.
+N = 40000 each: ``identify_roving`` with merge IIb and (B, D) by Algorithm 1 and by
+Algorithm 2 (target < 60 s each, issue 14), peak memory < 4 GiB for both.
+
+Case 3 (issue 14): Algorithm 2 (``bd="regression"``) against Algorithm 1
+(``bd="compressed"``) in ``po_moesp`` on the system of case 1 at N = 10k / 40k / 160k
+(``--quick``: 10k / 40k), and against the Algorithm 2 it replaced (one R factor per
+output channel, regressors one sample at a time: ``tests/ident_reference.py``) run in the
+same process. The three are interleaved and the best of ``--rounds`` rounds is kept, so
+the ratios hold under load; peak memory comes from one extra traced run each. The
+validation step (x0 estimate and simulation) is timed the same way against the
+per-sample versions. Targets: Algorithm 2 within 1.5x of Algorithm 1, peak memory flat
+in N.
 
 Case 1 measures wall time without tracing and peak memory with ``tracemalloc`` (numpy
 reports its buffers to it) in a second run; case 2 (minutes) does one traced run.
@@ -16,7 +26,8 @@ Validation uses the same x0 estimate and simulation (``ident.simulate``) for eve
 
 Usage::
 
-    python benchmarks/bench_ident.py [--case 1|2|all] [--blas-threads K]
+    python benchmarks/bench_ident.py [--case 1|2|3|all] [--quick] [--rounds R]
+                                     [--blas-threads K]
 """
 
 from __future__ import annotations
@@ -31,7 +42,9 @@ import warnings
 
 def _parse() -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--case", choices=["1", "2", "all"], default="all")
+    p.add_argument("--case", choices=["1", "2", "3", "all"], default="all")
+    p.add_argument("--quick", action="store_true", help="case 3 at N = 10k and 40k only")
+    p.add_argument("--rounds", type=int, default=3, help="case 3: rounds, best kept")
     p.add_argument(
         "--blas-threads",
         type=int,
@@ -49,12 +62,16 @@ if ARGS is not None and ARGS.blas_threads:
 import numpy as np  # noqa: E402
 
 try:
-    import ident  # noqa: F401
+    import ident
 except ImportError:  # run from a venv without the project installed
     sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
+import ident.pomoesp  # noqa: E402
 from ident import RovingExperiment, identify_roving, po_moesp  # noqa: E402
 from ident.simulate import estimate_x0, lsim, vaf  # noqa: E402
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests"))
+from ident_reference import bd_regression_loop, estimate_x0_loop, lsim_loop  # noqa: E402
 
 try:
     from sippy_unipi import system_identification as sippy_identification
@@ -176,7 +193,7 @@ def case_2() -> None:
         train.append(e.segment(0, n_train))
         valid.append(e.segment(n_train, n_train + n_val))
     del y, y0
-    limits = {"compressed": 60.0, "regression": 300.0}
+    limits = {"compressed": 60.0, "regression": 60.0}  # issue 14: both under a minute
     for bd in ("compressed", "regression"):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -193,6 +210,101 @@ def case_2() -> None:
         )
 
 
+def _peak(fn, *args, **kwargs) -> float:
+    """Peak traced MiB of one run."""
+    tracemalloc.start()
+    fn(*args, **kwargs)
+    peak = tracemalloc.get_traced_memory()[1] / 2**20
+    tracemalloc.stop()
+    return peak
+
+
+def _old_algorithm_2(u, y, s, n):
+    """``po_moesp(bd="regression")`` with the per-channel, per-sample Algorithm 2."""
+    new = ident.pomoesp.bd_regression
+    ident.pomoesp.bd_regression = bd_regression_loop
+    try:
+        return po_moesp(u, y, s, n, bd="regression")
+    finally:
+        ident.pomoesp.bd_regression = new
+
+
+def _best_of(rounds: int, runs: dict) -> dict:
+    """Best wall time of every run, the runs interleaved round by round."""
+    best = dict.fromkeys(runs, np.inf)
+    for _ in range(rounds):
+        for name, fn in runs.items():
+            t0 = time.perf_counter()
+            fn()
+            best[name] = min(best[name], time.perf_counter() - t0)
+    return best
+
+
+def _case_3_row(u, y, s, n, rounds) -> None:
+    """One line of case 3: times, peaks and their ratios at ``N = len(u)``."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        runs = {
+            "alg1": lambda: po_moesp(u, y, s, n, bd="compressed"),
+            "alg2": lambda: po_moesp(u, y, s, n, bd="regression"),
+            "old2": lambda: _old_algorithm_2(u, y, s, n),
+        }
+        best = _best_of(rounds, runs)
+        peak = {name: _peak(fn) for name, fn in runs.items()}
+        new, old = runs["alg2"](), runs["old2"]()
+    a, b, c, d = new.A, new.B, new.C, new.D
+
+    def old_validation(a, b, c, d):
+        return vaf(y, lsim_loop(a, b, c, d, u, estimate_x0_loop(a, b, c, d, u, y)))
+
+    # the replaced code on its own model: the validation VAF must agree to rounding
+    v_diff = np.abs(
+        validation_vaf(a, b, c, d, u, y) - old_validation(old.A, old.B, old.C, old.D)
+    ).max()
+    val = _best_of(
+        rounds,
+        {
+            "new": lambda: validation_vaf(a, b, c, d, u, y),
+            "old": lambda: old_validation(a, b, c, d),
+        },
+    )
+    print(
+        f"{u.shape[0]:>7} | {best['alg1']:7.2f} {best['alg2']:7.2f} {best['old2']:7.2f} | "
+        f"{best['alg2'] / best['alg1']:5.2f} {best['alg2'] / best['old2']:6.3f} | "
+        f"{peak['alg1']:8.1f} {peak['alg2']:8.1f} {peak['old2']:8.1f} | "
+        f"{peak['alg2'] / peak['alg1']:5.2f} {peak['alg2'] / peak['old2']:6.3f} | "
+        f"{v_diff:9.1e} | {val['new']:8.3f} {val['old']:7.3f} {val['new'] / val['old']:6.3f}",
+        flush=True,
+    )
+
+
+def case_3(quick: bool, rounds: int) -> None:
+    sizes = (10_000, 40_000) if quick else (10_000, 40_000, 160_000)
+    print(
+        f"== Case 3: Algorithm 2 vs 1, n=12, m=6, l=9, s=75, N={sizes}, best of {rounds} "
+        "interleaved rounds ==",
+        flush=True,
+    )
+    rng = np.random.default_rng(2017)
+    n, m, l, s = 12, 6, 9, 75
+    a, b, c, d = random_system(n, m, l, rng)
+    u_all = rng.standard_normal((max(sizes), m))
+    y_all = lsim(a, b, c, d, u_all, rng.standard_normal(n))
+    y_all += 0.05 * y_all.std(axis=0) * rng.standard_normal(y_all.shape)
+    head = (
+        f"{'N':>7} | {'alg1 s':>7} {'alg2 s':>7} {'old2 s':>7} | {'2/1':>5} {'2/old':>6} | "
+        f"{'alg1 MiB':>8} {'alg2 MiB':>8} {'old2 MiB':>8} | {'2/1':>5} {'2/old':>6} | "
+        f"{'VAF 2-old':>9} | {'valid. s':>8} {'old':>7} {'ratio':>6}"
+    )
+    print(head)
+    for size in sizes:
+        _case_3_row(u_all[:size], y_all[:size], s, n, rounds)
+    print(
+        "ratios: 2/1 = new Algorithm 2 over Algorithm 1 (target <= 1.5), 2/old = new over "
+        "the replaced Algorithm 2; 'valid.' = x0 estimate + simulation, new vs per-sample"
+    )
+
+
 if __name__ == "__main__":
     print(
         f"numpy {np.__version__}, BLAS threads env: "
@@ -200,5 +312,7 @@ if __name__ == "__main__":
     )
     if ARGS.case in ("1", "all"):
         case_1()
+    if ARGS.case in ("3", "all"):
+        case_3(ARGS.quick, ARGS.rounds)
     if ARGS.case in ("2", "all"):
         case_2()

@@ -2,16 +2,19 @@
 
 Algorithm 1 (:func:`bd_compressed`) works on the compressed data of every experiment
 (Eqs. 2-57 .. 2-69); Algorithm 2 (:func:`bd_regression`) is the linear regression on the
-raw data with one initial state per experiment (Eqs. 2-70 .. 2-76), compressed by QR over
-time frames so that its memory does not depend on the number of samples.
+raw data with one initial state per experiment (Eqs. 2-70 .. 2-76). Its output channels
+share one structured regression (in the real modal basis of A), compressed by one running
+QR over time frames, so its cost is one factorisation of ``N x (n + nm + m)`` and its
+memory does not depend on the number of samples.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 
 import numpy as np
 import scipy.linalg as sla
+from scipy.signal import lfilter
 
 from ident.compress import CompressedData
 from ident.shift import observability
@@ -20,6 +23,15 @@ __all__ = ["bd_compressed", "bd_regression"]
 
 # Condition-number bound of the rank check of Eq. (2-68), as in Listing B.26.
 _RANK_COND = 1e3
+# Algorithm 2 regresses in the real modal basis of A up to this condition number of the
+# basis (the error it adds is about cond * eps); a near-defective A falls back to the
+# regressors in the given basis, one R factor per output channel (slower, same result).
+_MODAL_COND = 1e5
+# Doubles per time frame of Algorithm 2's regressors: memory independent of N.
+_FRAME_ELEMENTS = 4_000_000
+_FRAME_ROWS = 8192
+# Samples per block of the lifted recursion of the fallback's regressors.
+_SUB_BLOCK = 32
 
 
 def _qr_r(a: np.ndarray) -> np.ndarray:
@@ -151,6 +163,294 @@ def bd_compressed(a: np.ndarray, c: np.ndarray, data: CompressedData) -> tuple[n
     return theta[:n], theta[n:]
 
 
+def _frame_length(frame: int | None, n_samples: int, row_width: int, qr_width: int) -> int:
+    """Samples per frame: ``frame``, or about ``_FRAME_ELEMENTS`` doubles of regressors."""
+    if frame is None:
+        # A few thousand rows: long enough that re-factoring the accumulated R (qr_width
+        # rows per frame) is a small overhead, short enough to stay in cache.
+        frame = max(2 * qr_width, min(_FRAME_ROWS, _FRAME_ELEMENTS // max(row_width, 1)))
+    if frame < 1:
+        raise ValueError(f"frame must be a positive number of samples, got {frame}")
+    return int(min(frame, max(n_samples, 1)))
+
+
+def _modal_basis(a: np.ndarray) -> tuple[np.ndarray, list[tuple[int, int, complex]]] | None:
+    """Real block-modal basis ``V`` of ``A`` and its blocks, or None if ill-conditioned.
+
+    ``A V = V blkdiag(lambda_i or [[Re z, Im z], [-Im z, Re z]])``: one column per real
+    eigenvalue, the real and imaginary parts of the eigenvector of ``z`` (``Im z > 0``)
+    for a complex pair. Returns ``(V, [(first column, size, eigenvalue), ...])``.
+    """
+    n = a.shape[0]
+    lam, vec = sla.eig(a, check_finite=False)
+    v = np.empty((n, n))
+    blocks = []
+    i = 0
+    while i < n:
+        if lam[i].imag == 0.0:
+            v[:, i] = vec[:, i].real
+            blocks.append((i, 1, lam[i]))
+            i += 1
+        else:  # LAPACK puts the eigenvalue with the positive imaginary part first
+            x = vec[:, i] * np.exp(-0.5j * np.angle(vec[:, i] @ vec[:, i]))
+            # the phase makes Re x and Im x orthogonal: the best-conditioned real pair
+            v[:, i], v[:, i + 1] = x.real, x.imag
+            blocks.append((i, 2, lam[i]))
+            i += 2
+    if not np.isfinite(v).all() or np.linalg.cond(v) > _MODAL_COND:
+        return None
+    return v, blocks
+
+
+def _check_finite(r: np.ndarray, a: np.ndarray, n_samples: int) -> None:
+    if not np.isfinite(r).all():
+        rho = np.max(np.abs(np.linalg.eigvals(a))) if a.size else 0.0
+        raise ValueError(
+            f"the regressors of Algorithm 2 overflow: A has spectral radius {rho:.4g} and "
+            f"C A^k grows without bound over {n_samples} samples (or the data are not "
+            "finite); stabilise A (stabilize=True) or check the data"
+        )
+
+
+def _output_columns(ys: Sequence[np.ndarray], start: int, stop: int, l0: int) -> np.ndarray:
+    """Outputs of a frame: reference channel i of experiment j at column ``i J + j``,
+    then the roving channels experiment by experiment."""
+    ref = [y[start:stop, i] for i in range(l0) for y in ys]
+    rov = [y[start:stop, q] for y in ys for q in range(l0, y.shape[1])]
+    return np.column_stack(ref + rov) if ref or rov else np.zeros((stop - start, 0))
+
+
+def _modal_compress(
+    a: np.ndarray,
+    c: np.ndarray,
+    u: np.ndarray,
+    ys: Sequence[np.ndarray],
+    l0: int,
+    frame: int | None,
+    basis: tuple[np.ndarray, list[tuple[int, int, complex]]],
+) -> tuple[np.ndarray, np.ndarray]:
+    """Channel equations ``M_v theta_jv = z_jv`` from one structured regression.
+
+    In the real modal basis of ``A`` (``x = V x~``) the regressor row of output ``v`` is
+    ``[E(k) K_v | F_1(k) K_v .. F_m(k) K_v | u(k)^T]`` with the shared signals
+    ``E(k) = z^k`` (per mode) and ``F_a(k) = sum_{tau<k} z^(k-1-tau) u_a(tau)`` and the
+    channel's ``K_v = blkdiag(c~_v)`` (``c~_v = c_v V`` as a real scalar or rotation
+    block per mode). One running R factor of ``W = [E | F | U | Y]`` over time frames
+    (``R <- qr([R; W_frame])``) then serves every channel: ``M_v = R_W G_v``,
+    ``z_jv = (Q^T y_jv)``.
+    """
+    v_basis, blocks = basis
+    n_samples, m = u.shape
+    n = a.shape[0]
+    nm = n * m
+    width = n + nm + m
+    n_out = sum(y.shape[1] for y in ys)
+    frame = _frame_length(frame, n_samples, width + n_out, width + n_out)
+    z = np.array([blk[2] for blk in blocks], dtype=complex)
+    zt = np.empty((frame, z.size), dtype=complex)  # z^t within a frame, t < frame
+    zt[0], zt[1:] = 1.0, z
+    zt = np.cumprod(zt, axis=0)  # repeated multiplication, as C A^k is built
+    z_frame = zt[-1] * z
+    zk = np.ones_like(z)  # z^(frame start)
+    states = [np.zeros((1, m), dtype=complex if size == 2 else float) for _, size, _ in blocks]
+    acc = np.zeros((0, width + n_out))
+    for start in range(0, n_samples, frame):
+        stop = min(n_samples, start + frame)
+        f = stop - start
+        uf = u[start:stop]
+        powers = zt[:f] * zk
+        rows = np.empty((f, width + n_out))
+        filt = rows[:, n : n + nm].reshape(f, m, n)
+        for b, (col, size, lam) in enumerate(blocks):
+            if size == 1:
+                rows[:, col] = powers[:, b].real
+                coef = lam.real
+            else:
+                rows[:, col], rows[:, col + 1] = powers[:, b].real, powers[:, b].imag
+                coef = lam
+            if m:
+                # x(k+1) = z x(k) + u(k), x(k) out: the filter z^-1 / (1 - z z^-1)
+                out, states[b] = lfilter([0.0, 1.0], [1.0, -coef], uf, axis=0, zi=states[b])
+                filt[:, :, col] = out.real
+                if size == 2:
+                    filt[:, :, col + 1] = out.imag
+        rows[:, n + nm : width] = uf
+        rows[:, width:] = _output_columns(ys, start, stop, l0)
+        acc = _qr_r(np.vstack([acc, rows]))
+        zk = zk * z_frame
+    _check_finite(acc, a, n_samples)
+    r_w = np.zeros((width, width + n_out))
+    r_w[: min(width, acc.shape[0])] = acc[:width]
+    ct = c @ v_basis
+    lv = c.shape[0]
+    k_mat = np.zeros((lv, n, n))
+    for col, size, _ in blocks:
+        k_mat[:, col, col] = ct[:, col]
+        if size == 2:
+            k_mat[:, col, col + 1] = ct[:, col + 1]
+            k_mat[:, col + 1, col] = -ct[:, col + 1]
+            k_mat[:, col + 1, col + 1] = ct[:, col]
+    mats = np.empty((lv, width, width))
+    mats[:, :, :n] = r_w[:, :n] @ k_mat
+    mats[:, :, n : n + nm] = (
+        r_w[None, :, n : n + nm].reshape(1, width, m, n) @ k_mat[:, None]
+    ).reshape(lv, width, nm)
+    mats[:, :, n + nm :] = r_w[:, n + nm : width]
+    return mats, r_w[:, width:]
+
+
+def _state_regressors(
+    a: np.ndarray, c: np.ndarray, u: np.ndarray, frame: int
+) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
+    """Frames ``(start, C A^k, C Xi(k))`` of Eq. (2-70) in the given state basis.
+
+    ``Xi(k) = sum_{tau<k} u(tau)^T (x) A^(k-1-tau)`` is advanced by a lifted recursion
+    over blocks of ``L`` samples (``Xi_{i+1} = A^L Xi_i + sum_s u(iL+s)^T (x) A^(L-1-s)``);
+    inside a block ``C Xi(iL+t) = C A^t Xi_i + sum_{s<t} u(iL+s)^T (x) C A^(t-1-s)`` is one
+    batched product with a Toeplitz array, so the Python loop runs once per block.
+    """
+    n_samples, m = u.shape
+    n, lv = a.shape[0], c.shape[0]
+    nm = n * m
+    big = _SUB_BLOCK
+    obs = observability(a, c, big).reshape(big, lv, n)  # C A^t
+    apow = observability(a, np.eye(n), big).reshape(big, n, n)[::-1]  # A^(L-1-s)
+    toep = np.zeros((big, big, lv * n))  # [s, t] -> C A^(t-1-s), s < t
+    for lag in range(1, big):
+        s = np.arange(big - lag)
+        toep[s, s + lag] = obs[lag - 1].ravel()
+    obs2 = obs.reshape(big * lv, n)
+    a_big = np.linalg.matrix_power(a, big)
+    xi = np.zeros((n, nm))
+    p = np.eye(n)
+    for start in range(0, n_samples, frame):
+        f = min(n_samples, start + frame) - start
+        nsub = -(-f // big)
+        ub = np.zeros((nsub * big, m))
+        ub[:f] = u[start : start + f]
+        ub = ub.reshape(nsub, big, m)
+        # (m, nsub, L lv n) -> (nsub, L, lv, m, n): the in-block convolution
+        conv = np.matmul(ub.transpose(2, 0, 1), toep.reshape(big, -1))
+        phib = (
+            conv.reshape(m, nsub, big, lv, n).transpose(1, 2, 3, 0, 4).reshape(nsub, big, lv, nm)
+        )
+        drive = np.einsum("isa,snk->inak", ub, apow).reshape(nsub, n, nm)
+        cak = np.empty((nsub, big, lv, n))
+        for i in range(nsub):
+            free = obs2 @ np.hstack([p, xi])
+            cak[i] = free[:, :n].reshape(big, lv, n)
+            phib[i] += free[:, n:].reshape(big, lv, nm)
+            xi = a_big @ xi + drive[i]
+            p = p @ a_big
+        yield start, cak.reshape(-1, lv, n)[:f], phib.reshape(-1, lv, nm)[:f]
+
+
+def _direct_compress(
+    a: np.ndarray,
+    c: np.ndarray,
+    u: np.ndarray,
+    ys: Sequence[np.ndarray],
+    l0: int,
+    frame: int | None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Channel equations from one running R factor per output channel (Eqs. 2-74 .. 2-76).
+
+    The fallback for a near-defective ``A`` (no well-conditioned modal basis): a reference
+    channel has the same regressors in every experiment and is compressed once with the
+    ``J`` outputs as right-hand sides.
+    """
+    n_samples, m = u.shape
+    n, lv, n_exp = a.shape[0], c.shape[0], len(ys)
+    nm = n * m
+    width = n + nm + m
+    frame = _frame_length(frame, n_samples, lv * (n + nm), width + n_exp)
+    frame = -(-frame // _SUB_BLOCK) * _SUB_BLOCK
+    r_ch = [np.zeros((0, width + (n_exp if v < l0 else 1))) for v in range(lv)]
+    for start, cak, phib in _state_regressors(a, c, u, frame):
+        stop = start + cak.shape[0]
+        uf = u[start:stop]
+        for v in range(lv):
+            if v < l0:
+                outs = np.stack([y[start:stop, v] for y in ys], axis=1)
+            else:
+                j, q = divmod(v - l0, (lv - l0) // n_exp)
+                outs = ys[j][start:stop, l0 + q, None]
+            block = np.hstack([cak[:, v], phib[:, v], uf, outs])
+            r_ch[v] = _qr_r(np.vstack([r_ch[v], block]))
+    for r in r_ch:
+        _check_finite(r, a, n_samples)
+    mats = np.zeros((lv, width, width))
+    rhs = np.zeros((width, sum(y.shape[1] for y in ys)))
+    for v, r in enumerate(r_ch):
+        k = min(r.shape[0], width)
+        mats[v, :k] = r[:k, :width]
+        cols = slice(v * n_exp, (v + 1) * n_exp) if v < l0 else l0 * n_exp + v - l0
+        rhs[:k, cols] = r[:k, width:] if v < l0 else r[:k, width]
+    return mats, rhs
+
+
+def _solve_channels(
+    mats: np.ndarray, rhs: np.ndarray, n: int, m: int, l0: int, n_exp: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(vec B, D, x0_j)`` from the channel equations ``M_v theta_jv = z_jv`` (Eq. 2-73).
+
+    ``M_v`` is upper triangular in its ``x0`` columns, so only its first ``n`` rows hold
+    ``x0``; the others are stacked directly (a reference channel's rows are the same in
+    every experiment: once, times ``sqrt(J)``, with the mean right-hand side, which has
+    the same least-squares solution). Per experiment, ``x0_j`` is eliminated from the
+    first rows of its channels by a QR with its columns first; the remaining equations
+    in ``[vec(B), vec(D^T)]`` are solved together.
+    """
+    lv, width = mats.shape[0], mats.shape[1]
+    nm = n * m
+    lj = (lv - l0) // n_exp
+    nglob = nm + lv * m
+    ncols_j = n + nm + (l0 + lj) * m
+
+    def column(j: int, v: int) -> int:
+        return v * n_exp + j if v < l0 else l0 * n_exp + v - l0
+
+    eq = []
+    for v in range(lv):
+        low = np.zeros((width - n, nglob + 1))
+        low[:, :nm] = mats[v, n:, n : n + nm]
+        low[:, nm + v * m : nm + (v + 1) * m] = mats[v, n:, n + nm :]
+        if v < l0:
+            low[:, -1] = rhs[n:, v * n_exp : (v + 1) * n_exp].mean(axis=1)
+            low *= np.sqrt(n_exp)
+        else:
+            low[:, -1] = rhs[n:, column(0, v)]
+        eq.append(low)
+    heads = []
+    for j in range(n_exp):
+        rows_j = [*range(l0), *range(l0 + j * lj, l0 + (j + 1) * lj)]
+        top = np.zeros((len(rows_j) * n, ncols_j + 1))
+        for p, v in enumerate(rows_j):
+            blk = top[p * n : (p + 1) * n]
+            blk[:, : n + nm] = mats[v, :n, : n + nm]
+            blk[:, n + nm + p * m : n + nm + (p + 1) * m] = mats[v, :n, n + nm :]
+            blk[:, -1] = rhs[:n, column(j, v)]
+        rj = _qr_r(top)
+        heads.append((rows_j, rj[:n]))
+        rest = rj[n:]
+        glob = np.zeros((rest.shape[0], nglob + 1))
+        glob[:, :nm] = rest[:, n : n + nm]
+        for p, v in enumerate(rows_j):
+            glob[:, nm + v * m : nm + (v + 1) * m] = rest[:, n + nm + p * m : n + nm + (p + 1) * m]
+        glob[:, -1] = rest[:, -1]
+        eq.append(glob)
+    r = _qr_r(np.vstack(eq))
+    theta = sla.lstsq(r[:, :nglob], r[:, nglob], check_finite=False, lapack_driver="gelsy")[0]
+    d = theta[nm:].reshape(lv, m)
+    x0 = np.empty((n_exp, n))
+    for j, (rows_j, head) in enumerate(heads):
+        known = np.concatenate([theta[:nm], d[rows_j].ravel()])
+        x0[j] = sla.solve_triangular(
+            head[:, :n], head[:, -1] - head[:, n:ncols_j] @ known, check_finite=False
+        )
+    return theta[:nm], d, x0
+
+
 def bd_regression(
     a: np.ndarray,
     c: np.ndarray,
@@ -174,7 +474,7 @@ def bd_regression(
     l0 : int
         Number of reference outputs.
     frame : int, optional
-        Samples per QR frame; the default keeps each frame's regressors near 512 MB.
+        Samples per QR frame; the default keeps each frame near 32 MB.
 
     Returns
     -------
@@ -183,20 +483,32 @@ def bd_regression(
     x0 : ndarray, shape (J, n)
         Initial state of every experiment.
 
+    Raises
+    ------
+    ValueError
+        If the shapes do not fit or ``A`` / ``C`` are not finite.
+
     Notes
     -----
-    For scalar output ``i`` of experiment ``j`` (Eqs. 2-70, 2-71)
-    ``y_i(k) = C_i A^k x0_j + sum_tau (u(tau)^T (x) C_i A^{k-1-tau}) vec(B) + u(k)^T D_i^T``.
-    The regressors of ``vec(B)`` are ``C_i Xi(k)`` with the ``n x nm`` state sequence
-    ``Xi(k+1) = A Xi(k) + u(k)^T (x) I_n`` [Haverkamp 2001]. Every scalar signal's rows
-    are QR-compressed frame by frame, ``R <- qr([R; Phi_frame | psi_frame])``
-    (Eqs. 2-74 .. 2-76), and the final ``R`` factors are wired into the global system
-    with columns ``[x0_1 .. x0_J, vec(B), vec(D^T)]`` (Eq. 2-73). A reference channel
-    has the same regressors in every experiment, so it is compressed once with the
-    ``J`` experiments' outputs as right-hand sides. Each experiment's initial state is
-    then eliminated by a QR with its columns first, and the remaining equations in
-    ``[vec(B), vec(D^T)]`` are solved together. Memory is ``O(frame l n m)``,
-    independent of ``N``.
+    For scalar output ``v`` of experiment ``j`` (Eqs. 2-70, 2-71)
+    ``y_v(k) = C_v A^k x0_j + sum_tau (u(tau)^T (x) C_v A^(k-1-tau)) vec(B) + u(k)^T D_v^T``,
+    stacked over all experiments with the columns ``[x0_1 .. x0_J, vec(B), vec(D^T)]``
+    (Eq. 2-73); each experiment contributes the channels it recorded.
+
+    All output channels share one structured regression: in the real modal basis of
+    ``A`` (``A = V Lambda V^{-1}``, ``x~ = V^{-1} x``) the regressors of channel ``v``
+    are ``W(k) G_v`` with ``W(k) = [z^k | sum_tau z^(k-1-tau) u(tau)^T | u(k)^T]``
+    shared by every channel (one column per mode and input, the modes run by a compiled
+    first-order filter) and ``G_v`` a block-diagonal matrix of the channel's ``C V``.
+    ``W`` and all outputs are QR-compressed over time frames of bounded length,
+    ``R <- qr([R; W_frame | Y_frame])`` (Eqs. 2-74 .. 2-76), so one factorisation of
+    ``N x (n + nm + m)`` replaces one per channel and memory does not grow with ``N``. A
+    running R factor rather than accumulated normal equations keeps the condition number
+    of the regression instead of squaring it. Each ``x0_j`` is then eliminated by a QR
+    with its columns first and ``[vec(B), vec(D^T)]`` solved together. When ``V`` is
+    ill-conditioned (near-defective ``A``) the regressors are built in the given basis
+    by a lifted block recursion and compressed channel by channel (the same solution,
+    more work).
 
     References
     ----------
@@ -206,97 +518,30 @@ def bd_regression(
     a = np.asarray(a, dtype=float)
     c = np.asarray(c, dtype=float)
     u = np.asarray(u, dtype=float)
-    n = a.shape[0]
-    n_samples, m = u.shape
     n_exp = len(ys)
     if n_exp == 0 or u.ndim != 2:
         raise ValueError("need u of shape (N, m) and at least one output sequence in ys")
+    n = a.shape[0]
+    if a.shape != (n, n) or c.ndim != 2 or c.shape[1] != n:
+        raise ValueError(f"need a square A and C with n columns, got {a.shape} and {c.shape}")
+    if not (np.isfinite(a).all() and np.isfinite(c).all()):
+        raise ValueError("A and C must be finite")
     ys = [np.asarray(y, dtype=float) for y in ys]
     lj = ys[0].shape[1] - l0
     for j, y in enumerate(ys):
         if y.shape != (u.shape[0], l0 + lj):
             raise ValueError(f"ys[{j}] has shape {y.shape}, expected {(u.shape[0], l0 + lj)}")
     _pool_rows(c, l0, lj, n_exp)  # checks the row count of C
-    lv = c.shape[0]
-    nm = n * m
-    width = n + nm + m  # unknowns of one scalar signal: x0_j, vec(B), D_i
-    if frame is None:
-        # About 512 MB of regressors per frame; long frames keep the re-factoring of the
-        # accumulated R (width rows per frame) a small overhead.
-        frame = int(min(max(1024, 6.4e7 // max(lv * (nm + n), 1)), max(n_samples, 1)))
-
-    r_ref = [np.zeros((0, width + n_exp)) for _ in range(l0)]
-    r_rov = [[np.zeros((0, width + 1)) for _ in range(lj)] for _ in range(n_exp)]
-    xi = np.zeros((n, nm))
-    c_ak = c.copy()  # C A^k at the frame start
-    # Xi(k+1) = A Xi(k) + u(k)^T (x) I_n: u_a(k) enters entry (b, a n + b).
-    diag_r, diag_c = np.tile(np.arange(n), m), np.arange(nm)
-    for start in range(0, n_samples, frame):
-        stop = min(n_samples, start + frame)
-        f = stop - start
-        uf = u[start:stop]
-        phib = np.empty((f, lv, nm))  # regressors of vec(B) for every virtual output
-        cak = np.empty((f, lv, n))  # C A^(start+t), regressors of x0
-        for t in range(f):
-            phib[t] = c @ xi
-            cak[t] = c_ak
-            xi = a @ xi
-            xi[diag_r, diag_c] += np.repeat(uf[t], n)
-            c_ak = c_ak @ a
-        for i in range(l0):
-            outs = np.stack([ys[j][start:stop, i] for j in range(n_exp)], axis=1)
-            block = np.hstack([cak[:, i], phib[:, i], uf, outs])
-            r_ref[i] = _qr_r(np.vstack([r_ref[i], block]))
-        for j in range(n_exp):
-            for q in range(lj):
-                v = l0 + j * lj + q
-                block = np.hstack([cak[:, v], phib[:, v], uf, ys[j][start:stop, l0 + q, None]])
-                r_rov[j][q] = _qr_r(np.vstack([r_rov[j][q], block]))
-        del phib, cak
-
-    # Per experiment, eliminate x0_j by a QR with its columns first: rows n: of that R
-    # are the x0-free equations in [vec(B), D_0, D_j]; the first n rows give x0_j by
-    # back substitution. The global system then has only nm + lv m unknowns.
-    ncols_j = n + nm + (l0 + lj) * m
-    eq_rows, eq_rhs, heads = [], [], []
-    for j in range(n_exp):
-        parts = []
-        for i in range(l0):
-            r = r_ref[i]
-            k = min(r.shape[0], width)
-            blk = np.zeros((k, ncols_j + 1))
-            blk[:, : n + nm] = r[:k, : n + nm]
-            blk[:, n + nm + i * m : n + nm + (i + 1) * m] = r[:k, n + nm : width]
-            blk[:, -1] = r[:k, width + j]
-            parts.append(blk)
-        for q in range(lj):
-            r = r_rov[j][q]
-            k = min(r.shape[0], width)
-            blk = np.zeros((k, ncols_j + 1))
-            blk[:, : n + nm] = r[:k, : n + nm]
-            col = n + nm + (l0 + q) * m
-            blk[:, col : col + m] = r[:k, n + nm : width]
-            blk[:, -1] = r[:k, width]
-            parts.append(blk)
-        rj = _qr_r(np.vstack(parts))
-        heads.append(rj[:n])
-        rest = rj[n:]
-        glob = np.zeros((rest.shape[0], nm + lv * m))
-        glob[:, :nm] = rest[:, n : n + nm]
-        glob[:, nm : nm + l0 * m] = rest[:, n + nm : n + nm + l0 * m]
-        v0 = nm + (l0 + j * lj) * m
-        glob[:, v0 : v0 + lj * m] = rest[:, n + nm + l0 * m : ncols_j]
-        eq_rows.append(glob)
-        eq_rhs.append(rest[:, -1])
-    theta = sla.lstsq(
-        np.vstack(eq_rows), np.concatenate(eq_rhs), check_finite=False, lapack_driver="gelsy"
-    )[0]
-    b = theta[:nm].reshape(m, n).T
-    d = theta[nm:].reshape(lv, m)
-    x0 = np.empty((n_exp, n))
-    for j, head in enumerate(heads):
-        rows_j = np.r_[0:l0, l0 + j * lj : l0 + (j + 1) * lj]
-        known = np.concatenate([theta[:nm], d[rows_j].ravel()])
-        rhs = head[:, -1] - head[:, n:ncols_j] @ known
-        x0[j] = sla.solve_triangular(head[:, :n], rhs, check_finite=False)
-    return b, d, x0
+    m = u.shape[1]
+    basis = _modal_basis(a) if n else (np.zeros((0, 0)), [])
+    # An unstable A makes C A^k overflow; that is reported by _check_finite, by name.
+    with np.errstate(over="ignore", invalid="ignore"):
+        if basis is not None:
+            mats, rhs = _modal_compress(a, c, u, ys, l0, frame, basis)
+            v_basis = basis[0]
+        else:
+            mats, rhs = _direct_compress(a, c, u, ys, l0, frame)
+            v_basis = np.eye(n)
+    vec_b, d, x0 = _solve_channels(mats, rhs, n, m, l0, n_exp)
+    b = v_basis @ vec_b.reshape(m, n).T
+    return b, d, x0 @ v_basis.T
