@@ -16,8 +16,14 @@ RovingExperiment, check_campaign
     The in-memory form of a roving experiment.
 compress, merge, bd_compressed, bd_regression, ac_from_observability
     The steps of the pipeline, for users who want to inspect or replace one.
+scan_orders, OrderScan, stabilisation_diagram, StabilisationDiagram, MergeBasis
+    Order from the data: held-out validation, AIC/BIC, thesis 4-2-2's unexplained share.
+check_reference_observability, ObservabilityCheck, unexplained_shares
+    The reference observability assumption of the merge, measured (thesis 2-2-5).
 estimate_x0, lsim, vaf, vaf_table
     Validation.
+fit_percent, compare_frequency_response, compare_roving_model
+    Validation beyond VAF: normalised RMS fit, frequency-response error (ident.validation).
 save_roving_model, load_roving_model, load_roving_file
     A RovingModel to ``.npz`` and back, with everything it recorded and its preprocessing.
 """
@@ -31,8 +37,20 @@ from ident.hankel import (
     global_obsv_permutation,
     hankel_gramian,
 )
-from ident.merge import MergeResult, merge
-from ident.pomoesp import PoMoespResult, po_moesp
+from ident.merge import MergeResult, ScalingConditionWarning, merge
+from ident.merge_scan import MergeBasis
+from ident.observability import (
+    ObservabilityCheck,
+    check_reference_observability,
+    unexplained_shares,
+)
+from ident.order_selection import (
+    OrderScan,
+    StabilisationDiagram,
+    scan_orders,
+    stabilisation_diagram,
+)
+from ident.pomoesp import KalmanGainWarning, PoMoespResult, po_moesp
 from ident.roving import (
     ReferenceObservabilityWarning,
     RovingModel,
@@ -48,19 +66,26 @@ from ident.roving_file import (
 )
 from ident.shift import StabilityWarning, ac_from_observability
 from ident.simulate import estimate_x0, lsim, vaf, vaf_table
+from ident.validation import compare_frequency_response, compare_roving_model, fit_percent
 
 __version__ = "0.1.0"
 
 __all__ = [
     "CompressedData",
     "CompressionWarning",
+    "KalmanGainWarning",
+    "MergeBasis",
     "MergeResult",
+    "ObservabilityCheck",
+    "OrderScan",
     "PoMoespResult",
     "ReferenceObservabilityWarning",
     "RovingExperiment",
     "RovingModel",
     "RovingModelFile",
     "RovingSettings",
+    "ScalingConditionWarning",
+    "StabilisationDiagram",
     "StabilityWarning",
     "ac_from_observability",
     "bd_compressed",
@@ -68,8 +93,12 @@ __all__ = [
     "block_hankel",
     "block_hankel_permutation",
     "check_campaign",
+    "check_reference_observability",
+    "compare_frequency_response",
+    "compare_roving_model",
     "compress",
     "estimate_x0",
+    "fit_percent",
     "global_obsv_permutation",
     "hankel_gramian",
     "identify_roving",
@@ -80,6 +109,9 @@ __all__ = [
     "po_moesp",
     "roving_singular_values",
     "save_roving_model",
+    "scan_orders",
+    "stabilisation_diagram",
+    "unexplained_shares",
     "vaf",
     "vaf_table",
 ]

@@ -24,8 +24,11 @@ from ident.hankel import hankel_gramian
 
 __all__ = ["CompressedData", "CompressionWarning", "compress"]
 
-# A Cholesky pivot below this fraction of the largest one means the Gramian has lost
-# about 12 of its 16 digits: the factor would only be accurate to ~1e-6 relative.
+# A Cholesky pivot below this fraction of its own row's norm (the square root of the
+# Gramian's diagonal entry) means that row is within ~1e-6 of the span of the rows before
+# it: the Gramian has lost about 12 of its 16 digits there. The test is relative per row,
+# so a change of units of any channel (a diagonal scaling of the Gramian, which scales
+# its Cholesky factor's rows the same way) never changes the compression path.
 _PIVOT_RTOL = 1e-6
 # Rows of the Hankel matrix processed per RQ frame (times the row width, in doubles).
 _FRAME_ELEMENTS = 4_000_000
@@ -124,6 +127,18 @@ def _index_y(s: int, l0: int, lj: int) -> np.ndarray:
     return np.concatenate(parts)
 
 
+def _pivots_ok(factor: np.ndarray, gram: np.ndarray) -> bool:
+    """Every Cholesky pivot is above ``_PIVOT_RTOL`` times its own row's norm.
+
+    ``factor[i, i]**2`` is what is left of row ``i`` of the data after projecting it on
+    the rows before it, ``gram[i, i]`` its whole energy: their ratio does not depend on
+    the units of any channel (thesis Eq. 2-18 with the rows scaled).
+    """
+    pivots = np.diag(factor)
+    norms = np.sqrt(np.maximum(np.diag(gram), 0.0))
+    return bool(np.all(pivots > _PIVOT_RTOL * norms))
+
+
 def _rq_factor(w: np.ndarray, s2: int, order: np.ndarray, ncols: int) -> np.ndarray:
     """Lower-triangular ``L`` with ``H[order] = L Q``, by QR of ``H^T`` in time frames.
 
@@ -172,7 +187,8 @@ def compress(
     method : {"auto", "cholesky", "rq"}
         ``"auto"`` uses the Gramian's Cholesky factor and falls back to RQ (with a
         :class:`CompressionWarning`) where a pivot is not positive or below ``1e-6``
-        of the largest; ``"cholesky"`` raises instead of falling back; ``"rq"`` always
+        of the norm of its own Hankel row (so the choice does not depend on the units of
+        any channel); ``"cholesky"`` raises instead of falling back; ``"rq"`` always
         factors the data.
 
     Returns
@@ -268,8 +284,7 @@ def compress(
             l_uu = sla.cholesky(g_uu, lower=True, check_finite=False)
         except np.linalg.LinAlgError:
             l_uu = None
-        d = np.diag(l_uu) if l_uu is not None else np.zeros(1)
-        if l_uu is None or d.min() <= _PIVOT_RTOL * d.max():
+        if l_uu is None or not _pivots_ok(l_uu, g_uu):
             raise ValueError(
                 "the input is not persistently exciting of order 2s: its Hankel Gramian "
                 "is singular (repeated or linearly dependent input channels, or too "
@@ -290,9 +305,7 @@ def compress(
             schur = g_yy
         try:
             l_yy = sla.cholesky(schur, lower=True, check_finite=False)
-            dy = np.diag(l_yy)
-            scale = max(np.sqrt(np.max(np.diag(g_yy))), np.max(np.diag(l_uu), initial=0.0))
-            ok = dy.min() > _PIVOT_RTOL * scale
+            ok = _pivots_ok(l_yy, g_yy)
         except np.linalg.LinAlgError:
             ok = False
         if not ok:

@@ -16,6 +16,7 @@ explained by the state that the reference pool observes (see :func:`merge`).
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,9 +26,20 @@ from ident.compress import CompressedData
 from ident.factorise import local_factorisation, reference_factorisation, svd
 from ident.hankel import global_obsv_permutation
 
-__all__ = ["MERGE_METHODS", "MergeResult", "merge"]
+__all__ = ["MERGE_METHODS", "MergeResult", "ScalingConditionWarning", "merge"]
 
 MERGE_METHODS = ("Ia", "Ib", "IIa", "IIb")
+
+# Condition number of the reference observability matrix above which Ia's change of basis
+# (Eq. 2-28) warns: a relative error e in O^(0|j) becomes up to cond * e in T^(1|j), so at
+# 100 an estimate good to 1 % may give a basis wrong by 100 %. Measured: observable random
+# systems at 5 % output noise stay below 7 (median 3); a mode that the reference pool does
+# not see (tests' hidden_mode_campaign, 2 % noise) gives 490-580.
+_SCALING_COND = 100.0
+
+
+class ScalingConditionWarning(UserWarning):
+    """Algorithm Ia's change of basis (thesis Eq. 2-28) is badly conditioned."""
 
 
 @dataclass(frozen=True)
@@ -60,6 +72,9 @@ class MergeResult:
 
 def _right_pinv(x: np.ndarray, xi: np.ndarray) -> np.ndarray:
     """``x @ xi^dagger`` for a full-row-rank ``xi`` (least squares, Lemma 2)."""
+    if x.shape[0] == 0:
+        # No roving channels (lj = 0): LAPACK's gelsy rejects an empty right-hand side.
+        return np.zeros((0, xi.shape[0]))
     return sla.lstsq(xi.T, x.T, check_finite=False, lapack_driver="gelsy")[0].T
 
 
@@ -93,6 +108,27 @@ def _unexplained(rov: np.ndarray, xi: np.ndarray) -> float:
         sigma2 = np.sum(sv[k:] ** 2) / ((r - k) * (c - k))
         excess -= sigma2 * (np.sqrt(r) + np.sqrt(c)) ** 2
     return float(np.sqrt(max(excess, 0.0)) / norm)
+
+
+def _check_scaling(o0: np.ndarray, j: int, base: int) -> None:
+    """Warn when ``O_s^(0|j)`` of Eq. (2-28) is badly conditioned (see ``_SCALING_COND``).
+
+    Its columns are the reference part of experiment ``j``'s local basis: a state that
+    the reference pool observes only weakly makes them nearly dependent, and the
+    least-squares change of basis then amplifies the estimation error of
+    ``O_s^(0|j)`` by up to its condition number.
+    """
+    cond = float(np.linalg.cond(o0)) if o0.size else 0.0
+    if not cond <= _SCALING_COND:  # also catches inf/nan of a rank-deficient block
+        warnings.warn(
+            f"Algorithm Ia: the reference observability matrix of experiment {j} has "
+            f"condition number {cond:.3g} (> {_SCALING_COND:g}), so its change of basis "
+            f"to experiment {base} (thesis Eq. 2-28) amplifies estimation errors by up to "
+            "that factor: some state is barely observable from the reference pool in this "
+            "experiment; use merge='IIa'/'IIb', another base, or a lower order",
+            ScalingConditionWarning,
+            stacklevel=3,
+        )
 
 
 def _rank_pinv_apply(x: np.ndarray, mat: np.ndarray, n: int) -> np.ndarray:
@@ -180,6 +216,7 @@ def merge(data: CompressedData, n: int, method: str = "IIb", *, base: int = 0) -
                 if j == base:
                     rov_blocks.append(oj)
                 else:
+                    _check_scaling(o0, j, base)
                     scale = sla.lstsq(o0, o0_base, check_finite=False, lapack_driver="gelsy")[0]
                     rov_blocks.append(oj @ scale)
             stacked = np.vstack([o0_base, *rov_blocks])

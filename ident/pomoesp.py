@@ -31,6 +31,7 @@ from ident.hankel import hankel_gramian
 from ident.shift import StabilityWarning, ac_from_observability
 
 __all__ = [
+    "KalmanGainWarning",
     "OutputOnlyModel",
     "PoMoespResult",
     "candidate_orders",
@@ -39,6 +40,10 @@ __all__ = [
     "po_moesp_output_only",
     "select_order",
 ]
+
+
+class KalmanGainWarning(UserWarning):
+    """The Riccati solve failed; ``K`` is the suboptimal regression gain ``S R^-1``."""
 
 
 @dataclass(frozen=True)
@@ -89,7 +94,9 @@ def _kalman_output_only(
     ``w = x(k+s+1) - A x(k+s)`` and ``v = y(k+s) - C x(k+s)`` follow from the Hankel
     Gramian with ``s + 1`` block rows. ``K`` solves the Riccati equation of
     ``(A, C, Q_w, S_wv, R_v)`` [Van Overschee & De Moor 1996, §4.3]; if it has no
-    stabilising solution, ``K = S_wv R_v^{-1}`` (the regression of ``w`` on ``v``).
+    stabilising solution, ``K = S_wv R_v^{-1}`` (the regression of ``w`` on ``v``) with a
+    :class:`KalmanGainWarning` that names the reason; a singular ``R_v`` raises
+    ``ValueError``.
     """
     n = a.shape[0]
     l = c.shape[0]
@@ -109,9 +116,24 @@ def _kalman_output_only(
         p = sla.solve_discrete_are(a.T, c.T, q, r, s=sw)
         re = c @ p @ c.T + r
         k = sla.solve(re, (a @ p @ c.T + sw).T, assume_a="pos").T
-    except (np.linalg.LinAlgError, ValueError):
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        warnings.warn(
+            f"the Riccati equation of the Kalman gain has no stabilising solution ({exc}); "
+            "using K = S R^-1, the regression of the state residual on the output "
+            "residual, which is not the optimal (steady-state) gain: check A - K C, or "
+            "choose another order",
+            KalmanGainWarning,
+            stacklevel=3,
+        )
         re = r
-        k = sla.solve(r, sw.T, assume_a="pos").T
+        try:
+            k = sla.solve(r, sw.T, assume_a="pos").T
+        except np.linalg.LinAlgError:
+            raise ValueError(
+                "the output residual covariance R of the output-only model is singular "
+                f"(eigenvalues {np.round(np.linalg.eigvalsh(r), 12).tolist()}): the outputs "
+                "are (nearly) noise-free or linearly dependent, so no Kalman gain exists"
+            ) from None
     return k, (re + re.T) / 2
 
 
@@ -155,6 +177,12 @@ def po_moesp(
     ValueError
         On NaN/inf, mismatched lengths, data too short for ``s``, ``order`` outside
         ``[1, (s-1) l]`` or above the available singular values, or an unknown ``bd``.
+
+    Warns
+    -----
+    KalmanGainWarning
+        Output-only: the Riccati equation of ``K`` has no stabilising solution (the
+        reason is named), so ``K = S R^-1`` is returned instead.
 
     Notes
     -----

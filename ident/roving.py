@@ -3,13 +3,15 @@
 Thesis 2-2-2 .. 2-2-7 and Listing B.27: compression of every experiment, order
 selection by singular values, merging (Ia, Ib, IIa, IIb), ``(A, C)`` by shift
 invariance, ``(B, D)`` by Algorithm 1 or 2, static output weights compensated in
-``(C, D)``, and validation in the layout of Tables 2-1 .. 2-10.
+``(C, D)``, and validation in the layout of Tables 2-1 .. 2-10. The defaults are the
+robust choices (issue 14): Algorithm 2, every input and output scaled to unit RMS
+(:mod:`ident.conditioning`), a stable ``A`` with the moved poles reported.
 """
 
 from __future__ import annotations
 
 import warnings
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -17,12 +19,15 @@ import numpy as np
 
 from ident.bd import bd_compressed, bd_regression
 from ident.compress import compress
+from ident.conditioning import input_weights_of, stable_ac
 from ident.experiment import RovingExperiment, check_campaign
 from ident.factorise import local_factorisation, reference_factorisation
 from ident.merge import MERGE_METHODS
 from ident.merge import merge as merge_observability
-from ident.shift import ac_from_observability
+from ident.observability import ObservabilityCheck, check_reference_observability
+from ident.order_selection import OrderScan, scan_orders
 from ident.simulate import estimate_x0, lsim, vaf, vaf_table
+from ident.validation import fit_percent
 from ident.weighting import rms_weights, unweight, virtual_weights, weight_outputs
 
 if TYPE_CHECKING:
@@ -56,6 +61,14 @@ class RovingSettings:
     weights: tuple[float, ...]
     stabilize: bool
     observability_tol: float
+    # Input scaling (u_s = u * input_weights, compensated in B and D); empty for models
+    # saved before inputs were scaled by default (their inputs were not scaled).
+    input_weights: tuple[float, ...] = ()
+
+    def __post_init__(self) -> None:
+        # Files store the tuples as JSON lists; keep the settings comparable.
+        for name in ("weights", "input_weights"):
+            object.__setattr__(self, name, tuple(float(v) for v in getattr(self, name)))
 
 
 @dataclass(frozen=True)
@@ -79,8 +92,9 @@ class RovingModel:
     ref_names, rov_names : tuple of str
         Channel names of the reference pool and of the roving sensor.
     unexplained : ndarray, shape (J,)
-        Fraction of each experiment's roving data that the reference-observed state
-        does not explain (:class:`ident.merge.MergeResult`).
+        Share (energy fraction) of each experiment's roving data that the
+        reference-observed state does not explain, measured on the merge's own result
+        (:func:`ident.observability.unexplained_shares`).
     unobservable_positions : tuple of int
         Positions with ``unexplained > settings.observability_tol``: the reference pool
         cannot observe a mode that these roving sensors see, so their outputs (and the
@@ -89,6 +103,11 @@ class RovingModel:
         Initial states of the training experiments (Algorithm 2 only), ``(J, n)``.
     compression : str
         ``"cholesky"`` or ``"rq"`` (the fallback).
+    order_scan : OrderScan or None
+        The order scan of ``order="auto"`` (:func:`ident.order_selection.scan_orders`).
+    observability : ObservabilityCheck or None
+        The reference observability check behind :attr:`unexplained`
+        (:func:`ident.observability.check_reference_observability`).
     """
 
     system: control.StateSpace
@@ -103,6 +122,8 @@ class RovingModel:
     unobservable_positions: tuple[int, ...]
     x0_train: np.ndarray | None
     compression: str
+    order_scan: OrderScan | None = None
+    observability: ObservabilityCheck | None = None
 
     @property
     def reference_observable(self) -> bool:
@@ -143,15 +164,44 @@ class RovingModel:
             )
 
     def simulate(self, experiments: Sequence[RovingExperiment]) -> list[np.ndarray]:
-        """Simulated ``[y_ref, y_rov]`` per experiment, from a least-squares ``x0`` each."""
+        """Simulated ``[y_ref, y_rov]`` per experiment, from a least-squares ``x0`` each.
+
+        Raises
+        ------
+        ValueError
+            If a simulation overflows (an unstable model diverging over the record):
+            the message names the experiment, the spectral radius of ``A`` and the growth
+            over the record, so that no validation figure is computed from overflow.
+        """
         self._check(experiments)
         a, b, c, d = self.A, self.B, self.C, self.D
+        w_all = np.asarray(self.settings.weights, dtype=float)
+        if w_all.size != c.shape[0]:
+            w_all = np.ones(c.shape[0])
         out = []
         for e in experiments:
             rows = self.output_rows(e.position)
             y = np.hstack([e.y_ref, e.y_rov])
-            x0 = estimate_x0(a, b, c[rows], d[rows], e.u, y)
-            out.append(lsim(a, b, c[rows], d[rows], e.u, x0))
+            # x0 by least squares on the outputs weighted as in the identification, so
+            # that one channel's units cannot dominate the fit (Listing B.5 is unweighted;
+            # with weights=None it is the same). An unstable A overflows here; the result
+            # is checked instead of warning on every sample.
+            w = w_all[rows]
+            with np.errstate(all="ignore"):
+                x0 = estimate_x0(a, b, c[rows] * w[:, None], d[rows] * w[:, None], e.u, y * w)
+                y_est = lsim(a, b, c[rows], d[rows], e.u, x0)
+                # The VAF and fit need the squares of y_est: they must not overflow.
+                energy = float(np.sum(y_est**2)) + float(np.sum(x0**2))
+            if not np.isfinite(energy):
+                rho = float(np.max(np.abs(np.linalg.eigvals(a)))) if a.size else 0.0
+                growth = e.n_samples * np.log10(rho) if rho > 0 else -np.inf
+                raise ValueError(
+                    f"cannot validate on the experiment at position {e.position}: the "
+                    f"simulation of {e.n_samples} samples overflows (spectral radius "
+                    f"of A {rho:.4g}, growth 10^{growth:.0f} over the record); identify "
+                    "with stabilize=True or a different order"
+                )
+            out.append(y_est)
         return out
 
     def vaf(self, experiments: Sequence[RovingExperiment]) -> np.ndarray:
@@ -163,11 +213,24 @@ class RovingModel:
         ]
         return np.stack(cols, axis=1)
 
+    def fit(self, experiments: Sequence[RovingExperiment]) -> np.ndarray:
+        """Normalised RMS fit in percent (:func:`ident.validation.fit_percent`), shape
+        ``(l0 + lj, J)`` like :meth:`vaf` (MATLAB ``compare``'s NRMSE fit)."""
+        sims = self.simulate(experiments)
+        cols = [
+            fit_percent(np.hstack([e.y_ref, e.y_rov]), y_est)
+            for e, y_est in zip(experiments, sims, strict=True)
+        ]
+        return np.stack(cols, axis=1)
+
+    def output_names(self) -> list[str]:
+        """Row names of :meth:`vaf` and :meth:`fit`: reference, then ``roving <channel>``."""
+        return [*self.ref_names, *(f"roving {r}" for r in self.rov_names)]
+
     def vaf_table(self, experiments: Sequence[RovingExperiment], **kwargs: int) -> str:
         """:meth:`vaf` in the layout of thesis Tables 2-1 .. 2-10 (:func:`ident.vaf_table`)."""
         values = self.vaf(experiments)
-        names = [*self.ref_names, *(f"roving {r}" for r in self.rov_names)]
-        return vaf_table(values, names, [e.position for e in experiments], **kwargs)
+        return vaf_table(values, self.output_names(), [e.position for e in experiments], **kwargs)
 
 
 def _check_experiments(
@@ -220,7 +283,8 @@ def roving_singular_values(
     s: int,
     merge: str = "IIb",
     base: int = 0,
-    weights: object = None,
+    weights: object = "rms",
+    input_weights: object = "rms",
 ) -> np.ndarray:
     """Singular values for choosing the order before :func:`identify_roving` (Listing B.22).
 
@@ -235,7 +299,9 @@ def roving_singular_values(
     if not 0 <= base < len(experiments):
         raise ValueError(f"base must index an experiment in [0, {len(experiments)}), got {base}")
     ys_w, _ = _weighted_outputs(experiments, weights, l0, lj)
-    data = compress(experiments[0].u, ys_w, s, l0)
+    data = compress(
+        experiments[0].u * input_weights_of(experiments[0].u, input_weights), ys_w, s, l0
+    )
     if merge in ("IIa", "IIb"):
         return reference_factorisation(data, 1).singular_values
     return local_factorisation(data, base, 1).singular_values
@@ -264,15 +330,17 @@ def roving_labels(experiments: Sequence[RovingExperiment]) -> tuple[str, ...]:
 def identify_roving(
     experiments: Sequence[RovingExperiment],
     *,
-    order: int,
+    order: int | str,
     s: int,
     merge: str = "IIb",
-    bd: str = "compressed",
-    weights: object = None,
+    bd: str = "regression",
+    weights: object = "rms",
+    input_weights: object = "rms",
     base: int = 0,
-    stabilize: bool = False,
+    stabilize: bool = True,
     observability_tol: float = 0.1,
     on_unobservable: str = "warn",
+    scan_options: Mapping[str, object] | None = None,
 ) -> RovingModel:
     """Identify one model of all virtual sensors from a roving campaign.
 
@@ -281,31 +349,50 @@ def identify_roving(
     experiments : sequence of RovingExperiment
         The campaign: the same input sequence in every experiment (thesis 2-2-2), one
         roving position per experiment (positions must be unique).
-    order : int
-        Model order ``n`` (``1 <= n <= s l0``).
+    order : int or "auto"
+        Model order ``n`` (``1 <= n <= s l0``), or ``"auto"``: chosen by the held-out
+        validation of :func:`ident.order_selection.scan_orders` (kept in
+        :attr:`RovingModel.order_scan`), then identified on all of ``experiments``.
     s : int
         PO-MOESP block rows of past and future.
     merge : {"Ia", "Ib", "IIa", "IIb"}
         Merging algorithm (:func:`ident.merge.merge`).
-    bd : {"compressed", "regression"}
-        ``(B, D)`` by Algorithm 1 (compressed data) or Algorithm 2 (regression with one
-        ``x0`` per experiment).
-    weights : None, "rms" or array_like
-        Static output weights (Listing B.27): ``l0 + lj`` values (the same at every
-        position) or ``l0 + J lj`` (one per virtual output); ``"rms"`` weights every
-        output by ``1 / RMS`` so that channels in different units count equally. The
-        returned model is compensated and maps to the unweighted outputs.
+    bd : {"regression", "compressed"}
+        ``(B, D)`` by Algorithm 2 (regression with one ``x0`` per experiment, the
+        default) or Algorithm 1 (compressed data, the thesis' Listing B.27 setting).
+        Algorithm 2 minimises the simulation error on the training data given
+        ``(A, C)``; Algorithm 1 is faster but not robust to a model structure that
+        does not fit (thesis 2-2-7): on undermodelled or slightly nonlinear data it was
+        measured tens of VAF points worse, never more than a few tenths better.
+    weights : "rms", None or array_like
+        Static output weights (Listing B.27): ``"rms"`` (default) weights every output
+        by ``1 / RMS``, so that the result does not depend on the units of any channel;
+        ``None`` is the thesis' unweighted fit; or ``l0 + lj`` values (the same at every
+        position) or ``l0 + J lj`` (one per virtual output). The returned model is
+        compensated and maps to the unweighted outputs.
+    input_weights : "rms", None or array_like
+        Static input scaling ``u_s = u diag(v)``, compensated in ``B`` and ``D`` and
+        recorded in :attr:`RovingSettings.input_weights`: ``"rms"`` (default, ``1 / RMS``
+        per actuated input), ``None`` (none, the thesis), or ``m`` positive values.
     base : int
         Index of the experiment that provides the basis for Ia, Ib and IIa.
     stabilize : bool
-        Move marginally unstable eigenvalues of ``A`` inside the unit circle (warns).
+        Move eigenvalues of ``A`` on or outside the unit circle radially to
+        ``|z| = 1 - 1e-8`` (Listing B.27) before ``(B, D)`` are estimated, with a
+        :class:`ident.StabilityWarning` that lists every moved pole (frequency, ``|z|``
+        before and after). Default ``True``; ``False`` keeps the unstable estimate
+        (warns; its validation then raises if the simulation diverges).
     observability_tol : float
-        Threshold on :attr:`RovingModel.unexplained` above which a position is reported
-        as seeing modes the reference pool cannot observe.
+        Threshold on :attr:`RovingModel.unexplained` (an energy share in ``(0, 1)``,
+        :func:`ident.observability.unexplained_shares`) above which a position is
+        reported as seeing modes the reference pool cannot observe.
     on_unobservable : {"warn", "raise"}
         What to do when such a position is found: warn with
         :class:`ReferenceObservabilityWarning` and flag it in
-        :attr:`RovingModel.unobservable_positions`, or raise ``ValueError``.
+        :attr:`RovingModel.unobservable_positions`, or raise ``ValueError``; the message
+        names positions, shares and the order at which the shares pass (scan or search).
+    scan_options : mapping, optional
+        More keywords of :func:`ident.order_selection.scan_orders` for ``order="auto"``.
 
     Returns
     -------
@@ -316,17 +403,19 @@ def identify_roving(
     ValueError
         Unknown ``merge``/``bd``/``on_unobservable``, different inputs or sample rates
         across experiments, repeated positions, mismatched channel counts, data too
-        short for ``s``, ``order`` outside ``[1, s l0]``, bad weights, or (with
-        ``on_unobservable="raise"``) modes unobservable from the reference pool.
+        short for ``s``, ``order`` outside ``[1, s l0]``, bad weights or input weights,
+        ``(B, D)`` that overflow (an unstable ``A`` kept with ``stabilize=False``), or
+        (with ``on_unobservable="raise"``) modes unobservable from the reference pool.
     TypeError
         If an element of ``experiments`` is not a RovingExperiment.
 
     Notes
     -----
-    The pipeline is that of Listing B.27: weight the outputs; compress every experiment
-    (Eq. 2-18); merge into ``O_s(A, [C_0; ...; C_J]) T`` (Eqs. 2-23 .. 2-56); ``(A, C)``
-    by shift invariance (2-2-6); ``(B, D)`` by Eq. (2-66) or Eqs. (2-70) .. (2-76); then
-    ``C = W^{-1} C_w``, ``D = W^{-1} D_w``.
+    The pipeline is that of Listing B.27: weight the outputs (and scale the inputs);
+    compress every experiment (Eq. 2-18); merge into ``O_s(A, [C_0; ...; C_J]) T``
+    (Eqs. 2-23 .. 2-56); ``(A, C)`` by shift invariance (2-2-6), stabilised; ``(B, D)``
+    by Eqs. (2-70) .. (2-76) or Eq. (2-66); then ``C = W^{-1} C_w``,
+    ``D = W^{-1} D_w V``, ``B = B_s V`` with ``V = diag(input_weights)``.
 
     A mode that a roving sensor sees but the reference pool does not cannot be placed
     in a common basis (thesis 2-2-5, 2-2-9 Step 4). It shows as roving data outside the
@@ -348,21 +437,55 @@ def identify_roving(
     m_all, l0, lj = check_campaign(experiments)
     first = experiments[0]
     n_exp = len(experiments)
-    if not isinstance(order, int | np.integer) or not 1 <= order <= s * l0:
+    if isinstance(order, str):
+        if order != "auto":
+            raise ValueError(f"order must be an integer or 'auto', got {order!r}")
+    elif not isinstance(order, int | np.integer) or not 1 <= order <= s * l0:
         raise ValueError(
             f"order must be an integer in [1, s l0] = [1, {s * l0}] (the state must be "
-            f"observable from the reference pool), got {order!r}"
+            f"observable from the reference pool) or 'auto', got {order!r}"
         )
     lv = l0 + n_exp * lj
-    if (s - 1) * lv < order:
+    if not isinstance(order, str) and (s - 1) * lv < order:
         raise ValueError(f"shift invariance needs (s-1)(l0 + J lj) >= order, got s = {s}")
     if not 0 <= base < n_exp:
         raise ValueError(f"base must index an experiment in [0, {n_exp}), got {base}")
 
     ys_w, w = _weighted_outputs(experiments, weights, l0, lj)
-    data = compress(first.u, ys_w, s, l0)
+    v_in = input_weights_of(first.u, input_weights)
+    u_s = first.u * v_in
+    scan = None
+    if isinstance(order, str):
+        scan = scan_orders(
+            u_s,
+            ys_w,
+            l0,
+            s=s,
+            positions=positions,
+            merge=merge,
+            bd=bd,
+            base=base,
+            stabilize_a=stabilize,
+            observability_tol=observability_tol,
+            sample_rate=first.sample_rate,
+            **dict(scan_options or {}),
+        )
+        order = scan.order
+    data = compress(u_s, ys_w, s, l0)
     merged = merge_observability(data, order, merge, base=base)
-    a, c_w = ac_from_observability(merged.os_ord, lv, stabilize_a=stabilize)
+    # The assumption of every merge (thesis 2-2-5), measured on this merge's own result.
+    observability = check_reference_observability(
+        data,
+        merged.os_ord,
+        positions,
+        method=merge,
+        base=base,
+        tol=observability_tol,
+        scan=scan,
+        sample_rate=first.sample_rate,
+        channel_names=roving_labels(experiments),
+    )
+    a, c_w = stable_ac(merged.os_ord, lv, stabilize, 1.0 / first.sample_rate)
     n = a.shape[0]
     b = np.zeros((n, m_all))
     d_w = np.zeros((lv, m_all))
@@ -374,21 +497,25 @@ def identify_roving(
             b_act, d_act = bd_compressed(a, c_w, data)
         else:
             del data  # the compressed data (GBs at thesis scale) is not needed any more
-            b_act, d_act, x0 = bd_regression(a, c_w, first.u[:, active], ys_w, l0)
+            # An unstable A (stabilize=False) makes the regressors C A^k overflow; the
+            # result is checked below instead of warning on every overflow.
+            with np.errstate(over="ignore", invalid="ignore"):
+                b_act, d_act, x0 = bd_regression(a, c_w, u_s[:, active], ys_w, l0)
+        if not (np.all(np.isfinite(b_act)) and np.all(np.isfinite(d_act))):
+            rho = float(np.max(np.abs(np.linalg.eigvals(a))))
+            raise ValueError(
+                f"(B, D) by {bd} are not finite: the estimated A has spectral radius "
+                f"{rho:.4g}, so its response over {first.n_samples} samples overflows; "
+                "identify with stabilize=True (the default) or a different order"
+            )
         b[:, active] = b_act
         d_w[:, active] = d_act
-    c, d = unweight(c_w, d_w, w)
+    c, d = unweight(c_w, d_w * v_in, w)
+    b = b * v_in
 
-    flagged = tuple(
-        p for p, h in zip(positions, merged.unexplained, strict=True) if h > observability_tol
-    )
+    flagged = observability.flagged
     if flagged:
-        msg = (
-            f"roving positions {flagged} see dynamics the reference pool does not observe "
-            f"at order {order} (unexplained fractions "
-            f"{np.round(merged.unexplained, 3).tolist()}, tolerance {observability_tol}); "
-            "their outputs are unreliable: add reference sensors or raise the order"
-        )
+        msg = observability.message()
         if on_unobservable == "raise":
             raise ValueError(msg)
         warnings.warn(msg, ReferenceObservabilityWarning, stacklevel=2)
@@ -419,6 +546,7 @@ def identify_roving(
         tuple(float(v) for v in w),
         bool(stabilize),
         float(observability_tol),
+        tuple(float(v) for v in v_in),
     )
     return RovingModel(
         system=system,
@@ -429,8 +557,10 @@ def identify_roving(
         lj=lj,
         ref_names=tuple(first.ref_names),
         rov_names=rov_labels,
-        unexplained=merged.unexplained,
+        unexplained=observability.shares,
         unobservable_positions=flagged,
         x0_train=x0,
         compression=method,
+        order_scan=scan,
+        observability=observability,
     )

@@ -1,5 +1,7 @@
 """``cvip-sim identify`` on a small synthetic campaign file."""
 
+import warnings
+
 import numpy as np
 import pytest
 from ident_systems import campaign
@@ -21,6 +23,14 @@ def _geometry():
     )
 
 
+def _vafs(text: str, count: int) -> list[float]:
+    """The ``count`` validation VAFs [%] of the first table that ``identify`` printed."""
+    rows = [line.split("|")[1] for line in text.splitlines() if "|" in line and "%" in line]
+    vafs = [float(v) for row in rows for v in row.split("%")[:-1]]
+    assert len(vafs) >= count, text
+    return vafs[:count]
+
+
 @pytest.mark.slow
 def test_identify_prints_vaf_table_and_writes_model(tmp_path, capsys):
     rng = np.random.default_rng(0)
@@ -39,7 +49,11 @@ def test_identify_prints_vaf_table_and_writes_model(tmp_path, capsys):
     text = capsys.readouterr().out
     assert code == 0, text
     assert "Roving sensor position" in text and "singular values" in text
-    assert text.count("%") == 4 * 3  # (l0 + lj) rows x 3 positions
+    assert text.count("%") == 2 * 4 * 3  # VAF and fit tables: (l0 + lj) rows x 3 positions
+    assert "validation fit" in text and "nan" not in text
+    # The data are an order-4 system with 1 % output noise: every validation VAF is
+    # 100 % in the table (measured 99.99 %); a wrong model or VAF formula is far below.
+    assert min(_vafs(text, 4 * 3)) >= 99.0, text
     assert "warning" not in text
     with np.load(out) as model:
         assert model["A"].shape == (4, 4)
@@ -81,9 +95,101 @@ def test_identify_preprocesses_like_the_thesis_by_default(tmp_path, capsys):
     assert main(["identify", str(path), "--order", "4", "-s", "8"]) == 0
     text = capsys.readouterr().out
     assert "preprocessed: detrend" in text and "remove_delay {'delay': 2}" in text
-    rows = [line.split("|")[1] for line in text.splitlines() if "|" in line and "%" in line]
-    vafs = [float(v) for row in rows for v in row.split("%")[:-1]]
-    assert len(vafs) == 4 * 2
-    assert "unstable" not in text and min(vafs) > 90, text
+    # measured 96-98 %
+    assert "unstable" not in text and min(_vafs(text, 4 * 2)) > 90, text
     assert main(["identify", str(path), "--order", "4", "-s", "8", "--preprocess", "none"]) == 0
-    assert "preprocessed" not in capsys.readouterr().out
+    raw = capsys.readouterr().out
+    assert "preprocessed" not in raw
+    # Raw, the offset and the delay spoil the model: measured 59-66 % (0-17 % without
+    # stabilisation).
+    assert max(_vafs(raw, 4 * 2)) < 80, raw
+
+
+def _truth_campaign(tmp_path, rov_name="rov1"):
+    """A small campaign file with ground truth: the true model of every position."""
+    from ident.campaign_format import ExperimentTruth, TrueModel
+
+    rng = np.random.default_rng(3)
+    (a, b, c, d), exps = campaign(4, 2, 3, 1, 2, 2400, rng, noise=0.01)
+    positions = (2, 3)
+    exps = [
+        RovingExperiment(u=e.u, y_ref=e.y_ref, y_rov=e.y_rov, position=p, phase="all")
+        for e, p in zip(exps, positions, strict=True)
+    ]
+    models = {}
+    for j, p in enumerate(positions):
+        rows = [0, 1, 2, 3 + j]
+        models[p] = TrueModel(
+            a, b, c[rows], d[rows], 1e-3, ("u1", "u2"), ("ref1", "ref2", "ref3", rov_name)
+        )
+    zero = np.zeros((2400, 6))
+    meta = CampaignMeta(
+        sample_rate=1000.0,
+        positions=positions,
+        phases=("all",),
+        geometry=_geometry(),
+        has_truth=True,
+    )
+    truths = [ExperimentTruth(pedestal_bottom=zero, poi=zero) for _ in exps]
+    return write_campaign(tmp_path / "t.h5", meta, exps, truths=truths, models=models)
+
+
+@pytest.mark.slow
+def test_identify_compares_with_the_true_model_where_the_file_has_one(tmp_path, capsys):
+    path = _truth_campaign(tmp_path)
+    argv = ["identify", str(path), "--order", "4", "-s", "6", "--preprocess", "none"]
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    assert "frequency response vs the true model, 10-400 Hz, magnitude error (dB)" in text
+    assert "phase error (deg)" in text
+    # Order-4 data with 1 % noise: the model's frequency response is the true one.
+    block = text.split("magnitude error (dB)")[1].split("phase error")[0]
+    rows = [ln.split("|") for ln in block.splitlines() if ln.startswith(("ref", "roving"))]
+    cells = [float(v) for _, right in rows for v in right.split()]
+    assert len(cells) == 4 * 2 and max(cells) < 0.5, block
+
+
+def test_identify_reports_a_diverging_validation_instead_of_nan(tmp_path, capsys, monkeypatch):
+    # A model whose simulation overflows over the validation record (issue 14: pages of
+    # overflow warnings and a table of nan% with exit status 0).
+    import dataclasses
+
+    import control
+
+    import ident
+
+    real = ident.identify_roving
+
+    def diverging(*args, **kwargs):
+        model = real(*args, **kwargs)
+        s = model.system
+        bad = control.ss(
+            3.0 * model.A,
+            model.B,
+            model.C,
+            model.D,
+            s.dt,
+            inputs=list(s.input_labels),
+            outputs=list(s.output_labels),
+        )
+        return dataclasses.replace(model, system=bad)
+
+    monkeypatch.setattr(ident, "identify_roving", diverging)
+    path = _truth_campaign(tmp_path)
+    argv = ["identify", str(path), "--order", "4", "-s", "6", "--preprocess", "none"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)  # no overflow warnings
+        code = main(argv)
+    captured = capsys.readouterr()
+    assert code == 1
+    assert "nan" not in captured.out
+    assert "validation failed" in captured.err and "spectral radius" in captured.err
+
+
+@pytest.mark.slow
+def test_identify_skips_a_true_model_whose_channels_do_not_match(tmp_path, capsys):
+    path = _truth_campaign(tmp_path, rov_name="other")
+    argv = ["identify", str(path), "--order", "4", "-s", "6", "--preprocess", "none"]
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    assert "comparison with the true model skipped" in text and "'rov1'" in text

@@ -1,5 +1,7 @@
 """Single-experiment PO-MOESP (ident.po_moesp): exact recovery, output-only, bad input."""
 
+import warnings
+
 import numpy as np
 import pytest
 from ident_systems import markov, random_stable, simulate
@@ -105,3 +107,21 @@ def test_bad_input():
         po_moesp(u, y, s=5, order=11)
     with pytest.raises(ValueError, match="bd"):
         po_moesp(u, y, s=5, order=2, bd="fast")
+
+
+def test_kalman_fallback_warns_and_names_why():
+    from ident.pomoesp import KalmanGainWarning
+
+    # Two noise-free sinusoids at order 4: the Riccati pencil has eigenvalues on the unit
+    # circle, so K falls back to S R^-1, which used to happen silently.
+    t = np.arange(3000)
+    y = np.stack([np.sin(0.3 * t), np.cos(0.3 * t + 0.2)], axis=1)
+    with pytest.warns(KalmanGainWarning, match="Riccati.*unit circle.*S R\\^-1"):
+        res = po_moesp(np.zeros((3000, 0)), y, s=6, order=4)
+    assert res.K.shape == (4, 2)
+    # When even R is singular (outputs without any noise at this order) the fallback
+    # cannot be computed either: a clear error instead of LAPACK's "singular matrix".
+    y2 = y + 1e-9 * np.random.default_rng(0).standard_normal(y.shape)
+    with pytest.raises(ValueError, match=r"covariance R .* singular"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", KalmanGainWarning)
+        po_moesp(np.zeros((3000, 0)), y2, s=6, order=2)

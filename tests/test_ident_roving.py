@@ -95,7 +95,7 @@ def hidden_mode_campaign(rng, noise=0.0):
     a1, b1, c1, d = random_stable(n1, m, lv, rng)
     a2, b2, c2, _ = random_stable(n2, m, lv, rng)
     a = np.block([[a1, np.zeros((n1, n2))], [np.zeros((n2, n1)), a2]])
-    c = np.hstack([c1, 3 * c2])
+    c = np.hstack([c1, 10 * c2])
     c[:l0, n1:] = 0.0
     system = (a, np.vstack([b1, b2]), c, d)
     return campaign(n1 + n2, m, l0, lj, n_exp, 3000, rng, noise=noise, system=system)
@@ -290,3 +290,34 @@ def test_model_outputs_name_each_positions_own_sensor():
     roving = list(model.system.output_labels)[3:]
     assert roving == ["pos5_x", "pos5_y", "pos5_z", "pos9_x", "pos9_y", "pos9_z"]
     assert "roving x" in model.vaf_table(exps)
+
+
+@pytest.mark.parametrize("merge", ["Ia", "Ib", "IIa", "IIb"])
+def test_experiments_without_roving_channels(merge):
+    # RovingExperiment accepts lj = 0 (a fixed-sensor campaign); IIa/IIb used to crash
+    # inside LAPACK's gelsy (an lwork error) on the empty roving blocks.
+    rng = np.random.default_rng(8)
+    (a, b, c, d), exps = campaign(4, 2, 3, 0, 2, 1200, rng)
+    assert exps[0].lj == 0
+    for bd in ("regression", "compressed"):
+        model = quiet(identify_roving, exps, order=4, s=6, merge=merge, bd=bd)
+        assert model.C.shape == (3, 4)
+        ref = markov(a, b, c, d)
+        np.testing.assert_allclose(
+            markov(model.A, model.B, model.C, model.D), ref, atol=1e-7 * np.abs(ref).max()
+        )
+
+
+def test_ia_scaling_warns_with_its_condition_number():
+    from ident.merge import ScalingConditionWarning
+
+    rng = np.random.default_rng(5)
+    _, hidden = hidden_mode_campaign(rng, noise=0.02)
+    with pytest.warns(ScalingConditionWarning, match=r"condition number \d") as rec:
+        identify_roving(hidden, order=6, s=8, merge="Ia")
+    assert "Eq. 2-28" in str(rec[0].message)
+    # An observable campaign at 5 % noise stays well below the threshold (measured < 7).
+    _, fine = campaign(6, 2, 3, 2, 4, 3000, np.random.default_rng(0), noise=0.05)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ScalingConditionWarning)
+        identify_roving(fine, order=6, s=8, merge="Ia")

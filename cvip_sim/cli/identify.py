@@ -6,7 +6,15 @@ high-pass, removal of the 2-sample delay; ``--preprocess none`` skips it), split
 experiment into a training part (the first ``--train-fraction``, thesis: 40 s of 60 s) and
 a validation part, identifies one model of
 all virtual sensors with :func:`ident.identify_roving`, and prints the leading singular
-values and the validation VAF in the layout of thesis Tables 2-1 .. 2-10.
+values and the validation VAF in the layout of thesis Tables 2-1 .. 2-10, the normalised
+RMS fit and, where the file holds the true model (simulated campaigns), the error of the
+frequency response over a band (:mod:`ident.validation`). A validation that cannot be
+computed (a diverging simulation) is an error with exit status 1, never a ``nan%`` cell.
+
+The defaults are the robust choices (issue 14): Algorithm 2 for ``(B, D)``, every input
+and output scaled to unit RMS, unstable poles moved inside the unit circle with a
+warning that lists them. The thesis' own settings are ``--bd compressed --weights none
+--no-stabilize``.
 
 Examples
 --------
@@ -21,12 +29,25 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 import warnings
 from pathlib import Path
+
+import numpy as np
 
 from cvip_sim.experiments.spec import parse_positions
 
 __all__ = ["register", "run", "save_model"]
+
+
+def _order(text: str) -> int | str:
+    """``--order``: a positive integer or ``auto``."""
+    if text == "auto":
+        return text
+    value = int(text) if text.isdigit() else 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer or 'auto', got {text!r}")
+    return value
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -42,10 +63,29 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         ),
     )
     p.add_argument("file", metavar="FILE", help="campaign dataset (.h5)")
-    p.add_argument("--order", type=int, required=True, metavar="N", help="model order")
-    p.add_argument("-s", type=int, required=True, metavar="S", help="PO-MOESP block rows")
+    p.add_argument(
+        "--order",
+        type=_order,
+        default="auto",
+        metavar="N",
+        help="model order, or auto (default): a scan over orders scored on held-out data, "
+        "AIC/BIC and the unexplained share (ident.order_selection); prints its table",
+    )
+    p.add_argument(
+        "-s",
+        type=int,
+        default=30,
+        metavar="S",
+        help="PO-MOESP block rows of past and future (default 30: orders up to (s - 1) "
+        "times the number of outputs; the thesis used 75 for n = 11, at 2.5x the cost)",
+    )
     p.add_argument("--merge", choices=["Ia", "Ib", "IIa", "IIb"], default="IIb")
-    p.add_argument("--bd", choices=["compressed", "regression"], default="compressed")
+    p.add_argument(
+        "--bd",
+        choices=["regression", "compressed"],
+        default="regression",
+        help="(B, D) by Algorithm 2 (regression, default: robust) or 1 (compressed, thesis)",
+    )
     p.add_argument("--base", type=int, default=0, metavar="J", help="base experiment index")
     p.add_argument("--phase", metavar="PHASE", help="phase to use (default: the first)")
     p.add_argument("--positions", metavar="LIST", help="roving positions, e.g. 2-7")
@@ -64,9 +104,33 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--highpass", type=float, default=3.0, metavar="HZ", help="high-pass corner")
     p.add_argument("--delay", type=int, default=2, metavar="N", help="known delay, samples")
-    p.add_argument("--weights", choices=["none", "rms"], default="none", help="output weights")
-    p.add_argument("--stabilize", action="store_true", help="stabilise an unstable A")
+    p.add_argument(
+        "--weights",
+        choices=["rms", "none"],
+        default="rms",
+        help="rms (default): scale every input and output to unit RMS, so units do not "
+        "matter; none: the thesis' unweighted fit",
+    )
+    p.add_argument(
+        "--stabilize",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="move unstable poles inside the unit circle (Listing B.27; default on)",
+    )
+    p.add_argument(
+        "--band",
+        type=float,
+        nargs=2,
+        metavar=("LO", "HI"),
+        help="band (Hz) of the frequency-response comparison with the file's true model "
+        "(default 10 Hz to 0.4 x the sample rate)",
+    )
     p.add_argument("--out", metavar="FILE", help="write the model to this .npz file")
+    p.add_argument(
+        "--stabilisation-plot",
+        metavar="FILE",
+        help="with --order auto: write the scan's stabilisation diagram (.png, .pdf, .svg)",
+    )
     p.set_defaults(func=run)
 
 
@@ -89,6 +153,10 @@ def run(args: argparse.Namespace) -> int:
 
     if not 0 < args.train_fraction < 1:
         raise ValueError(f"--train-fraction must be in (0, 1), got {args.train_fraction}")
+    if args.out:  # before the identification, not after it
+        from ident.atomic import check_writable
+
+        check_writable(args.out, name="--out")
     campaign = load_campaign(args.file)
     phase = args.phase or campaign.meta.phases[0]
     positions = parse_positions(args.positions) if args.positions else None
@@ -123,12 +191,24 @@ def run(args: argparse.Namespace) -> int:
             bd=args.bd,
             base=args.base,
             weights=None if args.weights == "none" else args.weights,
+            input_weights=None if args.weights == "none" else args.weights,
             stabilize=args.stabilize,
         )
+    scan = model.order_scan
+    if scan is not None:
+        print(f"order scan ({100 * scan.holdout:.0f} % of every training record held out)")
+        print(scan.table())
+        print(scan.reason)
+        if args.stabilisation_plot:
+            from cvip_sim.viz.plots import save
+            from cvip_sim.viz.stabilisation import plot_stabilisation
+
+            fig = plot_stabilisation(scan.diagram, chosen=scan.order)
+            print(f"wrote {save(fig, args.stabilisation_plot)}")
     for w in caught:
         print(f"warning: {w.message}")
     sv = model.singular_values
-    shown = min(sv.size, args.order + 10)
+    shown = min(sv.size, model.A.shape[0] + 10)
     print(
         f"singular values 1..{shown} (relative): "
         + " ".join(f"{x:.3g}" for x in sv[:shown] / sv[0])
@@ -138,9 +218,51 @@ def run(args: argparse.Namespace) -> int:
         f"(B, D) {args.bd}"
     )
     print()
-    print(model.vaf_table(valid))
+    failed = None
+    try:
+        print_validation(model, valid, campaign, args, history)
+    except ValueError as exc:  # e.g. an unstable model diverging: say why, no nan cells
+        failed = exc
     if args.out:
         print(f"\nwrote {save_model(args.out, model, history)}")
     if not model.reference_observable:
         print(f"\nreference pool misses dynamics at positions {model.unobservable_positions}")
+    if failed is not None:
+        print(f"error: validation failed: {failed}", file=sys.stderr)
+        return 1
     return 0
+
+
+def print_validation(model, valid, campaign, args, history) -> None:
+    """VAF (thesis tables), normalised RMS fit and, where the file has its true model,
+    the frequency-response error (:mod:`ident.validation`)."""
+    from ident.validation import compare_roving_model, value_table
+
+    positions = [e.position for e in valid]
+    print("validation VAF")
+    print(model.vaf_table(valid))
+    print("\nvalidation fit, 100 (1 - |y - y_est| / |y - mean y|)")
+    print(value_table(model.fit(valid), model.output_names(), positions))
+    if campaign.truth is None:
+        return
+    fs = valid[0].sample_rate
+    band = tuple(args.band) if args.band else (10.0, 0.4 * fs)
+    delay = args.delay if any(r.name == "remove_delay" for r in history) else 0
+    try:
+        cmp = compare_roving_model(model, valid, campaign.truth.models, band=band, delay=delay)
+    except (KeyError, ValueError) as exc:  # e.g. channels renamed by preprocessing
+        print(f"\nfrequency-response comparison with the true model skipped: {exc}")
+        return
+    if not cmp:
+        return
+    done = [p for p in positions if p in cmp]
+    for title, attr, unit in (
+        ("magnitude error (dB)", "output_magnitude_error_db", ""),
+        ("phase error (deg)", "output_phase_error_deg", ""),
+    ):
+        values = np.stack([getattr(cmp[p], attr) for p in done], axis=1)
+        print(
+            f"\nfrequency response vs the true model, {band[0]:g}-{band[1]:g} Hz, {title}, "
+            "RMS over the band weighted by the true response"
+        )
+        print(value_table(values, model.output_names(), done, unit=unit, decimals=1))
