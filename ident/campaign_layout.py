@@ -13,6 +13,7 @@ them. The schema itself is documented in :mod:`ident.campaign_format`.
 
 from __future__ import annotations
 
+import errno
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -57,6 +58,11 @@ def open_file(path: str | os.PathLike[str], mode: str) -> h5py.File:
     ------
     FileNotFoundError
         If there is no file at ``path``.
+    BlockingIOError
+        If another process has the file open for writing (HDF5's file lock): a campaign
+        still running, which must not be resumed or read at the same time.
+    PermissionError
+        If this user may not open the file.
     DatasetError
         If the file is not readable HDF5.
     """
@@ -66,7 +72,17 @@ def open_file(path: str | os.PathLike[str], mode: str) -> h5py.File:
     try:
         return h5py.File(p, mode)
     except OSError as exc:
-        raise DatasetError(p, "/", f"not a readable HDF5 file ({exc})") from None
+        if exc.errno in (errno.EAGAIN, errno.EWOULDBLOCK) or "unable to lock" in str(exc):
+            raise BlockingIOError(
+                errno.EAGAIN,
+                f"{p} is open in another process (a campaign still running?): wait for it "
+                "to end or stop it first",
+            ) from None
+        if exc.errno in (errno.EACCES, errno.EPERM):
+            raise PermissionError(exc.errno, f"{p}: permission denied") from None
+        raise DatasetError(
+            p, "/", f"not a readable HDF5 file ({' '.join(str(exc).split())})"
+        ) from None
 
 
 class SchemaReader:

@@ -15,6 +15,18 @@ so a resumed writer skips finished experiments and rewrites a half-written one.
 every model) is there, sets the root ``complete`` attribute, flushes and fsyncs, and then
 renames the file to ``<path>`` with :func:`os.replace`. A file without ``complete = True``
 never loads; a partial file is never found under the final name.
+
+Faults
+------
+Each finished experiment is flushed and fsynced before the writer returns, so a crash, a
+kill or a full disk later never loses it. HDF5 itself cannot survive a failed write (with
+HDF5 2.0 / h5py 3.16 a write that hits a full disk ends in a segmentation fault), so the
+writer checks the free space (and the file-size limit) before each write and raises
+:class:`CampaignWriteError` while HDF5 is still intact. Any other error while writing also
+becomes a :class:`CampaignWriteError`, after the half-written group is removed. A resume
+refuses metadata that differ from the file's and names what differs; a file a crash left
+with a half-written group is repaired from its intact groups
+(:mod:`ident.campaign_resume`).
 """
 
 from __future__ import annotations
@@ -47,10 +59,19 @@ from ident.campaign_layout import (
     read_meta,
     truth_path,
 )
+from ident.campaign_resume import (
+    CampaignWriteError,
+    damaged_groups,
+    describe_differences,
+    fsync_path,
+    meta_differences,
+    salvage,
+    space_shortfall,
+)
 from ident.experiment import RovingExperiment
 from ident.rigid_body import DOF_NAMES, DOF_UNITS
 
-__all__ = ["CampaignWriter", "write_campaign"]
+__all__ = ["CampaignWriteError", "CampaignWriter", "write_campaign"]
 
 _CHUNK_ROWS = 16384
 
@@ -108,49 +129,6 @@ def _write_meta(f: h5py.File, meta: CampaignMeta, compression: str) -> None:
         f.create_group("truth/models")
 
 
-def _meta_differences(a: CampaignMeta, b: CampaignMeta) -> list[str]:
-    diffs = []
-    for name in (
-        "sample_rate",
-        "positions",
-        "phases",
-        "spec",
-        "parameters",
-        "software_version",
-        "seed",
-        "has_truth",
-        "history",
-        "frame",
-    ):
-        if getattr(a, name) != getattr(b, name):
-            diffs.append(name)
-    ga, gb = a.geometry, b.geometry
-    if (
-        ga.positions != gb.positions
-        or not np.array_equal(ga.origins, gb.origins)
-        or not np.array_equal(ga.rotations, gb.rotations)
-    ):
-        diffs.append("geometry")
-    if a.created is not None and b.created is not None and a.created != b.created:
-        diffs.append("created")
-    return diffs
-
-
-def _fsync(path: Path) -> None:
-    with open(path, "rb") as fh:
-        os.fsync(fh.fileno())
-    try:  # the rename itself is durable only once the directory is synced
-        fd = os.open(path.parent, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
-
-
 class CampaignWriter:
     """Write a campaign experiment by experiment; resume an interrupted one.
 
@@ -171,7 +149,11 @@ class CampaignWriter:
     FileExistsError
         If ``path`` exists and ``overwrite`` is False.
     DatasetError
-        If the partial file is unreadable or its metadata differs from ``meta``.
+        If the partial file is unreadable or its metadata differs from ``meta`` (the
+        message names the differing fields and values). A partial file with groups a
+        crash left damaged is repaired instead (:attr:`repaired`).
+    BlockingIOError
+        If another process is writing the partial file.
 
     Examples
     --------
@@ -202,28 +184,14 @@ class CampaignWriter:
         if self.path.exists() and not overwrite:
             raise FileExistsError(f"{self.path} exists (pass overwrite=True to replace it)")
         self._finalized = False
-        if self.partial_path.exists():
-            try:
-                self._file = open_file(self.partial_path, "r+")
-            except DatasetError as exc:
-                raise DatasetError(
-                    self.partial_path,
-                    "/",
-                    f"cannot resume ({exc}); delete the partial file to start over",
-                ) from None
-            try:
-                stored = read_meta(SchemaReader(self._file, self.partial_path))
-                diffs = _meta_differences(stored, meta)
-                if diffs:
-                    raise DatasetError(
-                        self.partial_path,
-                        "/meta",
-                        f"cannot resume: {', '.join(diffs)} differ from the requested meta",
-                    )
-            except BaseException:
-                self._file.close()
-                raise
-            self.meta = stored
+        #: Planned groups a crash had left damaged and :meth:`__init__` dropped (rewritten
+        #: like any missing experiment).
+        self.repaired: tuple[str, ...] = ()
+        self._intact = True
+        #: Whether an existing partial file was reopened.
+        self.resumed = self.partial_path.exists()
+        if self.resumed:
+            self._file, self.meta = self._reopen(meta)
         else:
             created = meta.created or _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
             self.meta = CampaignMeta(**{**_meta_fields(meta), "created": created})
@@ -236,6 +204,45 @@ class CampaignWriter:
                 os.remove(self.partial_path)
                 raise
 
+    def _reopen(self, meta: CampaignMeta) -> tuple[h5py.File, CampaignMeta]:
+        """Open the partial file for a resume: same metadata, damaged groups repaired."""
+        where = self.partial_path
+        try:
+            f = open_file(where, "r+")
+        except DatasetError as exc:
+            raise DatasetError(
+                where, "/", f"cannot resume ({exc}); delete the partial file to start over"
+            ) from None
+        try:
+            try:
+                stored = read_meta(SchemaReader(f, where))
+            except (DatasetError, KeyError, OSError, RuntimeError) as exc:  # a damaged /meta
+                raise DatasetError(
+                    where,
+                    "/meta",
+                    f"cannot resume ({' '.join(str(exc).split())}); delete the partial file "
+                    "to start over",
+                ) from None
+            diffs = meta_differences(stored, meta)
+            if diffs:
+                raise DatasetError(
+                    where,
+                    "/meta",
+                    f"cannot resume: {', '.join(diffs)} differ from the requested meta "
+                    f"({describe_differences(stored, meta, diffs)}); resume with the "
+                    "settings it was started with, or delete the partial file to start over",
+                )
+            damaged = damaged_groups(f, stored)
+        except BaseException:
+            f.close()
+            raise
+        if damaged:
+            f.close()
+            _, dropped = salvage(where, stored)
+            self.repaired = tuple(dropped)
+            f = open_file(where, "r+")
+        return f, stored
+
     # context manager -------------------------------------------------------------------
     def __enter__(self) -> CampaignWriter:
         return self
@@ -244,12 +251,16 @@ class CampaignWriter:
         self.close()
 
     def close(self) -> None:
-        """Close the file; a campaign not finalized stays at :attr:`partial_path`."""
-        if self._file.id.valid:
+        """Close the file; a campaign not finalized stays at :attr:`partial_path`.
+
+        After a :class:`CampaignWriteError` from inside HDF5 the file is left alone: closing
+        it would make HDF5 write its broken state (a resume repairs the file instead).
+        """
+        if self._intact and self._file.id.valid:
             self._file.close()
 
     def _require_open(self) -> h5py.File:
-        if self._finalized or not self._file.id.valid:
+        if self._finalized or not self._intact or not self._file.id.valid:
             raise ValueError(f"writer for {self.path} is closed")
         return self._file
 
@@ -308,6 +319,10 @@ class CampaignWriter:
         ValueError
             If the experiment is already complete, not planned, inconsistent with the
             experiments already written, or the truth is missing/unexpected/mis-shaped.
+        CampaignWriteError
+            If the disk (or the file-size limit) has no room for it, checked before
+            writing, or the write fails; the half-written group is removed and every
+            experiment stored before is kept.
         """
         f = self._require_open()
         if not isinstance(experiment, RovingExperiment):
@@ -349,6 +364,17 @@ class CampaignWriter:
 
         path = experiment_path(e.phase, e.position)
         tpath = truth_path(e.phase, e.position)
+        arrays = [e.u, e.y_ref, e.y_rov]
+        if truth is not None:
+            arrays += [truth.pedestal_bottom, truth.poi]
+        what = f"experiment position {e.position}, phase {e.phase!r}"
+        self._reserve(sum(np.asarray(a).nbytes for a in arrays), what)
+        try:
+            self._write_experiment(f, e, path, tpath, start_time, truth)
+        except Exception as exc:
+            raise self._failed(what, exc, (path, tpath)) from exc
+
+    def _write_experiment(self, f, e, path, tpath, start_time, truth) -> None:
         for stale in (path, tpath):  # a half-written group from an interrupted run
             if stale in f:
                 del f[stale]
@@ -368,7 +394,45 @@ class CampaignWriter:
                 _write_array(tg, name, np.asarray(getattr(truth, name)), c, DOF_NAMES, DOF_UNITS)
         f.flush()
         g.attrs["complete"] = True
+        self._sync(f)
+
+    def _sync(self, f: h5py.File) -> None:
+        # flush hands the data to the OS (enough if this process dies); fsync puts them on
+        # disk (enough if the machine does).
         f.flush()
+        os.fsync(f.id.get_vfd_handle())
+
+    def _reserve(self, nbytes: int, what: str) -> None:
+        """Refuse, before HDF5 starts, a write the disk or the file-size limit cannot take."""
+        short = space_shortfall(self.partial_path, nbytes)
+        if short is not None:
+            raise self._error(f"cannot store {what}: {short[0]}", short[1])
+
+    def _error(self, text: str, code: int | None, *, intact: bool = True) -> CampaignWriteError:
+        done = f"the {len(self.completed())}" if intact else "all"
+        return CampaignWriteError(
+            f"{text}; {done} finished experiments are kept in {self.partial_path}: fix "
+            "the cause and run again with the same settings to resume",
+            self.partial_path,
+            code=code,
+            hdf5_intact=intact,
+        )
+
+    def _failed(self, what: str, exc: Exception, groups: Sequence[str]) -> CampaignWriteError:
+        """The error for a failed write, after removing its half-written groups."""
+        detail = " ".join(str(exc).split()) or type(exc).__name__
+        try:
+            for path in groups:
+                if path in self._file:
+                    del self._file[path]
+            self._file.flush()
+        except Exception:  # HDF5's own state is broken: do not touch the file again
+            self._intact = False
+        return self._error(
+            f"cannot store {what}: {detail}",
+            getattr(exc, "errno", None),
+            intact=self._intact,
+        )
 
     def write_true_model(self, position: int, model: TrueModel) -> None:
         """Store the linearised true model for one roving position (needs ``has_truth``)."""
@@ -382,6 +446,14 @@ class CampaignWriter:
         if self.has_model(position):
             raise ValueError(f"the model for position {position} is already stored")
         path = model_path(position)
+        what = f"the true model of position {position}"
+        self._reserve(sum(np.asarray(getattr(model, n)).nbytes for n in "ABCD"), what)
+        try:
+            self._write_model(f, position, model, path)
+        except Exception as exc:
+            raise self._failed(what, exc, (path,)) from exc
+
+    def _write_model(self, f: h5py.File, position: int, model: TrueModel, path: str) -> None:
         if path in f:
             del f[path]
         g = f.create_group(path)
@@ -394,7 +466,7 @@ class CampaignWriter:
             _write_array(g, name, np.asarray(getattr(model, name)), self.compression)
         f.flush()
         g.attrs["complete"] = True
-        f.flush()
+        self._sync(f)
 
     def missing(self) -> list[str]:
         """What :meth:`finalize` still needs, as readable strings."""
@@ -420,6 +492,9 @@ class CampaignWriter:
         ------
         ValueError
             If planned experiments or models are missing (listed in the message).
+        CampaignWriteError
+            If the rename fails (e.g. the directory became read-only); the complete file
+            stays at :attr:`partial_path` and a resumed writer finalizes it.
         """
         f = self._require_open()
         missing = self.missing()
@@ -427,12 +502,26 @@ class CampaignWriter:
             raise ValueError(f"cannot finalize {self.path}: missing {'; '.join(missing)}")
         if self.path.exists() and not self.overwrite:
             raise FileExistsError(f"{self.path} exists (pass overwrite=True to replace it)")
-        f.attrs["complete"] = True
-        f.flush()
+        try:
+            f.attrs["complete"] = True
+            f.flush()
+        except Exception as exc:
+            raise self._failed("the finished campaign", exc, ()) from exc
         f.close()
-        _fsync(self.partial_path)
-        os.replace(self.partial_path, self.path)
-        _fsync(self.path)
+        try:
+            fsync_path(self.partial_path)
+            os.replace(self.partial_path, self.path)
+        except OSError as exc:
+            raise CampaignWriteError(
+                f"cannot move the finished campaign {self.partial_path} to {self.path}: "
+                f"{exc.strerror or exc}; every experiment is stored in {self.partial_path}: "
+                "fix the cause and run again with the same settings to finish without "
+                "recomputing",
+                self.partial_path,
+                code=exc.errno,
+                hdf5_intact=True,
+            ) from exc
+        fsync_path(self.path)
         self._finalized = True
         return self.path
 

@@ -56,6 +56,14 @@ __all__ = [
 ]
 
 _TRUTH_ARRAYS = ("pedestal_bottom", "poi")
+# What h5py raises when stored bytes do not decode (a corrupted chunk, a damaged object).
+_READ_ERRORS = (OSError, KeyError, RuntimeError)
+
+
+def _unreadable(file: str | os.PathLike[str], where: str, exc: BaseException) -> DatasetError:
+    """A read that HDF5 failed, as a :class:`DatasetError` naming the file and the group."""
+    detail = " ".join(str(exc.args[0] if isinstance(exc, KeyError) else exc).split())
+    return DatasetError(file, where, f"stored data cannot be read, the file is damaged ({detail})")
 
 
 def _truth_columns(names: Sequence[str]) -> list[int]:
@@ -138,7 +146,10 @@ def _check_model(r: SchemaReader, position: int) -> TrueModel:
     r.group(path)
     if not r.attr(path, "complete", bool):
         raise r.error(path, "model is incomplete (interrupted write)")
-    mats = {name: r.dataset(f"{path}/{name}", 2)[()] for name in "ABCD"}
+    try:
+        mats = {name: r.dataset(f"{path}/{name}", 2)[()] for name in "ABCD"}
+    except _READ_ERRORS as exc:
+        raise _unreadable(r.file, path, exc) from None
     try:
         return TrueModel(
             mats["A"],
@@ -186,7 +197,10 @@ class CampaignTruth:
                     columns = _truth_columns(r.names(ds.name, "names", 6))
                 except ValueError as exc:
                     raise r.error(ds.name, str(exc)) from None
-                arrays[name] = ds[()][:, columns]
+                try:
+                    arrays[name] = ds[()][:, columns]
+                except _READ_ERRORS as exc:
+                    raise _unreadable(self.path, ds.name, exc) from None
             return ExperimentTruth(**arrays)
 
 
@@ -252,11 +266,13 @@ class Campaign:
         return out
 
     def _read(self, f: h5py.File, phase: str, position: int) -> RovingExperiment:
-        g = f[experiment_path(phase, position)]
+        where = experiment_path(phase, position)
         try:
-            return self._build(g, phase, position)
+            return self._build(f[where], phase, position)
         except ValueError as exc:
-            raise DatasetError(self.path, g.name, str(exc)) from None
+            raise DatasetError(self.path, where, str(exc)) from None
+        except _READ_ERRORS as exc:
+            raise _unreadable(self.path, where, exc) from None
 
     def _build(self, g: h5py.Group, phase: str, position: int) -> RovingExperiment:
         def labels(name: str, attr: str) -> tuple[str, ...]:
@@ -331,7 +347,10 @@ def iter_tree(path: str | os.PathLike[str]) -> Iterator[tuple[str, Any]]:
 
         def visit(name: str, obj: Any) -> None:
             if isinstance(obj, h5py.Dataset):
-                items.append((f"/{name}", obj[()]))
+                try:
+                    items.append((f"/{name}", obj[()]))
+                except _READ_ERRORS as exc:
+                    raise _unreadable(path, f"/{name}", exc) from None
             for key, val in obj.attrs.items():
                 items.append((f"/{name}@{key}", val))
 

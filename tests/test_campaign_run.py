@@ -1,16 +1,21 @@
 """Running roving campaigns on the simulated rig and storing them (thesis 2-2-9)."""
 
+import dataclasses
 import json
 
+import h5py
 import numpy as np
 import pytest
 from scipy import signal
 
+import cvip_sim.experiments.campaign as campaign
 from cvip_sim.experiments.campaign import chain_config, run_campaign, run_experiment
 from cvip_sim.experiments.spec import CampaignSpec
 from cvip_sim.sim.params import PlatformParams
 from cvip_sim.sim.plant import TRUTH_COMPONENTS, TRUTH_UNITS, Plant
 from cvip_sim.sim.records import from_plain
+from ident.campaign_format import PARTIAL_SUFFIX, DatasetError
+from ident.campaign_layout import experiment_path, truth_path
 from ident.data import iter_tree, load_campaign
 from ident.rigid_body import DOF_NAMES, DOF_UNITS
 
@@ -93,6 +98,17 @@ def test_ideal_sensor_gives_identical_reference_outputs():
     assert not np.allclose(a.y_rov, b.y_rov)
 
 
+def test_every_position_draws_its_own_noise():
+    # Mass 0: the noise-free reference readings are the same at every position (test
+    # above), so what differs is the sensor noise alone. With one noise stream for all
+    # positions the readings would be equal sample for sample (measured: 100 % equal).
+    spec = CampaignSpec(
+        positions=(4, 12), phases=("voice_coil",), roving_mass=0.0, duration=0.3, settle=0.2
+    )
+    a, b = (run_experiment(spec, p, "voice_coil").experiment for p in spec.positions)
+    assert np.mean(a.y_ref == b.y_ref, axis=0).max() < 0.01
+
+
 @pytest.mark.slow
 def test_roving_mass_changes_the_reference_outputs_near_the_payload_modes():
     # The thesis' violated assumption 1 (2-2-9, Step 2): a 1 % sensor mass on the payload
@@ -170,7 +186,7 @@ def test_refuses_to_clobber_or_mix(tmp_path):
     with pytest.raises(KeyboardInterrupt):
         run_campaign(spec, other, workers=1, on_result=stop)
     different = CampaignSpec(positions=(2,), phases=("piezo",), seed=99, **SHORT)
-    with pytest.raises(ValueError):
+    with pytest.raises(DatasetError, match=r"cannot resume: spec, seed differ .*seed 0 -> 99"):
         run_campaign(different, other, workers=1)
     with pytest.raises(KeyError, match="not part of the campaign"):
         run_experiment(spec, 7, "piezo")
@@ -185,3 +201,55 @@ def test_spec_switches_reach_the_signal_chain():
     assert chain.charge_amplifier  # the sensor itself stays
     full = chain_config(CampaignSpec())
     assert full.reconstruction and full.anti_alias and full.noise and full.quantisation
+
+
+class _Stop(Exception):
+    pass
+
+
+def _stop(result):
+    raise _Stop
+
+
+def test_resume_refuses_changed_parameters_geometry_or_version(tmp_path, monkeypatch):
+    # A partial file holds experiments of one parameter set; finishing it with another
+    # would silently mix two plants in one dataset.
+    spec = CampaignSpec(positions=(2, 9), phases=("voice_coil",), **SHORT)
+    out = tmp_path / "c.h5"
+    with pytest.raises(_Stop):
+        run_campaign(spec, out, workers=1, on_result=_stop)
+    base = PlatformParams()
+    heavier = dataclasses.replace(base, payload=dataclasses.replace(base.payload, dummy_mass=1.5))
+    with pytest.raises(
+        DatasetError, match=r"cannot resume: parameters differ .*payload.dummy_mass: 1.0 -> 1.5"
+    ):
+        run_campaign(spec, out, params=heavier, workers=1)
+    wider = dataclasses.replace(base, table=dataclasses.replace(base.table, mount_radius=0.12))
+    with pytest.raises(DatasetError, match=r"parameters, geometry differ .*mount origins"):
+        run_campaign(spec, out, params=wider, workers=1)
+    monkeypatch.setattr(campaign, "__version__", "99.0")
+    with pytest.raises(DatasetError, match=r"software_version .* -> 'cvip-sim 99.0'"):
+        run_campaign(spec, out, workers=1)
+    monkeypatch.undo()
+    seen = []
+    run_campaign(spec, out, workers=1, on_result=lambda r: seen.append(r.experiment.position))
+    assert seen == [9]  # the refusals left the finished experiment in place
+
+
+def test_resume_rewrites_a_stale_truth_group(tmp_path):
+    # An interrupted write can leave ground truth for an experiment that never completed
+    # (here: garbage in it, as a full disk would leave); the resume must replace it, not
+    # keep it next to the newly simulated experiment.
+    spec = CampaignSpec(positions=(3, 10), phases=("piezo",), seed=4, **SHORT)
+    whole = run_campaign(spec, tmp_path / "whole.h5", workers=1)
+    out = tmp_path / "c.h5"
+    with pytest.raises(_Stop):
+        run_campaign(spec, out, workers=1, on_result=_stop)
+    with h5py.File(tmp_path / ("c.h5" + PARTIAL_SUFFIX), "r+") as f:
+        g = f.create_group(experiment_path("piezo", 10))
+        g.attrs["complete"] = False
+        stale = f.create_group(truth_path("piezo", 10))
+        for name in ("pedestal_bottom", "poi"):
+            stale.create_dataset(name, data=np.full((3, 6), 7.0))
+    run_campaign(spec, out, workers=1)
+    _assert_same_tree(whole, out)

@@ -99,3 +99,35 @@ def test_unknown_keys_and_corrupt_files(tmp_path):
         WhiteNoiseExcitation().generate(10, "shake", np.random.default_rng(0))
     with pytest.raises(ValueError, match="correlation"):
         WhiteNoiseExcitation(correlation=1.0)
+
+
+@pytest.mark.parametrize(
+    ("data", "match"),
+    [
+        # each of these once passed as something else, or failed deep inside
+        ({"positions": "23"}, r"'positions': expected a list of integers, got '23' \(str\)"),
+        ({"sensor_noise": "no"}, r"'sensor_noise': expected true or false, got 'no' \(str\)"),
+        ({"duration": "5"}, r"'duration': expected a number \(seconds\), got '5' \(str\)"),
+        ({"positions": [2, 3.5]}, r"'positions': expected a list of integers"),
+        ({"phases": "all"}, r"'phases': expected a list of strings, got 'all' \(str\)"),
+        ({"seed": 1.5}, r"'seed': expected an integer, got 1.5 \(float\)"),
+        ({"seed": True}, r"'seed': expected an integer, got True \(bool\)"),
+        ({"table": 1}, r"'table': expected a string, got 1 \(int\)"),
+        ({"roving_mass": "0"}, r"'roving_mass': expected a number \(kg\) or absent"),
+        ({"signal_chain": 0}, r"'signal_chain': expected true or false, got 0 \(int\)"),
+        ({"excitation": {"rms_piezo": "3"}}, r"'excitation.rms_piezo': expected a number"),
+    ],
+)
+def test_spec_values_are_checked_by_type(data, match):
+    with pytest.raises(TypeError, match=match):
+        CampaignSpec.from_dict(data)
+
+
+def test_spec_types_from_files_and_plain_numbers(tmp_path):
+    # JSON and TOML give lists and ints where the spec has tuples and floats: both are fine.
+    spec = CampaignSpec.from_dict({"positions": [2, 3], "duration": 5, "seed": 3})
+    assert spec.positions == (2, 3) and spec.duration == 5
+    path = tmp_path / "s.json"
+    path.write_text('{"positions": "23"}')
+    with pytest.raises(TypeError, match="'positions'"):
+        CampaignSpec.load(path)

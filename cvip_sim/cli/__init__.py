@@ -4,6 +4,11 @@ Each subcommand lives in its own module of this package and exposes
 ``register(subparsers)``, which adds its parser and sets ``func`` to a callable taking the
 parsed arguments and returning an exit code. Modules are imported lazily by name so that
 ``cvip-sim --help`` stays fast and one broken subcommand cannot hide the others.
+
+Errors: whatever a command raises ends as one line on stderr,
+``cvip-sim COMMAND: error: ...``, with exit status 2 (130 after Ctrl-C), never a
+traceback; a type that is not an input or I/O error is named in the line. Set
+``CVIP_SIM_TRACEBACK=1`` in the environment to get the traceback instead.
 """
 
 from __future__ import annotations
@@ -50,16 +55,48 @@ def _limit_blas_threads() -> None:
         os.environ.setdefault(var, "1")
 
 
+#: Errors that are the user's (input, files, disk) and need no type name in the message.
+_USER_ERRORS = (ValueError, TypeError, KeyError, OSError)
+
+
+def error_line(exc: BaseException) -> str:
+    """The one-line text of an exception for the command line.
+
+    Newlines are joined (HDF5's messages span lines), a ``KeyError``'s quotes dropped, and
+    an unexpected type named so that a bug does not pass for an input error.
+    """
+    text = str(exc.args[0]) if isinstance(exc, KeyError) and len(exc.args) == 1 else str(exc)
+    text = " ".join(text.split()) or type(exc).__name__
+    if not isinstance(exc, _USER_ERRORS):
+        text = f"{type(exc).__name__}: {text} (set CVIP_SIM_TRACEBACK=1 for the traceback)"
+    return text
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the console script; returns the process exit code."""
+    """Entry point of the console script; returns the process exit code.
+
+    Every error a command raises becomes one line on stderr and exit status 2;
+    Ctrl-C gives one line and status 130.
+    """
     _limit_blas_threads()
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (ValueError, FileNotFoundError, KeyError) as exc:
-        # Input errors are the user's to fix: a one-line message, no traceback.
-        print(f"cvip-sim {args.command}: error: {exc}", file=sys.stderr)
+    except KeyboardInterrupt as exc:
+        hint = f": {' '.join(str(exc).split())}" if str(exc) else ""
+        print(f"cvip-sim {args.command}: interrupted{hint}", file=sys.stderr)
+        return 130
+    except Exception as exc:
+        if os.environ.get("CVIP_SIM_TRACEBACK"):
+            raise
+        print(f"cvip-sim {args.command}: error: {error_line(exc)}", file=sys.stderr)
+        if getattr(exc, "hdf5_intact", True) is False:
+            # HDF5 failed inside a write and would crash closing its files at exit
+            # (measured: a segmentation fault); the file is repaired on resume.
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(2)
         return 2
 
 

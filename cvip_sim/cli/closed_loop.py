@@ -35,6 +35,7 @@ from cvip_sim.control.disturbances import (
     noise_shaping_filter,
 )
 from cvip_sim.control.ports import VOICE_COIL_NAMES
+from ident.atomic import check_writable
 
 __all__ = ["register", "run"]
 
@@ -144,6 +145,10 @@ def run(args: argparse.Namespace) -> int:
             f"--design-model designs iff or wiener, not {kind!r} (the cautious design's "
             "payload variants are linearisations of the simulator)"
         )
+    # Outputs are checked before the design and the runs, which they would outlast.
+    for name, path in (("--out", args.out), ("--save-noise-model", args.save_noise_model)):
+        if path is not None:
+            check_writable(path, name=name)
     chain = SignalChainConfig(noise=False, quantisation=False) if args.ideal_sensors else None
     params = PlatformParams()
     design_plant = None

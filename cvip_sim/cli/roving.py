@@ -9,15 +9,23 @@ Examples
     cvip-sim roving --out c.h5 --spec my_campaign.toml     # everything from a spec file
     cvip-sim roving --out c.h5 --save-spec used.toml       # record the spec that ran
     cvip-sim roving --out c.h5 --rrd c.rrd --plots figs    # rerun recording, PSD figures
+
+Every output path is checked before the first experiment runs. An interrupted run (Ctrl-C,
+a kill, a full disk) keeps every finished experiment in ``OUT.partial``; the same command
+resumes it ("resuming k of n") and refuses, naming what differs, if the spec, parameters
+or software version changed. A finished ``OUT`` is not run again without ``--overwrite``.
 """
 
 from __future__ import annotations
 
 import argparse
 from dataclasses import replace
+from pathlib import Path
 
 from cvip_sim.experiments.excitation import PHASE_KINDS
 from cvip_sim.experiments.spec import TABLE_CONFIGS, CampaignSpec, parse_positions
+from ident.atomic import check_writable
+from ident.campaign_format import PARTIAL_SUFFIX
 
 __all__ = ["register", "run"]
 
@@ -78,11 +86,38 @@ def spec_from_args(args: argparse.Namespace) -> CampaignSpec:
     return replace(spec, **changes) if changes else spec
 
 
+def check_outputs(args: argparse.Namespace) -> None:
+    """Fail now, not after the campaign, if an output cannot be written.
+
+    Raises
+    ------
+    FileExistsError
+        If ``--out`` is a finished campaign and ``--overwrite`` is not given.
+    OSError
+        If an output's directory is missing or not writable.
+    """
+    out = Path(args.out)
+    if out.exists() and not args.overwrite:
+        raise FileExistsError(
+            f"{out} is a finished campaign: nothing to resume; pass --overwrite to run it again"
+        )
+    check_writable(out, name="--out")
+    for name, path in (("--save-spec", args.save_spec), ("--rrd", args.rrd)):
+        if path:
+            check_writable(path, name=name)
+    if args.plots:
+        plots = Path(args.plots)
+        check_writable(plots / "psd.png" if plots.is_dir() else plots, name="--plots")
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the campaign; print where the data went."""
-    from cvip_sim.experiments.campaign import run_campaign
+    from cvip_sim.experiments.campaign import resume_status
 
     spec = spec_from_args(args)
+    check_outputs(args)
+    partial = Path(args.out).with_name(Path(args.out).name + PARTIAL_SUFFIX)
+    status = resume_status(spec, args.out)
     if args.save_spec:
         spec.save(args.save_spec)
     n = len(spec.experiment_keys())
@@ -90,6 +125,23 @@ def run(args: argparse.Namespace) -> int:
         f"roving campaign: {len(spec.positions)} positions x {len(spec.phases)} phases "
         f"x {spec.duration:g} s = {n} experiments -> {args.out}"
     )
+    if status is not None:
+        print(f"resuming {status[0]} of {status[1]} experiments from {partial}")
+    try:
+        path = _run(spec, args)
+    except KeyboardInterrupt:
+        if not partial.exists():
+            raise
+        raise KeyboardInterrupt(
+            f"the finished experiments are kept in {partial}; run the same command to resume"
+        ) from None
+    print(f"wrote {path}")
+    return 0
+
+
+def _run(spec: CampaignSpec, args: argparse.Namespace):
+    from cvip_sim.experiments.campaign import run_campaign
+
     if args.rrd or args.plots:
         from cvip_sim.viz.campaign import run_recorded_campaign
 
@@ -103,7 +155,5 @@ def run(args: argparse.Namespace) -> int:
         )
         for extra in [rrd, *figures] if rrd else figures:
             print(f"wrote {extra}")
-    else:
-        path = run_campaign(spec, args.out, workers=args.workers, overwrite=args.overwrite)
-    print(f"wrote {path}")
-    return 0
+        return path
+    return run_campaign(spec, args.out, workers=args.workers, overwrite=args.overwrite)

@@ -2,19 +2,22 @@
 
 Every experiment ``(position, phase)`` is an independent simulation: the plant is built
 with the roving triad (and its mass) at ``position``, driven by the phase's input record
-(the same for every position, 2-2-2), and its readings are written to the dataset through
+(the same for every position, 2-2-2) and by sensor noise drawn from a seed of its own
+(campaign seed, position and phase), and its readings are written to the dataset through
 :class:`ident.campaign_writer.CampaignWriter`. Experiments run in worker processes, one per
-core by default; the parent process is the only writer, so the HDF5 file never sees two
-writers.
-An interrupted campaign leaves ``<out>.partial`` with its completed experiments; running
-the same spec again resumes it and skips what is complete.
+core by default (:mod:`cvip_sim.experiments.workers`: they end with the parent, even
+after a ``SIGKILL``); the parent process is the only writer, so the HDF5 file never sees
+two writers.
+An interrupted campaign (Ctrl-C, a kill, a full disk) leaves ``<out>.partial`` with every
+experiment finished so far; running the same spec again resumes it and skips what is
+complete. A different spec, parameter set, geometry or software version is refused, never
+mixed into the file.
 """
 
 from __future__ import annotations
 
 import concurrent.futures as cf
 import json
-import multiprocessing
 import os
 import sys
 from collections.abc import Callable
@@ -26,8 +29,10 @@ import numpy as np
 from cvip_sim._version import __version__
 from cvip_sim.experiments.excitation import PHASE_KINDS
 from cvip_sim.experiments.spec import CampaignSpec
+from cvip_sim.experiments.workers import make_pool, stop_pool
 from cvip_sim.sim.records import to_plain
-from ident.campaign_format import CampaignMeta, ExperimentTruth, TrueModel
+from ident.atomic import check_writable
+from ident.campaign_format import PARTIAL_SUFFIX, CampaignMeta, ExperimentTruth, TrueModel
 from ident.campaign_writer import CampaignWriter
 from ident.experiment import RovingExperiment
 from ident.rigid_body import DOF_NAMES, MountFrames
@@ -37,6 +42,7 @@ __all__ = [
     "campaign_meta",
     "chain_config",
     "platform_frames",
+    "resume_status",
     "run_campaign",
     "run_experiment",
 ]
@@ -60,7 +66,8 @@ def chain_config(spec: CampaignSpec):
 
 
 def _experiment_seed(spec: CampaignSpec, position: int, phase: str) -> np.random.SeedSequence:
-    # One independent noise stream per experiment, fixed by the campaign seed alone.
+    # One independent noise stream per experiment, fixed by the campaign seed alone: the
+    # position is part of it, or every position would see the same noise.
     return np.random.SeedSequence([spec.seed, position, list(PHASE_KINDS).index(phase), 1])
 
 
@@ -161,6 +168,24 @@ def _progress(total: int, initial: int, enabled: bool | None):
     return tqdm(total=total, initial=initial, disable=not enabled, desc="roving", unit="exp")
 
 
+def resume_status(
+    spec: CampaignSpec, out: str | os.PathLike[str], params=None
+) -> tuple[int, int] | None:
+    """How far an interrupted campaign at ``out`` got: ``(done, total)`` experiments.
+
+    ``None`` when there is no ``<out>.partial`` to resume. The partial file is checked
+    as :func:`run_campaign` would check it (same spec, parameters, geometry and software
+    version, or :class:`~ident.campaign_format.DatasetError` naming what differs) and
+    repaired if a crash left a half-written group, so a command can say what it resumes
+    before it starts.
+    """
+    partial = Path(out).with_name(Path(out).name + PARTIAL_SUFFIX)
+    if not partial.exists():
+        return None
+    with CampaignWriter(out, campaign_meta(spec, params), overwrite=True) as writer:
+        return len(writer.completed()), len(spec.experiment_keys())
+
+
 def run_campaign(
     spec: CampaignSpec,
     out: str | os.PathLike[str],
@@ -200,13 +225,23 @@ def run_campaign(
     Raises
     ------
     FileExistsError
-        ``out`` exists and ``overwrite`` is False.
+        ``out`` exists (a finished campaign) and ``overwrite`` is False.
+    FileNotFoundError, PermissionError
+        ``out`` cannot be written (checked before any simulation).
     ValueError
-        A partial file from a different spec or parameter set (it is never mixed).
+        A partial file from a different spec, parameter set, geometry or software version
+        (:class:`~ident.campaign_format.DatasetError` naming what differs; it is never
+        mixed), or one too damaged to resume.
+    ident.campaign_writer.CampaignWriteError
+        The disk is full or a write failed; every experiment finished before is kept.
     """
     out = Path(out)
     if out.exists() and not overwrite:
-        raise FileExistsError(f"{out} exists; pass overwrite=True to replace it")
+        raise FileExistsError(
+            f"{out} exists: the campaign is finished, nothing to resume; pass overwrite=True "
+            "to run it again"
+        )
+    check_writable(out, name="out")
     workers = (os.cpu_count() or 1) if workers is None else int(workers)
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
@@ -238,23 +273,22 @@ def _store(writer: CampaignWriter, result: ExperimentResult, on_result) -> None:
 
 
 def _run_parallel(spec, params, workers, todo, models, writer, bar, on_result) -> None:
-    # spawn: a clean interpreter per worker, no inherited MuJoCo or HDF5 state.
-    ctx = multiprocessing.get_context("spawn")
-    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+    pool = make_pool(workers)
+    try:
         futures: dict[cf.Future, tuple] = {}
         for position in models:
             futures[pool.submit(true_model, spec, position, params)] = ("model", position)
         for key in todo:
             futures[pool.submit(run_experiment, spec, *key, params)] = ("exp", key)
-        try:
-            for fut in cf.as_completed(futures):
-                kind, key = futures[fut]
-                if kind == "model":
-                    writer.write_true_model(key, fut.result())
-                else:
-                    _store(writer, fut.result(), on_result)
-                    bar.update()
-        except BaseException:
-            for fut in futures:
-                fut.cancel()
-            raise
+        for fut in cf.as_completed(futures):
+            kind, key = futures[fut]
+            if kind == "model":
+                writer.write_true_model(key, fut.result())
+            else:
+                _store(writer, fut.result(), on_result)
+                bar.update()
+    except BaseException:
+        # Results still running would be thrown away: end the workers now.
+        stop_pool(pool)
+        raise
+    pool.shutdown(wait=True)

@@ -9,6 +9,7 @@ seed. It is saved to and loaded from TOML or JSON, and stored verbatim in the da
 from __future__ import annotations
 
 import json
+import numbers
 import os
 import tomllib
 from dataclasses import asdict, dataclass, field, fields
@@ -23,6 +24,41 @@ from ident.atomic import atomic_target
 #: Roving positions of the rig (Figure 2-7): 2..7 on the table top, 8..14 on the payload.
 ROVING_POSITIONS: tuple[int, ...] = tuple(range(2, 15))
 TABLE_CONFIGS: tuple[str, ...] = ("tightened", "loose", "rigid")
+
+
+def _is_int(value: object) -> bool:
+    return isinstance(value, numbers.Integral) and not isinstance(value, (bool, np.bool_))
+
+
+def _is_real(value: object) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
+
+
+def _is_sequence_of(value: object, test) -> bool:
+    # A string is a sequence of characters: {"positions": "23"} must not become (2, 3).
+    return isinstance(value, (list, tuple)) and all(test(v) for v in value)
+
+
+#: What every spec key must be, as (test, description); checked before any value is used.
+_SPEC_TYPES: dict[str, tuple] = {
+    "positions": (lambda v: _is_sequence_of(v, _is_int), "a list of integers"),
+    "phases": (lambda v: _is_sequence_of(v, lambda x: isinstance(x, str)), "a list of strings"),
+    "duration": (_is_real, "a number (seconds)"),
+    "settle": (_is_real, "a number (seconds)"),
+    "sample_rate": (_is_real, "a number (Hz)"),
+    "table": (lambda v: isinstance(v, str), "a string"),
+    "roving_mass": (lambda v: v is None or _is_real(v), "a number (kg) or absent"),
+    "sensor_noise": (lambda v: isinstance(v, (bool, np.bool_)), "true or false"),
+    "signal_chain": (lambda v: isinstance(v, (bool, np.bool_)), "true or false"),
+    "seed": (_is_int, "an integer"),
+}
+_EXCITATION_TYPE = (_is_real, "a number")
+
+
+def _type_error(key: str, value: object, expected: str) -> TypeError:
+    return TypeError(
+        f"campaign spec key {key!r}: expected {expected}, got {value!r} ({type(value).__name__})"
+    )
 
 
 def parse_positions(text: str) -> tuple[int, ...]:
@@ -97,6 +133,10 @@ class CampaignSpec:
     seed: int = 0
 
     def __post_init__(self) -> None:
+        for key, (ok, expected) in _SPEC_TYPES.items():
+            value = getattr(self, key)
+            if not ok(value):
+                raise _type_error(key, value, expected)
         positions = tuple(int(p) for p in self.positions)
         bad = [p for p in positions if p not in ROVING_POSITIONS]
         if bad or not positions:
@@ -127,7 +167,7 @@ class CampaignSpec:
             np.isfinite(self.roving_mass) and self.roving_mass >= 0
         ):
             raise ValueError(f"roving_mass must be None or >= 0 kg, got {self.roving_mass}")
-        if int(self.seed) != self.seed or self.seed < 0:
+        if self.seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {self.seed}")
 
     @property
@@ -167,7 +207,17 @@ class CampaignSpec:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> CampaignSpec:
-        """Build a spec from :meth:`to_dict` output; unknown keys raise ``ValueError``."""
+        """Build a spec from :meth:`to_dict` output.
+
+        Raises
+        ------
+        ValueError
+            On unknown keys, or a value of the right type out of range.
+        TypeError
+            On a value of the wrong type (``{"positions": "23"}``, ``{"duration": "5"}``,
+            ``{"sensor_noise": "no"}``); the message names the key, the value and the
+            expected type.
+        """
         if not isinstance(data, dict):
             raise TypeError(f"campaign spec must be a mapping, got {type(data).__name__}")
         known = {f.name for f in fields(cls)}
@@ -180,10 +230,11 @@ class CampaignSpec:
             exc_known = {f.name for f in fields(WhiteNoiseExcitation)}
             if not isinstance(exc, dict) or set(exc) - exc_known:
                 raise ValueError(f"excitation must be a table with keys from {sorted(exc_known)}")
+            ok, expected = _EXCITATION_TYPE
+            for key, value in exc.items():
+                if not ok(value):
+                    raise _type_error(f"excitation.{key}", value, expected)
             data["excitation"] = WhiteNoiseExcitation(**exc)
-        for key in ("positions", "phases"):
-            if key in data:
-                data[key] = tuple(data[key])
         return cls(**data)
 
     def save(self, path: str | os.PathLike[str]) -> Path:
