@@ -98,7 +98,6 @@ def test_design_controller_refuses_unknown_kinds_and_missing_models():
 
 @pytest.mark.slow
 def test_cli_runs_a_controller_file_and_writes_the_runs(tmp_path, capsys):
-    pytest.importorskip("cvip_sim.control.weighting")
     from cvip_sim.cli import main
 
     k = save_controller(tmp_path / "iff.npz", leaky_iff(3e4))

@@ -16,7 +16,6 @@ from cvip_sim.control.evaluation import evaluate
 from cvip_sim.control.iff import leaky_iff, tune_leaky_iff
 from cvip_sim.control.runs_file import load_runs, save_runs
 from cvip_sim.sim.plant import Plant
-from cvip_sim.sim.signal_chain import SignalChainConfig
 
 DT = 1e-3
 
@@ -253,13 +252,7 @@ LINEAR_X = ["cold_plate_a_x", "cold_plate_a_y", "cold_plate_a_z"]
 LINEAR_Y = ["poi_a_x", "poi_a_y", "poi_a_z"]
 
 
-@pytest.fixture(scope="module")
-def ideal_linear():
-    from cvip_sim.control.design import linear_outputs
-    from cvip_sim.sim.linearize import linearize
-
-    p = Plant(chain=SignalChainConfig(noise=False, quantisation=False))
-    return p, linearize(p, outputs=linear_outputs())
+# ideal_linear: the plant with an ideal chain and its linearisation (tests/conftest.py)
 
 
 @pytest.fixture(scope="module")

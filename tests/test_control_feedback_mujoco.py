@@ -7,12 +7,12 @@ import pytest
 
 
 @pytest.mark.slow
-def test_the_wiener_filter_runs_with_sensor_noise_and_beats_iff():
+def test_the_wiener_filter_runs_with_sensor_noise_and_beats_iff(
+    ideal_linear, cold_plate_feedforward, shared_design
+):
     from cvip_sim.control import closed_loop as cl
     from cvip_sim.control import design as recipes
-    from cvip_sim.control import disturbances
     from cvip_sim.control.evaluation import evaluate
-    from cvip_sim.control.feedforward import shaker_feedforward
     from cvip_sim.control.weighting import band_weighting
     from cvip_sim.sim.linearize import linearize
     from cvip_sim.sim.plant import Plant
@@ -20,13 +20,15 @@ def test_the_wiener_filter_runs_with_sensor_noise_and_beats_iff():
     plant = Plant()  # default chain: charge-amplifier noise and ADC quantisation on
     assert plant.chain.noise and plant.chain.quantisation
     lin = linearize(plant, outputs=recipes.linear_outputs())
-    g_n = disturbances.coldplate_noise_model(seed=0, sample_rate=plant.control_rate)
-    c_vc = shaker_feedforward(
-        lin, g_n, u=list(cl.VOICE_COIL_NAMES), y=list(disturbances.COLD_PLATE_OUTPUTS)
-    )
-    wiener = recipes.design_controller("wiener", lin, c_vc)
+    # The chain's noise is not in the linear model: the session's true linearisation and
+    # C_vc (seed 0, default weights) are this plant's, bit for bit, and so are the designs.
+    for m in ("A", "B", "C", "D"):
+        np.testing.assert_array_equal(getattr(lin, m), getattr(ideal_linear[1], m))
+    _, c_vc = cold_plate_feedforward
+    noise = recipes.sensor_noise_model(plant)
+    wiener = shared_design("wiener", lin, c_vc, noise_model=noise)
     assert wiener.nstates < 100
-    iff = recipes.design_controller("iff", lin)
+    iff = shared_design("iff", lin)
     dist = cl.feedforward_disturbance(c_vc, 5.0, sample_rate=plant.control_rate, seed=0)
     open_loop = cl.run_open_loop(plant, dist, seed=1)
     j = band_weighting([f"poi_{x}" for x in recipes.OBJECTIVE], lin.dt)

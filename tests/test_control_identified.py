@@ -162,7 +162,7 @@ def test_grid_gain_and_plant_refuse_what_the_relation_cannot_use(truth_and_model
 
 
 @pytest.fixture(scope="module")
-def ideal_campaign_designs(tmp_path_factory):
+def ideal_campaign_designs(tmp_path_factory, ideal_linear):
     """The true linearisation and the design plant identified from an ideal campaign.
 
     Reduced end to end: an ideal campaign (massless roving triad, no sensor noise) at the
@@ -170,10 +170,8 @@ def ideal_campaign_designs(tmp_path_factory):
     payload 8, 9, 11), all actuators excited for 12 s; PO-MOESP (n = 60, s = 50,
     Listing B.27's stabilisation); the design plant of Eq. 2-102.
     """
-    from cvip_sim.control.design import linear_outputs
     from cvip_sim.experiments.campaign import run_campaign
     from cvip_sim.experiments.spec import CampaignSpec
-    from cvip_sim.sim.linearize import linearize
     from ident.data import load_campaign
     from ident.preprocess import preprocess
     from ident.roving import ReferenceObservabilityWarning, identify_roving
@@ -197,14 +195,13 @@ def ideal_campaign_designs(tmp_path_factory):
     ident_plant = identified_plant(
         model, camp.meta.geometry, cold_plate=pts["cold_plate"], poi=pts["poi"]
     )
-    plant = Plant(chain=SignalChainConfig(noise=False, quantisation=False))
-    lin = linearize(plant, outputs=linear_outputs())
+    plant, lin = ideal_linear  # the plant with an ideal chain and its linearisation
     return plant, lin, ident_plant, path
 
 
 @pytest.mark.slow
 def test_iff_designed_on_an_identified_model_keeps_80_percent_of_its_improvement(
-    ideal_campaign_designs,
+    ideal_campaign_designs, shared_design
 ):
     # IFF tuned on the identified plant and on the true linearisation, both run in MuJoCo
     # on one coil-noise disturbance.
@@ -213,7 +210,7 @@ def test_iff_designed_on_an_identified_model_keeps_80_percent_of_its_improvement
     from cvip_sim.control.evaluation import evaluate
 
     plant, lin, ident_plant, _ = ideal_campaign_designs
-    k_true = design_controller("iff", lin)
+    k_true = shared_design("iff", lin)
     k_ident = design_controller("iff", ident_plant)
     loop = loops.feedback_interconnection(lin, k_ident)
     assert loops.stability(np.linalg.eigvals(loop.A), 1e-3).stable
@@ -230,7 +227,7 @@ def test_iff_designed_on_an_identified_model_keeps_80_percent_of_its_improvement
 
 @pytest.mark.slow
 def test_wiener_designed_on_an_identified_model_keeps_80_percent_of_its_improvement(
-    ideal_campaign_designs,
+    ideal_campaign_designs, cold_plate_feedforward, shared_design
 ):
     # The nominal Wiener filter against the cold-plate vibration the shaker replicates
     # (C_vc with its default lag, designed on the true linearisation: it is the test rig,
@@ -240,22 +237,17 @@ def test_wiener_designed_on_an_identified_model_keeps_80_percent_of_its_improvem
     # design's loop had a pole at |z| = 1.00028 (0.36 Hz) on the plant and diverged.
     from cvip_sim.control import closed_loop as cl
     from cvip_sim.control import design as recipes
-    from cvip_sim.control import disturbances
     from cvip_sim.control.evaluation import evaluate
-    from cvip_sim.control.feedforward import shaker_feedforward
     from cvip_sim.control.weighting import band_weighting
 
     plant, lin, ident_plant, _ = ideal_campaign_designs
-    g_n = disturbances.coldplate_noise_model(seed=0, sample_rate=plant.control_rate)
-    c_vc = shaker_feedforward(
-        lin, g_n, u=list(cl.VOICE_COIL_NAMES), y=list(disturbances.COLD_PLATE_OUTPUTS)
-    )
+    _, c_vc = cold_plate_feedforward  # seed 0, on the true linearisation `lin`
     dist = cl.feedforward_disturbance(c_vc, 12.0, sample_rate=plant.control_rate, seed=0)
     open_loop = cl.run_open_loop(plant, dist, seed=1)
     j = band_weighting([f"poi_{x}" for x in recipes.OBJECTIVE], lin.dt)
     gains = {}
     for name, plant_model in (("true", lin), ("identified", ident_plant)):
-        k = recipes.design_controller("wiener", plant_model, c_vc)
+        k = shared_design("wiener", plant_model, c_vc)
         loop = loops.feedback_interconnection(lin, k)
         assert loops.stability(np.linalg.eigvals(loop.A), lin.dt).stable, name
         rec = cl.run_closed_loop(plant, k, dist, seed=1)
@@ -315,15 +307,14 @@ def test_the_design_plant_drops_the_drift_modes_the_data_cannot_place(truth_and_
     assert np.abs(dc).max() > 1e3 * np.abs(want[:1, :3]).max()
 
 
-def test_a_drift_mode_left_in_the_design_plant_spoils_the_wiener_design(truth_and_model):
+def test_a_drift_mode_left_in_the_design_plant_spoils_the_wiener_design(
+    truth_and_model, cold_plate_feedforward
+):
     # Scored exactly on the true linearisation: the weighted POI variance under the
     # cold-plate disturbance. With the drift kept, the filter's loop on the plant has a
     # pole at |z| = 1 + 9e-7 here; on two of seven real 12 s campaigns the drift's DC gain
     # set the peak gains that scale the regularisers and the filter did nothing (0.02 dB).
-    from cvip_sim.control import closed_loop as cl
     from cvip_sim.control import design as recipes
-    from cvip_sim.control import disturbances
-    from cvip_sim.control.feedforward import shaker_feedforward
     from cvip_sim.control.interconnect import close_loop, closed_loop_poles
     from cvip_sim.control.statespace import h2_norm_squared, select, series
     from cvip_sim.control.weighting import band_weighting
@@ -331,10 +322,9 @@ def test_a_drift_mode_left_in_the_design_plant_spoils_the_wiener_design(truth_an
     lin, model = truth_and_model
     frames, pts = _world_frames(), platform_points()
     kw = {"cold_plate": pts["cold_plate"], "poi": pts["poi"]}
-    g_n = disturbances.coldplate_noise_model(seed=0, sample_rate=1.0 / lin.dt)
-    c_vc = shaker_feedforward(
-        lin, g_n, u=list(cl.VOICE_COIL_NAMES), y=list(disturbances.COLD_PLATE_OUTPUTS)
-    )
+    # C_vc (seed 0, default weights) of the true linearisation: the same bits from `lin`,
+    # whose voice-coil -> cold-plate block is the session's.
+    _, c_vc = cold_plate_feedforward
     z = [f"poi_{c}" for c in recipes.OBJECTIVE]
     j = band_weighting(z, lin.dt)
     d = list(c_vc.output_labels)

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import importlib
+import subprocess
+import sys
 from dataclasses import replace
 
 import numpy as np
@@ -10,7 +12,7 @@ import pytest
 import rerun
 from test_demo_campaign_rrd import blueprint_origins, read_rrd, scalars, static
 
-from cvip_sim.cli import demo_identify
+from cvip_sim.cli import demo_identify, demo_loop
 from cvip_sim.cli import demo_pipeline as demo_mod
 from cvip_sim.cli.demo_identify import voice_coil_experiments
 from cvip_sim.cli.demo_pipeline import DEMO_FILES, DemoConfig, run_demo
@@ -34,6 +36,24 @@ SMALL = DemoConfig(
 #: Controller labels of the reduced demo.
 LABELS = ("IFF", "Wiener")
 
+#: Lowest weighted POI acceleration reduction [dB] per controller of the reduced demo
+#: (measured 4.8 and 7.9 dB; the 12 s runs of test_control_feedback_mujoco give 4.7 and
+#: 7.5 dB).
+REDUCTION_FLOORS_DB = {"IFF": 3.5, "Wiener": 6.0}
+
+#: Lowest validation VAF [%] per output of the reduced demo (4 s per position, order 8),
+#: for the outputs the reduced model explains well; measured per position, on two
+#: versions of the identification defaults (the other rows, piezo_3 and roving x/y, moved
+#: between 2 and 88 % with them).
+VAF_FLOORS = {
+    "piezo_1": 55.0,  # 69, 69 / 88, 88
+    "piezo_2": 40.0,  # 52, 52 / 89, 89
+    "acc_1_x": 55.0,  # 75, 75 / 71, 70
+    "acc_1_y": 40.0,  # 75, 75 / 51, 52
+    "acc_1_z": 85.0,  # 95, 95 / 94, 94
+    "roving z": 75.0,  # 92, 95 / 90, 84
+}
+
 #: Every figure of the reduced demo.
 PLOTS = (
     "bode.png",
@@ -53,7 +73,7 @@ def _refuse_viewer(*args, **kwargs):
 
 
 @pytest.fixture(scope="module")
-def demo_run(tmp_path_factory):
+def demo_run(tmp_path_factory, shared_design):
     out = tmp_path_factory.mktemp("demo") / "out"
     # Leftovers of an earlier run with other controllers must not survive this one.
     (out / DEMO_FILES["plots"]).mkdir(parents=True)
@@ -65,6 +85,9 @@ def demo_run(tmp_path_factory):
     with pytest.MonkeyPatch.context() as mp:
         for name in ("spawn", "GrpcServerSink", "serve_grpc"):
             mp.setattr(rerun, name, _refuse_viewer)
+        # The demo's designs (default plant, seed 0) are those of the closed-loop tests:
+        # the session's memo of design_controller computes each once.
+        mp.setattr(demo_loop, "design_controller", shared_design)
         result = run_demo(out, SMALL, progress=False, say=lines.append)
     return out, result, lines
 
@@ -106,7 +129,7 @@ def test_demo_prints_its_progress_the_figures_and_the_times(demo_run):
         assert f"      position {p} simulated ({k}/{len(SMALL.positions)}, " in text
     assert tuple(result.reductions_db) == LABELS
     for label, red in result.reductions_db.items():
-        assert red["weighted"] > 0
+        assert red["weighted"] > REDUCTION_FLOORS_DB[label], (label, red)
         line = f"      {label}: weighted POI acceleration reduction {red['weighted']:+.1f} dB"
         assert any(x.startswith(f"{line} (POI ") for x in lines)
         parts = ", ".join(f"{c} {red[c]:+.1f}" for c in ("a_x", "a_y", "a_z"))
@@ -133,7 +156,11 @@ def test_demo_prints_and_saves_the_vaf_table(demo_run):
     assert result.vaf_table in text
     assert (out / DEMO_FILES["vaf"]).read_text() == result.vaf_table + "\n"
     assert result.vaf.shape == (9, len(SMALL.positions))
-    assert np.all(np.isfinite(result.vaf))
+    assert np.all(np.isfinite(result.vaf)) and np.all((result.vaf >= 0) & (result.vaf <= 100))
+    lowest = dict(zip(result.vaf_rows, result.vaf.min(axis=1), strict=True))
+    for row, floor in VAF_FLOORS.items():
+        assert lowest[row] > floor, (row, lowest)
+    assert result.vaf.mean() > 55.0, result.vaf  # measured 65 % / 71 %
     # The table shows the VAF values it was made from, rounded to whole percent.
     first_row = next(line for line in result.vaf_table.splitlines() if line.startswith("piezo_1"))
     cells = [float(c.rstrip("%")) for c in first_row.split("|")[1].split()]
@@ -208,6 +235,45 @@ def test_demo_closed_loop_is_printed_saved_and_recorded(demo_run):
         )
     assert not (out / DEMO_FILES["plots"] / "transmissibility_cautious.png").exists()
     assert "demo complete" in "\n".join(lines)
+
+
+def verify_in_viewer(path) -> None:
+    """``rerun rrd verify``: the installed rerun (the viewer of ``rerun demo.rrd``) loads it."""
+    proc = subprocess.run(
+        [sys.executable, "-m", "rerun_cli", "rrd", "verify", str(path)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "1 file verified without error" in proc.stdout + proc.stderr
+
+
+@pytest.mark.slow
+def test_the_demo_recording_opens_in_the_installed_viewer(demo_run):
+    out, _, _ = demo_run
+    verify_in_viewer(out / DEMO_FILES["recording"])
+
+
+def test_a_recording_of_every_kind_opens_in_the_installed_viewer(tmp_path):
+    # The fast check of the .rrd format (the floors' CI venv runs only the fast tests):
+    # model geometry, a series, singular values and a VAF table, as the demo logs them.
+    from cvip_sim.sim.model import build_model
+    from cvip_sim.viz.recorder import Recorder
+
+    path = tmp_path / "small.rrd"
+    with Recorder(path) as rec:
+        rec.log_model(build_model(), magnification=500.0)
+        t = np.arange(50) / 1e3
+        rec.log_series("reference", t, np.column_stack([t, -t]), ["a", "b"], ["V", "V"])
+        rec.log_singular_values(np.array([1.0, 0.3, 0.01]), order=2)
+        rec.log_vaf_table(np.array([[97.0], [12.0]]), row_labels=["a", "b"], col_labels=["2"])
+    verify_in_viewer(path)
+    # ... and a broken one does not: the check is not a formality.
+    path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    with pytest.raises(AssertionError, match="failed"):
+        verify_in_viewer(path)
 
 
 def test_missing_closed_loop_module_is_reported_not_hidden(monkeypatch):

@@ -247,13 +247,10 @@ def test_custom_disturbance_is_applied(plant):
 
 @pytest.mark.filterwarnings("ignore:.*DISPLAY environment variable:UserWarning")
 @pytest.mark.filterwarnings("ignore:.*GLFW library is not initialized:UserWarning")
-def test_render_rgb_array_magnifies_motion(plant):
+def test_render_rgb_array_magnifies_motion(plant, opengl):
     env = make(plant, render_mode="rgb_array", width=64, height=64)
     env.reset(seed=0)
-    try:
-        still = env.render()
-    except Exception as exc:  # no GL context on this machine
-        pytest.skip(f"no OpenGL for mujoco.Renderer: {exc}")
+    still = env.render()
     assert still.shape == (64, 64, 3) and still.dtype == np.uint8
     for _ in range(20):
         env.step(np.ones(3))

@@ -79,6 +79,25 @@ def test_batched_env_equals_single_envs_bit_for_bit(num_envs):
     assert info["poi_acc"].shape == (num_envs, 6) and info["_poi_acc"].all()
 
 
+def test_batched_env_charges_the_control_cost_like_the_single_env():
+    # reward_ctrl = -w ||a||^2 per copy (a cost: never positive), the same bits as the
+    # single env's own step, and it is part of the reward.
+    w, plant = 0.5, Plant()
+    vec = IsolationVectorEnv(2, plant=plant, ctrl_cost_weight=w, **KW)
+    singles = [IsolationEnv(plant=plant, ctrl_cost_weight=w, **KW) for _ in range(2)]
+    vec.reset(seed=4)
+    for i, env in enumerate(singles):
+        env.reset(seed=4 + i)
+    actions = np.array([[0.5, -0.25, 1.0], [-1.0, 0.0, 0.75]])
+    _, rew, _, _, info = vec.step(actions)
+    np.testing.assert_allclose(info["reward_ctrl"], -w * np.sum(actions**2, axis=1), rtol=1e-15)
+    assert np.all(info["reward_ctrl"] < 0)
+    np.testing.assert_array_equal(rew, info["reward_poi"] + info["reward_ctrl"])
+    for i, env in enumerate(singles):
+        _, r, _, _, single = env.step(actions[i])
+        assert info["reward_ctrl"][i] == single["reward_ctrl"] and rew[i] == r
+
+
 def test_batched_env_checks_actions():
     vec = IsolationVectorEnv(2, **KW)
     with pytest.raises(RuntimeError, match="reset"):
