@@ -306,6 +306,30 @@ def _score_order(
     return (n, radius, float(cells.mean()), float(cells.min()), aic, bic, d_par, shares, a_raw)
 
 
+#: Held-out loss (100 - mean VAF, percent points) below which the model explains the
+#: data and the default patience is :data:`_PATIENCE` orders.
+_EXPLAINED_LOSS = 1.0
+_PATIENCE = 8
+#: Smallest drop of the held-out loss, in percent points, that counts as an improvement.
+_MIN_GAIN = 0.05
+
+
+def _improves(loss: float, best: float, rtol: float, atol: float) -> bool:
+    """A drop beyond the choice's own tolerance: ``loss`` would not be chosen as "within
+    rtol of ``best``" the other way round, and it is more than :data:`_MIN_GAIN` points
+    (the last digits of a VAF near 100 % move with every order)."""
+    if best == np.inf:
+        return True
+    return loss * (1 + rtol) + atol < best and best - loss > max(_MIN_GAIN, atol)
+
+
+def _default_patience(best: float, best_order: int) -> int:
+    """Orders to scan past the best one when ``patience`` is None (see scan_orders)."""
+    if best <= _EXPLAINED_LOSS:
+        return _PATIENCE
+    return max(_PATIENCE, 2 * best_order)
+
+
 def scan_orders(
     u: np.ndarray,
     ys: Sequence[np.ndarray],
@@ -357,13 +381,14 @@ def scan_orders(
         ``L(n) <= (1 + rtol) min L + atol``, among the orders whose estimated ``A`` is
         stable if there are any (else among the stabilised ones).
     patience : int, optional
-        Stop when ``L`` has not improved (by 1 % and ``atol / 10``) for this many
-        scanned orders. None (default): ``max(8, n_best)`` with ``n_best`` the best order
-        so far, i.e. the scan goes on to at least twice the best order. A structure's
-        modes come in groups (here the table modes at 228-400 Hz), and the loss can
-        stay flat over many orders before the next group enters: on a 60 s ideal
-        campaign (positions 2-7, s = 30) it stayed at 10-11 % from order 13 to 26, where
-        a fixed patience of 8 stopped the scan.
+        Stop when ``L`` has not improved for this many scanned orders; an improvement
+        is a drop beyond the choice's own tolerance (``L (1 + rtol) + atol`` below the
+        best) and by more than 0.05 points. None (default): 8 orders once the best
+        ``L`` is under 1 point (the model explains the data), else ``max(8, 2 n_best)``
+        past the best order ``n_best``. A structure's modes come in groups, and the
+        loss can stay flat over many orders before the next group enters: on a 60 s
+        ideal campaign (positions 2-7, s = 30) it stayed at 10-11 % from order 13 to 27
+        and fell to 0.17 % at 33, where a fixed patience of 8 stopped the scan at 26.
     observability_tol : float
         Tolerance on the unexplained share (for ``"unexplained"`` and the report).
     sample_rate : float
@@ -440,11 +465,11 @@ def scan_orders(
         row = _score_order(basis, n, fit, ys, u_fit, u_val, bd, stabilize_a, notes)
         rows.append(row)
         loss = 100.0 - row[2]
-        if np.isfinite(loss) and (best == np.inf or loss < best - max(0.01 * best, atol / 10)):
+        if np.isfinite(loss) and _improves(loss, best, rtol, atol):
             best, best_order, since = loss, n, 0
         else:
             since += 1
-        wait = patience if patience is not None else max(8, best_order)
+        wait = patience if patience is not None else _default_patience(best, best_order)
         if np.isfinite(best) and since >= wait and n != orders[-1]:
             stopped = (
                 f"stopped after order {n}: the held-out loss has not improved for {wait} orders"

@@ -193,15 +193,23 @@ def test_a_stable_order_is_preferred_to_a_stabilised_one(monkeypatch):
     assert scan.choices["aic"] == 2  # the information criteria rank the stable orders too
 
 
-def test_the_default_patience_scans_to_twice_the_best_order():
+@pytest.mark.parametrize(
+    ("noise", "best", "last"),
+    [(0.1, 8, 16), (0.3, 7, 21)],
+    ids=["explained: 8 more orders", "loss 8.9 %: 2 x 7 more orders"],
+)
+def test_the_default_patience_waits_longer_while_the_data_are_unexplained(noise, best, last):
     # A fixed patience of 8 stops a scan on a plateau between groups of modes (on a 60 s
-    # ideal campaign the held-out loss stayed flat from order 13 to 26); by default the
-    # scan goes on to max(8, n_best) orders past the best one.
+    # ideal campaign the held-out loss stayed at 10-11 % from order 13 to 27 and fell to
+    # 0.17 % at 33). By default the scan waits 2 n_best orders while the best loss is over
+    # 1 point, and 8 once the model explains the data.
     rng = np.random.default_rng(7)
-    _, exps = campaign(12, 2, 3, 2, 3, 2000, rng)
+    _, exps = campaign(8, 2, 3, 2, 3, 2000, rng, noise=noise)
     scan = quiet(identify_roving, exps, order="auto", s=12).order_scan
-    assert scan.order == 12
-    assert scan.orders.max() == 24
-    assert "not improved for 12 orders" in scan.stopped
-    fixed = quiet(scan_orders, exps[0].u, outputs(exps), 3, s=12, positions=[2, 3, 4], patience=8)
-    assert fixed.orders.max() == 20
+    loss = 100 - scan.vaf_mean
+    assert scan.orders.max() == last
+    assert f"not improved for {last - best} orders" in scan.stopped
+    assert (loss[best - 1] < 1.0) == (noise == 0.1)
+    opts = {"patience": 8}
+    fixed = quiet(identify_roving, exps, order="auto", s=12, scan_options=opts).order_scan
+    assert fixed.orders.max() == best + 8
