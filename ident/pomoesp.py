@@ -143,8 +143,8 @@ def po_moesp(
     s: int,
     order: int,
     *,
-    bd: str = "compressed",
-    stabilize: bool = False,
+    bd: str = "regression",
+    stabilize: bool = True,
 ) -> PoMoespResult:
     """Identify a state-space model from one experiment with PO-MOESP.
 
@@ -160,11 +160,16 @@ def po_moesp(
         Block rows of past and future (``s > order / l``).
     order : int
         Model order ``n``, ``1 <= n <= (s - 1) l``.
-    bd : {"compressed", "regression"}
-        ``(B, D)`` by Algorithm 1 (compressed data, Eq. 2-66) or Algorithm 2 (regression
-        with an initial state, Eqs. 2-70 .. 2-76). Ignored without inputs.
+    bd : {"regression", "compressed"}
+        ``(B, D)`` by Algorithm 2 (regression with an initial state, Eqs. 2-70 .. 2-76;
+        the default, as in :func:`ident.roving.identify_roving`: it minimises the
+        simulation error given ``(A, C)``, and on measured single-setup data Algorithm 1
+        gave 0 % VAF where it gave 94 %) or Algorithm 1 (compressed data, Eq. 2-66, the
+        thesis' choice). Ignored without inputs.
     stabilize : bool
-        Move eigenvalues of an unstable ``A`` just inside the unit circle (warns).
+        Move eigenvalues of an unstable ``A`` just inside the unit circle (Listing B.27;
+        warns, naming every moved pole). Default True, as in
+        :func:`ident.roving.identify_roving`; False returns ``A`` as estimated.
 
     Returns
     -------
@@ -377,7 +382,8 @@ def _innovation_model(
     with warnings.catch_warnings():
         warnings.simplefilter("error", StabilityWarning)
         try:
-            res = po_moesp(np.zeros((yn.shape[0], 0)), yn, s, n)
+            # Unstabilised: the candidate search keeps the first order that is stable.
+            res = po_moesp(np.zeros((yn.shape[0], 0)), yn, s, n, stabilize=False)
         except StabilityWarning as exc:
             raise ValueError(f"order {n}: {exc}") from None
     a, c, k = res.A, res.C, res.K

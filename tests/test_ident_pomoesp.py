@@ -125,3 +125,21 @@ def test_kalman_fallback_warns_and_names_why():
     with pytest.raises(ValueError, match=r"covariance R .* singular"), warnings.catch_warnings():
         warnings.simplefilter("ignore", KalmanGainWarning)
         po_moesp(np.zeros((3000, 0)), y2, s=6, order=2)
+
+
+def test_the_defaults_are_the_robust_b_d_and_a_stable_model():
+    # Undermodelled (true order 9, fitted 3) with noise: the two (B, D) algorithms differ,
+    # and the default must be Algorithm 2 with the stabilised A, as identify_roving's.
+    rng = np.random.default_rng(4)
+    a, b, c, d = random_stable(9, 2, 3, rng)
+    u = rng.standard_normal((3000, 2))
+    y = simulate(a, b, c, d, u) + 0.05 * rng.standard_normal((3000, 3))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        default = po_moesp(u, y, s=8, order=3)
+        robust = po_moesp(u, y, s=8, order=3, bd="regression", stabilize=True)
+        thesis = po_moesp(u, y, s=8, order=3, bd="compressed", stabilize=False)
+    np.testing.assert_array_equal(default.B, robust.B)
+    np.testing.assert_array_equal(default.D, robust.D)
+    assert not np.allclose(default.B, thesis.B)
+    assert np.max(np.abs(np.linalg.eigvals(default.A))) < 1.0
