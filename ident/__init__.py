@@ -24,6 +24,10 @@ estimate_x0, lsim, vaf, vaf_table
     Validation.
 fit_percent, compare_frequency_response, compare_roving_model
     Validation beyond VAF: normalised RMS fit, frequency-response error (ident.validation).
+identify_innovation, InnovationModel, ExperimentPredictor
+    Kalman gains and innovation covariances of a roving model; k-step prediction.
+residual_analysis, roving_residuals, ResidualAnalysis
+    Whiteness and input-independence tests of residuals (MATLAB ``resid``).
 save_roving_model, load_roving_model, load_roving_file
     A RovingModel to ``.npz`` and back, with everything it recorded and its preprocessing.
 """
@@ -37,6 +41,7 @@ from ident.hankel import (
     global_obsv_permutation,
     hankel_gramian,
 )
+from ident.innovation import ExperimentPredictor, InnovationModel, identify_innovation
 from ident.merge import MergeResult, ScalingConditionWarning, merge
 from ident.merge_scan import MergeBasis
 from ident.observability import (
@@ -51,6 +56,7 @@ from ident.order_selection import (
     stabilisation_diagram,
 )
 from ident.pomoesp import KalmanGainWarning, PoMoespResult, po_moesp
+from ident.residuals import ResidualAnalysis, residual_analysis, roving_residuals
 from ident.roving import (
     ReferenceObservabilityWarning,
     RovingModel,
@@ -73,6 +79,8 @@ __version__ = "0.1.0"
 __all__ = [
     "CompressedData",
     "CompressionWarning",
+    "ExperimentPredictor",
+    "InnovationModel",
     "KalmanGainWarning",
     "MergeBasis",
     "MergeResult",
@@ -80,6 +88,7 @@ __all__ = [
     "OrderScan",
     "PoMoespResult",
     "ReferenceObservabilityWarning",
+    "ResidualAnalysis",
     "RovingExperiment",
     "RovingModel",
     "RovingModelFile",
@@ -101,12 +110,15 @@ __all__ = [
     "fit_percent",
     "global_obsv_permutation",
     "hankel_gramian",
+    "identify_innovation",
     "identify_roving",
     "load_roving_file",
     "load_roving_model",
     "lsim",
     "merge",
     "po_moesp",
+    "residual_analysis",
+    "roving_residuals",
     "roving_singular_values",
     "save_roving_model",
     "scan_orders",
