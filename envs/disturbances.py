@@ -24,6 +24,8 @@ import control
 import numpy as np
 from scipy import signal
 
+from envs.edges import ss_rebuild, ss_record
+
 __all__ = [
     "Disturbance",
     "ShakerFeedforward",
@@ -220,6 +222,13 @@ class ShakerFeedforward:
         self.coldplate = coldplate
         self.burn_in = float(burn_in)
         self.limit = float(limit)
+
+    def __getstate__(self) -> dict:
+        # control.StateSpace holds lambdas that do not pickle: keep its matrices instead.
+        return {**self.__dict__, "feedforward": ss_record(self.feedforward)}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update({**state, "feedforward": ss_rebuild(state["feedforward"])})
 
     def _check_rate(self, sample_rate: float) -> None:
         if not math.isclose(float(self.feedforward.dt), 1.0 / sample_rate):

@@ -1,4 +1,8 @@
-"""``cvip/Isolation-v0``: active vibration isolation of the CVIP 2 on its shaker table."""
+"""``cvip/Isolation-v0``: active vibration isolation of the CVIP 2 on its shaker table.
+
+Length: the class docstring of :class:`IsolationEnv` is the env's manual (Gymnasium's
+layout, about 130 lines), and the single env's ``step`` is written out for speed.
+"""
 
 from __future__ import annotations
 
@@ -17,6 +21,19 @@ from envs.disturbances import (
     ShakerFeedforward,
     VoiceCoilNoise,
     check_disturbance,
+)
+from envs.edges import (
+    check_reset_options,
+    dict_space,
+    generator_from_state,
+    observation_groups,
+    observation_names,
+    picklable_spec,
+    plant_record,
+    rebuild_plant,
+    split_observation,
+    ss_rebuild,
+    ss_record,
 )
 from envs.physics import PlantBatch, StepResult
 from envs.task import OBSERVATIONS, JFilter, calibrate_reward_scale, poi_weighting
@@ -49,6 +66,8 @@ class IsolationCore:
         clip_actions: bool,
         physics_kwargs: dict[str, Any] | None = None,
         noise_model: object = None,
+        batched: bool = False,
+        max_episode_steps: int | None = None,
     ) -> None:
         if observation not in OBSERVATIONS:
             raise ValueError(
@@ -73,6 +92,15 @@ class IsolationCore:
         self.max_steps = round(duration * self.rate)
         if self.max_steps < 1:
             raise ValueError(f"duration must last at least one control period, got {duration!r}")
+        if max_episode_steps is not None:
+            if isinstance(max_episode_steps, bool) or not (
+                isinstance(max_episode_steps, (int, np.integer)) and max_episode_steps >= 1
+            ):
+                raise ValueError(
+                    f"max_episode_steps must be None or an int >= 1, got {max_episode_steps!r}"
+                )
+            # TimeLimit's semantics: the episode ends at whichever limit comes first.
+            self.max_steps = min(self.max_steps, int(max_episode_steps))
         self.observation = observation
         # Commands scaled by the reconstruction filter's peak gain can never drive the DA
         # converter past an actuator's range, whatever the action sequence.
@@ -110,6 +138,9 @@ class IsolationCore:
 
         nobs = {"piezo": 3, "piezo_triad": 6, "full": 6 + ph.model.nq + ph.model.nv}[observation]
         self.obs_size = nobs
+        self.groups = observation_groups(observation, ph.model)
+        self.observation_names = observation_names(self.groups)
+        assert len(self.observation_names) == nobs
         # Readings cannot leave the ADC range (times the anti-alias filter's peak gain); qpos
         # cannot leave the runaway bound without ending the episode; qvel has no bound.
         bound = np.concatenate(
@@ -124,7 +155,8 @@ class IsolationCore:
         self.noise_seed = np.zeros(n, dtype=np.uint64)
         self.steps = np.zeros(n, dtype=np.int64)
         self._u = np.zeros((n, 6))
-        self._action_shape = (3,) if n == 1 else (n, 3)
+        # A vector env takes (n, 3) even for n = 1 (what make_vec hands it).
+        self._action_shape = (n, 3) if batched or n > 1 else (3,)
         self._copies = np.arange(n)
 
     # ------------------------------------------------------------------ pieces
@@ -152,10 +184,25 @@ class IsolationCore:
             "pass clip_actions=True to clip instead"
         )
 
-    def new_episode(self, index: int, rng: np.random.Generator) -> int:
-        """Draw copy ``index``'s disturbance record and noise seed; return the noise seed."""
+    def new_episode(
+        self, index: int, rng: np.random.Generator, options: dict[str, Any] | None = None
+    ) -> int:
+        """Draw copy ``index``'s disturbance record and noise seed; return the noise seed.
+
+        ``options`` (checked by :func:`envs.edges.check_reset_options`) fix either draw.
+        """
+        # Both seeds are drawn whatever the options, so an option changes only its own part
+        # and the generator's stream (the next episodes) stays the same.
         dist_seed, noise_seed = (int(s) for s in rng.integers(0, 2**63 - 1, size=2))
-        currents = self.disturbance(np.random.default_rng(dist_seed), self.max_steps, self.rate)
+        options = options or {}
+        dist_seed = options.get("disturbance_seed", dist_seed)
+        noise_seed = options.get("noise_seed", noise_seed)
+        if "disturbance" in options:
+            currents = options["disturbance"]
+        else:
+            currents = self.disturbance(
+                np.random.default_rng(dist_seed), self.max_steps, self.rate
+            )
         self.disturbance_record[index] = check_disturbance(
             currents, self.max_steps, self.coil_limit
         )
@@ -235,7 +282,7 @@ class IsolationEnv(gym.Env):
     with the rig's delay of about two samples between command and reading.
 
     ## Action Space
-    ``Box(-1, 1, (3,), float64)``: the piezo voltages ``pz_1..3`` divided by
+    ``Box(-1, 1, (3,), float32)``: the piezo voltages ``pz_1..3`` divided by
     ``voltage_scale`` (38.3 V by default: the 50 V range divided by the peak gain 1.304 of
     the reconstruction filters, so that no action sequence overdrives the DA converter;
     41.1 V behind the FIR chain, peak gain 1.217).
@@ -248,7 +295,7 @@ class IsolationEnv(gym.Env):
     ``clip_actions=True``, which clips them.
 
     ## Observation Space
-    ``Box(low, high, (n,), float64)``, the readings ``y_{k+1}`` of the signal chain; the
+    ``Box(low, high, (n,), float32)``, the readings ``y_{k+1}`` of the signal chain; the
     bounds are the ADC range times the anti-alias filter's peak gain (piezo 13.1 V, triad
     64 m/s^2; FIR chain 12.5 V, 61 m/s^2), ``plant.max_excursion`` for ``qpos`` and none
     for ``qvel``:
@@ -258,6 +305,14 @@ class IsolationEnv(gym.Env):
     | ``"piezo"`` (default) | 3 | ``piezo_1..3``, V (charge amplifier: no DC) |
     | ``"piezo_triad"`` | 6 | the above, table triad ``acc_1_x/y/z``, m/s^2 (+9.81 on z) |
     | ``"full"`` | 36 | the above 6, ``qpos - qpos_eq`` (15, m, rad), ``qvel`` (15) |
+
+    ``env.unwrapped.observation_names`` names every entry (``piezo_1``, ``acc_1_z``,
+    ``qpos_ring_z``, ``qvel_payload_rx``, ...). ``dict_observation=True`` gives the
+    observation as a ``Dict`` of named groups in the dm_control manner: ``piezo`` (3),
+    ``triad`` (3), ``qpos`` (15), ``qvel`` (15), as far as ``observation`` includes them.
+    Spaces are float32 (``dtype=np.float64`` keeps the physics' own bits); the physics,
+    the signal chain and the reward are float64 throughout, and actions of either dtype are
+    taken.
 
     ## Rewards
     ``reward = reward_poi + reward_ctrl`` per step:
@@ -288,6 +343,26 @@ class IsolationEnv(gym.Env):
     The randomness of an episode is the disturbance record and the sensor noise, both drawn
     from the episode seed: ``reset(seed=k)`` reproduces an episode bit for bit.
 
+    ``reset(options=...)`` fixes parts of that draw (both seeds are drawn from the episode
+    seed all the same, so the following episodes do not change):
+
+    | option | value | effect |
+    |--------|-------|--------|
+    | ``"disturbance_seed"`` | int >= 0 | seed of the disturbance record |
+    | ``"noise_seed"`` | int >= 0 | seed of the sensor noise |
+    | ``"disturbance"`` | array ``(steps, 3)`` | coil currents (A) replayed this episode |
+
+    Any other key raises ``ValueError`` naming it and the known keys
+    (:data:`envs.edges.RESET_OPTIONS`); options hold for the reset they are passed to.
+
+    ``pickle`` and ``copy.deepcopy`` work (process-based vector envs pickle their envs):
+    the MuJoCo objects are rebuilt from the construction arguments and the plant's model
+    and parameters, and the copy starts its current episode again, in exactly the state
+    the original's reset of that episode gave (same generator state and options); a copy
+    of an env that was not reset, or whose episode ended, must be reset. Mid-episode state
+    is not carried over: it lives in MuJoCo data and in the signal chain's filter
+    closures of :mod:`cvip_sim.sim`, which neither pickle nor expose their state.
+
     ## Episode End
     | end | when |
     |-----|------|
@@ -313,6 +388,8 @@ class IsolationEnv(gym.Env):
     | ``clip_actions`` | ``False`` | clip actions outside [-1, 1] instead of raising |
     | ``plant`` | ``None`` | a :class:`cvip_sim.sim.plant.Plant`; None: ``Plant()`` |
     | ``noise_model`` | ``None`` | saved cold-plate noise model (path or ``NoiseModel``) |
+    | ``dtype`` | ``np.float32`` | dtype of the action and observation spaces |
+    | ``dict_observation`` | ``False`` | observations as a ``Dict`` of named groups |
     | ``render_mode`` | ``None`` | ``"rgb_array"``: ``mujoco.Renderer``, magnified |
     | ``magnification`` | ``1e4`` | displacement gain of the image (1 um -> 1 cm) |
     | ``width``, ``height`` | 480, 480 | image size |
@@ -332,10 +409,14 @@ class IsolationEnv(gym.Env):
 
     ## Version History
     * v0: initial version (voice-coil noise or shaker-feedforward disturbance,
-      band-emphasis ``J``).
+      band-emphasis ``J``). Since then, without changing the task: float32 spaces, the
+      episode length in the registration (``max_episode_steps=10000``), ``render_fps`` =
+      1 / dt = 1000 (one frame per step, so a recorded video plays at real time), named
+      and ``Dict`` observations, reset options, pickling.
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 50}
+    # One frame per control step: at 1 / dt a recorded video plays at real time.
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 1000}
 
     def __init__(
         self,
@@ -350,11 +431,16 @@ class IsolationEnv(gym.Env):
         clip_actions: bool = False,
         plant: Plant | None = None,
         noise_model: object = None,
+        dtype: type = np.float32,
+        dict_observation: bool = False,
         render_mode: str | None = None,
         magnification: float = 1e4,
         width: int = 480,
         height: int = 480,
     ) -> None:
+        dtype = np.dtype(dtype).type
+        if dtype not in (np.float32, np.float64):
+            raise ValueError(f"dtype must be np.float32 or np.float64, got {dtype!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode must be None or one of {self.metadata['render_modes']}, "
@@ -375,17 +461,77 @@ class IsolationEnv(gym.Env):
             clip_actions=clip_actions,
             noise_model=noise_model,
         )
-        self.plant = self.core.plant
-        self.action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float64)
-        self.observation_space = spaces.Box(
-            self.core.obs_low, self.core.obs_high, dtype=np.float64
-        )
+        core = self.core
+        self.plant = core.plant
+        # What rebuilds this env on unpickle: the resolved arguments (the calibrated reward
+        # scale and the synthesised disturbance, so neither is computed again).
+        self._init_kwargs = {
+            "observation": observation,
+            "disturbance": core.disturbance,
+            "weighting": core.weighting,
+            "duration": duration,
+            "reward_scale": core.reward_scale,
+            "ctrl_cost_weight": ctrl_cost_weight,
+            "stroke_margin": stroke_margin,
+            "clip_actions": clip_actions,
+            "dtype": dtype,
+            "dict_observation": bool(dict_observation),
+            "render_mode": render_mode,
+            "magnification": magnification,
+            "width": width,
+            "height": height,
+        }
+        self.dtype = dtype
+        self.dict_observation = bool(dict_observation)
+        self.metadata = {**type(self).metadata, "render_fps": round(1.0 / core.dt)}
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=dtype)
+        # Bounds cast here (rounding is monotonic: a reading inside the float64 bound stays
+        # inside the float32 one), so Box does not warn about lowered precision.
+        box = spaces.Box(core.obs_low.astype(dtype), core.obs_high.astype(dtype), dtype=dtype)
+        self.flat_observation_space = box
+        self.observation_space = dict_space(core.groups, box) if dict_observation else box
         self.render_mode = render_mode
         self.magnification = float(magnification)
         self.width, self.height = int(width), int(height)
         self._renderer: mujoco.Renderer | None = None
         self._render_data: mujoco.MjData | None = None
         self._needs_reset = True
+        self._episode_start: tuple[dict, dict] | None = None
+
+    @property
+    def observation_names(self) -> tuple[str, ...]:
+        """One name per entry of the (flat) observation, e.g. ``piezo_1`` or ``qvel_ring_z``."""
+        return self.core.observation_names
+
+    def _out(self, obs: np.ndarray):
+        obs = obs.astype(self.dtype)
+        return split_observation(self.core.groups, obs) if self.dict_observation else obs
+
+    def __getstate__(self) -> dict[str, Any]:
+        # MuJoCo's Rollout and the signal chain's filter closures do not pickle: keep what
+        # rebuilds them, and where the current episode started.
+        return {
+            "kwargs": {**self._init_kwargs, "weighting": ss_record(self.core.weighting)},
+            "plant": plant_record(self.plant),
+            "episode_start": None if self._needs_reset else self._episode_start,
+            "np_random": self._np_random.bit_generator.state if self._np_random else None,
+            "np_random_seed": self._np_random_seed,
+            "spec": picklable_spec(self.spec),
+        }
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        kwargs = {**state["kwargs"], "weighting": ss_rebuild(state["kwargs"]["weighting"])}
+        self.__init__(plant=rebuild_plant(state["plant"]), **kwargs)
+        start = state["episode_start"]
+        if start is not None:
+            # Replay the current episode's reset: the copy starts where that episode began.
+            rng_state, options = start
+            self._np_random = generator_from_state(rng_state)
+            self._start_episode(options)
+        if state["np_random"] is not None:
+            self._np_random = generator_from_state(state["np_random"])
+            self._np_random_seed = state["np_random_seed"]
+        self.spec = state["spec"]
 
     @property
     def dt(self) -> float:
@@ -411,12 +557,15 @@ class IsolationEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        if options:
-            raise ValueError(f"reset takes no options, got {sorted(options)}")
-        noise_seed = self.core.new_episode(0, self.np_random)
+        options = check_reset_options(options)
+        return self._start_episode(options)
+
+    def _start_episode(self, options: dict[str, Any]):
+        self._episode_start = (self.np_random.bit_generator.state, options)
+        noise_seed = self.core.new_episode(0, self.np_random, options)
         res = self.core.physics.reset([noise_seed])
         self._needs_reset = False
-        return self.core.observe(res)[0], {"time": 0.0}
+        return self._out(self.core.observe(res)[0]), {"time": 0.0}
 
     def step(self, action):
         if self._needs_reset:
@@ -473,7 +622,7 @@ class IsolationEnv(gym.Env):
         if term:
             # A diverged state is not worth observing: keep the observation in its space.
             obs = np.clip(np.nan_to_num(obs, nan=0.0), core.obs_low, core.obs_high)
-        return obs, float(reward_poi + reward_ctrl), term, trunc, info
+        return self._out(obs), float(reward_poi + reward_ctrl), term, trunc, info
 
     def render(self):
         if self.render_mode is None:

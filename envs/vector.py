@@ -13,6 +13,17 @@ from gymnasium.vector.utils import batch_space
 
 from cvip_sim.sim.plant import Plant
 from envs.disturbances import Disturbance
+from envs.edges import (
+    check_option_keys,
+    check_reset_options,
+    dict_space,
+    generator_from_state,
+    plant_record,
+    rebuild_plant,
+    split_observation,
+    ss_rebuild,
+    ss_record,
+)
 from envs.isolation import IsolationCore
 
 __all__ = ["IsolationVectorEnv"]
@@ -38,7 +49,11 @@ class IsolationVectorEnv(VectorEnv):
     **kwargs
         As :class:`envs.isolation.IsolationEnv` (``observation``, ``disturbance``,
         ``weighting``, ``duration``, ``reward_scale``, ``ctrl_cost_weight``,
-        ``stroke_margin``, ``clip_actions``, ``plant``, ``noise_model``); no rendering.
+        ``stroke_margin``, ``clip_actions``, ``plant``, ``noise_model``, ``dtype``,
+        ``dict_observation``); no rendering.
+    max_episode_steps : int or None
+        Truncate after this many steps if that comes before ``duration`` (what
+        ``gym.make_vec`` passes from the registration, as ``TimeLimit`` does for one env).
 
     Notes
     -----
@@ -46,6 +61,14 @@ class IsolationVectorEnv(VectorEnv):
     vector envs), so copy ``i`` runs exactly the episodes of ``IsolationEnv`` reset with
     ``seed=s + i``. Autoreset is ``NEXT_STEP``: the step after an episode ends resets that
     copy, ignores its action and returns its first observation with reward 0.
+
+    ``reset(options=...)`` takes the single env's options; a seed option may be one int
+    for all copies or a list with one per copy, a ``disturbance`` array ``(steps, 3)`` or
+    ``(num_envs, steps, 3)``.
+
+    Pickling (and ``copy.deepcopy``) rebuilds the MuJoCo objects from the construction
+    arguments; every copy of the new env starts its current episode again, as
+    :class:`envs.isolation.IsolationEnv` does.
     """
 
     metadata: ClassVar[dict[str, Any]] = {
@@ -68,12 +91,18 @@ class IsolationVectorEnv(VectorEnv):
         clip_actions: bool = False,
         plant: Plant | None = None,
         noise_model: object = None,
+        dtype: type = np.float32,
+        dict_observation: bool = False,
+        max_episode_steps: int | None = None,
         render_mode: str | None = None,
     ) -> None:
         if not (isinstance(num_envs, int) and num_envs >= 1):
             raise ValueError(f"num_envs must be an int >= 1, got {num_envs!r}")
         if render_mode is not None:
             raise ValueError("IsolationVectorEnv does not render; use IsolationEnv")
+        dtype = np.dtype(dtype).type
+        if dtype not in (np.float32, np.float64):
+            raise ValueError(f"dtype must be np.float32 or np.float64, got {dtype!r}")
         self.num_envs = num_envs
         self.core = IsolationCore(
             num_envs,
@@ -88,26 +117,108 @@ class IsolationVectorEnv(VectorEnv):
             clip_actions=clip_actions,
             physics_kwargs={"nthread": nthread},
             noise_model=noise_model,
+            batched=True,
+            max_episode_steps=max_episode_steps,
         )
+        core = self.core
+        self._init_kwargs = {
+            "num_envs": num_envs,
+            "nthread": nthread,
+            "observation": observation,
+            "disturbance": core.disturbance,
+            "duration": duration,
+            "reward_scale": core.reward_scale,
+            "ctrl_cost_weight": ctrl_cost_weight,
+            "stroke_margin": stroke_margin,
+            "clip_actions": clip_actions,
+            "dtype": dtype,
+            "dict_observation": bool(dict_observation),
+            "max_episode_steps": max_episode_steps,
+        }
+        self.dtype = dtype
+        self.dict_observation = bool(dict_observation)
         self.render_mode = None
-        self.single_action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float64)
-        self.single_observation_space = spaces.Box(
-            self.core.obs_low, self.core.obs_high, dtype=np.float64
-        )
+        self.single_action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=dtype)
+        box = spaces.Box(core.obs_low.astype(dtype), core.obs_high.astype(dtype), dtype=dtype)
+        self.single_observation_space = dict_space(core.groups, box) if dict_observation else box
         self.action_space = batch_space(self.single_action_space, num_envs)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self._rngs = [seeding.np_random()[0] for _ in range(num_envs)]
         self._autoreset = np.zeros(num_envs, dtype=bool)
         self._started = False
         self._obs = np.zeros((num_envs, self.core.obs_size))
+        self._episode_start: list[tuple[dict, dict] | None] = [None] * num_envs
+        self._options: list[dict] = [{} for _ in range(num_envs)]
 
     @property
     def reward_scale(self) -> float:
         return self.core.reward_scale
 
+    @property
+    def observation_names(self) -> tuple[str, ...]:
+        """One name per entry of a copy's (flat) observation."""
+        return self.core.observation_names
+
+    def _out(self, obs: np.ndarray):
+        obs = obs.astype(self.dtype)
+        return split_observation(self.core.groups, obs) if self.dict_observation else obs
+
+    def __getstate__(self) -> dict[str, Any]:
+        # As IsolationEnv: MuJoCo's Rollout and the filter closures are rebuilt on unpickle.
+        return {
+            "kwargs": {**self._init_kwargs, "weighting": ss_record(self.core.weighting)},
+            "plant": plant_record(self.core.plant),
+            "started": self._started,
+            "episode_start": self._episode_start,
+            "rngs": [r.bit_generator.state for r in self._rngs],
+        }
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        kwargs = {**state["kwargs"], "weighting": ss_rebuild(state["kwargs"]["weighting"])}
+        self.__init__(plant=rebuild_plant(state["plant"]), **kwargs)
+        if state["started"]:
+            # Every copy starts its current episode again, from the generator state and
+            # options its reset had.
+            self._started = True
+            for i, (rng_state, options) in enumerate(state["episode_start"]):
+                self._rngs[i] = generator_from_state(rng_state)
+                self._options[i] = options
+            self._obs[:] = self._reset_copies(np.arange(self.num_envs))
+        self._rngs = [generator_from_state(s) for s in state["rngs"]]
+
+    def _copy_options(self, options: dict[str, Any]) -> list[dict[str, Any]]:
+        """The reset options of each copy: lists split per copy, the rest shared."""
+        n = self.num_envs
+        out: list[dict[str, Any]] = [{} for _ in range(n)]
+        for key, value in check_option_keys(options).items():
+            if key == "disturbance":
+                arr = np.asarray(value, dtype=float)
+                per_copy = arr.ndim == 3
+                if per_copy and arr.shape[0] != n:
+                    raise ValueError(
+                        f"reset option 'disturbance' must be (steps, 3) or ({n}, steps, 3), "
+                        f"got {arr.shape}"
+                    )
+                values = list(arr) if per_copy else [arr] * n
+            elif isinstance(value, (list, tuple, np.ndarray)):
+                if len(value) != n:
+                    raise ValueError(
+                        f"reset option {key!r} must be one int or {n} ints, got {len(value)}"
+                    )
+                values = [check_reset_options({key: v})[key] for v in value]
+            else:
+                values = [check_reset_options({key: value})[key]] * n
+            for i, v in enumerate(values):
+                out[i][key] = v
+        return out
+
     def _reset_copies(self, idx: np.ndarray) -> np.ndarray:
         core = self.core
-        seeds = [core.new_episode(int(i), self._rngs[i]) for i in idx]
+        seeds = []
+        for i in idx:
+            self._episode_start[i] = (self._rngs[i].bit_generator.state, self._options[i])
+            seeds.append(core.new_episode(int(i), self._rngs[i], self._options[i]))
+            self._options[i] = {}  # options hold for the reset they came with only
         res = core.physics.reset(seeds, idx)
         if core.observation == "full":
             ph = core.physics
@@ -117,8 +228,7 @@ class IsolationVectorEnv(VectorEnv):
     def reset(
         self, *, seed: int | list[int | None] | None = None, options: dict | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
-        if options:
-            raise ValueError(f"reset takes no options, got {sorted(options)}")
+        self._options = self._copy_options(options or {})
         if seed is None:
             seeds: list[int | None] = [None] * self.num_envs
         elif isinstance(seed, int):
@@ -133,7 +243,7 @@ class IsolationVectorEnv(VectorEnv):
         self._started = True
         self._obs[:] = self._reset_copies(np.arange(self.num_envs))
         self._autoreset[:] = False
-        return self._obs.copy(), {"time": np.zeros(self.num_envs)}
+        return self._out(self._obs), {"time": np.zeros(self.num_envs)}
 
     def step(self, actions):
         if not self._started:
@@ -167,7 +277,7 @@ class IsolationVectorEnv(VectorEnv):
         for key in info:
             infos[f"_{key}"] = np.ones(self.num_envs, dtype=bool)
         self._obs[:] = obs
-        return obs, rewards.astype(np.float64), terminated, truncated, infos
+        return self._out(obs), rewards.astype(np.float64), terminated, truncated, infos
 
     def close_extras(self, **kwargs: Any) -> None:
         pass

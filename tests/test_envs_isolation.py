@@ -81,11 +81,11 @@ def test_check_env_passes_without_warnings(plant):
 @pytest.mark.parametrize(("observation", "size"), [("piezo", 3), ("piezo_triad", 6), ("full", 36)])
 def test_spaces_and_dtypes(plant, observation, size):
     env = make(plant, observation=observation)
-    assert env.action_space == gym.spaces.Box(-1.0, 1.0, (3,), np.float64)
+    assert env.action_space == gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
     assert env.observation_space.shape == (size,)
-    assert env.observation_space.dtype == np.float64
+    assert env.observation_space.dtype == np.float32
     obs, _ = env.reset(seed=1)
-    assert obs.shape == (size,) and obs.dtype == np.float64
+    assert obs.shape == (size,) and obs.dtype == np.float32
     assert env.observation_space.contains(obs)
     obs, r, term, trunc, _info = env.step(env.action_space.sample())
     assert obs.shape == (size,) and isinstance(r, float)
@@ -121,7 +121,7 @@ def test_same_seed_same_episode_bit_for_bit_and_seeds_differ(plant):
 
 
 def test_zero_action_reproduces_open_loop_plant_run(plant):
-    env = make(plant, observation="piezo_triad")
+    env = make(plant, observation="piezo_triad", dtype=np.float64)  # the physics' own bits
     steps = 150
     obs, _, infos = rollout(env, 11, steps)
     u = np.zeros((steps + 1, 6))
@@ -272,7 +272,7 @@ def test_default_episode_is_ten_seconds(plant):
     env.reset(seed=0)
     assert env.core.max_steps == 10_000
     assert env.disturbance_record.shape == (10_000, 3)
-    assert env.spec is None or env.spec.max_episode_steps is None  # the env truncates itself
+    assert env.core.max_steps == envs.MAX_EPISODE_STEPS  # what the registration says
 
 
 def test_observation_bounds_are_the_documented_adc_ranges(plant):

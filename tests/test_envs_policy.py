@@ -23,7 +23,9 @@ def plant() -> Plant:
 
 
 def test_env_loop_and_plant_step_loop_give_the_same_poi_rms(plant):
-    env = IsolationEnv(plant=plant, duration=0.2, reward_scale=0.1)
+    # float64 observations: the plant loop reads the physics' own bits (float32 rounds
+    # the readings by 6e-8 relative, which the closed loop carries to 1.5e-8 in the RMS).
+    env = IsolationEnv(plant=plant, duration=0.2, reward_scale=0.1, dtype=np.float64)
     scale = env.core.voltage_scale
     steps = 200
     policy = StateSpacePolicy(leaky_force_feedback(), voltage_scale=scale, dt=env.dt)
