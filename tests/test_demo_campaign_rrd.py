@@ -172,14 +172,21 @@ def test_each_roving_triad_has_its_own_entity_with_names(logged):
 
 
 def test_ground_truth_series(logged):
+    """Split by unit, each experiment's mean removed (gravity on a_z), never mixed."""
     _, rec, results, _ = logged
     for label, attr in (("poi", "poi"), ("pedestal", "pedestal_bottom")):
-        entity = L.series_path("ground_truth", label)
-        _, v = scalars(rec, entity)
-        want = np.vstack([getattr(results[p].truth, attr) for p in SPEC.positions])
-        np.testing.assert_array_equal(v, want)
-        names = static(rec, entity, "SeriesLines:names")
-        assert names == [f"{n} [{u}]" for n, u in zip(DOF_NAMES, TRUTH_UNITS, strict=True)]
+        assert "/" + L.series_path("ground_truth", label) not in rec
+        for group, cols in (("angular_acceleration", slice(0, 3)), ("acceleration", slice(3, 6))):
+            entity = L.series_path(group, label)
+            _, v = scalars(rec, entity)
+            blocks = [getattr(results[p].truth, attr)[:, cols] for p in SPEC.positions]
+            want = np.vstack([b - b.mean(axis=0) for b in blocks])
+            np.testing.assert_allclose(v, want, rtol=0, atol=1e-12)
+            names = static(rec, entity, "SeriesLines:names")
+            assert names == [
+                f"{n} - mean [{u}]"
+                for n, u in zip(DOF_NAMES[cols], TRUTH_UNITS[cols], strict=True)
+            ]
 
 
 def test_active_roving_site_is_highlighted_per_experiment(logged, model):
@@ -275,7 +282,7 @@ def tiny_run(tmp_path_factory):
             mp.setattr(rerun, name, _refuse_viewer)
         code = main(
             ["roving", "--out", str(out), "--spec", str(spec_file), "--workers", "1",
-             "--rrd", str(rrd), "--plots", str(plots)]
+             "--rrd", str(rrd), "--plots", str(plots), "--motion-decimation", "50"]
         )  # fmt: skip
     assert code == 0
     return out, rrd, plots
@@ -296,14 +303,15 @@ def test_roving_command_writes_recording_equal_to_the_dataset(tiny_run):
     n = TINY.n_samples
     _, u = scalars(rec, "series/inputs")
     np.testing.assert_array_equal(u, np.vstack([e.u for e in experiments]))
-    _, poi = scalars(rec, L.series_path("ground_truth", "poi"))
+    _, poi = scalars(rec, L.series_path("acceleration", "poi"))
     for k, e in enumerate(experiments):
         assert e.position == TINY.positions[k]
         t, y = scalars(rec, L.series_path("roving", roving_label(e.position)))
         np.testing.assert_array_equal(y, e.y_rov)
         assert t.size == n
         truth = campaign.truth.experiment(e.position, "voice_coil")
-        np.testing.assert_array_equal(poi[k * n : (k + 1) * n], truth.poi)
+        a = truth.poi[:, 3:]
+        np.testing.assert_allclose(poi[k * n : (k + 1) * n], a - a.mean(axis=0), atol=1e-12)
     assert sorted(p.name for p in plots.iterdir()) == [
         "psd_voice_coil_reference.png",
         "psd_voice_coil_roving.png",
@@ -312,6 +320,11 @@ def test_roving_command_writes_recording_equal_to_the_dataset(tiny_run):
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     stores, origins = blueprint_origins(rrd)
     assert len(stores) == 1 and "world" in origins
+    # --motion-decimation 50: every 50th sample of each experiment replayed as a pose
+    # (plus the rest pose at t = 0), and the poses move.
+    t, trans = temporal(rec, L.body_path("payload"), "Transform3D:translation")
+    assert len(t) == 1 + len(experiments) * -(-n // 50)
+    assert np.ptp(np.array(trans, dtype=float).reshape(len(t), 3)[1:], axis=0).max() > 0
 
 
 @pytest.mark.slow

@@ -116,9 +116,15 @@ class DemoLoop:
         """Write the runs with :func:`cvip_sim.control.runs_file.save_runs` (atomic)."""
         return save_runs(path, {k.lower(): v for k, v in self.runs.items()})
 
-    def log(self, recorder, t0: float = 0.0) -> None:
+    def log(self, recorder, t0: float = 0.0, motion: int | None = None) -> None:
         """Log the runs from ``t0`` on: piezo commands per controller, POI per run, and
-        the pedestal -> POI transmissibilities open against closed loop."""
+        the pedestal -> POI transmissibilities open against closed loop; with ``motion``
+        (a decimation) also each run's animated motion, actuator commands and split POI
+        truth, one run after another (:func:`cvip_sim.viz.rerun_runs.log_loop_runs`)."""
+        if motion is not None and self.runs:
+            from cvip_sim.viz.rerun_runs import log_loop_runs
+
+            log_loop_runs(recorder, self.runs, t0=t0, decimation=motion)
         for label, rec in self.runs.items():
             t = t0 + rec.time
             key = label.lower()

@@ -17,9 +17,10 @@ closed loop         IFF and Wiener controllers on the piezo pairs against cold-p
                     vibration replicated by the shaker feedforward, the payload reduction
                     in dB printed (:mod:`cvip_sim.cli.demo_loop`) and the runs saved into
                     ``closed_loop.h5``
-recording           ``demo.rrd``: rig geometry, every experiment's series with the active
-                    roving sensor highlighted, the data PSDs, singular values, VAF table,
-                    closed-loop series and transmissibilities
+recording           ``demo.rrd``: rig geometry, every experiment's and closed-loop run's
+                    motion (replayed, magnified, actuator commands as arrows) and series
+                    with the active roving sensor highlighted, the data PSDs, singular
+                    values, VAF table, closed-loop series and transmissibilities
 plots               ``plots/*.png``: singular values, VAF heat map, data PSDs, Bode of the
                     identified against the true model, open- against closed-loop
                     transmissibility per controller (simulated, and exact on the
@@ -284,6 +285,7 @@ def run_demo(
     from cvip_sim.sim.model import build_model
     from cvip_sim.viz.campaign import CampaignLogger, plot_campaign_psds
     from cvip_sim.viz.recorder import Recorder
+    from cvip_sim.viz.rerun_motion import DEFAULT_DECIMATION
     from ident.campaign_format import PARTIAL_SUFFIX
     from ident.data import load_campaign
 
@@ -318,7 +320,7 @@ def run_demo(
             f"ideal roving campaign, positions {_ranges(spec.positions)}, voice coils only, "
             f"{spec.duration:g} s per position ({len(spec.positions)} experiments)",
         )
-        logger = CampaignLogger(spec, recorder)
+        logger = CampaignLogger(spec, recorder, motion=DEFAULT_DECIMATION)
         files["campaign"] = run_campaign(
             spec,
             out / DEMO_FILES["campaign"],
@@ -520,7 +522,9 @@ def closed_loop_stage(
     loop = demo_loop.run(
         config.closed_loop_seconds, controllers=config.controllers, seed=config.seed, say=say
     )
-    loop.log(recorder, t0=t0)
+    from cvip_sim.viz.rerun_motion import DEFAULT_DECIMATION
+
+    loop.log(recorder, t0=t0, motion=DEFAULT_DECIMATION)
     return loop, None
 
 

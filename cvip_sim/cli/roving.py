@@ -62,6 +62,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--save-spec", metavar="FILE", help="also write the spec that ran")
     p.add_argument("--rrd", metavar="FILE", help="also write a rerun recording (.rrd)")
     p.add_argument("--plots", metavar="DIR", help="also write PSD figures of the data into DIR")
+    p.add_argument(
+        "--motion-decimation",
+        type=int,
+        default=10,
+        metavar="N",
+        help="with --rrd: draw every N-th sample of the replayed 3D motion (0: no motion; "
+        "default 10, 100 poses/s)",
+    )
     p.set_defaults(func=run)
 
 
@@ -152,6 +160,7 @@ def _run(spec: CampaignSpec, args: argparse.Namespace):
             plots=args.plots,
             workers=args.workers,
             overwrite=args.overwrite,
+            motion=args.motion_decimation or None,
         )
         for extra in [rrd, *figures] if rrd else figures:
             print(f"wrote {extra}")

@@ -5,11 +5,15 @@
 only one that sees every finished experiment) and, for each
 :class:`~cvip_sim.experiments.campaign.ExperimentResult`,
 
-- logs the experiment's inputs, reference and roving outputs and ground truth through
+- logs the experiment's inputs, reference and roving outputs through
   :meth:`cvip_sim.viz.Recorder.log_experiment` / ``log_series``, at a fixed place on
   the ``time`` line (experiment ``k`` of ``spec.experiment_keys()`` starts at
   ``k * (duration + gap)``, whatever order the workers finish in);
-- highlights the site carrying the roving triad (``mount_<position>``) from that time on;
+- logs the ground truth split into translational and rotational accelerations with
+  the mean removed (:func:`cvip_sim.viz.rerun_runs.log_truth_split`);
+- highlights the site carrying the roving triad (``mount_<position>``) from that time on,
+  and with ``motion`` replays the experiment as animated 3D motion with the actuator
+  commands (:mod:`cvip_sim.viz.rerun_motion`);
 - keeps Welch PSDs of the outputs (not the records: memory stays bounded by the spectra),
   logged to the analysis tab on :meth:`CampaignLogger.finish` and drawn by
   :func:`plot_campaign_psds`.
@@ -30,6 +34,13 @@ from scipy import signal
 
 from cvip_sim.experiments.campaign import ExperimentResult
 from cvip_sim.experiments.spec import CampaignSpec
+from cvip_sim.viz.rerun_motion import (
+    DEFAULT_DECIMATION,
+    check_decimation,
+    experiment_qpos,
+    log_motion,
+)
+from cvip_sim.viz.rerun_runs import log_truth_split
 from ident.experiment import RovingExperiment
 from ident.rigid_body import DOF_NAMES, DOF_UNITS
 
@@ -156,7 +167,17 @@ class CampaignLogger:
     nperseg : int
         Welch segment length of the PSDs.
     truth : bool
-        Also log the ground-truth 6-DOF accelerations (POI and pedestal bottom).
+        Also log the ground-truth 6-DOF accelerations (POI and pedestal bottom), split
+        by unit with each experiment's mean (gravity on ``a_z``) removed
+        (:func:`cvip_sim.viz.rerun_runs.log_truth_split`); the raw values are in the
+        dataset.
+    motion : int or None
+        Decimation of the animated 3D motion (:func:`cvip_sim.viz.rerun_motion.log_motion`,
+        e.g. :data:`~cvip_sim.viz.rerun_motion.DEFAULT_DECIMATION`): each experiment is
+        replayed through its plant, which costs a second simulation of it. ``None``
+        (default) draws no motion, for records no plant produced.
+    params : PlatformParams, optional
+        Parameters of the campaign's plant, for the replay.
 
     Attributes
     ----------
@@ -177,6 +198,8 @@ class CampaignLogger:
         gap: float = 1.0,
         nperseg: int = 1024,
         truth: bool = True,
+        motion: int | None = None,
+        params: PlatformParams | None = None,
     ) -> None:
         if not isinstance(spec, CampaignSpec):
             raise TypeError(f"spec must be a CampaignSpec, got {type(spec).__name__}")
@@ -187,6 +210,8 @@ class CampaignLogger:
         self.gap = float(gap)
         self.nperseg = int(nperseg)
         self.truth = bool(truth)
+        self.motion = None if motion is None else check_decimation(motion)
+        self.params = params
         self.psds: dict[tuple[int, str], ExperimentPSD] = {}
         self._keys = spec.experiment_keys()
 
@@ -219,14 +244,21 @@ class CampaignLogger:
             rec = self.recorder
             t = rec.log_experiment(experiment, t0=t0, site=roving_site(key[0]))
             if truth is not None:
-                rec.log_series("ground_truth", t, truth.poi, DOF_NAMES, TRUTH_UNITS, label="poi")
-                rec.log_series(
-                    "ground_truth",
+                log_truth_split(rec, t, truth.poi, DOF_NAMES, TRUTH_UNITS, label="poi")
+                log_truth_split(
+                    rec, t, truth.pedestal_bottom, DOF_NAMES, TRUTH_UNITS, label="pedestal"
+                )
+            if self.motion is not None:
+                plant, qpos = experiment_qpos(self.spec, key[0], key[1], self.params)
+                log_motion(
+                    rec,
+                    plant,
                     t,
-                    truth.pedestal_bottom,
-                    DOF_NAMES,
-                    TRUTH_UNITS,
-                    label="pedestal",
+                    qpos,
+                    u=experiment.u,
+                    input_names=experiment.input_names,
+                    input_units=experiment.input_units,
+                    decimation=self.motion,
                 )
         self.psds[key] = psd
 
@@ -255,6 +287,7 @@ class CampaignLogger:
                     p.rov_names,
                     p.rov_units,
                     source=f"roving_pos{position:02d}_{phase}",
+                    bars=False,
                 )
 
 
@@ -343,6 +376,7 @@ def run_recorded_campaign(
     progress: bool | None = None,
     overwrite: bool = False,
     magnification: float = 1000.0,
+    motion: int | None = DEFAULT_DECIMATION,
 ) -> tuple[Path, Path | None, list[Path]]:
     """Run a campaign while recording it to ``rrd`` and plotting its PSDs into ``plots``.
 
@@ -360,6 +394,8 @@ def run_recorded_campaign(
         Directory for the PSD figures (created if missing).
     magnification : float
         Motion magnification stated in the recording's 3D view.
+    motion : int or None
+        Decimation of the animated motion (:class:`CampaignLogger`); None: none.
 
     Returns
     -------
@@ -379,7 +415,7 @@ def run_recorded_campaign(
     try:
         if recorder is not None:
             recorder.log_model(build_model(params, table=spec.table), magnification=magnification)
-        logger = CampaignLogger(spec, recorder)
+        logger = CampaignLogger(spec, recorder, motion=motion, params=params)
         path = run_campaign(
             spec,
             out,

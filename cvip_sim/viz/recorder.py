@@ -82,11 +82,13 @@ class Recorder:
     method                    logged as
     ========================  =====================================================
     ``log_model``             primitives per body, sites as points, rest pose at t=0
-    ``log_trajectory``        ``Transform3D`` columns per body (magnified motion)
+    ``log_trajectory``        ``Transform3D`` columns per body (magnified motion;
+                              runs replayed by :mod:`~cvip_sim.viz.rerun_motion`)
     ``log_active_site``       site colour/size over time (the roving sensor)
     ``log_series``            ``Scalars`` columns + ``SeriesLines`` names per group
     ``log_experiment``        a ``RovingExperiment`` as inputs/reference/roving series
-    ``log_psd``               ``10 log10 S`` on the ``frequency_mHz`` timeline
+    ``log_psd``               ``10 log10 S`` on the ``frequency_mHz`` timeline, and on
+                              a log grid (:mod:`~cvip_sim.viz.rerun_spectra`)
     ``log_transmissibility``  ``20 log10 |T|`` on the ``frequency_mHz`` timeline
     ``log_singular_values``   ``BarChart`` of ``log10 sigma``, kept/discarded
     ``log_vaf_table``         markdown ``TextDocument``
@@ -96,7 +98,9 @@ class Recorder:
     nanoseconds). Rerun's time-series views plot against the active timeline, so PSDs
     and transmissibilities sit on their own ``frequency_mHz`` timeline: select it in the
     viewer's time panel to read the analysis tab (rerun issue 6828 asks for per-view
-    timelines). Bar charts and text documents are static and always visible.
+    timelines); each spectrum is also a static bar chart against ``log10 f`` (the
+    overview tab, visible on any timeline) and a line on the ``log10_f_x100`` timeline.
+    Bar charts and text documents are static and always visible.
 
     Examples
     --------
@@ -167,6 +171,11 @@ class Recorder:
     def path(self) -> Path | None:
         """The final ``.rrd`` path (exists only after :meth:`close`)."""
         return self._path
+
+    @property
+    def body_names(self) -> tuple[str, ...]:
+        """Bodies of the logged model, world first (poses are given in this order)."""
+        return self._require_model().body_names
 
     @property
     def server_uri(self) -> str | None:
@@ -453,6 +462,7 @@ class Recorder:
         units: Sequence[str],
         *,
         source: str = "data",
+        bars: bool = True,
     ) -> str:
         """Log power spectral densities in dB on the ``frequency_mHz`` timeline.
 
@@ -467,6 +477,9 @@ class Recorder:
         source : str
             What produced them (``"data"``, ``"model"``, ...); one entity per source so
             data and model overlay in the PSD panel.
+        bars : bool
+            Also draw them as static bar charts in the overview (False for detail, e.g.
+            one source per roving position, kept to the spectra tab).
 
         Returns
         -------
@@ -480,7 +493,9 @@ class Recorder:
         ``frequency_mHz`` (``round(1000 f)``); pick it in the viewer's time panel.
         """
         self._check_open()
-        return send_psd(self._stream, self._series_meta, freqs, psd, names, units, source=source)
+        return send_psd(
+            self._stream, self._series_meta, freqs, psd, names, units, source=source, bars=bars
+        )
 
     def log_transmissibility(
         self,

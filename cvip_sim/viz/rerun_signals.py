@@ -14,6 +14,7 @@ import numpy as np
 import rerun as rr
 
 from cvip_sim.viz import layout
+from cvip_sim.viz.rerun_spectra import log_spectrum, send_bars
 from ident.arrays import as_2d
 
 __all__ = [
@@ -22,6 +23,7 @@ __all__ = [
     "frequency_index",
     "labels",
     "sample_times",
+    "send_log_spectrum",
     "send_psd",
     "send_scalars",
     "send_series",
@@ -176,9 +178,11 @@ def send_psd(
     units: Sequence[str],
     *,
     source: str = "data",
+    bars: bool = True,
 ) -> str:
-    """Check and send PSDs as ``10 log10 S`` dB on the ``frequency_mHz`` timeline; the
-    work of :meth:`cvip_sim.viz.recorder.Recorder.log_psd`. Returns the entity path."""
+    """Check and send PSDs as ``10 log10 S`` dB on the ``frequency_mHz`` timeline and on
+    the log grid (with ``bars`` also as bar charts); the work of
+    :meth:`cvip_sim.viz.recorder.Recorder.log_psd`. Returns the entity path."""
     f = sample_times("freqs", freqs, nonnegative=True)
     p = as_2d(psd, "psd", rows=f.size)
     if np.any(p <= 0):
@@ -192,6 +196,7 @@ def send_psd(
     send_scalars(
         stream, known, path, layout.FREQUENCY, frequency_index(f), 10 * np.log10(p), legend
     )
+    send_log_spectrum(stream, known, "psd", source, f, p, legend, bars=bars)
     return path
 
 
@@ -222,8 +227,32 @@ def send_transmissibility(
         path = layout.transmissibility_path(loop)
         legend = tuple(f"{a} ({loop.replace('_', ' ')}) [dB]" for a in path_names)
         send_scalars(stream, known, path, layout.FREQUENCY, idx, 20 * np.log10(mag), legend)
+        send_log_spectrum(stream, known, "transmissibility", loop, f, mag**2, legend)
         out.append(path)
     return out[0], out[1]
+
+
+def send_log_spectrum(
+    stream: rr.RecordingStream,
+    known: dict[str, tuple[tuple[str, ...], int]],
+    kind: str,
+    source: str,
+    freqs: np.ndarray,
+    power: np.ndarray,
+    legend: tuple[str, ...],
+    *,
+    bars: bool = True,
+) -> str:
+    """Send a power-like spectrum (PSD, ``|T|^2``) in dB on the log grid of
+    :mod:`cvip_sim.viz.rerun_spectra`: a series on the ``log10_f_x100`` timeline and,
+    with ``bars``, a static bar chart per channel. Returns the series' entity path."""
+    centres, index, banded = log_spectrum(freqs, power)
+    db = 10 * np.log10(banded)
+    path = layout.log_spectrum_path(kind, source)
+    send_scalars(stream, known, path, layout.FREQUENCY_LOG, index, db, legend)
+    if bars:
+        send_bars(stream, kind, source, centres, db, legend)
+    return path
 
 
 def singular_value_charts(sv: object, order: int | None) -> list[tuple[str, rr.BarChart]]:
