@@ -103,6 +103,10 @@ def _residual(data: CompressedData, glob: np.ndarray, j: int) -> tuple[np.ndarra
     return rov - oj @ x, rov
 
 
+#: A roving channel holding at least this part of the unexplained energy is named.
+_CHANNEL_NAMED = 0.25
+
+
 @dataclass(frozen=True)
 class MissedDynamics:
     """What the reference-observed state leaves out of one experiment's roving data.
@@ -113,7 +117,10 @@ class MissedDynamics:
         Poles of the dominant unexplained part (upper half plane), in Hz and as damping
         ratios, largest contribution first.
     channel_shares : ndarray, shape (lj,)
-        Per roving channel, the unexplained share of that channel's data.
+        Per roving channel, its part of the unexplained energy ``||E_j||_F^2`` (the
+        parts sum to 1): where the missed dynamics show. Not the share of the channel's
+        own data: the least-squares fit on the reference pool minimises the total, so
+        one channel's residual can exceed that channel's data.
     """
 
     frequency: np.ndarray
@@ -159,10 +166,10 @@ def missed_dynamics(
         raise ValueError(f"j must index an experiment in [0, {data.n_experiments}), got {j}")
     s, lj = data.s, data.lj
     glob = _global_from_ordinary(data, np.asarray(os_ord, dtype=float))
-    resid, rov = _residual(data, glob, j)
+    resid, _ = _residual(data, glob, j)
     per = np.sum(resid.reshape(s, lj, -1) ** 2, axis=(0, 2))
-    tot = np.sum(rov.reshape(s, lj, -1) ** 2, axis=(0, 2))
-    shares = np.where(tot > 0, per / np.where(tot > 0, tot, 1.0), 0.0)
+    total = float(per.sum())
+    shares = per / total if total > 0 else np.zeros_like(per)
     u, sv = np.linalg.svd(resid, full_matrices=False)[:2]
     if lj == 0 or sv.size == 0 or sv[0] == 0:
         return MissedDynamics(np.zeros(0), np.zeros(0), shares)
@@ -308,7 +315,7 @@ class ObservabilityCheck:
         )
         shares = self.missed.channel_shares
         names = self.channel_names or tuple(f"{k + 1}" for k in range(shares.size))
-        worst = [k for k in np.argsort(-shares) if shares[k] > self.tol][:2] or [
+        worst = [k for k in np.argsort(-shares) if shares[k] >= _CHANNEL_NAMED][:2] or [
             int(np.argmax(shares))
         ]
         chans = ", ".join(f"{names[k]} ({100 * shares[k]:.0f} %)" for k in worst)

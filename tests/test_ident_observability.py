@@ -143,6 +143,7 @@ def test_the_warning_names_the_missed_mode_and_channel():
     missed = model.observability.missed
     assert missed.frequency[0] == pytest.approx(120.0, rel=0.01)
     assert missed.damping[0] == pytest.approx(0.02, abs=0.01)
-    assert missed.channel_shares[1] > 0.1 > missed.channel_shares[0]
+    assert missed.channel_shares[1] > 0.5 > missed.channel_shares[0]
+    assert missed.channel_shares.sum() == pytest.approx(1.0)
     msg = str(rec[-1].message)
     assert "120.0 Hz" in msg and "roving y" in msg
