@@ -278,7 +278,9 @@ def tiny_run(tmp_path_factory):
     TINY.save(spec_file)
     out, rrd, plots = d / "c.h5", d / "c.rrd", d / "figs"
     with pytest.MonkeyPatch.context() as mp:
-        for name in ("spawn", "GrpcServerSink", "serve_grpc"):
+        # the server sink's name as the recorder looks it up (renamed in rerun 0.4x)
+        sink = "RelayServerSink" if hasattr(rerun, "RelayServerSink") else "GrpcServerSink"
+        for name in ("spawn", sink, "serve_grpc"):
             mp.setattr(rerun, name, _refuse_viewer)
         code = main(
             ["roving", "--out", str(out), "--spec", str(spec_file), "--workers", "1",

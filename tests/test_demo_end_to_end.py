@@ -83,7 +83,9 @@ def demo_run(tmp_path_factory, shared_design):
     (out / DEMO_FILES["plots"] / "transmissibility_cautious.png").write_bytes(b"stale")
     lines: list[str] = []
     with pytest.MonkeyPatch.context() as mp:
-        for name in ("spawn", "GrpcServerSink", "serve_grpc"):
+        # the server sink's name as the recorder looks it up (renamed in rerun 0.4x)
+        sink = "RelayServerSink" if hasattr(rerun, "RelayServerSink") else "GrpcServerSink"
+        for name in ("spawn", sink, "serve_grpc"):
             mp.setattr(rerun, name, _refuse_viewer)
         # The demo's designs (default plant, seed 0) are those of the closed-loop tests:
         # the session's memo of design_controller computes each once.

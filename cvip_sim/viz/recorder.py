@@ -150,7 +150,10 @@ class Recorder:
                 rr.spawn(port=port, connect=False, hide_welcome_screen=True)
                 sinks.append(rr.GrpcSink(f"rerun+http://127.0.0.1:{port}/proxy"))
             if serve:
-                server = rr.GrpcServerSink(bind_ip="127.0.0.1", port=port)
+                # Renamed RelayServerSink in rerun 0.4x; the old name warns there and is
+                # all that the supported floor (0.41) has.
+                server_sink = getattr(rr, "RelayServerSink", None) or rr.GrpcServerSink
+                server = server_sink(bind_ip="127.0.0.1", port=port)
                 self._server_uri = server.uri
                 sinks.append(server)
             self._stream.set_sinks(*sinks)
