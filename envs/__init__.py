@@ -11,6 +11,11 @@ truncation at its default ``duration`` (10 s at 1 kHz), so ``TimeLimit`` and the
 an episode on the same step and ``spec.max_episode_steps`` tells the truth. With another
 ``duration`` pass ``max_episode_steps=round(duration * 1000)`` (or ``-1``) to ``gym.make``
 as well: a longer ``duration`` alone is cut at 10 000 steps by ``TimeLimit``.
+
+The task family (``cvip/Isolation-v1``, ``cvip/IsolationColdPlate-v1``,
+``cvip/IsolationIdealSensors-v1``, ``cvip/IsolationFeedforward-v1`` and each
+``...Randomised-v1``) is registered from the table :data:`envs.tasks.TASKS`; see
+:class:`envs.tasks.IsolationTaskEnv`.
 """
 
 import gymnasium as gym
@@ -26,3 +31,7 @@ if ENV_ID not in gym.registry:
         vector_entry_point="envs.vector:IsolationVectorEnv",
         max_episode_steps=MAX_EPISODE_STEPS,
     )
+
+from envs.tasks import register_tasks  # noqa: E402  (after v0: v0 stays first)
+
+register_tasks()
