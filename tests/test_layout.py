@@ -22,6 +22,14 @@ ALLOWED: dict[str, set[str]] = {
     "cvip_sim.experiments": {"ident", "cvip_sim._version", "cvip_sim.sim"},
     "cvip_sim.control": {"ident", "cvip_sim._version", "cvip_sim.sim", "cvip_sim.experiments"},
     "cvip_sim.viz": {"ident", "cvip_sim._version", "cvip_sim.sim", "cvip_sim.experiments"},
+    "cvip_sim.sweep": {
+        "ident",
+        "cvip_sim._version",
+        "cvip_sim.sim",
+        "cvip_sim.experiments",
+        "cvip_sim.control",
+        "cvip_sim.viz",
+    },
     "cvip_sim.cli": {
         "ident",
         "cvip_sim._version",
@@ -29,6 +37,7 @@ ALLOWED: dict[str, set[str]] = {
         "cvip_sim.experiments",
         "cvip_sim.control",
         "cvip_sim.viz",
+        "cvip_sim.sweep",
     },
     "envs": {
         "ident",

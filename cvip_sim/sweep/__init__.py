@@ -1,0 +1,27 @@
+"""Monte Carlo studies over campaigns and identification, locally or on Dask (issue 20).
+
+- :mod:`~cvip_sim.sweep.spec`: the sweep spec (TOML/JSON) and its points;
+- :mod:`~cvip_sim.sweep.pipeline`: one point, campaign -> identify, a pure function of
+  ``(spec, index)``;
+- :mod:`~cvip_sim.sweep.table`: the results table (HDF5), incremental and resumable;
+- :mod:`~cvip_sim.sweep.engines`: in-process, process pool, Dask.
+"""
+
+from cvip_sim.sweep.engines import ENGINES, SweepRun, run_sweep
+from cvip_sim.sweep.pipeline import run_point
+from cvip_sim.sweep.spec import METRICS, PIPELINE, Parameter, Point, SweepSpec
+from cvip_sim.sweep.table import ResultsWriter, read_table
+
+__all__ = [
+    "ENGINES",
+    "METRICS",
+    "PIPELINE",
+    "Parameter",
+    "Point",
+    "ResultsWriter",
+    "SweepRun",
+    "SweepSpec",
+    "read_table",
+    "run_point",
+    "run_sweep",
+]
