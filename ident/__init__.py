@@ -28,6 +28,8 @@ identify_innovation, InnovationModel, ExperimentPredictor
     Kalman gains and innovation covariances of a roving model; k-step prediction.
 residual_analysis, roving_residuals, ResidualAnalysis
     Whiteness and input-independence tests of residuals (MATLAB ``resid``).
+refine_roving, RefinementResult
+    Prediction-error (or simulation-error) refinement of a roving model by least squares.
 save_roving_model, load_roving_model, load_roving_file
     A RovingModel to ``.npz`` and back, with everything it recorded and its preprocessing.
 """
@@ -56,6 +58,7 @@ from ident.order_selection import (
     stabilisation_diagram,
 )
 from ident.pomoesp import KalmanGainWarning, PoMoespResult, po_moesp
+from ident.refine import RefinementResult, refine_roving
 from ident.residuals import ResidualAnalysis, residual_analysis, roving_residuals
 from ident.roving import (
     ReferenceObservabilityWarning,
@@ -88,6 +91,7 @@ __all__ = [
     "OrderScan",
     "PoMoespResult",
     "ReferenceObservabilityWarning",
+    "RefinementResult",
     "ResidualAnalysis",
     "RovingExperiment",
     "RovingModel",
@@ -117,6 +121,7 @@ __all__ = [
     "lsim",
     "merge",
     "po_moesp",
+    "refine_roving",
     "residual_analysis",
     "roving_residuals",
     "roving_singular_values",

@@ -193,3 +193,43 @@ def test_identify_skips_a_true_model_whose_channels_do_not_match(tmp_path, capsy
     assert main(argv) == 0
     text = capsys.readouterr().out
     assert "comparison with the true model skipped" in text and "'rov1'" in text
+
+
+def test_identify_refine_prints_the_before_after_table(tmp_path, capsys, monkeypatch):
+    # A deliberately perturbed subspace model (A scaled by 0.99): --refine recovers it
+    # and says so; without --refine nothing is refined (the flag is off by default).
+    import dataclasses
+
+    import control
+
+    import ident
+
+    real = ident.identify_roving
+
+    def perturbed(*args, **kwargs):
+        model = real(*args, **kwargs)
+        s = model.system
+        bad = control.ss(
+            0.99 * model.A,
+            model.B,
+            model.C,
+            model.D,
+            s.dt,
+            inputs=list(s.input_labels),
+            outputs=list(s.output_labels),
+        )
+        return dataclasses.replace(model, system=bad)
+
+    monkeypatch.setattr(ident, "identify_roving", perturbed)
+    path = _truth_campaign(tmp_path)
+    argv = ["identify", str(path), "--order", "4", "-s", "6", "--preprocess", "none"]
+    assert main(argv) == 0
+    assert "refinement" not in capsys.readouterr().out
+    assert main([*argv, "--refine"]) == 0
+    text = capsys.readouterr().out
+    assert "validation VAF before refinement" in text
+    assert "validation VAF after refinement" in text
+    assert "returned the refined model" in text
+    lowest = text.split("lowest validation VAF ")[1].split(",")[0]
+    before, after = (float(v.strip(" %")) for v in lowest.split("->"))
+    assert after > before, lowest

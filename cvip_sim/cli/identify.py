@@ -125,6 +125,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="band (Hz) of the frequency-response comparison with the file's true model "
         "(default 10 Hz to 0.4 x the sample rate)",
     )
+    p.add_argument(
+        "--refine",
+        action="store_true",
+        help="refine the subspace model by least squares on the training experiments "
+        "(ident.refine: one x0 per experiment, stable modal form); kept only if better "
+        "on the validation data; prints the before/after table",
+    )
+    p.add_argument(
+        "--refine-criterion",
+        choices=["simulation", "prediction"],
+        default="simulation",
+        help="error minimised by --refine: simulation (default) or one-step prediction "
+        "(Kalman gains of the start kept fixed; about 20x slower)",
+    )
     p.add_argument("--out", metavar="FILE", help="write the model to this .npz file")
     p.add_argument(
         "--stabilisation-plot",
@@ -218,6 +232,13 @@ def run(args: argparse.Namespace) -> int:
         f"(B, D) {args.bd}"
     )
     print()
+    if args.refine:
+        from ident.refine import refine_roving
+
+        refinement = refine_roving(model, train, valid, criterion=args.refine_criterion)
+        print(refinement.summary())
+        print()
+        model = refinement.model
     failed = None
     try:
         print_validation(model, valid, campaign, args, history)

@@ -1,0 +1,544 @@
+"""Prediction-error refinement of a roving model across experiments: :func:`refine_roving`.
+
+Thesis 4-2-2 lists a prediction-error refinement of the subspace model (the LTI
+toolbox's ``doptlti``) as missing. Starting from the :class:`ident.RovingModel` of
+:func:`ident.identify_roving`, this module minimises the summed squared simulation error
+(default) or one-step prediction error of exactly the channels each experiment recorded
+(reference + its roving sensor), with one initial state per experiment as in thesis
+Algorithm 2 (Eqs. 2-70 .. 2-76), by ``scipy.optimize.least_squares`` (trust-region
+reflective).
+
+Parameterisation
+----------------
+``A`` in real modal (block-diagonal) form, ``(B, C, D)`` and every ``x0`` free. Each
+complex pole pair ``rho exp(+-i theta)`` is the 2x2 block ``[[s, w], [-w, s]]`` with
+``s = rho cos theta``, ``w = rho sin theta``; each real pole is ``+-rho``; and
+``rho = r_max exp(-exp(p))``, so every value of the parameter ``p`` gives a pole strictly
+inside the circle of radius ``r_max < 1`` (the model stays stable by construction, no
+projection step) and ``p`` is the log of the log-distance to that circle, which resolves
+the lightly damped modes of a vibration isolation platform (``1 - rho ~ 1e-3``) with
+relative, not absolute, resolution. Why modal: each ``A`` parameter moves one pole and
+nothing else (the full-``A`` parameterisation has ``n^2`` parameters of which
+``n^2 - n`` only change the basis, and a rank-deficient Jacobian), and the structure is
+that of the structural dynamics being identified. Each mode's state is scaled so that
+its rows of ``B`` and columns of ``C`` have equal norms (a per-mode balancing), and the
+outputs and inputs are weighted as in the identification (``settings.weights``,
+``settings.input_weights``), so no channel's units condition the problem. The modal
+form is ill-conditioned for a (nearly) defective ``A`` (repeated poles); the condition
+number of the eigenvector basis is checked and such a model is returned unrefined with
+the reason. Real poles keep their sign (a real pole cannot cross zero).
+
+Jacobian
+--------
+Finite differences with the structural sparsity pattern (``jac_sparsity``): a row of
+``C`` or ``D`` moves only its own channel's simulation error, an ``x0`` only its own
+experiment, so ``least_squares`` groups those columns into few evaluations; the ``A``
+and ``B`` columns are dense. An analytic Jacobian (sensitivity recursions per mode) would
+save the evaluations, not the memory of the ``(N sum_j l_j) x p`` Jacobian, which is what
+limits the thesis scale (see ``benchmarks/bench_refine.py``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+
+from ident.experiment import RovingExperiment
+from ident.roving import RovingModel
+from ident.simulate import estimate_x0, lsim, vaf_table
+
+__all__ = ["CRITERIA", "RefinementResult", "refine_roving"]
+
+CRITERIA = ("simulation", "prediction")
+
+# Poles stay strictly inside |z| < R_MAX (the parameterisation cannot reach it).
+R_MAX = 1.0 - 1e-6
+# Above this condition number of the eigenvector basis the modal form is not used.
+_MAX_COND = 1e8
+
+
+@dataclass(frozen=True)
+class RefinementResult:
+    """Outcome of :func:`refine_roving`.
+
+    Attributes
+    ----------
+    model : RovingModel
+        The returned model: :attr:`refined` if it is better on the validation data,
+        else :attr:`start`.
+    start : RovingModel
+        The subspace model refinement started from.
+    refined : RovingModel or None
+        The optimised candidate (``None`` if no optimisation was possible).
+    returned : str
+        ``"refined"`` or ``"start"``.
+    reason : str
+        Why :attr:`model` was returned (the validation comparison, or the failure).
+    criterion : str
+        ``"simulation"`` or ``"prediction"``.
+    start_vaf, refined_vaf : ndarray, shape (l0 + lj, J)
+        Validation VAF in percent per output and validation experiment (as
+        :meth:`RovingModel.vaf`); ``refined_vaf`` is NaN where the candidate could not
+        be validated.
+    output_names : tuple of str
+    positions : tuple of int
+        Positions of the validation experiments (columns of the VAFs).
+    cost_history : tuple of float
+        Training cost ``0.5 sum r^2`` (weighted residuals) at the start and after every
+        accepted trust-region iteration.
+    iterations : int
+        Accepted iterations.
+    n_evaluations : int
+        Residual evaluations of the trust-region steps (each finite-difference Jacobian
+        costs one per column group of the sparsity pattern on top).
+    seconds : float
+        Wall time of the refinement (optimisation and validation).
+    n_parameters : int
+    message : str
+        ``least_squares``' termination message.
+    """
+
+    model: RovingModel
+    start: RovingModel
+    refined: RovingModel | None
+    returned: str
+    reason: str
+    criterion: str
+    start_vaf: np.ndarray
+    refined_vaf: np.ndarray
+    output_names: tuple[str, ...]
+    positions: tuple[int, ...]
+    cost_history: tuple[float, ...]
+    iterations: int
+    n_evaluations: int
+    seconds: float
+    n_parameters: int
+    message: str
+
+    def summary(self) -> str:
+        """Before/after validation VAF tables and one line on what was returned."""
+        lines = [
+            f"refinement ({self.criterion} error, {self.n_parameters} parameters): "
+            f"{self.iterations} iterations, {self.n_evaluations} evaluations, "
+            f"{self.seconds:.1f} s, training cost {self.cost_history[0]:.4g} -> "
+            f"{self.cost_history[-1]:.4g}",
+            "validation VAF before refinement",
+            vaf_table(self.start_vaf, self.output_names, self.positions, decimals=1),
+        ]
+        if np.all(np.isfinite(self.refined_vaf)):
+            lines += [
+                "validation VAF after refinement",
+                vaf_table(self.refined_vaf, self.output_names, self.positions, decimals=1),
+            ]
+        lines.append(
+            f"lowest validation VAF {np.min(self.start_vaf):.2f} % -> "
+            f"{np.min(self.refined_vaf):.2f} %, mean {np.mean(self.start_vaf):.2f} % -> "
+            f"{np.mean(self.refined_vaf):.2f} %; returned the {self.returned} model: "
+            f"{self.reason}"
+        )
+        return "\n".join(lines)
+
+
+@dataclass(frozen=True)
+class _Modal:
+    """Real modal basis of ``A``: block sizes, the transform and the start parameters."""
+
+    sizes: tuple[int, ...]
+    signs: np.ndarray  # sign of each real pole (0 for a complex block)
+    t: np.ndarray  # x = t @ x_modal
+    p: np.ndarray  # pole parameters, n of them
+
+
+def _modal_basis(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> _Modal | str:
+    """The modal form of ``a`` with per-mode balancing, or why it cannot be used."""
+    w, v = np.linalg.eig(a)
+    order = np.argsort(np.abs(np.angle(w)), kind="stable")
+    w, v = w[order], v[:, order]
+    # Conjugate pairs adjacent, positive imaginary part first (scipy.linalg.cdf2rdf).
+    keep = [k for k in range(len(w)) if w[k].imag >= 0]
+    ws, vs = [], []
+    for k in keep:
+        ws.append(w[k])
+        vs.append(v[:, k])
+        if w[k].imag > 0:
+            ws.append(np.conj(w[k]))
+            vs.append(np.conj(v[:, k]))
+    if len(ws) != len(w):
+        return "the eigenvalues of A do not come in conjugate pairs"
+    w, v = np.array(ws), np.stack(vs, axis=1)
+    _, t = sla.cdf2rdf(w, v)
+    cond = np.linalg.cond(t)
+    if not np.isfinite(cond) or cond > _MAX_COND:
+        return f"A is (nearly) defective: its eigenvector basis has condition {cond:.3g}"
+    sizes, signs, params = [], [], []
+    k = 0
+    while k < len(w):
+        rho = float(np.clip(abs(w[k]), 1e-12, R_MAX * (1 - 1e-6)))
+        p = np.log(-np.log(rho / R_MAX))
+        if w[k].imag > 0:
+            sizes.append(2)
+            signs += [0.0, 0.0]
+            params += [p, float(np.angle(w[k]))]
+            k += 2
+        else:
+            sizes.append(1)
+            signs.append(1.0 if w[k].real >= 0 else -1.0)
+            params.append(p)
+            k += 1
+    t_inv = np.linalg.inv(t)
+    bm, cm = t_inv @ b, c @ t
+    scale = np.ones(len(w))
+    k = 0
+    for size in sizes:
+        nb, nc = np.linalg.norm(bm[k : k + size]), np.linalg.norm(cm[:, k : k + size])
+        if nb > 0 and nc > 0:
+            scale[k : k + size] = np.sqrt(nb / nc)
+        k += size
+    return _Modal(tuple(sizes), np.array(signs), t * scale[None, :], np.array(params))
+
+
+def _modal_a(modal: _Modal, p: np.ndarray) -> np.ndarray:
+    """``A`` in modal form from the pole parameters (every pole inside ``R_MAX``)."""
+    n = len(p)
+    a = np.zeros((n, n))
+    k = 0
+    for size in modal.sizes:
+        rho = R_MAX * np.exp(-np.exp(p[k]))
+        if size == 2:
+            s, w = rho * np.cos(p[k + 1]), rho * np.sin(p[k + 1])
+            a[k : k + 2, k : k + 2] = [[s, w], [-w, s]]
+        else:
+            a[k, k] = modal.signs[k] * rho
+        k += size
+    return a
+
+
+def _check(
+    model: object,
+    train: Sequence[RovingExperiment],
+    valid: Sequence[RovingExperiment],
+    criterion: str,
+    max_nfev: object,
+) -> tuple[list[RovingExperiment], list[RovingExperiment]]:
+    if not isinstance(model, RovingModel):
+        raise TypeError(f"model must be a RovingModel, got {type(model).__name__}")
+    if criterion not in CRITERIA:
+        raise ValueError(f"criterion must be one of {CRITERIA}, got {criterion!r}")
+    if isinstance(max_nfev, bool) or not isinstance(max_nfev, int | np.integer) or max_nfev < 1:
+        raise ValueError(f"max_nfev must be a positive integer, got {max_nfev!r}")
+    out = []
+    for name, exps in (("train", train), ("valid", valid)):
+        if isinstance(exps, RovingExperiment):
+            raise TypeError(f"{name} must be a sequence of RovingExperiment, not one")
+        exps = list(exps)
+        for i, e in enumerate(exps):
+            if not isinstance(e, RovingExperiment):
+                raise TypeError(f"{name}[{i}] must be a RovingExperiment, got {type(e).__name__}")
+        got = sorted(int(e.position) for e in exps)
+        if name == "train" and got != sorted(model.positions):
+            raise ValueError(
+                f"train must cover the model's positions {model.positions} once each, "
+                f"got positions {tuple(got)}"
+            )
+        if name == "valid" and (not got or len(set(got)) != len(got)):
+            raise ValueError(f"valid must hold experiments at distinct positions, got {got}")
+        missing = sorted(set(got) - set(model.positions))
+        if missing:
+            raise ValueError(f"{name} has positions {missing} that are not in the model")
+        model._check(exps)
+        out.append(exps)
+    return out[0], out[1]
+
+
+def refine_roving(
+    model: RovingModel,
+    train: Sequence[RovingExperiment],
+    valid: Sequence[RovingExperiment],
+    *,
+    criterion: str = "simulation",
+    max_nfev: int = 30,
+    tol: float = 1e-8,
+) -> RefinementResult:
+    """Refine a roving model by least squares on the recorded channels of every experiment.
+
+    Parameters
+    ----------
+    model : RovingModel
+        Start (the subspace model of :func:`ident.identify_roving`).
+    train : sequence of RovingExperiment
+        Training experiments, one at every position of ``model``.
+    valid : sequence of RovingExperiment
+        Validation experiments at positions of ``model``: the refined model is returned
+        only if its mean validation VAF is higher than the start's and its lowest
+        validation VAF is not lower.
+    criterion : {"simulation", "prediction"}
+        Minimise the simulation error (the output error of thesis Eq. 2-70, default) or
+        the one-step prediction error of the Kalman predictor of every experiment
+        (:func:`ident.identify_innovation` of the start model; its gains ``K_j`` are kept
+        fixed in the refinement, so only ``(A, B, C, D, x0)`` are estimated).
+    max_nfev : int
+        Most residual evaluations of ``least_squares`` (not counting those of the
+        finite-difference Jacobian).
+    tol : float
+        ``ftol``, ``xtol`` and ``gtol`` of ``least_squares``.
+
+    Returns
+    -------
+    RefinementResult
+
+    Raises
+    ------
+    TypeError
+        ``model`` is not a RovingModel, or ``train``/``valid`` are not sequences of
+        RovingExperiment.
+    ValueError
+        Unknown ``criterion``, bad ``max_nfev``, ``train`` not covering the model's
+        positions once each, ``valid`` with repeated or foreign positions, mismatched
+        channel counts, or a start model that cannot be validated.
+
+    Notes
+    -----
+    Cost (thesis Algorithm 2's structure, Eqs. 2-70, 2-76):
+    ``V = 1/2 sum_j sum_k |W_j (y_j(k) - C_j x_j(k) - D_j u_j(k))|^2`` with
+    ``x_j(k+1) = A x_j(k) + B u_j(k)``, ``x_j(0) = x0_j`` (simulation), or
+    ``x_j(k+1) = A x_j(k) + B u_j(k) + K_j e_j(k)`` (prediction), over the rows ``C_j``,
+    ``D_j`` of the channels experiment ``j`` recorded; ``W_j`` the output weights of the
+    identification. The parameterisation and the Jacobian are described in the module
+    docstring. Inputs that no training experiment excites keep their ``B``/``D``
+    columns. The comparison on ``valid`` uses :meth:`RovingModel.vaf` (least-squares
+    ``x0`` per validation experiment): the refined model is never returned when it is
+    worse there, so a refinement that overfits the training data, or diverges, returns
+    the start with the reason.
+    """
+    t_start = time.perf_counter()
+    train, valid = _check(model, train, valid, criterion, max_nfev)
+    names = tuple(model.output_names())
+    positions = tuple(int(e.position) for e in valid)
+    start_vaf = model.vaf(valid)
+    nan_vaf = np.full_like(start_vaf, np.nan)
+
+    def result(refined, returned, reason, history, its, nfev, n_par, msg, vaf_r):
+        return RefinementResult(
+            model=refined if returned == "refined" else model,
+            start=model,
+            refined=refined,
+            returned=returned,
+            reason=reason,
+            criterion=criterion,
+            start_vaf=start_vaf,
+            refined_vaf=vaf_r,
+            output_names=names,
+            positions=positions,
+            cost_history=tuple(history),
+            iterations=its,
+            n_evaluations=nfev,
+            seconds=time.perf_counter() - t_start,
+            n_parameters=n_par,
+            message=msg,
+        )
+
+    a0, b0, c0, d0 = model.A, model.B, model.C, model.D
+    n, m = b0.shape
+    lv = c0.shape[0]
+    modal = _modal_basis(a0, b0, c0) if n else "the model has no states"
+    if isinstance(modal, str):
+        return result(None, "start", f"not refined: {modal}", (np.nan,), 0, 0, 0, "", nan_vaf)
+
+    # Weights of the identification (RMS of every virtual output by default).
+    w = np.asarray(model.settings.weights, dtype=float)
+    if w.size != lv:
+        w = np.ones(lv)
+    v = np.asarray(model.settings.input_weights, dtype=float)
+    if v.size != m:
+        v = np.ones(m)
+    by_pos = {int(e.position): e for e in train}
+    exps = [by_pos[p] for p in model.positions]
+    rows = [model.output_rows(p) for p in model.positions]
+    us = [np.asarray(e.u, dtype=float) * v for e in exps]
+    ys = [np.hstack([e.y_ref, e.y_rov]) * w[r] for e, r in zip(exps, rows, strict=True)]
+    active = np.flatnonzero(np.any([np.any(u != u[:1], axis=0) for u in us], axis=0))
+    ma = len(active)
+
+    # Weighted, scaled, modal start: x = T x_m, u_s = u v, y_w = w y.
+    t = modal.t
+    t_inv = np.linalg.inv(t)
+    b_s = t_inv @ (b0 / v[None, :])
+    c_w = (c0 * w[:, None]) @ t
+    d_w = d0 * w[:, None] / v[None, :]
+    a_m = _modal_a(modal, modal.p)
+    n_exp = len(exps)
+
+    gains = None
+    if criterion == "prediction":
+        from ident.innovation import identify_innovation
+
+        inn = identify_innovation(model, exps)
+        gains = [
+            t_inv @ inn.predictor_for(p).K / w[r][None, :]
+            for p, r in zip(model.positions, rows, strict=True)
+        ]
+
+    def sim(a, b, c, d, j, x0):
+        cj, dj = c[rows[j]], d[rows[j]]
+        if gains is None:
+            return lsim(a, b, cj, dj, us[j], x0)
+        k = gains[j]
+        uy = np.hstack([us[j], ys[j]])
+        a_p, b_p = a - k @ cj, np.hstack([b - k @ dj, k])
+        return lsim(a_p, b_p, cj, np.hstack([dj, np.zeros((len(rows[j]), len(rows[j])))]), uy, x0)
+
+    def x0_of(a, b, c, d, j):
+        cj, dj = c[rows[j]], d[rows[j]]
+        if gains is None:
+            return estimate_x0(a, b, cj, dj, us[j], ys[j])
+        k = gains[j]
+        uy = np.hstack([us[j], ys[j]])
+        d_p = np.hstack([dj, np.zeros((len(rows[j]), len(rows[j])))])
+        return estimate_x0(a - k @ cj, np.hstack([b - k @ dj, k]), cj, d_p, uy, ys[j])
+
+    x0s = np.stack([x0_of(a_m, b_s, c_w, d_w, j) for j in range(n_exp)])
+    sizes = (n, n * ma, lv * n, lv * ma, n_exp * n)
+    offs = np.cumsum((0, *sizes))
+    theta0 = np.concatenate(
+        [modal.p, b_s[:, active].ravel(), c_w.ravel(), d_w[:, active].ravel(), x0s.ravel()]
+    )
+
+    def unpack(theta):
+        a = _modal_a(modal, theta[: offs[1]])
+        b = b_s.copy()
+        b[:, active] = theta[offs[1] : offs[2]].reshape(n, ma)
+        c = theta[offs[2] : offs[3]].reshape(lv, n)
+        d = d_w.copy()
+        d[:, active] = theta[offs[3] : offs[4]].reshape(lv, ma)
+        return a, b, c, d, theta[offs[4] :].reshape(n_exp, n)
+
+    def residuals(theta):
+        a, b, c, d, x0 = unpack(theta)
+        with np.errstate(all="ignore"):
+            parts = [(ys[j] - sim(a, b, c, d, j, x0[j])).ravel() for j in range(n_exp)]
+        return np.concatenate(parts)
+
+    pattern = _sparsity(rows, [len(u) for u in us], n, ma, lv, offs, gains is not None)
+    history = [0.5 * float(np.sum(residuals(theta0) ** 2))]
+
+    def callback(intermediate_result):
+        history.append(float(intermediate_result.cost))
+
+    import scipy.optimize as so  # imported here so that ``import ident`` stays fast
+
+    try:
+        sol = so.least_squares(
+            residuals,
+            theta0,
+            method="trf",
+            jac_sparsity=pattern,
+            x_scale="jac",
+            ftol=tol,
+            xtol=tol,
+            gtol=tol,
+            max_nfev=int(max_nfev),
+            callback=callback,
+        )
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        return result(
+            None,
+            "start",
+            f"not refined: least_squares failed ({exc})",
+            history,
+            0,
+            0,
+            len(theta0),
+            "",
+            nan_vaf,
+        )
+    a, b, c, d, x0 = unpack(sol.x)
+    import control  # python-control pulls in scipy.signal: only when a model is built
+
+    sys = model.system
+    system = control.ss(
+        a,
+        b * v[None, :],
+        c / w[:, None],
+        d * v[None, :] / w[:, None],
+        sys.dt,
+        inputs=list(sys.input_labels),
+        outputs=list(sys.output_labels),
+    )
+    refined = dataclasses.replace(model, system=system, x0_train=np.array(x0))
+    n_its = len(history) - 1
+    nfev = int(sol.nfev)
+    try:
+        refined_vaf = refined.vaf(valid)
+    except ValueError as exc:
+        return result(
+            refined,
+            "start",
+            f"the refined model cannot be validated ({exc})",
+            history,
+            n_its,
+            nfev,
+            len(theta0),
+            sol.message,
+            nan_vaf,
+        )
+    # Better: a higher mean validation VAF without lowering the lowest one (the channel
+    # the model explains worst must not get worse for a gain elsewhere).
+    mean_s, mean_r = float(np.mean(start_vaf)), float(np.mean(refined_vaf))
+    low_s, low_r = float(np.min(start_vaf)), float(np.min(refined_vaf))
+    better = mean_r > mean_s and low_r >= low_s
+    if better:
+        reason = "its mean validation VAF is higher and its lowest is not lower"
+    else:
+        reason = (
+            f"the refined model is not better on the validation data (mean VAF "
+            f"{mean_s:.2f} -> {mean_r:.2f} %, lowest {low_s:.2f} -> {low_r:.2f} %): it "
+            "overfits the training data or the start is already at a minimum"
+        )
+    return result(
+        refined,
+        "refined" if better else "start",
+        reason,
+        history,
+        n_its,
+        nfev,
+        len(theta0),
+        sol.message,
+        refined_vaf,
+    )
+
+
+def _sparsity(
+    rows: list[np.ndarray],
+    lengths: list[int],
+    n: int,
+    ma: int,
+    lv: int,
+    offs: np.ndarray,
+    coupled: bool,
+) -> object:
+    """Which parameters move which residuals: ``(sum_j N_j l_j, p)``, 0/1.
+
+    Per experiment ``j`` a pattern ``P_j`` (recorded channel x parameter) repeated over
+    its samples (rows are time-major). ``A``, ``B`` and ``x0_j`` move every channel of
+    ``j``; a row of ``C``/``D`` only its own channel in simulation, every channel of
+    ``j`` in prediction (the predictor feeds the output errors back into the state).
+    """
+    import scipy.sparse as sp
+
+    n_par = int(offs[-1])
+    blocks = []
+    for j, (r, length) in enumerate(zip(rows, lengths, strict=True)):
+        p = np.zeros((len(r), n_par))
+        p[:, : offs[2]] = 1.0
+        p[:, offs[4] + j * n : offs[4] + (j + 1) * n] = 1.0
+        for i, row in enumerate(r):
+            targets = slice(None) if coupled else i
+            p[targets, offs[2] + row * n : offs[2] + (row + 1) * n] = 1.0
+            p[targets, offs[3] + row * ma : offs[3] + (row + 1) * ma] = 1.0
+        blocks.append(sp.kron(sp.csr_matrix(np.ones((length, 1))), sp.csr_matrix(p)))
+    return sp.vstack(blocks, format="csr")
