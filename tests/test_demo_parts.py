@@ -110,3 +110,112 @@ def test_command_exit_status_says_whether_every_stage_worked(monkeypatch, skippe
     args = argparse.Namespace(out="o", workers=1, seed=5)
     assert demo_cmd.run(args) == code
     assert seen["out"] == "o" and seen["config"].seed == 5 and seen["config"].workers == 1
+
+
+# ------------------------------------------------- closed-loop figures (issue 19, item 2)
+def _loop_system():
+    """A 4-state plant with the demo's port names and a zero-gain controller around it."""
+    from cvip_sim.sim.plant import TRUTH_COMPONENTS
+
+    rng = np.random.default_rng(5)
+    outs = [f"cold_plate_{c}" for c in TRUTH_COMPONENTS] + [f"poi_{c}" for c in TRUTH_COMPONENTS]
+    plant = control.ss(
+        np.diag([0.9, 0.7, 0.5, 0.3]),
+        rng.standard_normal((4, 4)),
+        rng.standard_normal((13, 4)),
+        np.zeros((13, 4)),
+        1 / 1000.0,
+        inputs=["vc_1", "vc_2", "vc_3", "pz_1"],
+        outputs=[*outs, "pz_sense"],
+    )
+    # one state: feedback_interconnection cannot reshape a static (0-state) controller
+    k = control.ss(
+        [[0.5]], [[1.0]], [[0.0]], [[0.0]], 1 / 1000.0, inputs=["pz_sense"], outputs=["pz_1"]
+    )
+    return plant, argparse.Namespace(to_statespace=lambda: k)
+
+
+def test_wideband_transmissibility_covers_the_band_outside_the_fine_grid():
+    from types import SimpleNamespace
+
+    from cvip_sim.cli.demo_loop import WIDEBAND_POINTS, wideband_transmissibility
+    from cvip_sim.control.metrics.transmissibility import transmissibility_exact
+    from cvip_sim.sim.plant import TRUTH_COMPONENTS
+
+    plant, k = _loop_system()
+    rng = np.random.default_rng(2)
+    rec = SimpleNamespace(
+        truth_names=TRUTH_COMPONENTS,
+        sample_rate=1000.0,
+        cold_plate_acc=rng.standard_normal((600, 6)),
+        controller=k,
+    )
+    skip = SimpleNamespace(freqs=np.arange(5.0, 45.0 + 1e-9, 0.05))
+    t_o, t_c = wideband_transmissibility(plant, rec, rec, transient=0.1, skip=skip)
+    grid = np.logspace(0, np.log10(490.0), WIDEBAND_POINTS)
+    want = grid[(grid < 5.0) | (grid > 45.0)]
+    np.testing.assert_allclose(t_o.freqs, want)
+    assert t_o.freqs[0] == pytest.approx(1.0) and t_o.freqs[-1] == pytest.approx(490.0)
+    # zero controller gain: the closed loop is the open loop
+    np.testing.assert_allclose(t_c.h, t_o.h, rtol=1e-9, atol=1e-12)
+    x = rec.cold_plate_acc[100:]
+    ref = transmissibility_exact(
+        plant, want, inputs=["vc_1", "vc_2", "vc_3"],
+        x_outputs=[f"cold_plate_{c}" for c in TRUTH_COMPONENTS],
+        y_outputs=[f"poi_{c}" for c in TRUTH_COMPONENTS], x_scale=x.std(axis=0),
+    )  # fmt: skip
+    np.testing.assert_allclose(t_o.h, ref.h, rtol=1e-9)
+    keep = [*range(11), 12]  # poi_a_z gone
+    lacking = control.ss(
+        plant.A, plant.B, plant.C[keep], plant.D[keep], plant.dt,
+        inputs=plant.input_labels, outputs=[plant.output_labels[i] for i in keep],
+    )  # fmt: skip
+    assert wideband_transmissibility(lacking, rec, rec, transient=0.1) is None
+
+
+def test_loop_figures_get_coherence_and_the_model_over_the_whole_band(tmp_path, monkeypatch):
+    from types import SimpleNamespace
+
+    from cvip_sim.cli.demo_loop import PATHS, DemoLoop
+    from cvip_sim.sim.plant import TRUTH_COMPONENTS
+    from cvip_sim.viz import frequency_figures
+
+    rng = np.random.default_rng(9)
+
+    def tr(freqs, coherence=None):
+        h = rng.standard_normal((freqs.size, 6, 6)) + 1j * rng.standard_normal((freqs.size, 6, 6))
+        return SimpleNamespace(freqs=freqs, h=h, coherence=coherence)
+
+    f = np.linspace(0, 500, 33)
+    coh = rng.uniform(0, 1, (33, 6))
+    fine, wide = np.linspace(5, 45, 9), np.array([1.0, 2.0, 100.0, 400.0])
+    rep = SimpleNamespace(
+        truth_names=TRUTH_COMPONENTS,
+        transmissibility_open=tr(f, coh),
+        transmissibility_closed=tr(f, coh[:, ::-1]),
+        exact_open=tr(fine),
+        exact_closed=tr(fine),
+    )
+    loop = DemoLoop(
+        runs={}, reports={"IFF": rep}, transient=0.5, failures={},
+        wideband={"IFF": (tr(wide), tr(wide))},
+    )  # fmt: skip
+    calls = []
+    real = frequency_figures.plot_transmissibility
+
+    def spy(*args, **kwargs):
+        calls.append((args, kwargs))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(frequency_figures, "plot_transmissibility", spy)
+    names = [p.name for p in loop.plots(tmp_path)]
+    assert names == ["transmissibility_iff.png", "transmissibility_iff_model.png"]
+    idx = [TRUTH_COMPONENTS.index(c) for c in PATHS]
+    (_, h1_kw), (model_args, _) = calls
+    np.testing.assert_array_equal(h1_kw["coherence_open"], coh[1:, idx])
+    np.testing.assert_array_equal(h1_kw["coherence_closed"], coh[1:, ::-1][:, idx])
+    fm, ol, _ = h1_kw["model"]
+    np.testing.assert_array_equal(fm, np.sort(np.r_[fine, wide]))
+    np.testing.assert_array_equal(model_args[0], fm)  # the exact figure: the whole band
+    np.testing.assert_array_equal(ol[fm == 100.0][0], loop.wideband["IFF"][0].h[2][idx, idx])
+    np.testing.assert_array_equal(ol[fm == 5.0][0], rep.exact_open.h[0][idx, idx])

@@ -8,6 +8,7 @@ import pytest
 from matplotlib.figure import Figure
 from matplotlib.image import imread
 
+from cvip_sim.viz import frequency_figures as ff
 from cvip_sim.viz import plots
 
 FS = 1000.0
@@ -37,7 +38,7 @@ def test_singular_values_marks_the_order(tmp_path):
     assert isinstance(fig, Figure)
     (ax,) = fig.axes
     assert ax.get_yscale() == "log"
-    assert ax.get_xlabel() == "index i" and "singular value" in ax.get_ylabel()
+    assert ax.get_xlabel() == "index i [-]" and "singular value" in ax.get_ylabel()
     assert ax.get_title() == "First 37 singular values"
     kept, gone, cut = ax.get_lines()
     np.testing.assert_array_equal(kept.get_xdata(), np.arange(1, 8))
@@ -155,23 +156,32 @@ def test_vaf_heatmap_bad_input(vaf, outputs, positions, match):
 
 
 # ----------------------------------------------------------------------------- Bode
-def test_bode_magnitude_matches_the_transfer_function(tmp_path):
+UNITS = {"u1": "A", "u2": "V", "u": "A", "y": "m/s^2", "y1": "m/s^2"}
+
+
+def test_bode_magnitude_and_phase_match_the_transfer_function(tmp_path):
     true, ident = _first_order(0.9, 0.1), _first_order(0.85, 0.15)
-    fig = plots.plot_bode(ident, true, [("u1", "y1"), (1, "y1")], n_points=300)
-    axes = [ax for ax in fig.axes if ax.get_visible()]
-    assert [ax.get_title() for ax in axes] == ["u1 -> y1", "u2 -> y1"]
-    assert all(ax.get_xlabel() == "frequency [Hz]" for ax in axes)
-    for ax, gain in zip(axes, (1.0, 2.0), strict=True):
+    fig = ff.plot_bode(ident, true, units=UNITS, inputs=["u1", 1], n_points=300)
+    mags = [ax for ax in fig.axes if ax.get_ylabel().startswith("|G|")]
+    phases = [ax for ax in fig.axes if ax.get_ylabel() == "phase [deg]"]
+    assert [ax.get_title() for ax in mags] == ["u1 -> y1", "u2 -> y1"]
+    assert [ax.get_ylabel() for ax in mags] == ["|G| [m/s^2/A]", "|G| [m/s^2/V]"]
+    assert all(ax.get_xlabel() == "frequency [Hz]" for ax in phases)
+    for ax, ph, gain in zip(mags, phases, (1.0, 2.0), strict=True):
         assert ax.get_xscale() == "log" and ax.get_yscale() == "log"
         true_line, id_line = ax.get_lines()
         f = true_line.get_xdata()
         assert f[-1] == pytest.approx(FS / 2) and f[0] == pytest.approx(FS / 2000)
         z = np.exp(2j * np.pi * f / FS)
+        g_true, g_id = gain * 0.1 / (z - 0.9), gain * 0.15 / (z - 0.85)
+        np.testing.assert_allclose(true_line.get_ydata(), np.abs(g_true), rtol=1e-9)
+        np.testing.assert_allclose(id_line.get_ydata(), np.abs(g_id), rtol=1e-9)
+        p_true, p_id = ph.get_lines()
         np.testing.assert_allclose(
-            true_line.get_ydata(), gain * np.abs(0.1 / (z - 0.9)), rtol=1e-9
+            p_true.get_ydata(), np.degrees(np.unwrap(np.angle(g_true))), atol=1e-9
         )
         np.testing.assert_allclose(
-            id_line.get_ydata(), gain * np.abs(0.15 / (z - 0.85)), rtol=1e-9
+            p_id.get_ydata(), np.degrees(np.unwrap(np.angle(g_id))), atol=1e-9
         )
     _png(fig, tmp_path, "bode")
 
@@ -179,38 +189,38 @@ def test_bode_magnitude_matches_the_transfer_function(tmp_path):
 def test_bode_continuous_true_model_against_discrete_identified():
     true = ct.ss([[-10.0]], [[10.0]], [[1.0]], [[0.0]], inputs=["u"], outputs=["y"])
     ident = ct.ss([[0.99]], [[0.01]], [[1.0]], [[0.0]], 1 / FS, inputs=["u"], outputs=["y"])
-    fig = plots.plot_bode(ident, true, [("u", "y")], f_min=0.1, n_points=50)
+    fig = ff.plot_bode(ident, true, units=UNITS, f_min=0.1, n_points=50)
     true_line, _ = fig.axes[0].get_lines()
     f = true_line.get_xdata()
     np.testing.assert_allclose(true_line.get_ydata(), np.abs(10 / (2j * np.pi * f + 10)))
 
 
 @pytest.mark.parametrize(
-    ("pairs", "kwargs", "exc", "match"),
+    ("kwargs", "exc", "match"),
     [
-        ([("u3", "y1")], {}, KeyError, "unknown input 'u3'"),
-        ([("u1", "y2")], {}, KeyError, "unknown output 'y2'"),
-        ([(5, "y1")], {}, ValueError, r"input index must be in 0\.\.1"),
-        ([], {}, ValueError, "at least one"),
-        ([("u1", "y1")], {"f_max": 600.0}, ValueError, "above the Nyquist"),
-        ([("u1", "y1")], {"f_min": 600.0, "f_max": 400.0}, ValueError, "0 < f_min < f_max"),
+        ({"inputs": ["u3"]}, KeyError, "unknown input 'u3'"),
+        ({"outputs": ["y2"]}, KeyError, "unknown output 'y2'"),
+        ({"inputs": [5]}, ValueError, r"input index must be in 0\.\.1"),
+        ({"f_max": 600.0}, ValueError, "above the Nyquist"),
+        ({"f_min": 600.0, "f_max": 400.0}, ValueError, "0 < f_min < f_max"),
+        ({"units": {"u1": "A", "u2": "A"}}, KeyError, "no entry for output 'y1'"),
     ],
 )
-def test_bode_bad_input(pairs, kwargs, exc, match):
+def test_bode_bad_input(kwargs, exc, match):
     sys = _first_order(0.9, 0.1)
     with pytest.raises(exc, match=match):
-        plots.plot_bode(sys, sys, pairs, **kwargs)
+        ff.plot_bode(sys, sys, **({"units": UNITS} | kwargs))
 
 
 def test_bode_needs_state_space_and_a_frequency_range():
-    cont = ct.ss([[-1.0]], [[1.0]], [[1.0]], [[0.0]])
+    cont = ct.ss([[-1.0]], [[1.0]], [[1.0]], [[0.0]], inputs=["u"], outputs=["y"])
     with pytest.raises(ValueError, match="f_max is required"):
-        plots.plot_bode(cont, cont, [(0, 0)])
+        ff.plot_bode(cont, cont, units=UNITS)
     with pytest.raises(TypeError, match=r"identified must be a control\.StateSpace"):
-        plots.plot_bode(ct.tf([1], [1, 1]), cont, [(0, 0)])
-    vague = ct.ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], True)
+        ff.plot_bode(ct.tf([1], [1, 1]), cont, units=UNITS)
+    vague = ct.ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], True, inputs=["u"], outputs=["y"])
     with pytest.raises(ValueError, match="unspecified dt"):
-        plots.plot_bode(vague, cont, [(0, 0)], f_max=10.0)
+        ff.plot_bode(vague, cont, units=UNITS, f_max=10.0)
 
 
 # ------------------------------------------------------------------ transmissibility
@@ -218,10 +228,10 @@ def test_transmissibility_open_vs_closed(tmp_path):
     f = np.linspace(0, 500, 1001)
     ol = 1 / (1 - (f / 16) ** 2 + 0.04j * f / 16)
     cl = 1 / (1 - (f / 16) ** 2 + 1.0j * f / 16)
-    fig = plots.plot_transmissibility(f, ol, cl, ["pedestal z -> POI z"])
+    fig = ff.plot_transmissibility(f, ol, cl, ["pedestal z -> POI z"])
     (ax,) = fig.axes
     assert ax.get_title(loc="left") == "pedestal z -> POI z"
-    assert ax.get_xlabel() == "frequency [Hz]" and ax.get_ylabel() == "|T|"
+    assert ax.get_xlabel() == "frequency [Hz]" and ax.get_ylabel() == "|T| [-]"
     assert fig.get_suptitle() == "Transmissibility: open vs closed loop"
     open_line, closed_line, _unity = ax.get_lines()
     assert (open_line.get_label(), closed_line.get_label()) == ("open loop", "closed loop")
@@ -233,11 +243,18 @@ def test_transmissibility_open_vs_closed(tmp_path):
 def test_transmissibility_bad_input():
     f = np.linspace(1, 10, 5)
     with pytest.raises(ValueError, match="same shape"):
-        plots.plot_transmissibility(f, np.ones((5, 2)), np.ones((5, 1)), ["a", "b"])
+        ff.plot_transmissibility(f, np.ones((5, 2)), np.ones((5, 1)), ["a", "b"])
     with pytest.raises(ValueError, match="nonzero"):
-        plots.plot_transmissibility(f, np.zeros(5), np.ones(5), ["a"])
+        ff.plot_transmissibility(f, np.zeros(5), np.ones(5), ["a"])
     with pytest.raises(ValueError, match=r"open_loop must have shape \(5, channels\)"):
-        plots.plot_transmissibility(f, np.ones(4), np.ones(5), ["a"])
+        ff.plot_transmissibility(f, np.ones(4), np.ones(5), ["a"])
+    with pytest.raises(ValueError, match="both coherence_open and coherence_closed"):
+        ff.plot_transmissibility(f, np.ones(5), np.ones(5), ["a"], coherence_open=np.ones(5))
+    with pytest.raises(ValueError, match=r"coherence_closed must lie in \[0, 1\]"):
+        ff.plot_transmissibility(
+            f, np.ones(5), np.ones(5), ["a"], coherence_open=np.ones(5),
+            coherence_closed=np.full(5, 2.0),
+        )  # fmt: skip
 
 
 # ----------------------------------------------------------------------------- save
@@ -279,8 +296,8 @@ def test_figures_never_reach_pyplot_state():
         plots.plot_singular_values(np.array([2.0, 1.0]), order=1),
         plots.plot_psd(np.array([1.0, 2.0]), np.ones(2), ["x"], ["m"]),
         plots.plot_vaf_heatmap(np.ones((1, 1)), ["x"], [2]),
-        plots.plot_bode(sys_, sys_, [(0, 0)], n_points=10),
-        plots.plot_transmissibility(np.array([1.0, 2.0]), np.ones(2), np.ones(2), ["x"]),
+        ff.plot_bode(sys_, sys_, units={"u1": "A", "u2": "A", "y1": "m"}, n_points=10),
+        ff.plot_transmissibility(np.array([1.0, 2.0]), np.ones(2), np.ones(2), ["x"]),
     ]
     assert plt.get_fignums() == before
     assert all(type(f.canvas).__name__ == "FigureCanvasAgg" for f in figs)

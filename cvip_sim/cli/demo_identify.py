@@ -214,12 +214,15 @@ def structural_subsystem(sys, inputs: list[str], outputs: list[str]):
 def identification_plots(ident: Identified, campaign, plot_dir: Path) -> list[Path]:
     """Write ``singular_values.png``, ``vaf.png`` and ``bode.png`` into ``plot_dir``.
 
-    The Bode plot compares the identified reference-pool outputs for voice coil 1 with
-    the linearised rig at the first validated position. Returns the files written.
+    The VAF heat map marks the cells the reference-observability check flags, with its
+    verdict (:func:`cvip_sim.viz.campaign_figures.observability_flags`). The Bode plot
+    (magnitude and phase) compares the identified reference-pool outputs for every voice
+    coil with the linearised rig at the first validated position. Returns the files
+    written.
     """
-    import matplotlib.pyplot as plt
-
-    from cvip_sim.viz.plots import plot_bode, plot_singular_values, plot_vaf_heatmap, save
+    from cvip_sim.viz.campaign_figures import observability_flags
+    from cvip_sim.viz.frequency_figures import plot_bode
+    from cvip_sim.viz.plots import plot_singular_values, plot_vaf_heatmap, save
 
     written = []
     model = ident.model
@@ -227,20 +230,32 @@ def identification_plots(ident: Identified, campaign, plot_dir: Path) -> list[Pa
         model.singular_values, order=model.A.shape[0], title="Singular values (merged, IIb)"
     )
     written.append(save(fig, plot_dir / "singular_values.png"))
-    plt.close(fig)
-    fig = plot_vaf_heatmap(ident.vaf, ident.rows, ident.positions, title="Validation VAF [%]")
+    flagged, reason = observability_flags(model, ident.rows, ident.positions)
+    fig = plot_vaf_heatmap(
+        ident.vaf,
+        ident.rows,
+        ident.positions,
+        flagged=flagged,
+        reason=reason,
+        title="Validation VAF [%]",
+    )
     written.append(save(fig, plot_dir / "vaf.png"))
-    plt.close(fig)
     # Bode of the reference-pool outputs, identified against the linearised rig at the
     # first position (the reference channels' names are the same in both models).
     refs = list(model.ref_names)
+    first = campaign.experiments("voice_coil")[0]
+    units = dict(zip(first.input_names, first.input_units, strict=True))
+    units.update(zip(first.ref_names, first.ref_units, strict=True))
     true = structural_subsystem(
-        campaign.truth.models[ident.positions[0]].to_statespace(), ["vc_1"], refs
+        campaign.truth.models[ident.positions[0]].to_statespace(), list(VOICE_COILS), refs
     )
-    pairs = [("vc_1", name) for name in refs]
     fig = plot_bode(
-        model.system, true, pairs, title="Voice coil 1 -> reference pool: identified vs true"
+        model.system,
+        true,
+        units=units,
+        inputs=list(VOICE_COILS),
+        outputs=refs,
+        title="Voice coils -> reference pool: identified vs true",
     )
     written.append(save(fig, plot_dir / "bode.png"))
-    plt.close(fig)
     return written

@@ -31,6 +31,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -49,7 +50,12 @@ from cvip_sim.control.runs_file import save_runs
 from cvip_sim.control.weighting import band_weighting
 from cvip_sim.sim.errors import PlantDivergedError
 
-__all__ = ["DemoLoop", "run", "verdict"]
+if TYPE_CHECKING:
+    import control
+
+    from cvip_sim.control.metrics.transmissibility import Transmissibility
+
+__all__ = ["DemoLoop", "run", "verdict", "wideband_transmissibility"]
 
 
 #: Errors of a synthesis that cannot be done (no stabilising Riccati solution, an unstable
@@ -68,6 +74,11 @@ EXACT_STEP_HZ = 0.05
 #: Transmissibility paths shown: pedestal bottom -> POI, same component.
 PATHS: tuple[str, ...] = ("a_z", "alpha_x", "alpha_y")
 
+#: Log-spaced frequencies (1 Hz to 0.49 of the sample rate) of the linear model's exact
+#: transmissibility outside the passive bands, so the figures show it over the whole band;
+#: inside them the 0.05 Hz grid of :data:`EXACT_STEP_HZ` resolves the peaks.
+WIDEBAND_POINTS = 150
+
 
 @dataclass(frozen=True)
 class DemoLoop:
@@ -81,6 +92,10 @@ class DemoLoop:
         Per controller label, against the open loop.
     transient : float
         Seconds dropped from the figures.
+    wideband : dict of str to (Transmissibility, Transmissibility)
+        Per controller label, the exact open- and closed-loop transmissibility of the
+        linear model on the :data:`WIDEBAND_POINTS` log grid outside the passive bands
+        (:func:`wideband_transmissibility`); empty if not computed.
     failures : dict of str to str
         Controllers that failed, with the reason: the design could not be done, the loop
         diverged on the plant, is unstable on the linear model, or made the payload worse
@@ -99,6 +114,7 @@ class DemoLoop:
     transient: float
     failures: dict
     timings: dict = field(default_factory=dict)
+    wideband: dict = field(default_factory=dict)
 
     @property
     def reductions_db(self) -> dict[str, dict[str, float]]:
@@ -151,40 +167,76 @@ class DemoLoop:
     def plots(self, out_dir: str | os.PathLike[str]) -> list[Path]:
         """Per controller ``transmissibility_<controller>.png``, the H1 estimates of the
         MuJoCo runs, and ``transmissibility_<controller>_model.png``, the exact ones of the
-        linearised loops over the passive bands (if the reports have them).
+        linearised loops (if the reports have them).
 
         The 1024-sample H1 estimate smears the passive peaks (half-power bands of about
-        0.3 Hz against its 1.5 Hz resolution) and is noisy where the controller feeds
-        sensor noise to the payload; the exact curves show what the controller does to
-        the modes.
+        0.3 Hz against its 1.5 Hz resolution) and is noise where the controller feeds
+        sensor noise to the payload: it is drawn only where its coherence is at least
+        :data:`cvip_sim.viz.frequency_figures.MIN_COHERENCE`, with the coherence in a
+        panel below and the linear model's exact curves overlaid. The exact figure covers
+        the passive bands on their fine grid and, with :attr:`wideband`, the whole band.
         """
-        import matplotlib.pyplot as plt
-
-        from cvip_sim.viz.plots import plot_transmissibility, save
+        from cvip_sim.viz.frequency_figures import plot_transmissibility
+        from cvip_sim.viz.plots import save
 
         if not self.reports:
             return []
         written = []
-        kinds = [(False, "", "simulated (H1)")]
+        f, ols, clos, names, cos, ccs = self._paths(*self.reports.values(), coherence=True)
+        for label, ol, clo, co, cc in zip(self.reports, ols, clos, cos, ccs, strict=True):
+            fig = plot_transmissibility(
+                f,
+                ol,
+                clo,
+                names,
+                coherence_open=co,
+                coherence_closed=cc,
+                model=self._model_paths(label),
+                title=f"Pedestal -> POI transmissibility, {label}, simulated (H1)",
+            )
+            written.append(save(fig, Path(out_dir) / f"transmissibility_{label.lower()}.png"))
         if all(getattr(r, "exact_open", None) is not None for r in self.reports.values()):
-            kinds.append((True, "_model", "linear model (exact)"))
-        for exact, suffix, what in kinds:
-            f, ols, clos, names = self._paths(*self.reports.values(), exact=exact)
-            for label, ol, clo in zip(self.reports, ols, clos, strict=True):
+            for label in self.reports:
+                fm, ol, clo = self._model_paths(label)
                 fig = plot_transmissibility(
-                    f, ol, clo, names, title=f"Pedestal -> POI transmissibility, {label}, {what}"
+                    fm,
+                    ol,
+                    clo,
+                    names,
+                    title=f"Pedestal -> POI transmissibility, {label}, linear model (exact)",
                 )
-                name = f"transmissibility_{label.lower()}{suffix}.png"
+                name = f"transmissibility_{label.lower()}_model.png"
                 written.append(save(fig, Path(out_dir) / name))
-                plt.close(fig)
         return written
 
+    def _model_paths(self, label: str):
+        """``(freqs, open, closed)`` of the linear model on :data:`PATHS` for ``label``:
+        the passive-band grid of the report merged with :attr:`wideband`; None without
+        exact transmissibilities."""
+        rep = self.reports[label]
+        parts = []
+        if getattr(rep, "exact_open", None) is not None:
+            parts.append((rep.exact_open, rep.exact_closed))
+        if label in self.wideband:
+            parts.append(self.wideband[label])
+        if not parts:
+            return None
+        idx = [rep.truth_names.index(c) for c in PATHS]
+        f = np.concatenate([t_o.freqs for t_o, _ in parts])
+        ol = np.concatenate([t_o.h[:, idx, idx] for t_o, _ in parts])
+        clo = np.concatenate([t_c.h[:, idx, idx] for _, t_c in parts])
+        order = np.argsort(f, kind="stable")
+        ok = np.all(np.abs(ol[order]) > 0, axis=1) & np.all(np.abs(clo[order]) > 0, axis=1)
+        sel = order[ok & (f[order] > 0)]
+        return f[sel], ol[sel], clo[sel]
+
     @staticmethod
-    def _paths(*reports, exact: bool = False):
+    def _paths(*reports, exact: bool = False, coherence: bool = False):
         """Diagonal pedestal -> POI transmissibilities of :data:`PATHS` per report (the H1
         estimates, or the exact ones of the linear model), on the frequency bins where
-        every one is nonzero (they are shown in dB)."""
-        ols, clos = [], []
+        every one is nonzero (they are shown in dB); with ``coherence`` also the
+        coherences of the POI components (None for a report without them)."""
+        ols, clos, cos, ccs = [], [], [], []
         for rep in reports:
             if exact:
                 t_o, t_c = rep.exact_open, rep.exact_closed
@@ -193,6 +245,9 @@ class DemoLoop:
             idx = [rep.truth_names.index(c) for c in PATHS]
             ols.append(np.stack([t_o.h[:, i, i] for i in idx], axis=1))
             clos.append(np.stack([t_c.h[:, i, i] for i in idx], axis=1))
+            for t, out in ((t_o, cos), (t_c, ccs)):
+                c = getattr(t, "coherence", None)
+                out.append(None if c is None else np.asarray(c)[:, idx])
         first = reports[0]
         freqs = (first.exact_open if exact else first.transmissibility_open).freqs
         # The H1 estimate is exactly zero where the excitation has no power (and at 0 Hz
@@ -201,7 +256,17 @@ class DemoLoop:
         for h in (*ols, *clos):
             ok &= np.all(np.abs(h) > 0, axis=1)
         names = [f"pedestal {c} -> POI {c}" for c in PATHS]
-        return freqs[ok], [h[ok] for h in ols], [h[ok] for h in clos], names
+        out = freqs[ok], [h[ok] for h in ols], [h[ok] for h in clos], names
+        if not coherence:
+            return out
+        # a report with only one of the two coherences is drawn without either
+        both = [(o, c) if o is not None and c is not None else (None, None)
+                for o, c in zip(cos, ccs, strict=True)]  # fmt: skip
+        return (
+            *out,
+            [None if o is None else o[ok] for o, _ in both],
+            [None if c is None else c[ok] for _, c in both],
+        )
 
 
 def run(
@@ -291,7 +356,7 @@ def run(
     # The designs see the sensor noise of the plant they run on (its chain's charge
     # amplifier and ADC): without it the Wiener filter saturates and diverges.
     noise = sensor_noise_model(plant)
-    reports, failures = {}, {}
+    reports, failures, wideband = {}, {}, {}
     for kind in controllers:
         label = CONTROLLER_LABELS[kind]
         try:
@@ -321,6 +386,11 @@ def run(
             exact_step_hz=EXACT_STEP_HZ,
         )
         rep = reports[label]
+        if getattr(rep, "exact_open", None) is not None:
+            # the passive-band curves extended to the whole band (the figures' model line)
+            wideband[label] = wideband_transmissibility(
+                lin, runs["open_loop"], runs[label], transient=transient, skip=rep.exact_open
+            )
         comps = ", ".join(
             f"{n} {v:+.1f}"
             for n, v in zip(rep.truth_names, rep.poi_reduction_db, strict=True)
@@ -337,8 +407,73 @@ def run(
             failures[label] = problem
             say(f"      {label}: FAILED: {problem}")
     return DemoLoop(
-        runs=runs, reports=reports, transient=transient, failures=failures, timings=timings
+        runs=runs,
+        reports=reports,
+        transient=transient,
+        failures=failures,
+        timings=timings,
+        wideband={k: v for k, v in wideband.items() if v is not None},
     )
+
+
+def wideband_transmissibility(
+    lin: control.StateSpace,
+    open_run: cl.LoopRecord,
+    closed_run: cl.LoopRecord,
+    *,
+    transient: float,
+    skip: Transmissibility | None = None,
+) -> tuple[Transmissibility, Transmissibility] | None:
+    """Exact pedestal -> POI transmissibility of the linear open and closed loop over
+    the whole band, on :data:`WIDEBAND_POINTS` log-spaced frequencies from 1 Hz to 0.49
+    of the sample rate (without those inside ``skip``'s grid, which already has them).
+
+    Parameters
+    ----------
+    lin : control.StateSpace
+        The linearised plant (with the ``cold_plate_*`` and ``poi_*`` outputs).
+    open_run, closed_run : LoopRecord
+        The loop is closed with ``closed_run.controller.to_statespace()``, as in
+        :func:`cvip_sim.control.evaluation.evaluate`; their pedestal-bottom RMS scales
+        the minimum-norm solution, as in the H1 estimate of the same records
+        (``transmissibility_exact`` of :mod:`cvip_sim.control.metrics.transmissibility`).
+    transient : float
+        Seconds dropped from the records for that RMS.
+    skip : Transmissibility, optional
+        A finer grid over the passive bands (``LoopReport.exact_open``).
+
+    Returns
+    -------
+    (Transmissibility, Transmissibility) or None
+        Open and closed loop; None if ``lin`` lacks a port.
+    """
+    from cvip_sim.control.metrics import loops, transmissibility
+
+    x_names = [f"cold_plate_{c}" for c in closed_run.truth_names]
+    y_names = [f"poi_{c}" for c in closed_run.truth_names]
+    if not set(x_names + y_names) <= set(lin.output_labels):
+        return None
+    rate = closed_run.sample_rate
+    grid = np.logspace(0.0, np.log10(0.49 * rate), WIDEBAND_POINTS)
+    if skip is not None:
+        grid = grid[(grid < skip.freqs[0]) | (grid > skip.freqs[-1])]
+    k0 = round(transient * rate)
+    loop = loops.feedback_interconnection(lin, closed_run.controller.to_statespace())
+    out = []
+    for sys_, rec in ((lin, open_run), (loop, closed_run)):
+        x = rec.cold_plate_acc[k0:]
+        scale = np.sqrt(np.mean((x - x.mean(axis=0)) ** 2, axis=0))
+        out.append(
+            transmissibility.transmissibility_exact(
+                sys_,
+                grid,
+                inputs=list(cl.VOICE_COIL_NAMES),
+                x_outputs=x_names,
+                y_outputs=y_names,
+                x_scale=np.where(scale > 0, scale, 1.0),
+            )
+        )
+    return out[0], out[1]
 
 
 def verdict(report) -> str:

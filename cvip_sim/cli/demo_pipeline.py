@@ -21,10 +21,13 @@ recording           ``demo.rrd``: rig geometry, every experiment's and closed-lo
                     motion (replayed, magnified, actuator commands as arrows) and series
                     with the active roving sensor highlighted, the data PSDs, singular
                     values, VAF table, closed-loop series and transmissibilities
-plots               ``plots/*.png``: singular values, VAF heat map, data PSDs, Bode of the
-                    identified against the true model, open- against closed-loop
-                    transmissibility per controller (simulated, and exact on the
-                    linearised loop)
+plots               ``plots/*.png``: singular values, VAF heat map (cells the
+                    observability check flags marked, its verdict printed), data PSDs
+                    (one curve per roving position), Bode magnitude and phase of the
+                    identified against the true model for every voice coil, open-
+                    against closed-loop transmissibility per controller (simulated,
+                    masked where the coherence is below 0.8 and with a coherence
+                    panel; and exact on the linearised loop over the whole band)
 ==================  ==========================================================================
 
 A stage that cannot run in this installation (a module missing) is reported by name with
@@ -283,7 +286,8 @@ def run_demo(
     from cvip_sim.cli.demo_identify import identification_plots, identify
     from cvip_sim.experiments.campaign import run_campaign
     from cvip_sim.sim.model import build_model
-    from cvip_sim.viz.campaign import CampaignLogger, plot_campaign_psds
+    from cvip_sim.viz.campaign import CampaignLogger
+    from cvip_sim.viz.campaign_figures import plot_campaign_psds
     from cvip_sim.viz.recorder import Recorder
     from cvip_sim.viz.rerun_motion import DEFAULT_DECIMATION
     from ident.campaign_format import PARTIAL_SUFFIX

@@ -10,8 +10,9 @@ Figures
 ``plot_singular_values``   thesis Fig. 2-2: singular values, log scale, order marked
 ``plot_psd``               thesis Fig. 2-3: PSD of data vs models per channel
 ``plot_vaf_heatmap``       thesis Tables 2-1 .. 2-10: VAF per output and roving position
-``plot_bode``              magnitude of identified vs true model per I/O pair
-``plot_transmissibility``  open- vs closed-loop transmissibility per path
+
+Bode and transmissibility figures are in :mod:`cvip_sim.viz.frequency_figures`, the
+roving-campaign PSD figures in :mod:`cvip_sim.viz.campaign_figures`.
 """
 
 from __future__ import annotations
@@ -21,19 +22,16 @@ import uuid
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-import control
 import numpy as np
-from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.patches import Rectangle
 
 from ident.arrays import as_2d
 
 __all__ = [
-    "plot_bode",
     "plot_psd",
     "plot_singular_values",
-    "plot_transmissibility",
     "plot_vaf_heatmap",
     "save",
 ]
@@ -177,8 +175,9 @@ def plot_singular_values(
             va="center",
         )
         ax.legend(loc="upper right")
-    ax.set_xlabel("index i")
-    ax.set_ylabel(r"singular value $\sigma_i$")
+    ax.set_xlabel("index i [-]")
+    # the data matrix mixes the outputs' units (V, m/s^2): the values have no single unit
+    ax.set_ylabel(r"singular value $\sigma_i$ [mixed output units]")
     ax.set_title(title or f"First {s.size} singular values")
     ax.set_xlim(0, s.size + 1)
     ax.grid(True, which="both", alpha=0.3)
@@ -193,6 +192,7 @@ def plot_psd(
     *,
     models: Mapping[str, np.ndarray] | None = None,
     weighting: np.ndarray | None = None,
+    data_label: str = "data",
     title: str | None = None,
 ) -> Figure:
     """Plot the PSD of measured data against model spectra, one panel per channel.
@@ -210,6 +210,8 @@ def plot_psd(
     weighting : array_like, shape (F,) or (F, n), optional
         Magnitude of the output weighting filter, drawn in dB on a right-hand axis as in
         thesis Fig. 2-3.
+    data_label : str
+        Legend entry of ``data`` (e.g. ``"pos 2"`` when the overlays are other positions).
     title : str, optional
 
     Returns
@@ -247,7 +249,7 @@ def plot_psd(
     fig = _figure(7.0, 2.6 * n + 0.6)
     axes = fig.subplots(n, 1, sharex=True, squeeze=False)[:, 0]
     for k, ax in enumerate(axes):
-        ax.loglog(f[keep], d[keep, k], color="k", lw=1, label="data")
+        ax.loglog(f[keep], d[keep, k], color="k", lw=1, label=str(data_label))
         for j, (label, arr) in enumerate(spectra.items()):
             ax.loglog(
                 f[keep],
@@ -280,6 +282,8 @@ def plot_vaf_heatmap(
     outputs: Sequence[str],
     positions: Sequence[str | int],
     *,
+    flagged: np.ndarray | None = None,
+    reason: str | None = None,
     title: str | None = None,
 ) -> Figure:
     """Plot a VAF table as an annotated heat map (thesis Tables 2-1 .. 2-10).
@@ -292,6 +296,12 @@ def plot_vaf_heatmap(
         Row labels (sensor outputs).
     positions : sequence of str or int
         Column labels (roving sensor positions).
+    flagged : array_like of bool, shape (outputs, positions), optional
+        Cells to mark (hatched, red frame, ``*`` after the value), e.g. the roving outputs
+        at the positions the reference-observability check flags
+        (:func:`cvip_sim.viz.vaf_flags.observability_flags`).
+    reason : str, optional
+        Why (and, with nothing flagged, what the check found), printed under the table.
     title : str, optional
 
     Returns
@@ -301,7 +311,8 @@ def plot_vaf_heatmap(
     Raises
     ------
     ValueError
-        On a non-2-D or non-finite table or label counts that do not match.
+        On a non-2-D or non-finite table, label counts or a ``flagged`` shape that do not
+        match.
 
     Notes
     -----
@@ -315,8 +326,26 @@ def plot_vaf_heatmap(
     cols = tuple(str(p) for p in positions)
     if len(cols) != v.shape[1]:
         raise ValueError(f"positions must hold {v.shape[1]} labels, got {len(cols)}")
-    fig = _figure(1.4 + 0.65 * v.shape[1] + 1.8, 0.9 + 0.42 * v.shape[0])
-    ax = fig.add_subplot()
+    marks = np.zeros(v.shape, dtype=bool)
+    if flagged is not None:
+        marks = np.asarray(flagged)
+        if marks.shape != v.shape or marks.dtype != bool:
+            raise ValueError(f"flagged must be a bool array of shape {v.shape}, got {marks.shape}")
+    width = 1.4 + 0.65 * v.shape[1] + 1.8
+    height = 0.9 + 0.42 * v.shape[0]
+    if reason:
+        import textwrap
+
+        # wrapped to the figure width (about 11 characters per inch at this font size)
+        note = textwrap.fill(str(reason), width=max(40, int(11 * width)), break_on_hyphens=False)
+        lines = note.count("\n") + 1
+        fig = _figure(width, height + 0.2 * lines + 0.2)
+        ax, ax_note = fig.subplots(2, 1, height_ratios=(height, 0.2 * lines + 0.2))
+        ax_note.axis("off")
+        ax_note.text(0.0, 1.0, note, va="top", ha="left", fontsize="small", wrap=True)
+    else:
+        fig = _figure(width, height)
+        ax = fig.add_subplot()
     image = ax.imshow(v, cmap="viridis", vmin=0.0, vmax=100.0, aspect="auto")
     for i in range(v.shape[0]):
         for j in range(v.shape[1]):
@@ -324,199 +353,20 @@ def plot_vaf_heatmap(
             ax.text(
                 j,
                 i,
-                f"{v[i, j]:.0f}%",
+                f"{v[i, j]:.0f}%" + ("*" if marks[i, j] else ""),
                 ha="center",
                 va="center",
                 fontsize="small",
                 color="k" if shade > 0.6 else "w",
             )
+    for i, j in zip(*np.nonzero(marks), strict=True):
+        # a frame and hatching that stay visible on every colour of the map
+        ax.add_patch(
+            Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, hatch="//", ec="tab:red", lw=1.5)
+        )
     ax.set_xticks(range(v.shape[1]), cols)
     ax.set_yticks(range(v.shape[0]), rows)
     ax.set_xlabel("roving sensor position")
     ax.set_title(title or "Variance accounted for on validation data")
     fig.colorbar(image, ax=ax, label="VAF [%]")
-    return fig
-
-
-def _pair_index(sys: control.StateSpace, which: str, key: str | int) -> int:
-    labels = list(sys.input_labels if which == "input" else sys.output_labels)
-    if isinstance(key, str):
-        if key not in labels:
-            raise KeyError(f"unknown {which} {key!r}; the system's {which}s are {labels}")
-        return labels.index(key)
-    if isinstance(key, bool) or not isinstance(key, int | np.integer):
-        raise TypeError(f"{which} must be a name or an int index, got {key!r}")
-    if not 0 <= key < len(labels):
-        raise ValueError(f"{which} index must be in 0..{len(labels) - 1}, got {key}")
-    return int(key)
-
-
-def _response(sys: control.StateSpace, f: np.ndarray) -> np.ndarray:
-    omega = 2 * np.pi * f
-    x = np.exp(1j * omega * sys.dt) if sys.isdtime(strict=True) else 1j * omega
-    return np.asarray(sys(x, squeeze=False))
-
-
-def plot_bode(
-    identified: control.StateSpace,
-    true: control.StateSpace,
-    pairs: Sequence[tuple[str | int, str | int]],
-    *,
-    f_min: float | None = None,
-    f_max: float | None = None,
-    n_points: int = 400,
-    labels: tuple[str, str] = ("identified", "true"),
-    title: str | None = None,
-) -> Figure:
-    """Plot the Bode magnitude of an identified model against the true one.
-
-    Parameters
-    ----------
-    identified, true : control.StateSpace
-        Discrete (``dt > 0``) or continuous models with the same inputs and outputs.
-    pairs : sequence of (input, output)
-        Transfer paths to draw, by name (looked up in each system's labels) or index.
-    f_min, f_max : float, optional
-        Frequency range in Hz. ``f_max`` defaults to the Nyquist frequency of the
-        discrete model(s) (the smaller one if both are discrete) and is required when
-        both are continuous; ``f_min`` defaults to ``f_max / 1000``.
-    n_points : int
-        Log-spaced frequencies.
-    labels : (str, str)
-        Legend entries of the two models.
-    title : str, optional
-
-    Returns
-    -------
-    Figure
-        One panel per pair, log-log magnitude versus frequency in Hz.
-
-    Raises
-    ------
-    TypeError
-        If a model is not a ``StateSpace``.
-    KeyError
-        On an input or output name a model does not have.
-    ValueError
-        On an empty ``pairs``, a bad frequency range, or ``f_max`` above a discrete
-        model's Nyquist frequency.
-
-    Notes
-    -----
-    A discrete model is evaluated at ``z = exp(j 2 pi f dt)``, a continuous one at
-    ``s = j 2 pi f``.
-    """
-    for name, sys in (("identified", identified), ("true", true)):
-        if not isinstance(sys, control.StateSpace):
-            raise TypeError(f"{name} must be a control.StateSpace, got {type(sys).__name__}")
-        if sys.dt is True:
-            raise ValueError(f"{name} is discrete with an unspecified dt (True); give it dt > 0")
-    pairs = list(pairs)
-    if not pairs:
-        raise ValueError("pairs must name at least one (input, output) pair")
-    nyquist = [0.5 / s.dt for s in (identified, true) if s.isdtime(strict=True)]
-    if f_max is None:
-        if not nyquist:
-            raise ValueError("f_max is required when both models are continuous")
-        f_max = min(nyquist)
-    if nyquist and f_max > min(nyquist) * (1 + 1e-12):
-        raise ValueError(
-            f"f_max = {f_max:g} Hz is above the Nyquist frequency {min(nyquist):g} Hz"
-        )
-    f_min = f_max / 1000.0 if f_min is None else f_min
-    if not (np.isfinite(f_min) and np.isfinite(f_max) and 0 < f_min < f_max):
-        raise ValueError(f"need 0 < f_min < f_max, got f_min={f_min}, f_max={f_max}")
-    if not isinstance(n_points, int) or n_points < 2:
-        raise ValueError(f"n_points must be an int >= 2, got {n_points!r}")
-    idx = [
-        (
-            (_pair_index(identified, "input", i), _pair_index(identified, "output", o)),
-            (_pair_index(true, "input", i), _pair_index(true, "output", o)),
-        )
-        for i, o in pairs
-    ]
-    f = np.logspace(np.log10(f_min), np.log10(f_max), n_points)
-    h_id = _response(identified, f)
-    h_true = _response(true, f)
-    cols = min(len(pairs), 2)
-    rows = -(-len(pairs) // cols)
-    fig = _figure(4.2 * cols, 2.9 * rows + 0.5)
-    axes = fig.subplots(rows, cols, sharex=True, squeeze=False).ravel()
-    for ax, ((ii, oi), (it, ot)) in zip(axes, idx, strict=False):
-        ax.loglog(f, np.abs(h_true[ot, it]), color="k", lw=1.4, label=labels[1])
-        ax.loglog(f, np.abs(h_id[oi, ii]), "--", color="tab:orange", lw=1.2, label=labels[0])
-        in_name = identified.input_labels[ii]
-        out_name = identified.output_labels[oi]
-        ax.set_title(f"{in_name} -> {out_name}", fontsize="medium")
-        ax.set_ylabel("|G|")
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize="small")
-    for ax in axes[len(pairs) :]:
-        ax.set_visible(False)
-    _label_bottom_row(axes, len(pairs), cols)
-    fig.suptitle(title or "Bode magnitude: identified vs true model")
-    return fig
-
-
-def _label_bottom_row(axes: Sequence[Axes], count: int, cols: int) -> None:
-    # With an incomplete last row, the panel above an empty slot is the bottom one.
-    for k in range(count):
-        if k + cols >= count:
-            axes[k].set_xlabel("frequency [Hz]")
-            axes[k].xaxis.set_tick_params(labelbottom=True)
-
-
-def plot_transmissibility(
-    freqs: np.ndarray,
-    open_loop: np.ndarray,
-    closed_loop: np.ndarray,
-    names: Sequence[str],
-    *,
-    title: str | None = None,
-) -> Figure:
-    """Plot open- against closed-loop transmissibility magnitudes, one panel per path.
-
-    Parameters
-    ----------
-    freqs : array_like, shape (F,)
-        Hz, strictly increasing; a 0 Hz bin is dropped (log axis).
-    open_loop, closed_loop : array_like, shape (F, n)
-        Transmissibilities (complex or magnitudes), e.g. pedestal to POI acceleration.
-    names : sequence of str, length n
-        Path names (``"pedestal z -> POI z"``).
-    title : str, optional
-
-    Returns
-    -------
-    Figure
-
-    Raises
-    ------
-    ValueError
-        On shape mismatches, zero magnitudes or non-finite input.
-    """
-    f = _freqs("freqs", freqs)
-    ol = np.abs(as_2d(open_loop, "open_loop", rows=f.size, dtype=complex))
-    cl = np.abs(as_2d(closed_loop, "closed_loop", rows=f.size, dtype=complex))
-    if ol.shape != cl.shape:
-        raise ValueError(
-            f"open_loop and closed_loop must have the same shape, got {ol.shape} and {cl.shape}"
-        )
-    keep = f > 0
-    if np.any(ol[keep] == 0) or np.any(cl[keep] == 0):
-        raise ValueError("transmissibility magnitudes must be nonzero (plotted on a log axis)")
-    labels = _names("names", names, ol.shape[1])
-    n = ol.shape[1]
-    fig = _figure(6.5, 2.5 * n + 0.6)
-    axes = fig.subplots(n, 1, sharex=True, squeeze=False)[:, 0]
-    for k, ax in enumerate(axes):
-        ax.loglog(f[keep], ol[keep, k], color="0.35", lw=1.2, label="open loop")
-        ax.loglog(f[keep], cl[keep, k], color="tab:blue", lw=1.4, label="closed loop")
-        ax.axhline(1.0, color="k", lw=0.6, ls=":")
-        ax.set_ylabel("|T|")
-        ax.set_title(labels[k], loc="left", fontsize="medium")
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize="small")
-    axes[-1].set_xlabel("frequency [Hz]")
-    fig.suptitle(title or "Transmissibility: open vs closed loop")
     return fig
