@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import control
 import numpy as np
 import pytest
@@ -109,6 +111,8 @@ def test_cli_runs_a_controller_file_and_writes_the_runs(tmp_path, capsys):
             str(k),
             "--duration",
             "1.6",
+            "--disturbance",
+            "noise",
             "--noise-band",
             "5",
             "60",
@@ -120,6 +124,17 @@ def test_cli_runs_a_controller_file_and_writes_the_runs(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "linear-model loop: stable" in text
     assert "weighted J a_poi" in text and "passive band" in text
+    # 1.1 s of record cannot resolve the 0.32 Hz piston peak: the output says so, and
+    # every H1 peak is either within 3 dB of the linear model or its gap is explained.
+    assert "(record too short: run --duration 38)" in text
+    lines = text.splitlines()
+    peaks = [i for i, line in enumerate(lines) if line.startswith("transmissibility ")]
+    assert len(peaks) == 3
+    for i in peaks:
+        notes = re.fullmatch(r"\s+open (.+); closed (.+)", lines[i + 1])
+        assert notes is not None, lines[i + 1]
+        for note in notes.groups():
+            assert note == "agrees within 3 dB" or "off the linear model" in note, note
     runs = load_runs(out)
     assert list(runs) == ["open_loop", "closed_loop"]
     assert runs["closed_loop"].controller.n_states == 3
@@ -135,3 +150,18 @@ def test_the_cautious_weight_is_an_option():
     args = parser.parse_args(["closed-loop", "--controller", "cautious", "--rho", "100"])
     assert args.rho == 100.0
     assert parser.parse_args(["closed-loop", "--controller", "wiener"]).rho == 1.0
+
+
+def test_the_default_run_is_the_thesis_scenario_long_enough_for_the_piston_peak():
+    import argparse
+
+    parser = argparse.ArgumentParser()
+    cmd.register(parser.add_subparsers())
+    args = parser.parse_args(["closed-loop", "--controller", "iff"])
+    assert args.disturbance == "coldplate"
+    assert parser.parse_args(["closed-loop", "--controller", "iff", "--disturbance", "noise"])
+    from cvip_sim.control.evaluation import welch_resolution
+
+    # The passive piston (16 Hz, zeta 0.01): its segments fit the default record.
+    res = welch_resolution(2 * 0.01 * 16.0, 1000.0, round((args.duration - args.transient) * 1e3))
+    assert res.resolved and args.duration - args.transient >= res.record_needed_s

@@ -353,8 +353,10 @@ def test_mujoco_h1_resolves_the_16_hz_reduction_of_the_tuned_iff(ideal_linear, i
     d = cl.noise_disturbance(41.0, rms=0.05, band=(5.0, 60.0), seed=13)
     closed = cl.run_closed_loop(p, iff_tuning.controller, d, seed=14)
     open_ = cl.run_open_loop(p, d, seed=14)
-    rep = evaluate(closed, open_, linear_plant=lin, objective=("a_z",), nperseg=8192)
+    rep = evaluate(closed, open_, linear_plant=lin, objective=("a_z",))
     assert rep.stability.stable
+    # The segment comes from the open-loop piston's half-power band (zeta 0.01 at 16 Hz).
+    assert rep.resolution.nperseg == 8192 and rep.resolution.resolved
     o, c = rep.transmissibility_peak_db("a_z", (5.0, 22.0))
     eo, ec = rep.transmissibility_peak_db("a_z", (5.0, 22.0), exact=True)
     assert eo - ec >= 10.0
@@ -363,6 +365,8 @@ def test_mujoco_h1_resolves_the_16_hz_reduction_of_the_tuned_iff(ideal_linear, i
     assert rep.modes_closed[0].damping > 3 * rep.modes_open[0].damping
     text = rep.format()
     assert "linear model" in text and "stable" in text
+    # 40 s resolve the peaks: each H1 peak within 3 dB of the linear model, and said so.
+    assert text.count("agrees within 3 dB") == 6 and "record too short" not in text
     other = replace(open_, disturbance=replace(d, vc=0.5 * d.vc))
     with pytest.raises(ValueError, match="different disturbance"):
         evaluate(closed, other)

@@ -4,12 +4,17 @@ Examples
 --------
 ::
 
+    cvip-sim closed-loop --controller iff  # cold-plate vibration replayed by the shaker, 40 s
     cvip-sim closed-loop --controller iff --duration 20 --disturbance noise
     cvip-sim closed-loop --controller wiener --disturbance coldplate --seed 3 --out run.h5
     cvip-sim closed-loop --controller my_controller.npz  # see runs_file.save_controller
     cvip-sim closed-loop --controller wiener --disturbance coldplate --design-model model.npz
 
 The recipes behind ``--controller`` and ``--disturbance`` are :mod:`cvip_sim.control.design`.
+The default disturbance is the thesis' scenario (3-2): the cold-plate vibration, identified
+as a noise model and replayed through the voice coils (the shaker). The default duration
+gives the transmissibility estimate segments fine enough for the 0.32 Hz-wide piston peak
+(:func:`cvip_sim.control.evaluation.welch_resolution`); shorter runs say so in the output.
 """
 
 from __future__ import annotations
@@ -47,8 +52,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="run a piezo feedback controller against the plant and print its figures",
         description=(
             "Design (or load) a controller from the piezo sensors to the piezo stacks, run it "
-            "in MuJoCo against a voice-coil disturbance and the passive reference with the same "
-            "disturbance, and print POI acceleration RMS and reduction, the weighted objective, "
+            "in MuJoCo against a voice-coil disturbance (by default the cold-plate vibration "
+            "replayed by the shaker) and the passive reference with the same disturbance, and "
+            "print POI acceleration RMS and reduction, the weighted objective, "
             "transmissibility peaks, passive-mode damping, actuator use and a stability "
             "verdict from the linearisation."
         ),
@@ -59,9 +65,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="iff|wiener|cautious|FILE",
         help="controller recipe, or a .npz file written by control.runs_file.save_controller",
     )
-    parser.add_argument("--duration", type=float, default=10.0, metavar="S", help="seconds")
     parser.add_argument(
-        "--disturbance", choices=("coldplate", "noise"), default="noise", help="voice-coil drive"
+        "--duration",
+        type=float,
+        default=40.0,
+        metavar="S",
+        help="seconds (the default resolves the passive peaks: 8192-sample segments x 8)",
+    )
+    parser.add_argument(
+        "--disturbance",
+        choices=("coldplate", "noise"),
+        default="coldplate",
+        help="voice-coil drive: cold-plate vibration replayed by the shaker (thesis 3-2), "
+        "or noise (--noise-rms, --noise-band)",
     )
     parser.add_argument("--seed", type=int, default=0, metavar="N", help="seed of every draw")
     parser.add_argument("--out", type=Path, default=None, metavar="FILE", help="HDF5 runs file")

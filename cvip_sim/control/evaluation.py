@@ -24,10 +24,175 @@ from cvip_sim.control.metrics import loops, signals, transmissibility
 from cvip_sim.control.ports import VOICE_COIL_NAMES
 from cvip_sim.sim.plant import TRUTH_COMPONENTS, TRUTH_UNITS
 
-__all__ = ["PASSIVE_BANDS", "LoopReport", "evaluate"]
+__all__ = [
+    "AGREEMENT_DB",
+    "PASSIVE_BANDS",
+    "LoopReport",
+    "Resolution",
+    "evaluate",
+    "peak_discrepancy_note",
+    "welch_resolution",
+]
 
 #: Bands (Hz) around the passive modes: the piston near 16 Hz, the tilt/sway pairs near 30 Hz.
 PASSIVE_BANDS: tuple[tuple[float, float], ...] = ((5.0, 22.0), (22.0, 45.0))
+
+#: Largest H1-vs-linear-model peak difference (dB) reported without an explanation.
+AGREEMENT_DB = 3.0
+
+
+@dataclass(frozen=True)
+class Resolution:
+    """The Welch segment a transmissibility estimate needs to resolve a resonance peak.
+
+    Attributes
+    ----------
+    bandwidth_hz : float
+        Half-power bandwidth ``2 zeta f_n`` of the narrowest mode to resolve.
+    required_nperseg : int
+        Segment length (a power of two) whose bin spacing ``fs / N`` is at most
+        ``bandwidth_hz / bins_per_bandwidth``.
+    nperseg : int
+        Segment length used: ``required_nperseg``, shortened on a shorter record to the
+        longest segment of which it still holds ``min_segments`` (a multiple coherence or
+        an H1 of six inputs averaged over fewer segments than inputs is meaningless).
+    resolution_hz : float
+        Bin spacing ``fs / nperseg`` of the estimate.
+    record_needed_s : float
+        Record (after the transient) holding ``min_segments`` half-overlapping segments of
+        ``required_nperseg`` samples.
+    resolved : bool
+        ``nperseg == required_nperseg``.
+    """
+
+    bandwidth_hz: float
+    required_nperseg: int
+    nperseg: int
+    resolution_hz: float
+    record_needed_s: float
+    resolved: bool
+
+
+def welch_resolution(
+    bandwidth_hz: float,
+    sample_rate: float,
+    n_samples: int,
+    *,
+    bins_per_bandwidth: float = 2.5,
+    min_segments: int = 8,
+) -> Resolution:
+    """Welch segment length that resolves a peak of half-power bandwidth ``bandwidth_hz``.
+
+    A Hann-windowed Welch (and H1) estimate is the true spectrum smoothed by the window's
+    spectral kernel, about four bins wide, so a resonance narrower than a few bins loses
+    its top. For a single mode ``|H|`` (half-power band ``B = 2 zeta f_n``, thesis 3-2's
+    passive modes; 0.32 Hz for the 16 Hz piston at zeta 0.01) the smoothed peak falls
+    short of the true one by 3.2 dB at ``fs/N = 0.76 B``, 1.2 dB at ``0.38 B`` and 0.4 dB
+    at ``0.19 B`` (computed for 1 kHz, f_n = 16 Hz by convolving ``H`` with the Hann
+    kernel): ``bins_per_bandwidth = 2.5`` keeps the bias near 1 dB, inside the 3 dB the
+    report accepts, with room left for the estimate's variance.
+
+    Parameters
+    ----------
+    bandwidth_hz : float
+        Half-power bandwidth of the narrowest mode, Hz (> 0).
+    sample_rate : float
+        Hz (> 0).
+    n_samples : int
+        Samples of the record analysed (>= 16).
+    bins_per_bandwidth : float
+        Frequency bins per half-power bandwidth (>= 1).
+    min_segments : int
+        Averaged segments (50 % overlap) the needed record holds (>= 1).
+
+    Returns
+    -------
+    Resolution
+
+    Raises
+    ------
+    ValueError
+        A non-positive or non-finite argument, ``bins_per_bandwidth < 1``, ``min_segments
+        < 1`` or ``n_samples < 16``.
+    """
+    for name, val in (("bandwidth_hz", bandwidth_hz), ("sample_rate", sample_rate)):
+        if not (np.isfinite(val) and val > 0):
+            raise ValueError(f"{name} must be a positive finite number, got {val!r}")
+    if not (np.isfinite(bins_per_bandwidth) and bins_per_bandwidth >= 1):
+        raise ValueError(f"bins_per_bandwidth must be >= 1, got {bins_per_bandwidth!r}")
+    if int(min_segments) < 1:
+        raise ValueError(f"min_segments must be >= 1, got {min_segments!r}")
+    if int(n_samples) < 16:
+        raise ValueError(f"n_samples must be >= 16, got {n_samples!r}")
+    required = int(2 ** np.ceil(np.log2(bins_per_bandwidth * sample_rate / bandwidth_hz)))
+    # K half-overlapping segments of N samples span (K + 1) N / 2 samples.
+    used = int(min(required, max(16, 2 * int(n_samples) // (int(min_segments) + 1))))
+    return Resolution(
+        bandwidth_hz=float(bandwidth_hz),
+        required_nperseg=required,
+        nperseg=used,
+        resolution_hz=float(sample_rate / used),
+        record_needed_s=float(required * (int(min_segments) + 1) / 2 / sample_rate),
+        resolved=used >= required,
+    )
+
+
+def peak_discrepancy_note(
+    estimate_db: float,
+    model_db: float,
+    resolution: Resolution | None,
+    *,
+    transient: float = 0.0,
+    coherence: float | None = None,
+) -> str:
+    """Why an H1 peak and the linear model's peak differ, or that they agree.
+
+    Returns ``"agrees within 3 dB"`` when ``|estimate_db - model_db| <=``
+    :data:`AGREEMENT_DB`; otherwise the reason: an estimate below the model from a segment
+    too short for the mode's half-power band (:func:`welch_resolution`), with the
+    ``--duration`` (record needed plus ``transient``) that resolves it; an estimate above
+    the model is never put down to the resolution (the window's smoothing only lowers a
+    peak), nor is one from a resolved segment: those name the estimate's coherence at the
+    peak and the remaining causes (too few averages, the simulator's non-linearity).
+
+    Parameters
+    ----------
+    estimate_db, model_db : float
+        Peak of the H1 estimate and of the linear model's exact transmissibility, dB.
+    resolution : Resolution or None
+        The estimate's segment (:attr:`LoopReport.resolution`).
+    transient : float
+        Seconds the evaluation drops, added to the record needed for ``--duration``.
+    coherence : float, optional
+        Multiple coherence of the output at the H1 peak.
+    """
+    diff = float(estimate_db - model_db)
+    if abs(diff) <= AGREEMENT_DB:
+        return f"agrees within {AGREEMENT_DB:g} dB"
+    head = f"H1 {diff:+.1f} dB off the linear model"
+    if resolution is None:
+        return f"{head}: no linear-model mode to judge the resolution by"
+    res = resolution
+    coh = "" if coherence is None else f", coherence {coherence:.2f} at the peak"
+    duration = np.ceil(res.record_needed_s + transient)
+    if not res.resolved and diff < 0:
+        return (
+            f"{head}: peak not resolved: resolution {res.resolution_hz:.3g} Hz vs bandwidth "
+            f"{res.bandwidth_hz:.3g} Hz; run --duration {duration:g}"
+        )
+    if not res.resolved:
+        # Smearing by the window only lowers a peak: it cannot explain an estimate above.
+        return (
+            f"{head}: not from the resolution (resolution {res.resolution_hz:.3g} Hz vs "
+            f"bandwidth {res.bandwidth_hz:.3g} Hz lowers a peak, not raises it{coh}): "
+            f"estimate variance of a short record or the simulator departing from its "
+            f"linearisation; run --duration {duration:g}"
+        )
+    return (
+        f"{head} although resolved (resolution {res.resolution_hz:.3g} Hz vs bandwidth "
+        f"{res.bandwidth_hz:.3g} Hz{coh}): estimate variance (too few averages or low "
+        "coherence) or the simulator departing from its linearisation"
+    )
 
 
 @dataclass(frozen=True)
@@ -69,6 +234,10 @@ class LoopReport:
         The POI components weighted by ``J``.
     transient : float
         Seconds dropped from the start of both records.
+    resolution : Resolution or None
+        The Welch segment of the PSDs and the H1 estimates against the narrowest passive
+        mode's half-power band (:func:`welch_resolution`); None when the segment length
+        was given rather than derived from a linear model.
     """
 
     name: str
@@ -92,6 +261,7 @@ class LoopReport:
     transient: float
     exact_open: object = None
     exact_closed: object = None
+    resolution: Resolution | None = None
 
     def transmissibility_peak_db(
         self, component: str, band: tuple[float, float], *, exact: bool = False
@@ -155,7 +325,35 @@ class LoopReport:
             if self.exact_open is not None:
                 eo, ec = self.transmissibility_peak_db(comp, band, exact=True)
                 text += f"; linear model {eo:.1f} -> {ec:.1f} dB ({eo - ec:+.1f} dB)"
+                # The two figures stand one line apart: say why they differ, if they do.
+                notes = [
+                    f"{label} "
+                    + peak_discrepancy_note(
+                        est,
+                        mod,
+                        self.resolution,
+                        transient=self.transient,
+                        coherence=_peak_coherence(t, self.truth_names.index(comp), band),
+                    )
+                    for label, est, mod, t in (
+                        ("open", o, eo, self.transmissibility_open),
+                        ("closed", c, ec, self.transmissibility_closed),
+                    )
+                ]
+                text += "\n    " + "; ".join(notes)
             lines.append(text)
+        if self.resolution is not None:
+            r = self.resolution
+            lines.append(
+                f"spectra: {r.nperseg}-sample segments, resolution {r.resolution_hz:.3g} Hz vs "
+                f"narrowest passive half-power band {r.bandwidth_hz:.3g} Hz"
+                + (
+                    ""
+                    if r.resolved
+                    else f" (record too short: run --duration "
+                    f"{np.ceil(r.record_needed_s + self.transient):g})"
+                )
+            )
         for mo, mc in zip(self.modes_open, self.modes_closed, strict=True):
             lines.append(
                 f"passive band {mo.band[0]:g}-{mo.band[1]:g} Hz: open {mo.frequency_hz:.2f} Hz "
@@ -181,7 +379,7 @@ def evaluate(
     linear_plant: control.StateSpace | None = None,
     objective: Sequence[str] = ("a_x", "a_y", "a_z"),
     transient: float = 0.5,
-    nperseg: int = 1024,
+    nperseg: int | None = None,
     passive_bands: Sequence[tuple[float, float]] = PASSIVE_BANDS,
     exact_step_hz: float = 0.01,
 ) -> LoopReport:
@@ -205,12 +403,14 @@ def evaluate(
     transient : float
         Seconds dropped at the start (the charge-amplifier high-pass and the controller
         settle).
-    nperseg : int
+    nperseg : int, optional
         Welch segment length of the PSDs and the transmissibility. The H1 estimate
         resolves a passive peak only if the segment is long against the mode's
         half-power band ``2 zeta f`` (0.32 Hz for the piston mode at 16 Hz, zeta 0.01):
-        1024 samples at 1 kHz (Hann, 1.5 Hz noise bandwidth) lose most of the peak;
-        8192 or more are needed, and records of several such segments.
+        1024 samples at 1 kHz lose 11 dB of it. Default: with ``linear_plant``, derived
+        from the narrowest passive mode of the open and closed loop by
+        :func:`welch_resolution` (8192 for the piston, records of 37 s for eight
+        averages; shorter records are flagged in :meth:`LoopReport.format`), else 1024.
     passive_bands : sequence of (low, high)
         Bands of the passive modes, Hz.
     exact_step_hz : float
@@ -253,16 +453,6 @@ def evaluate(
         return float(np.sqrt(np.sum(np.mean(e**2, axis=0))))
 
     w_o, w_c = weighted(open_loop.poi_acc), weighted(closed.poi_acc)
-    f, p_o = signals.psd(poi_o, fs, nperseg=nperseg)
-    _, p_c = signals.psd(poi_c, fs, nperseg=nperseg)
-    nper = int(min(nperseg, poi_o.shape[0] // 2))
-    n_src = len(VOICE_COIL_NAMES)
-    t_o = transmissibility.transmissibility_h1(
-        open_loop.cold_plate_acc[k0:], poi_o, fs, nperseg=nper, max_rank=n_src
-    )
-    t_c = transmissibility.transmissibility_h1(
-        closed.cold_plate_acc[k0:], poi_c, fs, nperseg=nper, max_rank=n_src
-    )
     limits = closed.saturation_limits
     usage = signals.actuator_usage(closed.piezo_commands[k0:], limits[:, 0], limits[:, 1])
     stab, modes_o, modes_c, exact_o, exact_c = None, [], [], None, None
@@ -282,6 +472,27 @@ def evaluate(
         exact_o, exact_c = _exact_transmissibilities(
             linear_plant, loop, open_loop, closed, k0, passive_bands, exact_step_hz
         )
+    resolution = None
+    widths = [
+        2.0 * m.damping * m.frequency_hz
+        for m in modes_o + modes_c
+        if np.isfinite(m.damping) and m.damping > 0 and np.isfinite(m.frequency_hz)
+    ]
+    if nperseg is None and widths:
+        resolution = welch_resolution(min(widths), fs, poi_o.shape[0])
+        nperseg = resolution.nperseg
+    elif nperseg is None:
+        nperseg = 1024
+    f, p_o = signals.psd(poi_o, fs, nperseg=nperseg)
+    _, p_c = signals.psd(poi_c, fs, nperseg=nperseg)
+    nper = int(min(nperseg, poi_o.shape[0] // 2))  # an explicit nperseg on a short record
+    n_src = len(VOICE_COIL_NAMES)
+    t_o = transmissibility.transmissibility_h1(
+        open_loop.cold_plate_acc[k0:], poi_o, fs, nperseg=nper, max_rank=n_src
+    )
+    t_c = transmissibility.transmissibility_h1(
+        closed.cold_plate_acc[k0:], poi_c, fs, nperseg=nper, max_rank=n_src
+    )
     return LoopReport(
         name=closed.controller.name,
         truth_names=closed.truth_names,
@@ -304,7 +515,14 @@ def evaluate(
         transient=float(transient),
         exact_open=exact_o,
         exact_closed=exact_c,
+        resolution=resolution,
     )
+
+
+def _peak_coherence(t: transmissibility.Transmissibility, i: int, band) -> float:
+    """Multiple coherence of output ``i`` at the H1 peak of its diagonal entry in ``band``."""
+    _, f_pk = signals.band_peak_db(t.freqs, t.h[:, i, i], band)
+    return float(t.coherence[int(np.argmin(np.abs(t.freqs - f_pk))), i])
 
 
 def _exact_transmissibilities(
