@@ -429,11 +429,27 @@ def refine_roving(
     def callback(intermediate_result):
         history.append(float(intermediate_result.cost))
 
+    import inspect
+
     import scipy.optimize as so  # imported here so that ``import ident`` stays fast
+
+    options = {}
+    fun = residuals
+    if "callback" in inspect.signature(so.least_squares).parameters:
+        options["callback"] = callback
+    else:
+        # scipy < 1.16 has no callback: keep the cost of every evaluation that improves on
+        # the best so far (the accepted iterates, plus at most a few trial steps).
+        def fun(theta):
+            r = residuals(theta)
+            cost = 0.5 * float(np.sum(r**2))
+            if np.isfinite(cost) and cost < history[-1]:
+                history.append(cost)
+            return r
 
     try:
         sol = so.least_squares(
-            residuals,
+            fun,
             theta0,
             method="trf",
             jac_sparsity=pattern,
@@ -442,7 +458,7 @@ def refine_roving(
             xtol=tol,
             gtol=tol,
             max_nfev=int(max_nfev),
-            callback=callback,
+            **options,
         )
     except (ValueError, np.linalg.LinAlgError) as exc:
         return result(

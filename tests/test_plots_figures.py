@@ -20,7 +20,8 @@ def _png(fig, tmp_path, name):
     assert path.stat().st_size > 5_000, f"{name}.png is only {path.stat().st_size} bytes"
     pixels = imread(path)
     w, h = fig.get_size_inches() * 50
-    assert pixels.shape[:2] == (round(h), round(w))
+    # within a pixel: matplotlib 3.9 floors 4.4 in x 50 dpi to 219, 3.10 rounds to 220
+    assert np.allclose(pixels.shape[:2], (h, w), atol=1.0), (pixels.shape, h, w)
     inked = np.mean(np.any(pixels[..., :3] < 0.9, axis=-1))
     assert inked > 0.03, f"{name}.png is almost blank ({inked:.1%} inked)"
     return path
