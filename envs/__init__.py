@@ -16,6 +16,10 @@ The task family (``cvip/Isolation-v1``, ``cvip/IsolationColdPlate-v1``,
 ``cvip/IsolationIdealSensors-v1``, ``cvip/IsolationFeedforward-v1`` and each
 ``...Randomised-v1``) is registered from the table :data:`envs.tasks.TASKS`; see
 :class:`envs.tasks.IsolationTaskEnv`.
+
+Baselines to beat: ``envs.baselines.iff(env)``, ``.wiener(env)`` and
+``.cautious_wiener(env)`` return policies (observation -> action, ``reset()``) designed
+for the env's nominal plant (:mod:`envs.baselines`; imported on use, designs take seconds).
 """
 
 import gymnasium as gym

@@ -1,0 +1,135 @@
+"""envs.baselines: IFF, Wiener and cautious Wiener policies designed for an env's plant.
+
+The designs are memoised by ``envs.baselines`` itself (per plant and disturbance content),
+so ``cvip/Isolation-v1`` and ``cvip/IsolationRandomised-v1`` (same nominal plant, same
+shaker noise) share each design across these tests.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import envs  # noqa: F401  (registers the ids)
+from envs import baselines
+
+DURATION = 1.0
+STEPS = round(DURATION * 1000)
+
+
+def make(env_id: str, duration: float = DURATION, **kw):
+    return gym.make(env_id, duration=duration, max_episode_steps=round(duration * 1000), **kw)
+
+
+def episode(env, policy, *, seed: int = 0, options: dict | None = None):
+    """Total reward, whether the episode terminated (runaway), and the largest |action|."""
+    obs, _ = env.reset(seed=seed, options=options)
+    if policy is not None:
+        policy.reset()
+    total, peak = 0.0, 0.0
+    while True:
+        a = np.zeros(env.action_space.shape, np.float32) if policy is None else policy(obs)
+        obs, r, term, trunc, _ = env.step(a)
+        total += r
+        peak = max(peak, float(np.max(np.abs(a))))
+        if term or trunc:
+            return total, term, peak
+
+
+@pytest.fixture(scope="module")
+def nominal():
+    env = make("cvip/Isolation-v1")
+    zero = episode(env, None)[0]
+    return env, zero
+
+
+@pytest.mark.parametrize("name", ["iff", "wiener", "cautious_wiener"])
+def test_baseline_acts_in_the_action_space_as_float32(nominal, name):
+    env, _ = nominal
+    policy = getattr(baselines, name)(env)
+    obs, _ = env.reset(seed=3)
+    policy.reset()
+    for _ in range(50):
+        a = policy(obs)
+        assert a.dtype == np.float32 and env.action_space.contains(a)
+        obs, *_ = env.step(a)
+    assert policy.name == name
+
+
+@pytest.mark.parametrize("name", ["iff", "wiener"])
+def test_iff_and_wiener_beat_zero_action(nominal, name):
+    env, zero = nominal
+    total, term, _ = episode(env, getattr(baselines, name)(env))
+    # Measured (1 s, seed 0): zero -1315, IFF -1266, Wiener -1125.
+    assert not term
+    assert total > zero + 20.0
+
+
+@pytest.mark.parametrize(
+    "payload",
+    [
+        pytest.param(
+            0.8,
+            marks=pytest.mark.xfail(
+                strict=True,
+                reason="measured: the rho_pa = 1 cautious design for the shaker-noise task "
+                "diverges at payload x0.8 (linear loop |z| = 1.090; x0.9 .. x1.2 0.99937)",
+            ),
+        ),
+        1.2,
+    ],
+)
+def test_cautious_wiener_is_stable_at_the_payload_extremes(payload):
+    env = make("cvip/IsolationRandomised-v1")
+    policy = baselines.cautious_wiener(env)
+    opts = {"payload_scale": payload, "table": "tightened", "roving_mass": 0.0}
+    zero = episode(env, None, options=opts)[0]
+    total, term, peak = episode(env, policy, options=opts)
+    # Measured (1 s, seed 0, x1.2): zero -1229, cautious -931; x1.0: -1315 and -1056.
+    assert not term and np.isfinite(total) and peak < 1.0
+    assert total > zero + 20.0
+
+
+def test_design_is_for_the_nominal_plant_and_memoised(nominal):
+    env, _ = nominal
+    randomised = make("cvip/IsolationRandomised-v1")
+    randomised.reset(seed=0, options={"payload_scale": 1.2})
+    # The episode's variant is not the design plant: same design object as the nominal task.
+    assert baselines.design_for(randomised, "iff") is baselines.design_for(env, "iff")
+
+
+def test_reset_zeroes_the_controller_state(nominal):
+    env, _ = nominal
+    policy = baselines.iff(env)
+    obs, _ = env.reset(seed=1)
+    first = [policy(obs)]
+    for _ in range(20):
+        obs, *_ = env.step(first[-1])
+        first.append(policy(obs))
+    assert np.any(policy.x != 0.0)
+    policy.reset()
+    np.testing.assert_array_equal(policy.x, 0.0)
+    obs, _ = env.reset(seed=1)
+    again = [policy(obs)]
+    for _ in range(20):
+        obs, *_ = env.step(again[-1])
+        again.append(policy(obs))
+    np.testing.assert_array_equal(np.array(first), np.array(again))
+
+
+def test_coil_action_task_gets_zero_coil_actions():
+    env = make("cvip/IsolationFeedforward-v1", duration=0.1)
+    policy = baselines.iff(env)
+    obs, _ = env.reset(seed=0)
+    a = policy(obs)
+    assert a.shape == (6,) and a.dtype == np.float32
+    np.testing.assert_array_equal(a[3:], 0.0)
+    env.step(a)
+
+
+def test_rejects_what_is_not_a_cvip_env():
+    with pytest.raises(TypeError, match="cvip isolation env"):
+        baselines.iff(gym.make("CartPole-v1"))
+    with pytest.raises(ValueError, match="kind"):
+        baselines.design_for(make("cvip/Isolation-v1", duration=0.1), "lqg")
