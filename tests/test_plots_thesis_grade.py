@@ -74,7 +74,8 @@ def _check_units(fig):
         if ax.get_images() or ax.get_label() == "<colorbar>":
             continue  # heat map: categorical rows/columns; the colour bar is checked apart
         assert UNIT.search(ax.get_ylabel()), f"no unit in y label {ax.get_ylabel()!r}"
-        if ax.xaxis.get_tick_params().get("labelbottom", True) and ax.get_subplotspec().is_last_row():
+        labelled = ax.xaxis.get_tick_params().get("labelbottom", True)  # absent if default
+        if labelled and ax.get_subplotspec().is_last_row():
             assert UNIT.search(ax.get_xlabel()), f"no unit in x label {ax.get_xlabel()!r}"
 
 
