@@ -8,10 +8,8 @@ seed. It is saved to and loaded from TOML or JSON, and stored verbatim in the da
 
 from __future__ import annotations
 
-import json
 import numbers
 import os
-import tomllib
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -19,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from cvip_sim.experiments.excitation import PHASE_KINDS, WhiteNoiseExcitation
-from ident.atomic import atomic_target
+from cvip_sim.experiments.spec_file import read_spec_file, write_spec_file
 
 #: Roving positions of the rig (Figure 2-7): 2..7 on the table top, 8..14 on the payload.
 ROVING_POSITIONS: tuple[int, ...] = tuple(range(2, 15))
@@ -239,30 +237,9 @@ class CampaignSpec:
 
     def save(self, path: str | os.PathLike[str]) -> Path:
         """Write the spec as TOML (``.toml``) or JSON (``.json``), atomically."""
-        path = Path(path)
-        if path.suffix == ".toml":
-            import tomli_w
-
-            text = tomli_w.dumps(self.to_dict())
-        elif path.suffix == ".json":
-            text = json.dumps(self.to_dict(), indent=2) + "\n"
-        else:
-            raise ValueError(f"path must end in .toml or .json, got {path.name!r}")
-        with atomic_target(path) as tmp:
-            tmp.write_text(text)
-        return path
+        return write_spec_file(path, self.to_dict())
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> CampaignSpec:
         """Read a spec written by :meth:`save` (TOML or JSON, by suffix)."""
-        path = Path(path)
-        try:
-            if path.suffix == ".toml":
-                data = tomllib.loads(path.read_text())
-            elif path.suffix == ".json":
-                data = json.loads(path.read_text())
-            else:
-                raise ValueError(f"spec file must end in .toml or .json, got {path.name!r}")
-        except (tomllib.TOMLDecodeError, json.JSONDecodeError) as exc:
-            raise ValueError(f"spec file {path} is not valid {path.suffix[1:]}: {exc}") from exc
-        return cls.from_dict(data)
+        return cls.from_dict(read_spec_file(path))

@@ -20,7 +20,6 @@ import itertools
 import json
 import math
 import os
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, fields, is_dataclass, replace
 from pathlib import Path
@@ -30,6 +29,7 @@ import numpy as np
 
 from cvip_sim.experiments.excitation import WhiteNoiseExcitation
 from cvip_sim.experiments.spec import CampaignSpec, _is_int, _is_real
+from cvip_sim.experiments.spec_file import read_spec_file, write_spec_file
 
 __all__ = [
     "IDENTIFY_DEFAULTS",
@@ -492,35 +492,12 @@ class SweepSpec:
 
     def save(self, path: str | os.PathLike[str]) -> Path:
         """Write the spec as TOML or JSON (by suffix), atomically."""
-        from ident.atomic import atomic_target
-
-        path = Path(path)
-        if path.suffix == ".toml":
-            import tomli_w
-
-            text = tomli_w.dumps(self.to_dict())
-        elif path.suffix == ".json":
-            text = json.dumps(self.to_dict(), indent=2) + "\n"
-        else:
-            raise ValueError(f"path must end in .toml or .json, got {path.name!r}")
-        with atomic_target(path) as tmp:
-            tmp.write_text(text)
-        return path
+        return write_spec_file(path, self.to_dict())
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> SweepSpec:
         """Read a spec from TOML or JSON (by suffix)."""
-        path = Path(path)
-        try:
-            if path.suffix == ".toml":
-                data = tomllib.loads(path.read_text())
-            elif path.suffix == ".json":
-                data = json.loads(path.read_text())
-            else:
-                raise ValueError(f"spec file must end in .toml or .json, got {path.name!r}")
-        except (tomllib.TOMLDecodeError, json.JSONDecodeError) as exc:
-            raise ValueError(f"spec file {path} is not valid {path.suffix[1:]}: {exc}") from exc
-        return cls.from_dict(data)
+        return cls.from_dict(read_spec_file(path))
 
     def fingerprint(self) -> str:
         """Canonical JSON of the spec: a results file resumes only with the same one."""
