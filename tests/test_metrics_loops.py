@@ -49,6 +49,29 @@ def test_interconnection_matches_python_control_positive_feedback():
     assert loop.nstates == plant.nstates + ctrl.nstates
 
 
+def test_interconnection_of_a_static_gain_controller():
+    # A stateless controller (0 states) has empty A/B/C; closing it must work and equal
+    # the frequency-by-frequency reference.
+    plant = _plant()
+    gain = 0.4
+    ctrl = control.ss(
+        np.zeros((0, 0)),
+        np.zeros((0, 1)),
+        np.zeros((1, 0)),
+        [[gain]],
+        DT,
+        inputs=["y"],
+        outputs=["u"],
+    )
+    loop = loops.feedback_interconnection(plant, ctrl)
+    assert loop.nstates == plant.nstates
+    for f in (3.0, 16.0, 200.0):
+        zf = np.exp(1j * 2 * np.pi * f * DT)
+        g = plant(zf)
+        u = gain * g[0, 0] / (1 - gain * g[0, 1])
+        np.testing.assert_allclose(loop(zf)[2, 0], u, rtol=1e-9)
+
+
 def test_interconnection_refuses_unknown_ports_ill_posed_loops_and_dt_mismatch():
     plant = _plant()
     wrong = control.ss([], [], [], [[1.0]], DT, inputs=["nope"], outputs=["u"])

@@ -80,6 +80,10 @@ def feedback_interconnection(
         for m in (controller.A, controller.B, controller.C, controller.D)
     )
     n, nk = a.shape[0], ak.shape[0]
+    # A static controller has empty A/B/C that numpy cannot reshape from size 0 with -1;
+    # give them their shapes from the port counts.
+    bk = bk.reshape(nk, len(k_in))
+    ck = ck.reshape(len(k_out), nk)
     bu, bw = b[:, iu], b[:, iw]
     cy = c[iy]
     dyu, dyw = d[np.ix_(iy, iu)], d[np.ix_(iy, iw)]
@@ -87,15 +91,13 @@ def feedback_interconnection(
     if np.linalg.cond(mm) > 1e12:
         raise ValueError("ill-posed feedback loop: I - D_K D_yu is singular")
     # u = Gx x + Gk xk + Gw w
-    rhs = np.hstack([dk @ cy, ck.reshape(len(iu), nk), dk @ dyw])
+    rhs = np.hstack([dk @ cy, ck, dk @ dyw])
     sol = np.linalg.solve(mm, rhs)
     gx, gk, gw = sol[:, :n], sol[:, n : n + nk], sol[:, n + nk :]
     # y as a map of the state and w (for the controller's update).
     yx, yk, yw = cy + dyu @ gx, dyu @ gk, dyw + dyu @ gw
-    a_cl = np.block(
-        [[a + bu @ gx, bu @ gk], [bk.reshape(nk, -1) @ yx, ak + bk.reshape(nk, -1) @ yk]]
-    )
-    b_cl = np.vstack([bw + bu @ gw, bk.reshape(nk, -1) @ yw])
+    a_cl = np.block([[a + bu @ gx, bu @ gk], [bk @ yx, ak + bk @ yk]])
+    b_cl = np.vstack([bw + bu @ gw, bk @ yw])
     c_all = np.vstack([np.hstack([c + d[:, iu] @ gx, d[:, iu] @ gk]), np.hstack([gx, gk])])
     d_all = np.vstack([d[:, iw] + d[:, iu] @ gw, gw])
     return control.ss(
