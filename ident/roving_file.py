@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ident.npzfile import check_abcd, npz_path, read_npz, write_npz_atomic
+from ident.result_codec import decode_result, encode_result
 from ident.roving import RovingModel, RovingSettings
 
 if TYPE_CHECKING:  # ident.preprocess pulls in scipy.signal; ``import ident`` stays fast
@@ -46,6 +47,8 @@ class RovingModelFile:
 
 _FORMAT = "cvip-sim roving model"
 _FORMAT_VERSION = 1
+#: Optional result fields of RovingModel kept in the file (absent in older files).
+_RESULTS = ("order_scan", "observability")
 _ARRAY_KEYS = ("A", "B", "C", "D", "dt", "inputs", "outputs", "singular_values", "unexplained")
 
 
@@ -114,6 +117,14 @@ def save_roving_model(
             np.zeros((0, model.A.shape[0])) if model.x0_train is None else model.x0_train
         ),
     }
+    # The results that explain the model (why this order, what the reference pool
+    # misses) go with it, so reports and figures need no campaign.
+    for name in _RESULTS:
+        result = getattr(model, name)
+        meta[name] = None
+        if result is not None:
+            result_arrays, meta[name] = encode_result(result, name)
+            arrays.update(result_arrays)
     return write_npz_atomic(path, {"meta": np.array(json.dumps(meta)), **arrays})
 
 
@@ -206,4 +217,18 @@ def _model(raw: dict[str, np.ndarray], meta: dict) -> RovingModel:
         unobservable_positions=tuple(int(p) for p in meta["unobservable_positions"]),
         x0_train=x0 if meta["has_x0_train"] else None,
         compression=str(meta["compression"]),
+        **_results(raw, meta),
     )
+
+
+def _results(raw: dict[str, np.ndarray], meta: dict) -> dict:
+    from ident.observability import MissedDynamics, ObservabilityCheck
+    from ident.order_selection import OrderScan, StabilisationDiagram
+
+    classes = {"order_scan": OrderScan, "observability": ObservabilityCheck}
+    nested = {"diagram": StabilisationDiagram, "missed": MissedDynamics}
+    return {
+        name: decode_result(classes[name], meta[name], raw, nested)
+        for name in _RESULTS
+        if meta.get(name) is not None
+    }

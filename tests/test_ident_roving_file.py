@@ -122,3 +122,65 @@ def test_save_refuses_what_is_not_a_roving_model(tmp_path, model):
     with pytest.raises(TypeError, match="StepRecord"):
         save_roving_model(model, tmp_path / "m.npz", preprocessing=[("detrend", {})])
     assert not list(tmp_path.iterdir())
+
+
+def _assert_same_result(a, b, where=""):
+    import dataclasses
+
+    assert type(a) is type(b), where
+    for f in dataclasses.fields(a):
+        va, vb = getattr(a, f.name), getattr(b, f.name)
+        name = f"{where}.{f.name}"
+        if dataclasses.is_dataclass(va):
+            _assert_same_result(va, vb, name)
+        elif isinstance(va, np.ndarray):
+            assert va.dtype == vb.dtype and va.shape == vb.shape, name
+            np.testing.assert_array_equal(va, vb, err_msg=name)
+        else:
+            assert va == vb and type(va) is type(vb), name
+
+
+@pytest.fixture(scope="module")
+def scanned():
+    rng = np.random.default_rng(1)
+    _, exps = campaign(4, 2, 3, 1, 3, 1500, rng, noise=0.01)
+    return identify_roving(exps, order="auto", s=6)
+
+
+def test_the_order_scan_and_observability_check_survive_the_file(tmp_path, scanned):
+    assert scanned.order_scan is not None and scanned.observability is not None
+    assert scanned.observability.missed is not None or not scanned.observability.flagged
+    back = load_roving_model(save_roving_model(scanned, tmp_path / "m"))
+    _assert_same_result(scanned.order_scan, back.order_scan, "order_scan")
+    _assert_same_result(scanned.observability, back.observability, "observability")
+    # what a report prints from them is the same
+    assert back.order_scan.table() == scanned.order_scan.table()
+    assert back.observability.message() == scanned.observability.message()
+
+
+def test_a_file_without_the_results_loads_them_as_none(tmp_path, scanned):
+    path = save_roving_model(scanned, tmp_path / "m")
+    with np.load(path) as data:
+        members = {k: data[k] for k in data.files}
+    meta = json.loads(str(members["meta"]))
+    for name in ("order_scan", "observability"):
+        del meta[name]
+    members = {
+        k: v for k, v in members.items() if not k.startswith(("order_scan.", "observability."))
+    }
+    members["meta"] = np.array(json.dumps(meta))
+    old = tmp_path / "old.npz"
+    np.savez(old, **members)
+    back = load_roving_model(old)
+    assert back.order_scan is None and back.observability is None
+    np.testing.assert_array_equal(back.A, scanned.A)
+
+
+def test_a_missing_result_array_is_refused_with_its_name(tmp_path, scanned):
+    path = save_roving_model(scanned, tmp_path / "m")
+    with np.load(path) as data:
+        members = {k: data[k] for k in data.files if k != "order_scan.vaf_min"}
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, **members)
+    with pytest.raises(ValueError, match=r"order_scan\.vaf_min"):
+        load_roving_model(bad)
