@@ -2,21 +2,27 @@
 
 Algorithm 1 (:func:`bd_compressed`) works on the compressed data of every experiment
 (Eqs. 2-57 .. 2-69); Algorithm 2 (:func:`bd_regression`) is the linear regression on the
-raw data with one initial state per experiment (Eqs. 2-70 .. 2-76). Its output channels
-share one structured regression (in the real modal basis of A), compressed by one running
-QR over time frames, so its cost is one factorisation of ``N x (n + nm + m)`` and its
-memory does not depend on the number of samples.
+raw data with one initial state per experiment (Eqs. 2-70 .. 2-76). Both take one input
+record shared by every experiment (the thesis) or one per experiment. Algorithm 2's
+output channels share one structured regression (in the real modal basis of A) per input
+record, compressed by one running QR over time frames, so its cost is one factorisation
+of ``N x (n + nm + m)`` per distinct record and its memory does not depend on the number
+of samples.
+
+Length: the two algorithms share the pool and frame helpers, and Algorithm 2's modal and
+state-basis regressors share the channel equations and their solve; apart they would
+export private helpers to each other.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 
 import numpy as np
 import scipy.linalg as sla
 from scipy.signal import lfilter
 
-from ident.compress import CompressedData
+from ident.compress import CompressedData, input_records
 from ident.shift import observability
 
 __all__ = ["bd_compressed", "bd_regression"]
@@ -80,7 +86,9 @@ def bd_compressed(a: np.ndarray, c: np.ndarray, data: CompressedData) -> tuple[n
     whose ``s`` blocks of width ``m`` stacked (Eq. 2-64) are linear in ``[B; D_k]``
     through ``T_{s,i} = Delta^{i-1} [[0, I], [O_{s-1}, 0]] [B; D_k]`` (Eqs. 2-61 .. 2-63).
     The reference equations of all experiments are combined as their scaled sum
-    (Eqs. 2-66, 2-69), which is the least-squares equivalent of stacking them. Each
+    (Eqs. 2-66, 2-69), which is the least-squares equivalent of stacking them; with an
+    input record per experiment, each experiment's ``Upsilon`` comes from its own
+    ``[R21 R22 R11]`` (:meth:`ident.compress.CompressedData.u_factor`) before the sum. Each
     pool's equation is QR-compressed before the global solve, so the large matrix of
     Eq. (2-66) is never formed.
 
@@ -98,13 +106,16 @@ def bd_compressed(a: np.ndarray, c: np.ndarray, data: CompressedData) -> tuple[n
     if m == 0:
         return np.zeros((n, 0)), np.zeros((lv, 0))
 
-    ru = data.r_u
     uf, up = data.col("Uf"), data.col("Up")
-    r_in = np.hstack([ru[up, uf], ru[up, up], ru[uf, uf]])  # [R21 R22 R11], sm x 3sm
-    q_in, tri_in = sla.qr(r_in.T, mode="economic", check_finite=False)
+    factors = []  # QR of [R21 R22 R11]^T (sm x 3sm) of every distinct input record
+    for ru in data.r_u:
+        r_in = np.hstack([ru[up, uf], ru[up, up], ru[uf, uf]])
+        factors.append(sla.qr(r_in.T, mode="economic", check_finite=False))
+    groups = [np.flatnonzero(data.input_index == g) for g in range(len(factors))]
 
-    def right_pinv(x: np.ndarray) -> np.ndarray:
+    def right_pinv(x: np.ndarray, g: int) -> np.ndarray:
         # x @ r_in^dagger = x Q R^{-T}, r_in full row rank.
+        q_in, tri_in = factors[g]
         return sla.solve_triangular(tri_in, (x @ q_in).T, lower=False, check_finite=False).T
 
     def pool_data(j: int, past: str, fut: str) -> np.ndarray:
@@ -130,13 +141,18 @@ def bd_compressed(a: np.ndarray, c: np.ndarray, data: CompressedData) -> tuple[n
                 "bd='regression'"
             )
         if k == 0:
-            x = sum(pool_data(j, "Yp0", "Yf0") for j in range(n_exp))
+            # sqrt(J) Phi theta = (1/sqrt(J)) sum_j Upsilon_j, divided by sqrt(J). Eq.
+            # (2-59) is linear in the data, so experiments that share an input record
+            # are summed before the solve (with one shared input: a single solve).
             weight = np.sqrt(n_exp)
-            x = x / n_exp  # sqrt(J) Phi theta = (1/sqrt(J)) sum Upsilon, divided by sqrt(J)
+            ybar = sum(
+                perp_t @ right_pinv(sum(pool_data(j, "Yp0", "Yf0") for j in js) / n_exp, g)
+                for g, js in enumerate(groups)
+            )
         else:
             x = pool_data(k - 1, "Ypj", "Yfj")
             weight = 1.0
-        ybar = perp_t @ right_pinv(x)  # (s lk - n, s m), Eq. (2-59)
+            ybar = perp_t @ right_pinv(x, data.input_index[k - 1])  # Eq. (2-59)
         nr = ybar.shape[0]
         upsilon = ybar.reshape(nr, s, m).transpose(1, 0, 2).reshape(s * nr, m)  # Eq. 2-64
         # M_k = [[0, I_lk], [O_{s-1}, 0]] maps [B; D_k] to the first block column of T_s.
@@ -389,32 +405,51 @@ def _direct_compress(
     return mats, rhs
 
 
-def _solve_channels(
-    mats: np.ndarray, rhs: np.ndarray, n: int, m: int, l0: int, n_exp: int
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(vec B, D, x0_j)`` from the channel equations ``M_v theta_jv = z_jv`` (Eq. 2-73).
+def _group_equations(
+    mats: np.ndarray,
+    rhs: np.ndarray,
+    n: int,
+    m: int,
+    l0: int,
+    lj: int,
+    exps: np.ndarray,
+    lv_all: int,
+) -> tuple[list[np.ndarray], list[tuple[list[int], np.ndarray]]]:
+    """Equations in ``[vec B, vec D^T]`` and the ``x0`` heads of one input record's group.
 
-    ``M_v`` is upper triangular in its ``x0`` columns, so only its first ``n`` rows hold
-    ``x0``; the others are stacked directly (a reference channel's rows are the same in
-    every experiment: once, times ``sqrt(J)``, with the mean right-hand side, which has
-    the same least-squares solution). Per experiment, ``x0_j`` is eliminated from the
-    first rows of its channels by a QR with its columns first; the remaining equations
-    in ``[vec(B), vec(D^T)]`` are solved together.
+    ``mats``/``rhs`` are the channel equations ``M_v theta_jv = z_jv`` of the experiments
+    ``exps`` (global indices) that share one input record, their channels in the local
+    order ``[reference, roving of exps[0], roving of exps[1], ...]``. ``M_v`` is upper
+    triangular in its ``x0`` columns, so only its first ``n`` rows hold ``x0``; the others
+    are stacked directly (a reference channel's rows are the same in every experiment of
+    the group: once, times ``sqrt(J_g)``, with the mean right-hand side, which has the
+    same least-squares solution). Per experiment, ``x0_j`` is eliminated from the first
+    rows of its channels by a QR with its columns first. Returns the equation blocks
+    (columns ``[vec B, vec D^T, rhs]`` over all ``lv_all`` virtual outputs) and, per
+    experiment, its global channel rows and the ``n`` rows that give ``x0_j``.
     """
     lv, width = mats.shape[0], mats.shape[1]
+    n_exp = len(exps)
     nm = n * m
-    lj = (lv - l0) // n_exp
-    nglob = nm + lv * m
+    nglob = nm + lv_all * m
     ncols_j = n + nm + (l0 + lj) * m
 
     def column(j: int, v: int) -> int:
         return v * n_exp + j if v < l0 else l0 * n_exp + v - l0
 
+    def global_row(v: int) -> int:
+        # Local channel v -> its row of C and D among all virtual outputs.
+        if v < l0:
+            return v
+        j, q = divmod(v - l0, lj)
+        return l0 + int(exps[j]) * lj + q
+
     eq = []
     for v in range(lv):
+        vg = global_row(v)
         low = np.zeros((width - n, nglob + 1))
         low[:, :nm] = mats[v, n:, n : n + nm]
-        low[:, nm + v * m : nm + (v + 1) * m] = mats[v, n:, n + nm :]
+        low[:, nm + vg * m : nm + (vg + 1) * m] = mats[v, n:, n + nm :]
         if v < l0:
             low[:, -1] = rhs[n:, v * n_exp : (v + 1) * n_exp].mean(axis=1)
             low *= np.sqrt(n_exp)
@@ -431,19 +466,52 @@ def _solve_channels(
             blk[:, n + nm + p * m : n + nm + (p + 1) * m] = mats[v, :n, n + nm :]
             blk[:, -1] = rhs[:n, column(j, v)]
         rj = _qr_r(top)
-        heads.append((rows_j, rj[:n]))
+        rows_g = [global_row(v) for v in rows_j]
+        heads.append((rows_g, rj[:n]))
         rest = rj[n:]
         glob = np.zeros((rest.shape[0], nglob + 1))
         glob[:, :nm] = rest[:, n : n + nm]
-        for p, v in enumerate(rows_j):
-            glob[:, nm + v * m : nm + (v + 1) * m] = rest[:, n + nm + p * m : n + nm + (p + 1) * m]
+        for p, vg in enumerate(rows_g):
+            glob[:, nm + vg * m : nm + (vg + 1) * m] = rest[
+                :, n + nm + p * m : n + nm + (p + 1) * m
+            ]
         glob[:, -1] = rest[:, -1]
         eq.append(glob)
-    r = _qr_r(np.vstack(eq))
+    return eq, heads
+
+
+def _solve_channels(
+    groups: Iterable[tuple[np.ndarray, np.ndarray, np.ndarray]],
+    n: int,
+    m: int,
+    l0: int,
+    lj: int,
+    n_exp: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(vec B, D, x0_j)`` from the channel equations of every input group (Eq. 2-73).
+
+    ``groups`` holds ``(mats, rhs, exps)`` per distinct input record
+    (:func:`_group_equations`). The equations of all groups in ``[vec(B), vec(D^T)]`` are
+    reduced by one running QR (one group: a single QR of all of them, as with the
+    thesis' shared input) and solved together; then each ``x0_j`` from its heads.
+    """
+    lv = l0 + n_exp * lj
+    nm = n * m
+    nglob = nm + lv * m
+    r = np.zeros((0, nglob + 1))
+    heads: list[tuple[list[int], np.ndarray] | None] = [None] * n_exp
+    for mats, rhs, exps in groups:
+        eq, heads_g = _group_equations(mats, rhs, n, m, l0, lj, exps, lv)
+        for j, head in zip(exps, heads_g, strict=True):
+            heads[int(j)] = head
+        # Memory stays that of one group's equations, however many records there are.
+        r = _qr_r(np.vstack([r, *eq]))
     theta = sla.lstsq(r[:, :nglob], r[:, nglob], check_finite=False, lapack_driver="gelsy")[0]
     d = theta[nm:].reshape(lv, m)
     x0 = np.empty((n_exp, n))
-    for j, (rows_j, head) in enumerate(heads):
+    ncols_j = n + nm + (l0 + lj) * m
+    for j, head_j in enumerate(heads):
+        rows_j, head = head_j
         known = np.concatenate([theta[:nm], d[rows_j].ravel()])
         x0[j] = sla.solve_triangular(
             head[:, :n], head[:, -1] - head[:, n:ncols_j] @ known, check_finite=False
@@ -467,8 +535,9 @@ def bd_regression(
     a : ndarray, shape (n, n)
     c : ndarray, shape (l0 + J lj, n)
         ``C`` of all virtual outputs (reference rows, then each experiment's roving rows).
-    u : ndarray, shape (N, m)
-        Input shared by all experiments.
+    u : ndarray, shape (N, m), or list or tuple of J such arrays
+        Input shared by all experiments (thesis 2-2-2), or one input record per
+        experiment (:func:`ident.compress.input_records`; equal records are one).
     ys : sequence of ndarray, each (N, l0 + lj)
         Outputs per experiment, reference channels first.
     l0 : int
@@ -486,12 +555,13 @@ def bd_regression(
     Raises
     ------
     ValueError
-        If the shapes do not fit or ``A`` / ``C`` are not finite.
+        If the shapes do not fit (of ``ys`` or of the input records: one per experiment,
+        all of one shape) or ``A`` / ``C`` are not finite.
 
     Notes
     -----
     For scalar output ``v`` of experiment ``j`` (Eqs. 2-70, 2-71)
-    ``y_v(k) = C_v A^k x0_j + sum_tau (u(tau)^T (x) C_v A^(k-1-tau)) vec(B) + u(k)^T D_v^T``,
+    ``y_v(k) = C_v A^k x0_j + sum_tau (u_j(tau)^T (x) C_v A^(k-1-tau)) vec(B) + u_j(k)^T D_v^T``,
     stacked over all experiments with the columns ``[x0_1 .. x0_J, vec(B), vec(D^T)]``
     (Eq. 2-73); each experiment contributes the channels it recorded.
 
@@ -505,7 +575,12 @@ def bd_regression(
     ``N x (n + nm + m)`` replaces one per channel and memory does not grow with ``N``. A
     running R factor rather than accumulated normal equations keeps the condition number
     of the regression instead of squaring it. Each ``x0_j`` is then eliminated by a QR
-    with its columns first and ``[vec(B), vec(D^T)]`` solved together. When ``V`` is
+    with its columns first and ``[vec(B), vec(D^T)]`` solved together. With an input
+    record per experiment, ``W`` differs between records: one running R factor per
+    distinct record serves the channels of its experiments, and the equations of all
+    records are reduced into one R before the solve (the same least-squares problem as
+    stacking Eq. 2-73 over the experiments; with a shared input, the single factor of the
+    thesis' case and the same arithmetic). When ``V`` is
     ill-conditioned (near-defective ``A``) the regressors are built in the given basis
     by a lifted block recursion and compressed channel by channel (the same solution,
     more work).
@@ -517,10 +592,11 @@ def bd_regression(
     """
     a = np.asarray(a, dtype=float)
     c = np.asarray(c, dtype=float)
-    u = np.asarray(u, dtype=float)
     n_exp = len(ys)
-    if n_exp == 0 or u.ndim != 2:
-        raise ValueError("need u of shape (N, m) and at least one output sequence in ys")
+    if n_exp == 0:
+        raise ValueError("need at least one output sequence in ys")
+    records, index = input_records(u, n_exp)
+    n_samples, m = records[0].shape
     n = a.shape[0]
     if a.shape != (n, n) or c.ndim != 2 or c.shape[1] != n:
         raise ValueError(f"need a square A and C with n columns, got {a.shape} and {c.shape}")
@@ -529,19 +605,34 @@ def bd_regression(
     ys = [np.asarray(y, dtype=float) for y in ys]
     lj = ys[0].shape[1] - l0
     for j, y in enumerate(ys):
-        if y.shape != (u.shape[0], l0 + lj):
-            raise ValueError(f"ys[{j}] has shape {y.shape}, expected {(u.shape[0], l0 + lj)}")
+        if y.shape != (n_samples, l0 + lj):
+            raise ValueError(f"ys[{j}] has shape {y.shape}, expected {(n_samples, l0 + lj)}")
     _pool_rows(c, l0, lj, n_exp)  # checks the row count of C
-    m = u.shape[1]
     basis = _modal_basis(a) if n else (np.zeros((0, 0)), [])
-    # An unstable A makes C A^k overflow; that is reported by _check_finite, by name.
-    with np.errstate(over="ignore", invalid="ignore"):
-        if basis is not None:
-            mats, rhs = _modal_compress(a, c, u, ys, l0, frame, basis)
-            v_basis = basis[0]
-        else:
-            mats, rhs = _direct_compress(a, c, u, ys, l0, frame)
-            v_basis = np.eye(n)
-    vec_b, d, x0 = _solve_channels(mats, rhs, n, m, l0, n_exp)
+
+    def groups() -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        # The experiments of one input record share its regressors W(k): one running R
+        # factor for all of their channels (with the thesis' shared input, one for the
+        # whole campaign). A generator, so one group's equations are in memory at a time.
+        for g, u_g in enumerate(records):
+            exps = np.flatnonzero(index == g)
+            if len(records) == 1:
+                c_g = c
+            else:
+                rows = np.concatenate(
+                    [np.arange(l0), *(l0 + j * lj + np.arange(lj) for j in exps)]
+                )
+                c_g = c[rows.astype(int)]
+            ys_g = [ys[j] for j in exps]
+            # An unstable A makes C A^k overflow; reported by _check_finite, by name.
+            with np.errstate(over="ignore", invalid="ignore"):
+                if basis is not None:
+                    mats, rhs = _modal_compress(a, c_g, u_g, ys_g, l0, frame, basis)
+                else:
+                    mats, rhs = _direct_compress(a, c_g, u_g, ys_g, l0, frame)
+            yield mats, rhs, exps
+
+    v_basis = basis[0] if basis is not None else np.eye(n)
+    vec_b, d, x0 = _solve_channels(groups(), n, m, l0, lj, n_exp)
     b = v_basis @ vec_b.reshape(m, n).T
     return b, d, x0 @ v_basis.T

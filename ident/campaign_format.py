@@ -56,10 +56,13 @@ path                                         kind       content
 
 Consistency rules the reader checks: ``u``, ``y_ref`` and ``y_rov`` of one experiment have
 the same ``N``; ``m``, ``l0``, ``lj``, the input and reference names agree over all
-experiments; names/units match the column counts; truth arrays have ``N`` rows and their
-``names`` are the six of :data:`~ident.rigid_body.DOF_NAMES`; model matrices have
-consistent shapes and name counts; every planned ``(phase, position)`` is present and
-complete; the geometry holds proper rotations.
+experiments (the input *records* may differ: every experiment stores its own ``u``, which
+is the phase's shared record in a thesis campaign and the experiment's own with the
+campaign spec's ``excitation_per_experiment``); names/units match the column counts;
+truth arrays have ``N`` rows and their ``names`` are the six of
+:data:`~ident.rigid_body.DOF_NAMES`; model matrices have consistent shapes and name
+counts; every planned ``(phase, position)`` is present and complete; the geometry holds
+proper rotations.
 
 Ground-truth column order: files are written in :data:`~ident.rigid_body.DOF_NAMES` order,
 angular first as thesis Eq. 2-102. Files written before that change hold the linear

@@ -22,7 +22,8 @@ class RovingExperiment:
     Parameters
     ----------
     u : array_like, shape (N, m)
-        Input sequence (the same for every experiment of a campaign phase, 2-2-2).
+        Input sequence: in the thesis the same for every experiment of a campaign phase
+        (2-2-2); ``ident`` also takes an input record per experiment (issue 16, item 5).
         Use ``m = 0`` columns for an output-only experiment.
     y_ref : array_like, shape (N, l0)
         Reference-pool outputs ``y_0`` (fixed sensors, present in every experiment).

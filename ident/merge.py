@@ -11,7 +11,10 @@ Four algorithms, equivalent in pairs up to a similarity transform:
 - ``"IIb"``: the same without the second SVD (Eq. 2-52; the thesis' shortcut).
 
 Every merge also measures, per experiment, how much of the roving data cannot be
-explained by the state that the reference pool observes (see :func:`merge`).
+explained by the state that the reference pool observes (see :func:`merge`). The merges
+use only the past columns of every experiment's compressed future outputs, each in that
+experiment's own basis, so they hold whether the experiments share an input record (the
+thesis) or each has its own (:func:`ident.compress.compress`).
 """
 
 from __future__ import annotations

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ident.bd import bd_compressed, bd_regression
-from ident.compress import CompressionWarning, compress
+from ident.compress import CompressionWarning, compress, input_records
 from ident.merge_scan import MergeBasis
 from ident.observability import unexplained_shares
 from ident.shift import StabilityWarning, ac_from_observability, stabilize
@@ -247,19 +247,23 @@ def _score_order(
     n: int,
     fit: list[np.ndarray],
     ys: list[np.ndarray],
-    u_fit: np.ndarray,
-    u_val: np.ndarray,
+    u_fit: list[np.ndarray],
+    u_val: list[np.ndarray],
+    index: np.ndarray,
     bd: str,
     stabilize_a: bool,
     notes: list[str],
 ) -> tuple:
-    """One row of the scan: (order, radius, vaf mean, vaf min, AIC, BIC, d, shares, A)."""
+    """One row of the scan: (order, radius, vaf mean, vaf min, AIC, BIC, d, shares, A).
+
+    ``u_fit``/``u_val`` hold the distinct input records (one for the thesis' shared
+    input), ``u_fit[index[j]]`` is experiment ``j``'s."""
     data = basis.data
     l0, lj, n_exp = data.l0, data.lj, data.n_experiments
     lv = l0 + n_exp * lj
     active = data.active_inputs
-    m_act, m_all = int(active.sum()), u_fit.shape[1]
-    n_fit = u_fit.shape[0]
+    m_act, m_all = int(active.sum()), u_fit[0].shape[1]
+    n_fit = u_fit[0].shape[0]
     os_n = basis.os_ord(n)
     shares = unexplained_shares(data, os_n)
     with warnings.catch_warnings():
@@ -279,23 +283,26 @@ def _score_order(
         if m_act and bd == "compressed":
             b[:, active], d[:, active] = bd_compressed(a, c, data)
         elif m_act:
-            b_a, d_a, _ = bd_regression(a, c, u_fit[:, active], fit, l0)
+            u_act = [u_fit[g][:, active] for g in index] if len(u_fit) > 1 else u_fit[0][:, active]
+            b_a, d_a, _ = bd_regression(a, c, u_act, fit, l0)
             b[:, active], d[:, active] = b_a, d_a
     except (ValueError, np.linalg.LinAlgError) as exc:
         notes.append(f"order {n}: (B, D) failed: {exc}")
         return failed
     vafs, v_sum = [], 0.0
     with np.errstate(all="ignore"):
-        # Every experiment has the same input: one zero-state response of all virtual
-        # outputs per part; each experiment then only fits its free response C_j A^k x0
-        # (a model without inputs), which is what estimate_x0 + lsim per experiment give.
-        zero_fit, zero_val = lsim(a, b, c, d, u_fit), lsim(a, b, c, d, u_val)
+        # One zero-state response of all virtual outputs per input record and part (with
+        # the thesis' shared input: one for the campaign); each experiment then only fits
+        # its free response C_j A^k x0 (a model without inputs), which is what
+        # estimate_x0 + lsim per experiment give.
+        zero_fit = [lsim(a, b, c, d, u) for u in u_fit]
+        zero_val = [lsim(a, b, c, d, u) for u in u_val]
         for j in range(n_exp):
             r = np.r_[0:l0, l0 + j * lj : l0 + (j + 1) * lj]
             yv = ys[j][n_fit:]
-            e_val = _free_fit(a, c[r], yv - zero_val[:, r])
+            e_val = _free_fit(a, c[r], yv - zero_val[index[j]][:, r])
             vafs.append(vaf(yv, yv - e_val))
-            e_fit = _free_fit(a, c[r], fit[j] - zero_fit[:, r])
+            e_fit = _free_fit(a, c[r], fit[j] - zero_fit[index[j]][:, r])
             v_sum += n_fit * _log_det(e_fit, fit[j])
     cells = np.concatenate(vafs)
     if not np.all(np.isfinite(cells)):
@@ -354,8 +361,9 @@ def scan_orders(
 
     Parameters
     ----------
-    u : ndarray, shape (N, m)
-        Input shared by all experiments.
+    u : ndarray, shape (N, m), or list or tuple of J such arrays
+        Input shared by all experiments (thesis 2-2-2), or one record per experiment
+        (:func:`ident.compress.input_records`).
     ys : sequence of ndarray, each (N, l0 + lj)
         Outputs per experiment (reference channels first), as identified (weighted).
     l0 : int
@@ -431,9 +439,9 @@ def scan_orders(
         raise ValueError(f"holdout must be in (0, 0.9], got {holdout!r}")
     if patience is not None and (not isinstance(patience, int | np.integer) or patience < 1):
         raise ValueError(f"patience must be a positive integer or None, got {patience!r}")
-    u = np.asarray(u, dtype=float)
     ys = [np.asarray(y, dtype=float) for y in ys]
-    n_exp, n_samples = len(ys), u.shape[0]
+    records, index = input_records(u, len(ys))
+    n_exp, n_samples = len(ys), records[0].shape[0]
     positions = tuple(int(p) for p in positions)
     if len(positions) != n_exp:
         raise ValueError(f"positions has {len(positions)} entries for {n_exp} experiments")
@@ -444,12 +452,12 @@ def scan_orders(
             "need at least 10"
         )
     lj = ys[0].shape[1] - l0
-    u_fit, u_val = u[:n_fit], u[n_fit:]
+    u_fit, u_val = [r[:n_fit] for r in records], [r[n_fit:] for r in records]
     fit = [y[:n_fit] for y in ys]
     with warnings.catch_warnings():
         # The final identification reports these; the scan's are about the same data.
         warnings.simplefilter("ignore", CompressionWarning)
-        data = compress(u_fit, fit, s, l0)
+        data = compress(u_fit[0] if len(records) == 1 else [u_fit[g] for g in index], fit, s, l0)
     basis = MergeBasis(data, merge, base=base)
     n_max = _max_order(basis, s, l0, lj, n_exp, bd)
     if orders is None:
@@ -462,7 +470,7 @@ def scan_orders(
     best, best_order, since = np.inf, 0, 0
     stopped = f"every order up to {orders[-1]} scanned"
     for n in orders:
-        row = _score_order(basis, n, fit, ys, u_fit, u_val, bd, stabilize_a, notes)
+        row = _score_order(basis, n, fit, ys, u_fit, u_val, index, bd, stabilize_a, notes)
         rows.append(row)
         loss = 100.0 - row[2]
         if np.isfinite(loss) and _improves(loss, best, rtol, atol):

@@ -244,10 +244,11 @@ def _check_experiments(
     first = experiments[0]
     n_exp = len(experiments)
     for k, e in enumerate(experiments[1:], start=1):
-        if e.n_samples != first.n_samples or not np.array_equal(e.u, first.u):
+        if e.n_samples != first.n_samples:
             raise ValueError(
-                f"experiments[{k}] has a different input sequence than experiments[0]: "
-                "roving PO-MOESP needs the same input in every experiment (thesis 2-2-2)"
+                f"experiments[{k}] has {e.n_samples} samples but experiments[0] has "
+                f"{first.n_samples}: every experiment needs input and output records of "
+                "one length (cut them with RovingExperiment.segment)"
             )
         if e.sample_rate != first.sample_rate:
             raise ValueError(
@@ -260,6 +261,27 @@ def _check_experiments(
     if not isinstance(s, int | np.integer) or s < 2:
         raise ValueError(f"s must be an integer >= 2, got {s!r}")
     return experiments, positions
+
+
+def _scaled_inputs(
+    experiments: Sequence[RovingExperiment], input_weights: object
+) -> tuple[np.ndarray | list[np.ndarray], np.ndarray]:
+    """The scaled input and the input scale ``v`` (``"rms"``: over all records): one array
+    when every experiment has the same input record (thesis 2-2-2, its fast path), else a
+    list of every experiment's own record (issue 16, item 5)."""
+    first = experiments[0]
+    if all(np.array_equal(e.u, first.u) for e in experiments[1:]):
+        v_in = input_weights_of(first.u, input_weights)
+        return first.u * v_in, v_in
+    v_in = input_weights_of(np.vstack([e.u for e in experiments]), input_weights)
+    return [e.u * v_in for e in experiments], v_in
+
+
+def _active_columns(u: np.ndarray | list[np.ndarray], active: np.ndarray) -> object:
+    """``u[:, active]`` of the shared input or of every experiment's."""
+    if isinstance(u, list):
+        return [x[:, active] for x in u]
+    return u[:, active]
 
 
 def _weighted_outputs(
@@ -299,9 +321,7 @@ def roving_singular_values(
     if not 0 <= base < len(experiments):
         raise ValueError(f"base must index an experiment in [0, {len(experiments)}), got {base}")
     ys_w, _ = _weighted_outputs(experiments, weights, l0, lj)
-    data = compress(
-        experiments[0].u * input_weights_of(experiments[0].u, input_weights), ys_w, s, l0
-    )
+    data = compress(_scaled_inputs(experiments, input_weights)[0], ys_w, s, l0)
     if merge in ("IIa", "IIb"):
         return reference_factorisation(data, 1).singular_values
     return local_factorisation(data, base, 1).singular_values
@@ -347,8 +367,11 @@ def identify_roving(
     Parameters
     ----------
     experiments : sequence of RovingExperiment
-        The campaign: the same input sequence in every experiment (thesis 2-2-2), one
-        roving position per experiment (positions must be unique).
+        The campaign, one roving position per experiment (positions must be unique),
+        all records of one length. The thesis uses the same input sequence in every
+        experiment (2-2-2); each experiment may also have its own input record, for the
+        compression, the merge, both ``(B, D)`` algorithms and ``order="auto"``. Equal
+        records take the thesis' path, with the same result.
     order : int or "auto"
         Model order ``n`` (``1 <= n <= s l0``), or ``"auto"``: chosen by the held-out
         validation of :func:`ident.order_selection.scan_orders` (kept in
@@ -373,7 +396,8 @@ def identify_roving(
     input_weights : "rms", None or array_like
         Static input scaling ``u_s = u diag(v)``, compensated in ``B`` and ``D`` and
         recorded in :attr:`RovingSettings.input_weights`: ``"rms"`` (default, ``1 / RMS``
-        per actuated input), ``None`` (none, the thesis), or ``m`` positive values.
+        per actuated input, over the records of all experiments), ``None`` (none, the
+        thesis), or ``m`` positive values.
     base : int
         Index of the experiment that provides the basis for Ia, Ib and IIa.
     stabilize : bool
@@ -401,11 +425,13 @@ def identify_roving(
     Raises
     ------
     ValueError
-        Unknown ``merge``/``bd``/``on_unobservable``, different inputs or sample rates
-        across experiments, repeated positions, mismatched channel counts, data too
-        short for ``s``, ``order`` outside ``[1, s l0]``, bad weights or input weights,
-        ``(B, D)`` that overflow (an unstable ``A`` kept with ``stabilize=False``), or
-        (with ``on_unobservable="raise"``) modes unobservable from the reference pool.
+        Unknown ``merge``/``bd``/``on_unobservable``, different record lengths or sample
+        rates across experiments, inputs that do not excite the same channels in every
+        experiment, repeated positions, mismatched
+        channel counts, data too short for ``s``, ``order`` outside ``[1, s l0]``, bad
+        weights or input weights, ``(B, D)`` that overflow (an unstable ``A`` kept with
+        ``stabilize=False``), or (with ``on_unobservable="raise"``) modes unobservable
+        from the reference pool.
     TypeError
         If an element of ``experiments`` is not a RovingExperiment.
 
@@ -452,8 +478,7 @@ def identify_roving(
         raise ValueError(f"base must index an experiment in [0, {n_exp}), got {base}")
 
     ys_w, w = _weighted_outputs(experiments, weights, l0, lj)
-    v_in = input_weights_of(first.u, input_weights)
-    u_s = first.u * v_in
+    u_s, v_in = _scaled_inputs(experiments, input_weights)
     scan = None
     if isinstance(order, str):
         scan = scan_orders(
@@ -500,7 +525,7 @@ def identify_roving(
             # An unstable A (stabilize=False) makes the regressors C A^k overflow; the
             # result is checked below instead of warning on every overflow.
             with np.errstate(over="ignore", invalid="ignore"):
-                b_act, d_act, x0 = bd_regression(a, c_w, u_s[:, active], ys_w, l0)
+                b_act, d_act, x0 = bd_regression(a, c_w, _active_columns(u_s, active), ys_w, l0)
         if not (np.all(np.isfinite(b_act)) and np.all(np.isfinite(d_act))):
             rho = float(np.max(np.abs(np.linalg.eigvals(a))))
             raise ValueError(

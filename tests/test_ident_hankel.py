@@ -94,7 +94,7 @@ def test_compression_matches_explicit_factor():
     for j, y in enumerate(ys):
         h = block_hankel(np.hstack([u, y]), 2 * s)[block_hankel_permutation(s, m, l0, lj)]
         lfac = np.linalg.cholesky(h @ h.T / h.shape[1])
-        np.testing.assert_allclose(data.r_u, lfac[: 2 * s * m, : 2 * s * m], atol=1e-12)
+        np.testing.assert_allclose(data.u_factor(j), lfac[: 2 * s * m, : 2 * s * m], atol=1e-12)
         np.testing.assert_allclose(data.r_y[j], lfac[2 * s * m :], atol=1e-12)
     rq = compress(u, ys, s, l0, method="rq")
     np.testing.assert_allclose(rq.r_y, data.r_y, atol=1e-12)

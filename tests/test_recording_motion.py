@@ -149,6 +149,19 @@ def test_replayed_motion_is_the_runs_own():
     assert qpos.shape == (result.experiment.n_samples, plant.model.nq)
     replay = plant.run(spec.input_record("voice_coil"), seed=5)
     np.testing.assert_array_equal(replay.poi_acc[spec.n_settle :], result.truth.poi)
+    # With an input record of its own per experiment, the replay uses that record.
+    own = CampaignSpec(
+        positions=(2, 3),
+        phases=("voice_coil",),
+        duration=0.3,
+        settle=0.1,
+        excitation_per_experiment=True,
+    )
+    plant3, qpos3 = experiment_qpos(own, 3, "voice_coil")
+    truth3 = run_experiment(own, 3, "voice_coil").truth.poi
+    again = plant3.run(own.input_record("voice_coil", 3), seed=5).poi_acc[own.n_settle :]
+    np.testing.assert_array_equal(again, truth3)
+    assert not np.array_equal(qpos3, qpos)
 
     plant = Plant(table="tightened")
     rng = np.random.default_rng(1)

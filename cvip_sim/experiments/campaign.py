@@ -2,7 +2,8 @@
 
 Every experiment ``(position, phase)`` is an independent simulation: the plant is built
 with the roving triad (and its mass) at ``position``, driven by the phase's input record
-(the same for every position, 2-2-2) and by sensor noise drawn from a seed of its own
+(the same for every position, 2-2-2, unless the spec gives every experiment its own:
+``excitation_per_experiment``) and by sensor noise drawn from a seed of its own
 (campaign seed, position and phase), and its readings are written to the dataset through
 :class:`ident.campaign_writer.CampaignWriter`. Experiments run in worker processes, one per
 core by default (:mod:`cvip_sim.experiments.workers`: they end with the parent, even
@@ -103,7 +104,7 @@ def run_experiment(spec: CampaignSpec, position: int, phase: str, params=None) -
     if (position, phase) not in spec.experiment_keys():
         raise KeyError(f"experiment ({position}, {phase!r}) is not part of the campaign spec")
     plant = _plant(spec, position, params)
-    u = spec.input_record(phase)
+    u = spec.input_record(phase, position)
     record = plant.run(u, seed=np.random.default_rng(_experiment_seed(spec, position, phase)))
     keep = slice(spec.n_settle, None)
     experiment = record.to_experiment(phase).segment(spec.n_settle, len(record.time))

@@ -49,6 +49,7 @@ _SPEC_TYPES: dict[str, tuple] = {
     "sensor_noise": (lambda v: isinstance(v, (bool, np.bool_)), "true or false"),
     "signal_chain": (lambda v: isinstance(v, (bool, np.bool_)), "true or false"),
     "seed": (_is_int, "an integer"),
+    "excitation_per_experiment": (lambda v: isinstance(v, (bool, np.bool_)), "true or false"),
 }
 _EXCITATION_TYPE = (_is_real, "a number")
 
@@ -111,11 +112,17 @@ class CampaignSpec:
         Pass inputs and outputs through the AD/DA chain (filters, delay, quantisation).
     seed : int
         Seed of the excitation and of the noise; the same seed reproduces the campaign.
+    excitation_per_experiment : bool
+        Give every experiment an input record of its own (default False: one record per
+        phase for every position, the thesis' campaign). Each record's seed is derived
+        from ``seed``, the position and the phase, never drawn, so the campaign stays
+        reproducible from ``seed``; ``ident`` identifies such campaigns as well.
 
     Notes
     -----
-    The input record of a phase depends only on ``seed`` and the phase, never on the
-    position: the thesis assumes the same input sequence for every experiment (2-2-2).
+    By default the input record of a phase depends only on ``seed`` and the phase, never
+    on the position: the thesis assumes the same input sequence for every experiment
+    (2-2-2) and notes that it is not necessary, hence ``excitation_per_experiment``.
     """
 
     positions: tuple[int, ...] = ROVING_POSITIONS
@@ -129,6 +136,7 @@ class CampaignSpec:
     sensor_noise: bool = True
     signal_chain: bool = True
     seed: int = 0
+    excitation_per_experiment: bool = False
 
     def __post_init__(self) -> None:
         for key, (ok, expected) in _SPEC_TYPES.items():
@@ -182,25 +190,52 @@ class CampaignSpec:
         """All ``(position, phase)`` pairs of the campaign, in run order."""
         return [(p, ph) for p in self.positions for ph in self.phases]
 
-    def input_record(self, phase: str) -> np.ndarray:
-        """Return the ``(n_settle + n_samples, 6)`` input of ``phase``.
+    def input_record(self, phase: str, position: int | None = None) -> np.ndarray:
+        """Return the ``(n_settle + n_samples, 6)`` input of ``phase`` (at ``position``).
 
-        The record depends on ``seed`` and ``phase`` only (one child seed per phase), so
-        every position gets the same input (thesis 2-2-2).
+        By default the record depends on ``seed`` and ``phase`` only (one child seed per
+        phase), so every position gets the same input (thesis 2-2-2) and ``position``
+        is not needed. With ``excitation_per_experiment`` it depends on the position too
+        (seed ``[seed, position, phase, 2]``; the noise of :mod:`.campaign` uses
+        ``[..., 1]``), and ``position`` is required.
+
+        Raises
+        ------
+        KeyError
+            If ``phase`` or ``position`` is not in the campaign.
+        ValueError
+            If ``position`` is missing with ``excitation_per_experiment``.
         """
         if phase not in self.phases:
             raise KeyError(f"phase {phase!r} is not in this campaign's phases {self.phases}")
+        if position is not None and position not in self.positions:
+            raise KeyError(f"position {position} is not in this campaign's {self.positions}")
         child = list(PHASE_KINDS).index(phase)
-        rng = np.random.default_rng([self.seed, child])
+        if not self.excitation_per_experiment:
+            rng = np.random.default_rng([self.seed, child])
+        elif position is None:
+            raise ValueError(
+                "position is required: with excitation_per_experiment every experiment "
+                "has an input record of its own"
+            )
+        else:
+            # Never 0 in the last word: SeedSequence ignores trailing zeros, so the tag
+            # keeps this stream apart from the shared one and from the noise (tag 1).
+            rng = np.random.default_rng(np.random.SeedSequence([self.seed, position, child, 2]))
         return self.excitation.generate(self.n_settle + self.n_samples, phase, rng)
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain-data form (TOML/JSON-ready; ``roving_mass=None`` is left out)."""
+        """Plain-data form (TOML/JSON-ready; ``roving_mass=None`` and
+        ``excitation_per_experiment=False`` are left out)."""
         d = asdict(self)
         d["positions"] = list(self.positions)
         d["phases"] = list(self.phases)
         if d["roving_mass"] is None:
             del d["roving_mass"]
+        if not d["excitation_per_experiment"]:
+            # Left out when off, so the spec (and the files that store it) of a thesis
+            # campaign reads as it did before the option existed: resumes still match.
+            del d["excitation_per_experiment"]
         return d
 
     @classmethod

@@ -154,7 +154,7 @@ def experiment_qpos(
         roving_mass=spec.roving_mass,
         chain=chain_config(spec),
     )
-    record = plant.run(spec.input_record(phase), seed=0)
+    record = plant.run(spec.input_record(phase, position), seed=0)
     return plant, np.asarray(record.qpos[spec.n_settle :])
 
 
