@@ -20,7 +20,6 @@ from collections.abc import Iterable, Iterator, Sequence
 
 import numpy as np
 import scipy.linalg as sla
-from scipy.signal import lfilter
 
 from ident.compress import CompressedData, input_records
 from ident.shift import observability
@@ -286,6 +285,10 @@ def _modal_compress(
                 coef = lam
             if m:
                 # x(k+1) = z x(k) + u(k), x(k) out: the filter z^-1 / (1 - z z^-1)
+                # Imported here: scipy.signal costs ~3 s per process, and ``import ident``
+                # (every spawned sweep worker) should not pay it for the other paths.
+                from scipy.signal import lfilter
+
                 out, states[b] = lfilter([0.0, 1.0], [1.0, -coef], uf, axis=0, zi=states[b])
                 filt[:, :, col] = out.real
                 if size == 2:

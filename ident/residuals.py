@@ -14,7 +14,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg as sla
-import scipy.stats
 
 from ident.checks import as_signal
 from ident.experiment import RovingExperiment
@@ -195,6 +194,9 @@ def residual_analysis(
     var_u = np.mean(u**2, axis=0)
     if np.any(var_u == 0):
         raise ValueError(f"inputs has constant channels {np.flatnonzero(var_u == 0).tolist()}")
+    # Imported here: scipy.stats costs ~1 s, which ``import ident`` should not pay.
+    import scipy.stats
+
     big_m = int(max_lag)
     z = float(scipy.stats.norm.ppf(0.5 + confidence / 2))
     alpha = 1.0 - confidence

@@ -153,6 +153,17 @@ def test_importing_the_package_loads_no_numpy():
     assert out.stdout.strip() == "False"
 
 
+def test_importing_ident_loads_neither_scipy_signal_nor_scipy_stats():
+    # Every spawned sweep or vector-env worker imports ident; scipy.signal and
+    # scipy.stats cost seconds there and are needed only by a few functions.
+    code = (
+        "import sys, ident; "
+        "print(sorted(m for m in ('scipy.signal', 'scipy.stats') if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+
+
 #: Longest module without a written reason (issue 13: one job per module).
 MAX_LINES = 600
 #: The marker a longer module must carry in its docstring, followed by the reason.
