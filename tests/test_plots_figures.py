@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import control as ct
 import numpy as np
 import pytest
@@ -302,3 +304,61 @@ def test_figures_never_reach_pyplot_state():
     ]
     assert plt.get_fignums() == before
     assert all(type(f.canvas).__name__ == "FigureCanvasAgg" for f in figs)
+
+
+def _labels(fig):
+    """Every text a reader sees on a figure: suptitle, panel titles, axis labels, legends."""
+    sup = fig.get_suptitle() if hasattr(fig, "get_suptitle") else fig._suptitle.get_text()
+    panels = []
+    for ax in fig.axes:
+        legend = ax.get_legend()
+        panels.append((
+            ax.get_title(loc="left"), ax.get_title(), ax.get_xlabel(), ax.get_ylabel(),
+            tuple(t.get_text() for t in legend.get_texts()) if legend else (),
+        ))  # fmt: skip
+    return sup, panels
+
+
+def test_roving_plot_campaign_psds_labels_as_campaign_figures(tmp_path, monkeypatch):
+    """``cvip-sim roving --plots`` (viz.campaign) labels its PSD figures as the demo's
+    (viz.campaign_figures): panels titled by channel, one legend entry per position."""
+    from cvip_sim.viz import campaign, campaign_figures
+    from cvip_sim.viz.campaign import ExperimentPSD
+
+    f = np.linspace(1, 500, 64)
+    psds = {
+        (p, "voice_coil"): ExperimentPSD(
+            position=p, phase="voice_coil", freqs=f, reference=np.full((64, 2), 1e-4),
+            roving=np.full((64, 3), 1e-6 * p), ref_names=("piezo_1", "acc_1_x"),
+            ref_units=("V", "m/s^2"), rov_names=("acc_2_x", "acc_2_y", "acc_2_z"),
+            rov_units=("m/s^2",) * 3,
+        )
+        for p in (2, 3, 4)
+    }  # fmt: skip
+    saved = {}
+    real_save = plots.save
+
+    def save(fig, path, **kw):  # the figures the roving command writes, as written
+        saved[Path(path).stem] = fig
+        return real_save(fig, path, dpi=50)
+
+    monkeypatch.setattr(plots, "save", save)
+    written = campaign.plot_campaign_psds(psds, tmp_path)
+    assert [p.name for p in written] == [
+        "psd_voice_coil_reference.png",
+        "psd_voice_coil_roving.png",
+    ]
+    assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in written)
+    theirs = campaign_figures.campaign_psd_figures(psds)
+    assert list(saved) == list(theirs)
+    for stem in saved:
+        assert _labels(saved[stem]) == _labels(theirs[stem]), stem
+    sup, panels = _labels(saved["psd_voice_coil_roving"])
+    assert sup == "Roving triad, phase voice_coil: one curve per position"
+    titled = [p for p in panels if p[0]]
+    assert [p[0] for p in titled] == ["roving acc_2_x", "roving acc_2_y", "roving acc_2_z"]
+    assert all(p[4] == ("pos 2", "pos 3", "pos 4") for p in titled)
+    assert all(p[3] == "PSD [(m/s^2)$^2$/Hz]" for p in titled)
+    assert panels[-1][2] == "frequency [Hz]"
+    ref = [p for p in _labels(saved["psd_voice_coil_reference"])[1] if p[4]]
+    assert ref[0][4] == ("mean of 3 experiments",)

@@ -28,6 +28,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "cvip_sim.cli.demo",
     "cvip_sim.cli.closed_loop",
     "cvip_sim.cli.sweep",
+    "cvip_sim.cli.report",
 )
 
 

@@ -16,7 +16,8 @@ only one that sees every finished experiment) and, for each
   commands (:mod:`cvip_sim.viz.rerun_motion`);
 - keeps Welch PSDs of the outputs (not the records: memory stays bounded by the spectra),
   logged to the analysis tab on :meth:`CampaignLogger.finish` and drawn by
-  :func:`plot_campaign_psds`.
+  :func:`plot_campaign_psds` (panels titled by channel, one legend entry per roving
+  position, as :mod:`cvip_sim.viz.campaign_figures`).
 
 :func:`run_recorded_campaign` puts these together for ``cvip-sim roving --rrd/--plots``.
 """
@@ -45,6 +46,8 @@ from ident.experiment import RovingExperiment
 from ident.rigid_body import DOF_NAMES, DOF_UNITS
 
 if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
     from cvip_sim.sim.params import PlatformParams
     from cvip_sim.viz.recorder import Recorder
     from ident.campaign_format import ExperimentTruth
@@ -54,6 +57,7 @@ __all__ = [
     "CampaignLogger",
     "ExperimentPSD",
     "plot_campaign_psds",
+    "psd_figures",
     "psd_of_experiment",
     "roving_label",
     "roving_site",
@@ -308,11 +312,70 @@ def reference_psds(
     return out
 
 
+def psd_figures(psds: Mapping[tuple[int, str], ExperimentPSD]) -> dict[str, Figure]:
+    """PSD figures of a campaign by file stem: ``psd_<phase>_reference`` and
+    ``psd_<phase>_roving`` per phase, labelled as
+    :func:`cvip_sim.viz.campaign_figures.campaign_psd_figures` labels them.
+
+    Parameters
+    ----------
+    psds : mapping of (position, phase) to ExperimentPSD
+        E.g. :attr:`CampaignLogger.psds`.
+
+    Returns
+    -------
+    dict of str to Figure
+
+    Raises
+    ------
+    ValueError
+        If ``psds`` is empty.
+
+    Notes
+    -----
+    The reference figure shows the mean PSD over the phase's experiments (the reference
+    sensors do not move), its legend saying so; the roving figure has one panel per
+    roving channel, titled ``roving <channel>``, and one curve per position, each
+    labelled ``pos <k>``. Axes carry the PSD unit, ``unit^2/Hz``, and frequency in Hz
+    (:func:`cvip_sim.viz.plots.plot_psd`).
+    """
+    from cvip_sim.viz.plots import plot_psd
+
+    if not psds:
+        raise ValueError("psds is empty: no experiment to plot")
+    figures = {}
+    for phase, (freqs, ref, names, units) in reference_psds(psds).items():
+        runs = [(pos, p) for (pos, ph), p in sorted(psds.items()) if ph == phase]
+        figures[f"psd_{phase}_reference"] = plot_psd(
+            freqs,
+            ref,
+            names,
+            units,
+            data_label=f"mean of {len(runs)} experiments",
+            title=f"Reference pool, phase {phase}",
+        )
+        if not runs[0][1].roving.shape[1]:
+            continue
+        (pos0, first), rest = runs[0], runs[1:]
+        # plot_psd draws one data set and overlays named spectra: the other positions.
+        figures[f"psd_{phase}_roving"] = plot_psd(
+            first.freqs,
+            first.roving,
+            [f"roving {n}" for n in first.rov_names],
+            first.rov_units,
+            models={f"pos {pos}": p.roving for pos, p in rest},
+            data_label=f"pos {pos0}",
+            title=f"Roving triad, phase {phase}: one curve per position",
+        )
+    return figures
+
+
 def plot_campaign_psds(
     psds: Mapping[tuple[int, str], ExperimentPSD], out_dir: str | os.PathLike[str]
 ) -> list[Path]:
-    """Write PSD figures of a campaign: ``psd_<phase>_reference.png`` (mean over the
-    phase's experiments) and ``psd_<phase>_roving.png`` (one curve per position).
+    """Write the figures of :func:`psd_figures` as ``<stem>.png`` into ``out_dir``:
+    ``psd_<phase>_reference.png`` (mean over the phase's experiments) and
+    ``psd_<phase>_roving.png`` (one curve per position).
 
     Parameters
     ----------
@@ -333,36 +396,12 @@ def plot_campaign_psds(
     FileNotFoundError
         If ``out_dir`` is not a directory.
     """
-    import matplotlib.pyplot as plt
+    from cvip_sim.viz.plots import save
 
-    from cvip_sim.viz.plots import plot_psd, save
-
-    if not psds:
-        raise ValueError("psds is empty: no experiment to plot")
     out_dir = Path(out_dir)
     if not out_dir.is_dir():
         raise FileNotFoundError(f"out_dir is not a directory: {out_dir}")
-    written = []
-    for phase, (freqs, ref, names, units) in reference_psds(psds).items():
-        fig = plot_psd(freqs, ref, names, units, title=f"Reference pool, phase {phase}")
-        written.append(save(fig, out_dir / f"psd_{phase}_reference.png"))
-        plt.close(fig)
-        runs = [(pos, p) for (pos, ph), p in sorted(psds.items()) if ph == phase]
-        if not runs or not runs[0][1].roving.shape[1]:
-            continue
-        (pos0, first), rest = runs[0], runs[1:]
-        # plot_psd draws one data set and overlays named spectra: the other positions.
-        fig = plot_psd(
-            first.freqs,
-            first.roving,
-            [f"{n} (pos {pos0})" for n in first.rov_names],
-            first.rov_units,
-            models={f"pos {pos}": p.roving for pos, p in rest},
-            title=f"Roving triad, phase {phase}",
-        )
-        written.append(save(fig, out_dir / f"psd_{phase}_roving.png"))
-        plt.close(fig)
-    return written
+    return [save(fig, out_dir / f"{stem}.png") for stem, fig in psd_figures(psds).items()]
 
 
 def run_recorded_campaign(
