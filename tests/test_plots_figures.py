@@ -319,10 +319,12 @@ def _labels(fig):
     return sup, panels
 
 
-def test_roving_plot_campaign_psds_labels_as_campaign_figures(tmp_path, monkeypatch):
-    """``cvip-sim roving --plots`` (viz.campaign) labels its PSD figures as the demo's
-    (viz.campaign_figures): panels titled by channel, one legend entry per position."""
-    from cvip_sim.viz import campaign, campaign_figures
+def test_roving_plot_campaign_psds_labels_panels_by_channel_and_curves_by_position(
+    tmp_path, monkeypatch
+):
+    """``cvip-sim roving --plots`` and the demo (viz.campaign) label their PSD figures:
+    panels titled by channel, one legend entry per position."""
+    from cvip_sim.viz import campaign
     from cvip_sim.viz.campaign import ExperimentPSD
 
     f = np.linspace(1, 500, 64)
@@ -349,10 +351,6 @@ def test_roving_plot_campaign_psds_labels_as_campaign_figures(tmp_path, monkeypa
         "psd_voice_coil_roving.png",
     ]
     assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in written)
-    theirs = campaign_figures.campaign_psd_figures(psds)
-    assert list(saved) == list(theirs)
-    for stem in saved:
-        assert _labels(saved[stem]) == _labels(theirs[stem]), stem
     sup, panels = _labels(saved["psd_voice_coil_roving"])
     assert sup == "Roving triad, phase voice_coil: one curve per position"
     titled = [p for p in panels if p[0]]

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 from matplotlib.patches import Rectangle
 
+from cvip_sim.viz import campaign, plots
 from cvip_sim.viz import campaign_figures as cf
 from cvip_sim.viz import frequency_figures as ff
-from cvip_sim.viz import plots
 from cvip_sim.viz.campaign import ExperimentPSD
 from ident.observability import MissedDynamics, ObservabilityCheck
 
@@ -88,7 +88,7 @@ def test_every_figure_labels_its_axes_with_units():
         plots.plot_psd(np.array([1.0, 2.0]), np.ones(2), ["x"], ["m"]),
         ff.plot_bode(sys_, sys_, units=UNITS, n_points=20),
         ff.plot_transmissibility(f, ol, cl, ["a_z"], coherence_open=coh_o, coherence_closed=coh_c),
-        *cf.campaign_psd_figures(_psds()).values(),
+        *campaign.psd_figures(_psds()).values(),
     ]
     for fig in figs:
         _check_units(fig)
@@ -144,7 +144,7 @@ def test_transmissibility_masks_low_coherence_and_draws_it():
 
 # ------------------------------------------------------------------------------ PSD
 def test_roving_psd_titles_name_channels_and_legends_name_positions():
-    figs = cf.campaign_psd_figures(_psds((2, 3, 4)))
+    figs = campaign.psd_figures(_psds((2, 3, 4)))
     assert set(figs) == {"psd_voice_coil_reference", "psd_voice_coil_roving"}
     panels = [ax for ax in figs["psd_voice_coil_roving"].axes if ax.get_title(loc="left")]
     assert [ax.get_title(loc="left") for ax in panels] == [

@@ -286,8 +286,7 @@ def run_demo(
     from cvip_sim.cli.demo_identify import identification_plots, identify
     from cvip_sim.experiments.campaign import run_campaign
     from cvip_sim.sim.model import build_model
-    from cvip_sim.viz.campaign import CampaignLogger
-    from cvip_sim.viz.campaign_figures import plot_campaign_psds
+    from cvip_sim.viz.campaign import CampaignLogger, plot_campaign_psds
     from cvip_sim.viz.recorder import Recorder
     from cvip_sim.viz.rerun_motion import DEFAULT_DECIMATION
     from ident.campaign_format import PARTIAL_SUFFIX

@@ -328,8 +328,7 @@ def campaign_section(inv) -> Section | None:
 
 
 def _rendered_psds(a) -> list[str]:
-    from cvip_sim.viz.campaign import psd_of_experiment
-    from cvip_sim.viz.campaign_figures import campaign_psd_figures
+    from cvip_sim.viz.campaign import psd_figures, psd_of_experiment
 
     c = a.data
     psds = {}
@@ -337,7 +336,7 @@ def _rendered_psds(a) -> list[str]:
         (e,) = c.experiments(r.phase, [r.position])
         psds[(r.position, r.phase)] = psd_of_experiment(e)
     out = []
-    for stem, fig in campaign_psd_figures(psds).items():
+    for stem, fig in psd_figures(psds).items():
         cap = caption(f"{stem}.png").split(" File:")[0]
         out.append(
             html_figure(

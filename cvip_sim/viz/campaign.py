@@ -314,8 +314,7 @@ def reference_psds(
 
 def psd_figures(psds: Mapping[tuple[int, str], ExperimentPSD]) -> dict[str, Figure]:
     """PSD figures of a campaign by file stem: ``psd_<phase>_reference`` and
-    ``psd_<phase>_roving`` per phase, labelled as
-    :func:`cvip_sim.viz.campaign_figures.campaign_psd_figures` labels them.
+    ``psd_<phase>_roving`` per phase (the demo's and ``cvip-sim roving --plots``).
 
     Parameters
     ----------

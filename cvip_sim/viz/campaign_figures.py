@@ -1,9 +1,8 @@
-"""Static figures of a roving campaign and its identification: PSDs and flagged VAF cells.
+"""Static figures of a roving campaign's identification: the flagged VAF cells.
 
-- :func:`plot_campaign_psds` writes the reference-pool and roving-triad PSD figures of a
-  campaign, panels titled by channel and one legend entry per roving position (the
-  older :func:`cvip_sim.viz.campaign.plot_campaign_psds` titles each panel with the
-  first position and calls it "data");
+The campaign's PSD figures are :func:`cvip_sim.viz.campaign.psd_figures` (one place for
+the demo and ``cvip-sim roving --plots``).
+
 - :func:`observability_flags` turns the reference-observability check of a
   :class:`ident.RovingModel` (thesis 2-2-5) into the cells of the VAF table it concerns
   and the reason printed under :func:`cvip_sim.viz.plots.plot_vaf_heatmap`.
@@ -11,14 +10,11 @@
 
 from __future__ import annotations
 
-import os
-from collections.abc import Mapping, Sequence
-from pathlib import Path
+from collections.abc import Sequence
 
 import numpy as np
-from matplotlib.figure import Figure
 
-__all__ = ["ROVING_PREFIX", "campaign_psd_figures", "observability_flags", "plot_campaign_psds"]
+__all__ = ["ROVING_PREFIX", "observability_flags"]
 
 #: Prefix of the roving rows of the demo's VAF table (``"roving x"``).
 ROVING_PREFIX = "roving "
@@ -107,81 +103,3 @@ def observability_flags(
             "a low VAF here is not explained by a mode the reference pool misses."
         )
     return flagged, reason
-
-
-def campaign_psd_figures(psds: Mapping) -> dict[str, Figure]:
-    """PSD figures of a campaign by file stem: ``psd_<phase>_reference`` and
-    ``psd_<phase>_roving`` per phase.
-
-    Parameters
-    ----------
-    psds : mapping of (position, phase) to ExperimentPSD
-        E.g. :attr:`cvip_sim.viz.campaign.CampaignLogger.psds`.
-
-    Returns
-    -------
-    dict of str to Figure
-
-    Raises
-    ------
-    ValueError
-        If ``psds`` is empty.
-
-    Notes
-    -----
-    The reference figure shows the mean PSD over the phase's experiments (the reference
-    sensors do not move); the roving figure has one panel per roving channel, titled by
-    the channel, and one curve per position, each labelled ``pos <k>``.
-    """
-    from cvip_sim.viz.campaign import reference_psds
-    from cvip_sim.viz.plots import plot_psd
-
-    if not psds:
-        raise ValueError("psds is empty: no experiment to plot")
-    figures = {}
-    for phase, (freqs, ref, names, units) in reference_psds(psds).items():
-        runs = [(pos, p) for (pos, ph), p in sorted(psds.items()) if ph == phase]
-        figures[f"psd_{phase}_reference"] = plot_psd(
-            freqs,
-            ref,
-            names,
-            units,
-            data_label=f"mean of {len(runs)} experiments",
-            title=f"Reference pool, phase {phase}",
-        )
-        if not runs[0][1].roving.shape[1]:
-            continue
-        (pos0, first), rest = runs[0], runs[1:]
-        figures[f"psd_{phase}_roving"] = plot_psd(
-            first.freqs,
-            first.roving,
-            [f"roving {n}" for n in first.rov_names],
-            first.rov_units,
-            models={f"pos {pos}": p.roving for pos, p in rest},
-            data_label=f"pos {pos0}",
-            title=f"Roving triad, phase {phase}: one curve per position",
-        )
-    return figures
-
-
-def plot_campaign_psds(psds: Mapping, out_dir: str | os.PathLike[str]) -> list[Path]:
-    """Write the figures of :func:`campaign_psd_figures` as ``<stem>.png`` into ``out_dir``.
-
-    Returns
-    -------
-    list of Path
-        The files written.
-
-    Raises
-    ------
-    ValueError
-        If ``psds`` is empty.
-    FileNotFoundError
-        If ``out_dir`` is not a directory.
-    """
-    from cvip_sim.viz.plots import save
-
-    out_dir = Path(out_dir)
-    if not out_dir.is_dir():
-        raise FileNotFoundError(f"out_dir is not a directory: {out_dir}")
-    return [save(fig, out_dir / f"{stem}.png") for stem, fig in campaign_psd_figures(psds).items()]
