@@ -1,12 +1,16 @@
 """Refinement (:func:`ident.refine.refine_roving`) next to the unrefined identification.
 
 Issue 16's acceptance: a thesis-scale model (J = 13, n = 60, m = 6, l0 = 6, lj = 3,
-40 s per experiment) refined in under 5 minutes on 2 cores. The defaults are that size;
-the finite-difference Jacobian is held as a sparse matrix whose ``A`` and ``B`` columns
-are dense, so its memory is printed first and a run above ``--max-gb`` is refused.
+40 s per experiment) refined in under 5 minutes on 2 cores. The defaults are that size
+and ``--method gauss-newton`` (analytic normal equations, :mod:`ident.refine_gn`,
+memory ``p^2``). With ``--method trf`` the finite-difference Jacobian is held as a
+sparse matrix whose ``A`` and ``B`` columns are dense, so its memory is printed first
+and a run above ``--max-gb`` is refused (15.7 GB at thesis scale).
 
     .venv/bin/python benchmarks/bench_refine.py                       # thesis scale
     .venv/bin/python benchmarks/bench_refine.py -J 4 -n 12 -m 3 --l0 3 --lj 2 --seconds 4
+    .venv/bin/python benchmarks/bench_refine.py -J 4 -n 12 -m 3 --l0 3 --lj 2 --seconds 4 \
+        --method both       # both methods on the same data, times and costs side by side
 
 Prints the time of ``identify_roving`` (the baseline, same process), of the refinement,
 their ratio, and the lowest/mean validation VAF before and after.
@@ -52,6 +56,7 @@ def main() -> None:
     p.add_argument("--noise", type=float, default=0.01, help="output noise, relative")
     p.add_argument("--max-nfev", type=int, default=10)
     p.add_argument("--max-gb", type=float, default=4.0, help="refuse larger Jacobians")
+    p.add_argument("--method", choices=["gauss-newton", "trf", "both"], default="gauss-newton")
     args = p.parse_args()
     rng = np.random.default_rng(0)
     lv = args.l0 + args.J * args.lj
@@ -66,7 +71,8 @@ def main() -> None:
         f"{n_samples} samples ({n_train} training): Jacobian {rows} x >= {dense} dense "
         f"columns, >= {gb:.2f} GB"
     )
-    if gb > args.max_gb:
+    methods = ["gauss-newton", "trf"] if args.method == "both" else [args.method]
+    if "trf" in methods and gb > args.max_gb:
         raise SystemExit(
             f"the sparse finite-difference Jacobian needs >= {gb:.1f} GB (> --max-gb "
             f"{args.max_gb}): not run (see ident/refine.py, Jacobian)"
@@ -94,20 +100,23 @@ def main() -> None:
         warnings.simplefilter("ignore")
         model = identify_roving(train, order=args.n, s=s)
     t_ident = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    result = refine_roving(model, train, valid, max_nfev=args.max_nfev)
-    t_refine = time.perf_counter() - t0
     print(f"identify_roving (baseline): {t_ident:.2f} s")
-    print(
-        f"refine_roving: {t_refine:.2f} s = {t_refine / t_ident:.1f} x the baseline, "
-        f"{result.n_parameters} parameters, {result.iterations} iterations, "
-        f"{result.n_evaluations} evaluations ({result.message})"
-    )
-    print(
-        f"validation VAF lowest {result.start_vaf.min():.2f} -> "
-        f"{np.nanmin(result.refined_vaf):.2f} %, mean {result.start_vaf.mean():.2f} -> "
-        f"{np.nanmean(result.refined_vaf):.2f} %; returned {result.returned}: {result.reason}"
-    )
+    for method in methods:
+        t0 = time.perf_counter()
+        result = refine_roving(model, train, valid, max_nfev=args.max_nfev, method=method)
+        t_refine = time.perf_counter() - t0
+        print(
+            f"refine_roving ({method}): {t_refine:.2f} s = {t_refine / t_ident:.1f} x the "
+            f"baseline, {result.n_parameters} parameters, {result.iterations} iterations, "
+            f"{result.n_evaluations} evaluations ({result.message}), training cost "
+            f"{result.cost_history[0]:.6g} -> {result.cost_history[-1]:.6g}"
+        )
+        print(
+            f"  validation VAF lowest {result.start_vaf.min():.2f} -> "
+            f"{np.nanmin(result.refined_vaf):.2f} %, mean {result.start_vaf.mean():.2f} -> "
+            f"{np.nanmean(result.refined_vaf):.2f} %; returned {result.returned}: "
+            f"{result.reason}"
+        )
 
 
 if __name__ == "__main__":

@@ -30,6 +30,8 @@ residual_analysis, roving_residuals, ResidualAnalysis
     Whiteness and input-independence tests of residuals (MATLAB ``resid``).
 refine_roving, RefinementResult
     Prediction-error (or simulation-error) refinement of a roving model by least squares.
+refinement_uncertainty, frequency_response_bands, modal_uncertainty
+    Covariance of the refined parameters, confidence bands on |G| and phase, modes with std.
 save_roving_model, load_roving_model, load_roving_file
     A RovingModel to ``.npz`` and back, with everything it recorded and its preprocessing.
 """
@@ -75,6 +77,14 @@ from ident.roving_file import (
 )
 from ident.shift import StabilityWarning, ac_from_observability
 from ident.simulate import estimate_x0, lsim, vaf, vaf_table
+from ident.uncertainty import (
+    FrequencyResponseBands,
+    ModalUncertainty,
+    RefinementUncertainty,
+    frequency_response_bands,
+    modal_uncertainty,
+    refinement_uncertainty,
+)
 from ident.validation import compare_frequency_response, compare_roving_model, fit_percent
 
 __version__ = "0.1.0"
@@ -83,15 +93,18 @@ __all__ = [
     "CompressedData",
     "CompressionWarning",
     "ExperimentPredictor",
+    "FrequencyResponseBands",
     "InnovationModel",
     "KalmanGainWarning",
     "MergeBasis",
     "MergeResult",
+    "ModalUncertainty",
     "ObservabilityCheck",
     "OrderScan",
     "PoMoespResult",
     "ReferenceObservabilityWarning",
     "RefinementResult",
+    "RefinementUncertainty",
     "ResidualAnalysis",
     "RovingExperiment",
     "RovingModel",
@@ -112,6 +125,7 @@ __all__ = [
     "compress",
     "estimate_x0",
     "fit_percent",
+    "frequency_response_bands",
     "global_obsv_permutation",
     "hankel_gramian",
     "identify_innovation",
@@ -120,8 +134,10 @@ __all__ = [
     "load_roving_model",
     "lsim",
     "merge",
+    "modal_uncertainty",
     "po_moesp",
     "refine_roving",
+    "refinement_uncertainty",
     "residual_analysis",
     "roving_residuals",
     "roving_singular_values",

@@ -144,3 +144,127 @@ def test_bad_input_is_named():
     foreign = dataclasses.replace(valid[0], position=99)
     with pytest.raises(ValueError, match=r"valid has positions \[99\]"):
         refine_roving(model, train, [foreign])
+
+
+def test_the_optimum_holds_the_jacobian_and_residuals_at_the_refined_parameters():
+    # What ident.uncertainty needs: theta, dr/dtheta and r at the optimum, in the layout
+    # of RefinementOptimum. Rebuild the weighted residuals from optimum.matrices and
+    # compare with central differences along random directions.
+    from ident import lsim
+
+    _, train, valid, model = _setup(seed=3, noise=0.05)
+    result = refine_roving(model, train, valid, method="trf")
+    opt = result.optimum
+    assert opt is not None and opt.criterion == "simulation"
+    w, v = opt.output_weights, opt.input_weights
+    by_pos = {e.position: e for e in train}
+
+    def residuals(theta):
+        a, b, c, d, x0 = opt.matrices(theta)
+        out = []
+        for j, pos in enumerate(model.positions):
+            e, rows = by_pos[pos], model.output_rows(pos)
+            y = np.hstack([e.y_ref, e.y_rov]) * w[rows]
+            out.append((y - lsim(a, b, c[rows], d[rows], e.u * v, x0[j])).ravel())
+        return np.concatenate(out)
+
+    np.testing.assert_allclose(residuals(opt.theta), opt.residuals, rtol=1e-10, atol=1e-12)
+    assert (
+        opt.jacobian.shape
+        == (opt.residuals.size, opt.theta.size)
+        == (
+            opt.channels.size,
+            result.n_parameters,
+        )
+    )
+    rows0 = model.output_rows(model.positions[0])
+    np.testing.assert_array_equal(opt.channels[: 2 * len(rows0)], np.tile(rows0, 2))
+    rng = np.random.default_rng(0)
+    jac = opt.jacobian.toarray()
+    for _ in range(3):
+        dv = rng.standard_normal(opt.theta.size) * 1e-6 * (1 + np.abs(opt.theta))
+        fd = (residuals(opt.theta + dv) - residuals(opt.theta - dv)) / 2
+        np.testing.assert_allclose(jac @ dv, fd, rtol=0, atol=1e-5 * np.max(np.abs(fd)))
+    # The refined system is the optimum's, weights undone.
+    a, _, c, _, x0 = opt.matrices()
+    np.testing.assert_allclose(result.refined.A, a)
+    np.testing.assert_allclose(result.refined.C, c / w[:, None])
+    np.testing.assert_allclose(result.refined.x0_train, x0)
+
+
+def _weighted_data(opt, model, train):
+    by_pos = {e.position: e for e in train}
+    rows = [model.output_rows(p) for p in model.positions]
+    us = [by_pos[p].u * opt.input_weights for p in model.positions]
+    ys = [
+        np.hstack([by_pos[p].y_ref, by_pos[p].y_rov]) * opt.output_weights[r]
+        for p, r in zip(model.positions, rows, strict=True)
+    ]
+    return us, ys, rows
+
+
+def test_analytic_normal_equations_match_the_finite_difference_jacobian():
+    # ident.refine_gn forms J^T J and J^T r from forward sensitivities per mode without
+    # the Jacobian: against the (FD) Jacobian least_squares kept at the optimum.
+    from ident.refine_gn import normal_equations
+
+    _, train, valid, model = _setup(seed=3, noise=0.05)
+    opt = refine_roving(model, train, valid, method="trf").optimum
+    cost, g, h, meat = normal_equations(opt, opt.theta, *_weighted_data(opt, model, train))
+    jac, r = opt.jacobian.toarray(), opt.residuals
+    assert cost == pytest.approx(0.5 * float(r @ r), rel=1e-12)
+    # Measured: J^T J to 5e-9 of its largest entry (the FD error), J^T r (zero at the
+    # optimum up to the FD error) to 6e-8 in absolute terms.
+    np.testing.assert_allclose(h, jac.T @ jac, rtol=0, atol=1e-7 * np.max(np.abs(h)))
+    np.testing.assert_allclose(g, jac.T @ r, rtol=0, atol=1e-6)
+    # J^T S J, S the mean square of every (experiment, channel) of the residuals.
+    exp = np.repeat(np.arange(len(opt.samples)), np.array(opt.samples) * 3)
+    key = exp * 8 + opt.channels
+    ms = np.bincount(key, r**2) / np.maximum(np.bincount(key), 1)
+    ref = jac.T @ (jac * ms[key][:, None])
+    np.testing.assert_allclose(meat, ref, rtol=0, atol=1e-7 * np.max(np.abs(ref)))
+    # Away from the optimum the gradient is not zero: check it there too.
+    theta = opt.theta + 1e-3 * np.random.default_rng(1).standard_normal(opt.theta.size)
+    _, g1, _, _ = normal_equations(opt, theta, *_weighted_data(opt, model, train))
+    step = 1e-6 * np.random.default_rng(2).standard_normal(opt.theta.size)
+    up = normal_equations(opt, theta + step, *_weighted_data(opt, model, train))[0]
+    down = normal_equations(opt, theta - step, *_weighted_data(opt, model, train))[0]
+    assert g1 @ step == pytest.approx((up - down) / 2, rel=1e-5)
+
+
+def test_gauss_newton_method_finds_the_optimum_of_trf():
+    truth, train, valid, model = _setup()
+    a, b, c, d = truth
+    start = _with_system(model, 1.01 * a, b, c, d)
+    result = refine_roving(start, train, valid, method="gauss-newton")
+    assert result.returned == "refined"
+    # Noise-free: cost 12.3 -> 1.3e-25 in 6 iterations, Markov error 3e-15.
+    assert result.cost_history[-1] < 1e-12 * result.cost_history[0]
+    assert _markov_error(result.model, truth) < 1e-8
+    assert result.optimum.jacobian is None and result.iterations >= 1
+    _, train, valid, model = _setup(seed=3, noise=0.05)
+    trf = refine_roving(model, train, valid, method="trf")
+    gn = refine_roving(model, train, valid, method="gauss-newton")
+    # Same minimum (measured 6.50038784557 and 6.50038784361).
+    assert gn.cost_history[-1] == pytest.approx(trf.cost_history[-1], rel=1e-8)
+    assert gn.cost_history[-1] < gn.cost_history[0]
+    ref = trf.refined
+    assert _markov_error(gn.refined, (ref.A, ref.B, ref.C, ref.D)) < 1e-4
+
+
+def test_method_is_checked():
+    _, train, valid, model = _setup(n_samples=300)
+    with pytest.raises(ValueError, match="method must be one of"):
+        refine_roving(model, train, valid, method="lm")
+    with pytest.raises(ValueError, match="method 'gauss-newton' needs criterion 'simulation'"):
+        refine_roving(model, train, valid, method="gauss-newton", criterion="prediction")
+
+
+def test_the_default_method_is_gauss_newton_for_simulation_and_trf_for_prediction():
+    # "auto": the analytic normal equations where they exist (same minimum, faster, the
+    # only one that fits the thesis scale), least_squares for the prediction error.
+    _, train, valid, model = _setup(n_samples=600)
+    sim = refine_roving(model, train, valid, max_nfev=3).optimum
+    assert sim.jacobian is None and sim.gram is not None
+    pred = refine_roving(model, train, valid, criterion="prediction", max_nfev=3).optimum
+    assert pred.jacobian is not None

@@ -23,6 +23,7 @@ Examples
     cvip-sim identify campaign.h5 --order 60 -s 150
     cvip-sim identify campaign.h5 --order 60 -s 150 --merge Ia --base 3 --bd regression
     cvip-sim identify poc.h5 --order 11 -s 75 --phase voice_coil --out model.npz
+    cvip-sim identify poc.h5 --order 11 -s 75 --refine --uncertainty   # modes with std
 """
 
 from __future__ import annotations
@@ -139,6 +140,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="error minimised by --refine: simulation (default) or one-step prediction "
         "(Kalman gains of the start kept fixed; about 20x slower)",
     )
+    p.add_argument(
+        "--refine-method",
+        choices=["auto", "trf", "gauss-newton"],
+        default="auto",
+        help="--refine's optimiser: auto (default: gauss-newton for the simulation error, "
+        "trf for prediction), trf (finite-difference Jacobian) or gauss-newton (analytic "
+        "normal equations, memory p^2: thesis-scale models; simulation error only)",
+    )
+    p.add_argument(
+        "--uncertainty",
+        action="store_true",
+        help="with --refine: print the refined model's modes (natural frequency, damping) "
+        "with standard deviations from the Jacobian at the optimum (ident.uncertainty)",
+    )
     p.add_argument("--out", metavar="FILE", help="write the model to this .npz file")
     p.add_argument(
         "--stabilisation-plot",
@@ -165,6 +180,8 @@ def run(args: argparse.Namespace) -> int:
     from ident import identify_roving
     from ident.data import load_campaign
 
+    if args.uncertainty and not args.refine:
+        raise ValueError("--uncertainty needs --refine (it is taken at the refined optimum)")
     if not 0 < args.train_fraction < 1:
         raise ValueError(f"--train-fraction must be in (0, 1), got {args.train_fraction}")
     if args.out:  # before the identification, not after it
@@ -235,9 +252,13 @@ def run(args: argparse.Namespace) -> int:
     if args.refine:
         from ident.refine import refine_roving
 
-        refinement = refine_roving(model, train, valid, criterion=args.refine_criterion)
+        refinement = refine_roving(
+            model, train, valid, criterion=args.refine_criterion, method=args.refine_method
+        )
         print(refinement.summary())
         print()
+        if args.uncertainty:
+            print_modes(refinement)
         model = refinement.model
     failed = None
     try:
@@ -252,6 +273,21 @@ def run(args: argparse.Namespace) -> int:
         print(f"error: validation failed: {failed}", file=sys.stderr)
         return 1
     return 0
+
+
+def print_modes(refinement) -> None:
+    """The refined optimum's modes with standard deviations, or why there are none."""
+    from ident.uncertainty import modal_uncertainty, refinement_uncertainty
+
+    try:
+        modes = modal_uncertainty(refinement_uncertainty(refinement))
+    except ValueError as exc:  # no optimum: the refinement could not run
+        print(f"no uncertainty: {exc}\n")
+        return
+    note = "" if refinement.returned == "refined" else " (not the returned model)"
+    print(f"modes of the refined optimum{note}, first-order standard deviations")
+    print(modes.table())
+    print()
 
 
 def print_validation(model, valid, campaign, args, history) -> None:
