@@ -110,12 +110,12 @@ def test_linear_model_reproduces_the_cold_plate_psd_within_3_db():
     f = np.geomspace(*BAND, 400)
     db = reproduction_db(lin, cvc, g_n, f, u=U, y=Y)
     worst = np.max(np.abs(db), axis=0)
-    # measured 0.70 / 1.32 / 2.31 dB behind the default Butterworth chain (causal floor at
-    # 5 Hz on z: 1.97 dB; 0.95 / 0.78 / 1.54 dB behind the FIR chain with its aliasing)
+    # measured 0.55 / 0.36 / 1.08 dB behind the default Butterworth chain (the plant of
+    # issue 17 with epsilon_2 = 3.2e-3; the previous plant 0.70 / 1.32 / 2.31 dB)
     assert np.all(worst < 2.5), worst
     rms = coil_rms(cvc)
     limit = PlatformParams().voice_coils.current_range[1]
-    assert np.all(rms < limit / 10), rms  # measured 0.064 / 0.047 / 0.093 A
+    assert np.all(rms < limit / 10), rms  # measured 0.121 / 0.114 / 0.113 A
 
 
 def pointwise_optimum_db(
@@ -134,7 +134,7 @@ def pointwise_optimum_db(
 
 def test_the_non_causal_filter_reproduces_the_spectrum_on_the_real_plant():
     # The two-sided C_vc is the pointwise optimum P (P^H P + W^H W)^-1 P^H G_n as a
-    # system: measured 0.18 / 0.18 / 0.17 dB worst on x / y / z (the effort weight's
+    # system: measured 0.18 / 0.14 / 0.36 dB worst on x / y / z (the effort weight's
     # floor), within 1e-6 dB of the pointwise optimum, with 1 and 2 BLAS threads; 96 + 85
     # states, 0.3 s. It was 57-61 dB off while minimal_realization used one rank threshold
     # for a coupling matrix 1e8 times larger than A; then 2.9-6.5 dB at the 228 Hz table
@@ -176,8 +176,8 @@ def test_mujoco_table_reproduces_the_cold_plate_psd_within_3_db():
     acc = rec.cold_plate_acc[1000:, 3:6]
     db = welch_db(acc - acc.mean(axis=0), g_n, plant.control_rate)
     worst = np.max(np.abs(db), axis=0)
-    # measured 1.41 / 1.55 / 2.27 dB behind the default Butterworth chain (FIR chain with
-    # the old weights: 1.18 / 1.52 / 1.88; the old design
+    # measured 1.19 / 1.05 / 1.40 dB behind the default Butterworth chain (the previous
+    # plant 1.41 / 1.55 / 2.27; FIR chain with the old weights: 1.18 / 1.52 / 1.88; the old design
     # 10.0 / 8.5 / 5.2 on 40 s): the linear model's 2.3 dB at 5 Hz plus the scatter of
     # 300 segments
     assert np.all(worst < 3.0), worst

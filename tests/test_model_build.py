@@ -43,7 +43,9 @@ def test_contract_names_and_sizes():
 
 
 def test_values_come_from_params_not_the_xml():
-    p = PlatformParams()
+    # Scatter off: the model's values are then exactly the parameters (scatter multiplies
+    # stiffness and gear by seeded factors, tests/test_fidelity.py).
+    p = PlatformParams(scatter=P.ScatterParams.off())
     heavy = replace(p, payload=replace(p.payload, dummy_mass=1.7))
     m = build_model(heavy)
     body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "payload")
@@ -59,23 +61,25 @@ def test_values_come_from_params_not_the_xml():
     np.testing.assert_allclose(m.actuator_ctrlrange[a], p.stacks.voltage_range)
     a = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, "vc_1")
     assert m.actuator_gear[a, 2] == pytest.approx(p.voice_coils.force_constant)
-    tight, loose = build_model(table="tightened"), build_model(table="loose")
+    tight, loose = build_model(p, table="tightened"), build_model(p, table="loose")
     jx = mujoco.mj_name2id(tight, mujoco.mjtObj.mjOBJ_JOINT, "table_x")
     assert tight.jnt_stiffness[jx] == pytest.approx(p.tightened.stiffness[0])
     assert loose.jnt_stiffness[jx] == pytest.approx(p.loose.stiffness[0])
 
 
-def test_voice_coil_directions_are_inclined_towards_the_tangent():
-    p = PlatformParams()
-    m = build_model()
+@pytest.mark.parametrize(("lean", "offset"), [("radial", 0.0), ("tangential", 90.0)])
+def test_voice_coil_directions_are_inclined_as_the_lean_says(lean, offset):
+    p = PlatformParams(scatter=P.ScatterParams.off())
+    p = replace(p, voice_coils=replace(p.voice_coils, lean=lean))
+    m = build_model(p)
     d = mujoco.MjData(m)
     mujoco.mj_forward(m, d)
     beta = math.radians(p.voice_coils.inclination_deg)
     for i, deg in enumerate(p.voice_coils.angles_deg, start=1):
         sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"vc_{i}")
         axis = d.site_xmat[sid].reshape(3, 3)[:, 2]
-        a = math.radians(deg)
-        expected = [-math.sin(a) * math.sin(beta), math.cos(a) * math.sin(beta), math.cos(beta)]
+        a = math.radians(deg + offset)
+        expected = [math.cos(a) * math.sin(beta), math.sin(a) * math.sin(beta), math.cos(beta)]
         np.testing.assert_allclose(axis, expected, atol=1e-12)
 
 
@@ -86,7 +90,8 @@ def test_roving_body_mass_default_and_ideal():
         m = build_model(roving_position=pos)
         b = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "roving_sensor")
         assert b > 0
-        assert m.body_mass[b] == pytest.approx(p.roving_mass)
+        # The sensor carries half of its cable's free length.
+        assert m.body_mass[b] == pytest.approx(p.roving_mass + p.roving.cable_mass)
         assert mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, m.body_parentid[b]) == parent
         d = mujoco.MjData(m)
         mujoco.mj_forward(m, d)
@@ -96,7 +101,7 @@ def test_roving_body_mass_default_and_ideal():
     b = mujoco.mj_name2id(ideal, mujoco.mjtObj.mjOBJ_BODY, "roving_sensor")
     assert ideal.body_mass[b] < 1e-8
     explicit = build_model(roving_position=5, roving_mass=0.03)
-    assert explicit.body_mass[b] == pytest.approx(0.03)
+    assert explicit.body_mass[b] == pytest.approx(0.03 + p.roving.cable_mass)
 
 
 @pytest.mark.parametrize(

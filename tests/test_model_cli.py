@@ -21,8 +21,13 @@ def test_modes_with_roving_sensor_and_ideal(capsys):
     assert main(["modes", "--table", "rigid", "--position", "12", "--ideal"]) == 0
     ideal = capsys.readouterr().out
     assert "position 12 (massless)" in ideal
-    # The heavy sensor lowers the piston mode from 15.99 Hz.
-    assert "15.99" in ideal and "15.99" not in heavy
+
+    # The heavy sensor (and its cable) lowers the piston mode.
+    def piston(text):
+        row = next(line for line in text.splitlines() if "payload z" in line)
+        return float(row.split()[1])
+
+    assert piston(heavy) < piston(ideal) - 0.05
 
 
 @pytest.mark.parametrize(

@@ -61,7 +61,9 @@ def test_tightened_table_modes(tables):
     # "a couple of severe shaker table modes near 225 Hz": the lowest two are horizontal.
     assert np.all((f[:2] > 215.0) & (f[:2] < 235.0))
     assert {tab.labels[i] for i in table_modes[:2]} == {"table x", "table y"}
-    assert np.all(f[2:] > 250.0)
+    # The others lie above the 500 Hz Nyquist frequency of the 1 kHz experiments, which
+    # the anti-alias filters had to suppress (2-2-9).
+    assert np.all(f[2:] > 500.0)
     # The CVIP passive modes hardly move the stiff table.
     piston, tilt = _passive(tab)
     for i in (piston, *tilt):
@@ -101,14 +103,15 @@ def test_discrete_simulation_matches_continuous_modes_below_500_hz(tables, table
 
 
 def test_discrete_check_detects_a_coarse_timestep():
-    """The check is not vacuous: at dt = 2.5e-4 s the table modes near 400 Hz are warped
-    beyond 0.5 %, and the stack modes (omega dt > 2) have no stable discrete match."""
+    """The check is not vacuous: at dt = 2.5e-4 s the table modes at 640-800 Hz are warped
+    beyond 0.5 %, and the stack modes (omega dt > 2) have no stable discrete match. (Below
+    500 Hz only the 225 Hz pair is left, warped 0.13 % at 2.5e-4 s.)"""
     from dataclasses import replace
 
     p = PlatformParams()
     coarse = replace(p, simulation=replace(p.simulation, timestep=2.5e-4))
     tab = modes(build_model(coarse))
-    assert tab.max_relative_error(500.0) > 0.005
+    assert tab.max_relative_error(1000.0) > 0.005
     assert np.isnan(tab.max_relative_error(3000.0))
 
 
@@ -116,7 +119,9 @@ def test_format_lists_modes_and_labels(tables):
     text = tables["tightened"].format(max_freq=500.0)
     assert "payload z" in text and "table x" in text
     assert "1832" not in text  # modes above max_freq are left out
-    assert len(text.splitlines()) == 1 + 9 + 1
+    # Below 500 Hz: piston, the tilt pair and the table's horizontal pair (the other
+    # table modes lie above the Nyquist frequency, thesis 2-2-9).
+    assert len(text.splitlines()) == 1 + 5 + 1
 
 
 def test_free_decay_of_the_piston_mode_matches_its_damping_ratio():
@@ -181,8 +186,13 @@ def test_voice_coils_drive_the_cold_plate_in_x_y_z_invertibly_over_5_to_400_hz()
     freqs = np.geomspace(5.0, 400.0, 300)
     h = _frequency_response(a, b, c, d, m.opt.timestep, freqs, rows, [0, 1, 2])
     cond = np.linalg.cond(h)
-    # Measured: 1.2 below 50 Hz, at most ~20 at the 228 Hz table resonance.
-    assert np.max(cond) < 30.0
+    # Measured (radial coils, scatter on): 6.7 at 5 Hz, at most 118 at the 224 Hz table
+    # resonance. Why larger than with the earlier 400 Hz table piston (1.2 and ~20): the
+    # table's z suspension is now above the Nyquist frequency (800 Hz, thesis 2-2-9), so
+    # it is ~(800 / 225)^2 / 2 ~ 6 times stiffer than the horizontal one, and near the
+    # horizontal pair the resonance (Q ~ 22) multiplies that. The lean does not set it
+    # (tangential coils: 6.9 and 131).
+    assert np.max(cond) < 150.0
     assert np.min(np.linalg.svd(h, compute_uv=False)) > 1e-4  # (m/s^2)/A at 5 Hz
 
 

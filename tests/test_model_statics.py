@@ -16,9 +16,12 @@ import pytest
 
 from cvip_sim.sim.geometry import mount_geometry, mount_local_frame
 from cvip_sim.sim.model import build_model, equilibrium_state, sensor_slices, stack_forces
-from cvip_sim.sim.params import STANDARD_GRAVITY, PlatformParams
+from cvip_sim.sim.params import STANDARD_GRAVITY, PlatformParams, ScatterParams
 
 G = STANDARD_GRAVITY
+#: The exactly symmetric rig: the statics below are exact only without scatter (the
+#: scattered rig tilts by ~1e-7 rad at rest and its stacks share the load unequally).
+EXACT = PlatformParams(scatter=ScatterParams.off())
 
 
 def _qpos(model, data, joint):
@@ -28,8 +31,8 @@ def _qpos(model, data, joint):
 def test_static_sag_is_mg_over_k():
     """Rigid table: the ring sags by (m_ring + m_payload) g / (3 k) on the passive layer,
     the payload by m_payload g / (3 k_stack) on the stacks."""
-    p = PlatformParams()
-    m = build_model(table="rigid")
+    p = EXACT
+    m = build_model(p, table="rigid")
     d = equilibrium_state(m)
     sag_ring = -(p.ring.mass + p.payload.mass) * G / p.passive_layer.piston_stiffness
     sag_stack = -p.payload.mass * G / (3 * p.stacks.stiffness)
@@ -41,7 +44,7 @@ def test_static_sag_is_mg_over_k():
 
 def test_accelerometers_at_rest_read_g_in_their_own_frame():
     for table in ("tightened", "loose", "rigid"):
-        m = build_model(table=table)
+        m = build_model(EXACT, table=table)
         d = equilibrium_state(m)
         sl = sensor_slices(m)
         # The rim mounts are rotated about z only, so they read (0, 0, g) as well.
@@ -92,8 +95,8 @@ def test_rim_mount_frames_follow_eq_2_79():
 
 
 def test_stack_forces_carry_the_preload_and_the_actuator_force():
-    p = PlatformParams()
-    m = build_model(table="rigid")
+    p = EXACT
+    m = build_model(p, table="rigid")
     d = equilibrium_state(m)
     f0 = stack_forces(m, d.sensordata, d.ctrl)
     np.testing.assert_allclose(f0, p.payload.mass * G / 3, rtol=1e-6)

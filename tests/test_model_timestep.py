@@ -25,11 +25,14 @@ from cvip_sim.sim.model import (
     stack_forces,
 )
 from cvip_sim.sim.modes import mass_damping_stiffness
-from cvip_sim.sim.params import PlatformParams, SimulationParams
+from cvip_sim.sim.params import PlatformParams, ScatterParams, SimulationParams
 from cvip_sim.sim.resources import asset_path
 from cvip_sim.sim.signal_chain import SignalChainConfig
 
-HOLD = PlatformParams(simulation=SimulationParams(piezo_hold_correction=True))
+# Scatter off: the stack constants are then exactly the parameters.
+HOLD = PlatformParams(
+    simulation=SimulationParams(piezo_hold_correction=True), scatter=ScatterParams.off()
+)
 FREQS = np.array([1.0, 5.0, 20.0, 50.0, 100.0, 200.0, 300.0, 400.0, 500.0])
 
 
@@ -123,7 +126,7 @@ def test_hold_term_is_k_dt_over_2_when_asked_and_absent_for_rk4():
     )
     for hold, integrator, lead in cases:
         sim = SimulationParams(timestep=1e-4, integrator=integrator, piezo_hold_correction=hold)
-        m = build_model(PlatformParams(simulation=sim))
+        m = build_model(PlatformParams(simulation=sim, scatter=ScatterParams.off()))
         d = mujoco.MjData(m)  # the force is affine: any state will do (no RK4 statics)
         mujoco.mj_forward(m, d)
         sl = sensor_slices(m)

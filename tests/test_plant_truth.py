@@ -160,9 +160,13 @@ def test_truth_converges_in_the_timestep(sine):
 def test_linearized_truth_reproduces_the_plant():
     """linearize's truth outputs against Plant.run on the same random input.
 
-    Tolerance 1e-4 of each channel's peak: what is left is the finite-difference
-    Jacobians of ``mjd_transitionFD`` (relative ~1e-6) and the plant's second-order
-    nonlinearity at micrometre amplitudes; measured 3.0e-7 .. 3.0e-6.
+    Tolerance 1e-4 of the peak of the channel's kind (angular or linear acceleration of
+    the same body): what is left is the finite-difference Jacobians of
+    ``mjd_transitionFD`` (relative ~1e-6 of the motion) and the plant's second-order
+    nonlinearity at micrometre amplitudes; measured 3.0e-7 .. 3.0e-6. Per kind, not per
+    channel: with radially leaning coils only the manufacturing scatter drives the
+    twist, so alpha_z is ~1e-3 of alpha_x/y and its own peak would turn the same absolute
+    error into 1.8e-4.
     """
     plant = Plant(chain=SignalChainConfig(noise=False, quantisation=False, adc_range=False))
     rng = np.random.default_rng(7)
@@ -174,7 +178,10 @@ def test_linearized_truth_reproduces_the_plant():
     got = np.hstack([rec.cold_plate_acc, rec.poi_acc])
     dev = got - got[0]
     lin = control.forced_response(sys, U=u.T).outputs.T
-    err = np.abs(lin - dev).max(axis=0) / np.abs(dev).max(axis=0)
+    peak = np.abs(dev).max(axis=0)
+    kind = [(n.split("_")[0], n.split("_")[-2]) for n in names]  # (body, "alpha" | "a")
+    scale = np.array([max(p for p, k2 in zip(peak, kind, strict=True) if k2 == k) for k in kind])
+    err = np.abs(lin - dev).max(axis=0) / scale
     assert err.max() < 1e-4, dict(zip(names, err, strict=True))
     np.testing.assert_array_equal(sys.D, 0.0)
 
@@ -219,28 +226,37 @@ def test_truth_moments_branches_agree_bit_for_bit(steps):
     np.testing.assert_allclose(truth_from_moments(q, p, q, rest, steps), 2.5, rtol=1e-14)
 
 
-def test_truth_follows_the_full_rate_line_under_a_piezo_sine():
-    """1 V on the three piezos at 20 Hz: the 20 Hz line of the truth (its one-period delay
-    removed) against that of the 10 kHz step readings, for the POI and the cold plate.
+def test_truth_follows_the_full_rate_line_under_a_sine():
+    """A 20 Hz sine, 1 V on the three piezos for the POI and 0.1 A on the three voice coils
+    for the cold plate: the 20 Hz line of the truth (its one-period delay removed) against
+    that of the 10 kHz step readings.
 
-    Measured: 0.999 and 0.998 of the line; the point sample at the hold's mid-point read
-    3.04 and 9.9 times it (the stacks' staircase ripple, aliased).
+    Measured: 0.2 % off the line for the POI (the point sample at the hold's mid-point
+    read 3.04 times it: the stacks' staircase ripple, aliased), 3.8 % for the cold plate.
+    There the hold's images at 1 kHz -/+ 20 Hz (sinc ~0.02 of the line) ride the table's
+    800 Hz piston, which lifts them ~(980 / 20)^2 over the stiffness-controlled 20 Hz
+    response, and the two-period mean passes ~4e-4 of them folded onto 20 Hz, coherent with
+    the line: ~2-4 %, the physics of a stiff table sampled at 1 kHz, not an estimator
+    error (with the previous 400 Hz piston 0.2 %). Hence 5 % there. The cold plate is
+    driven by the coils: under the piezos its 20 Hz line is only the reaction through the
+    suspension (3.4e-7 m/s^2, 4000 times below the POI's).
     """
     plant = _plant()
     n, f = 2000, 20.0
     t = np.arange(n) / plant.control_rate
-    u = np.zeros((n, 6))
-    u[:, 3:] = np.sin(2 * np.pi * f * t)[:, None]
-    rec = plant.run(u)
     model = plant.model
-    w = ReconstructionStage(plant.chain, np.zeros(model.nu)).process(u)
-    ctrl = np.concatenate([np.zeros((1, model.nu)), w[:-1]])  # S = 1 at dt = 1e-4 s
-    _, sens = mujoco.rollout.rollout(model, mujoco.MjData(model), plant._x0[None], ctrl[None])
-    t_step = np.arange(sens.shape[1]) * model.opt.timestep
-    late, late_k = t_step >= 1.0, t >= 1.0
     wT = 2 * np.pi * f / plant.control_rate
-    for name in ("poi", "cold_plate"):
+    cases = (("poi", slice(3, 6), 1.0, 0.02), ("cold_plate", slice(0, 3), 0.1, 0.05))
+    for name, cols, amp, tol in cases:
+        u = np.zeros((n, 6))
+        u[:, cols] = amp * np.sin(2 * np.pi * f * t)[:, None]
+        rec = plant.run(u)
+        w = ReconstructionStage(plant.chain, np.zeros(model.nu)).process(u)
+        ctrl = np.concatenate([np.zeros((1, model.nu)), w[:-1]])  # S = 1 at dt = 1e-4 s
+        _, sens = mujoco.rollout.rollout(model, mujoco.MjData(model), plant._x0[None], ctrl[None])
+        t_step = np.arange(sens.shape[1]) * model.opt.timestep
+        late, late_k = t_step >= 1.0, t >= 1.0
         col = plant._truth_index[name][5]
         line = _phasor_at(t_step[late], sens[0, late, col], f)
         got = _phasor_at(t[late_k], getattr(rec, f"{name}_acc")[late_k, 5], f) * np.exp(1j * wT)
-        assert abs(got - line) < 0.02 * abs(line), (name, got, line)
+        assert abs(got - line) < tol * abs(line), (name, got, line)

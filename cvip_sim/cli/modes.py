@@ -7,7 +7,8 @@ Examples
     cvip-sim modes                         # tightened table, no roving sensor
     cvip-sim modes --table loose --max-freq 100
     cvip-sim modes --position 12           # roving sensor (1 % of the moving mass) at 12
-    cvip-sim modes --position 12 --ideal   # ... massless
+    cvip-sim modes --position 12 --ideal   # ... massless and cable-free
+    cvip-sim modes --sample-rate 2000      # mark the modes below 1 kHz as in band
 """
 
 from __future__ import annotations
@@ -53,6 +54,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="HZ",
         help="list modes up to HZ only",
     )
+    parser.add_argument(
+        "--sample-rate",
+        type=float,
+        default=1000.0,
+        metavar="HZ",
+        help="experiment sample rate: marks the modes below its Nyquist frequency as in "
+        "band (default 1000, thesis 2-2-9)",
+    )
     parser.set_defaults(func=run)
 
 
@@ -65,6 +74,8 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError("--ideal needs --position (without a roving sensor there is no mass)")
     if args.max_freq is not None and not args.max_freq > 0:
         raise ValueError(f"--max-freq must be > 0, got {args.max_freq}")
+    if not args.sample_rate > 0:
+        raise ValueError(f"--sample-rate must be > 0, got {args.sample_rate}")
     model = build_model(
         table=args.table,
         roving_position=args.position,
@@ -74,5 +85,5 @@ def run(args: argparse.Namespace) -> int:
     if args.ideal:
         sensor += " (massless)"
     print(f"table: {args.table}; roving sensor: {sensor}")
-    print(modes(model).format(args.max_freq))
+    print(modes(model).format(args.max_freq, nyquist_hz=0.5 * args.sample_rate))
     return 0

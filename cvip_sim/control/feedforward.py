@@ -37,24 +37,22 @@ acceleration PSD within 3 dB of ``|G_n|^2`` over 5-400 Hz. With white ``s`` only
 reproduces ``|G_n|^2 (sigma^2 / (sigma^2 + |w|^2))^2``.
 
 * The table is stiff: over the whole band the smallest singular value of ``P_st,vc``
-  follows the second difference, ``sigma_min ~ 0.057 sin^2(pi f T)`` of its peak gain
-  (1.4e-5 of it at 5 Hz, 0.17 at 400 Hz). A flat weight must therefore sit below 1e-5 of
-  the peak to leave 5 Hz alone (1e-4, the old default, flattens 5 Hz by 31-34 dB on this
-  plant; 1e-5 still by 2.6-3.5 dB), and from about 3e-6 down the spectral
-  factorisation's Riccati equation has no numerically stabilising solution any more
-  (scipy's ordered QZ gives up at 1e-6 and 3e-6, not at 2e-6).
-* The second-difference term has the plant's own shape: ``epsilon_2 = 8.6e-3`` (0.15 of
-  ``sigma_min``) costs 0.2 dB across the band and keeps the factorisation away from the
-  cheap-control limit ``R = eps^2 I``. The DC weight is 1e-5 at ``z = 1``, and behind
-  ``L^2`` with a 0.5 Hz corner it is down to 1e-7 at 5 Hz. Result on the linear model
-  behind the default Butterworth chain: 0.70 / 1.32 / 2.31 dB worst on x / y / z (5 Hz
-  is the worst bin of z; the causal floor there is 1.97 dB even for vanishing weights,
-  the non-causal optimum 0.29 dB), voice-coil currents 64 / 47 / 93 mA RMS against the
-  2 A range (a 0.2 Hz corner gives 2.11 dB for 108 / 86 / 165 mA); MuJoCo, 16 s: 1.41 /
-  1.55 / 2.27 dB. The FIR chain's hold
-  images aliased onto the band and made the table's low-frequency response look larger,
-  so there 1e-4 sufficed (0.95 / 0.78 / 1.54 dB, 34 / 22 / 46 mA); behind the
-  Butterworth chain it leaves z 3.17 dB low at 5 Hz (MuJoCo 2.96 dB).
+  follows the second difference, ``sigma_min ~ 0.021 sin^2(pi f T)`` of its peak gain
+  (5e-6 of it at 5 Hz; 0.016-0.03 around the 224 Hz table pair; with the radially leaning
+  coils and the stiffer non-horizontal table of issue 17, 0.057 before). A flat weight
+  must therefore sit well below 1e-5 of the peak to leave 5 Hz alone (1e-4 flattens 5 Hz
+  by more than 20 dB), and from about 3e-6 down the spectral factorisation's Riccati
+  equation has no numerically stabilising solution any more (scipy's ordered QZ gives up
+  at 1e-6 and 3e-6, not at 2e-6).
+* The second-difference term has the plant's own shape: ``epsilon_2 = 3.2e-3`` (0.15 of
+  the ``sigma_min`` coefficient, as 8.6e-3 was of the previous plant's 0.057) keeps the
+  factorisation away from the cheap-control limit ``R = eps^2 I``; 8.6e-3 on this plant
+  costs 2.3 dB on z at 241 Hz. The DC weight is 1e-5 at ``z = 1``, and behind ``L^2``
+  with a 0.5 Hz corner it is down to 1e-7 at 5 Hz. Result on the linear model behind the
+  default Butterworth chain: 0.55 / 0.36 / 1.08 dB worst on x / y / z, the non-causal
+  filter 0.18 / 0.14 / 0.36 dB, voice-coil currents 121 / 114 / 113 mA RMS against the
+  2 A range; MuJoCo, 16 s: 1.19 / 1.05 / 1.40 dB. (The previous plant, 8.6e-3: 0.70 /
+  1.32 / 2.31 dB, 64 / 47 / 93 mA, MuJoCo 1.41 / 1.55 / 2.27 dB.)
 * The coils reach the table through about two samples of chain delay (reconstruction and
   anti-alias filters, DA latency) and a pair of transmission zeros outside the unit circle
   (``|z| = 1.46``, near 257 Hz). With ``delay = 0`` the first Markov parameters of ``G_n``
@@ -117,7 +115,7 @@ EFFORT_WEIGHT: float = 1e-5
 #: Corner of the low-pass ``L`` that confines ``epsilon_0`` to below the band, Hz.
 EFFORT_CORNER_HZ: float | None = 0.5
 #: Second-difference effort weight ``epsilon_2``, relative to the plant's peak gain.
-EFFORT_WEIGHT_D2: float = 8.6e-3
+EFFORT_WEIGHT_D2: float = 3.2e-3
 #: Samples of lag the causal filter needs to reproduce ``G_n``'s spectrum (the default
 #: ``delay`` of :func:`shaker_feedforward`; 0 is Eq. 3-2 as written).
 DELAY: int = 16

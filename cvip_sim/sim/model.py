@@ -61,6 +61,14 @@ def _quat_z(angle: float) -> list[float]:
     return [math.cos(0.5 * angle), 0.0, 0.0, math.sin(0.5 * angle)]
 
 
+def _rot(axis: str, angle: float) -> np.ndarray:
+    """Rotation matrix by ``angle`` (rad) about the world ``axis`` ("y" or "z")."""
+    c, s = math.cos(angle), math.sin(angle)
+    if axis == "z":
+        return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
 def _rot_to_quat(rot: np.ndarray) -> np.ndarray:
     quat = np.zeros(4)
     mujoco.mju_mat2Quat(quat, np.ascontiguousarray(rot, dtype=float).ravel())
@@ -149,35 +157,35 @@ def build_spec(
     tb = p.table
     _set_body(spec.body("table"), tb.mass, tb.inertia, [0.0, 0.0, tb.com_height])
     _cylinder(spec, "table_top", tb.radius, tb.thickness, tb.com_height)
+    sc = p.scatter.draws()
     if table == "rigid":
         for name in _TABLE_JOINTS:
             spec.delete(spec.joint(name))
     else:
         susp = p.tightened if table == "tightened" else p.loose
-        for name, k, c in zip(_TABLE_JOINTS, susp.stiffness, susp.damping, strict=True):
-            _set_joint(spec, name, k, c, [0.0, 0.0, tb.com_height])
+        centre = [*sc.elastic_centre, tb.com_height]
+        for name, k, c, f in zip(
+            _TABLE_JOINTS, susp.stiffness, susp.damping, sc.suspension_factors, strict=True
+        ):
+            _set_joint(spec, name, k * f, c * f, centre)
 
     vc = p.voice_coils
-    beta = math.radians(vc.inclination_deg)
+    directions = vc.directions()
     for i, deg in enumerate(vc.angles_deg, start=1):
-        a = math.radians(deg)
+        a = math.radians(deg + sc.coil_angles_deg[i - 1])
+        r = vc.radius + sc.coil_radii[i - 1]
         site = spec.site(f"vc_{i}")
-        site.pos = [vc.radius * math.cos(a), vc.radius * math.sin(a), vc.attach_height]
-        # z axis of the site = cos(b) e_z + sin(b) t, t = (-sin a, cos a, 0): rotate the
-        # frame by a about z, then by -b about the local x (radial) axis.
-        rot_z = np.array(
-            [[math.cos(a), -math.sin(a), 0], [math.sin(a), math.cos(a), 0], [0, 0, 1.0]]
+        site.pos = [r * math.cos(a), r * math.sin(a), vc.attach_height]
+        # The site's z axis is the line of action d (VoiceCoilParams.directions), turned
+        # with the coil's azimuth scatter and tipped by its inclination scatter.
+        d = np.asarray(directions[i - 1])
+        tilt = math.atan2(math.hypot(d[0], d[1]), d[2]) + math.radians(
+            sc.coil_inclinations_deg[i - 1]
         )
-        rot_x = np.array(
-            [
-                [1.0, 0, 0],
-                [0, math.cos(-beta), -math.sin(-beta)],
-                [0, math.sin(-beta), math.cos(-beta)],
-            ]
-        )
-        site.quat = _rot_to_quat(rot_z @ rot_x)
+        phi = math.atan2(d[1], d[0]) + math.radians(sc.coil_angles_deg[i - 1])
+        site.quat = _rot_to_quat(_rot("z", phi) @ _rot("y", tilt))
         act = spec.actuator(f"vc_{i}")
-        act.gear = [0.0, 0.0, vc.force_constant, 0.0, 0.0, 0.0]
+        act.gear = [0.0, 0.0, vc.force_constant * sc.coil_factors[i - 1], 0.0, 0.0, 0.0]
         act.ctrlrange = list(vc.current_range)
         act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
 
@@ -203,9 +211,10 @@ def build_spec(
     ring.pos = [0.0, 0.0, h["spring_plane"] - h["pedestal_bottom"]]
     _set_body(ring, rg.mass, rg.inertia, [0.0, 0.0, 0.5 * rg.thickness])
     _cylinder(spec, "ring", rg.radius, rg.thickness, 0.5 * rg.thickness)
-    _set_joint(spec, "ring_z", pl.piston_stiffness, pl.piston_damping, [0, 0, 0])
-    _set_joint(spec, "ring_rx", pl.tilt_stiffness, pl.tilt_damping, [0, 0, 0])
-    _set_joint(spec, "ring_ry", pl.tilt_stiffness, pl.tilt_damping, [0, 0, 0])
+    fz, frx, fry = sc.passive_factors
+    _set_joint(spec, "ring_z", pl.piston_stiffness * fz, pl.piston_damping * fz, [0, 0, 0])
+    _set_joint(spec, "ring_rx", pl.tilt_stiffness * frx, pl.tilt_damping * frx, [0, 0, 0])
+    _set_joint(spec, "ring_ry", pl.tilt_stiffness * fry, pl.tilt_damping * fry, [0, 0, 0])
     for i, deg in enumerate(pl.angles_deg, start=1):
         a = math.radians(deg)
         spec.site(f"spring_{i}").pos = [pl.radius * math.cos(a), pl.radius * math.sin(a), 0.0]
@@ -229,16 +238,18 @@ def build_spec(
         _set_joint(spec, name, *lateral[name], [0, 0, 0])
     spec.site("poi").pos = [0.0, 0.0, h["poi"] - h["payload_frame"]]
     for i, deg in enumerate(st.angles_deg, start=1):
-        a = math.radians(deg)
-        xy = [st.radius * math.cos(a), st.radius * math.sin(a)]
+        a = math.radians(deg + sc.stack_angles_deg[i - 1])
+        r, f = st.radius + sc.stack_radii[i - 1], sc.stack_factors[i - 1]
+        xy = [r * math.cos(a), r * math.sin(a)]
         spec.site(f"stack_bottom_{i}").pos = [*xy, rg.thickness]
         spec.site(f"stack_top_{i}").pos = [*xy, 0.0]
         tendon = spec.tendon(f"stack_{i}")
-        tendon.stiffness = [st.stiffness, 0.0, 0.0]
-        tendon.damping = [st.damping, 0.0, 0.0]
+        tendon.stiffness = [st.stiffness * f, 0.0, 0.0]
+        tendon.damping = [st.damping * f, 0.0, 0.0]
         tendon.springlength = [st.length, st.length]
         act = spec.actuator(f"pz_{i}")
-        act.gear = [st.force_per_volt, 0.0, 0.0, 0.0, 0.0, 0.0]
+        # Blocked force k d V: a stiffer stack of the same free stroke pushes harder.
+        act.gear = [st.force_per_volt * f, 0.0, 0.0, 0.0, 0.0, 0.0]
         act.ctrlrange = list(st.voltage_range)
         act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
 
@@ -252,6 +263,10 @@ def build_spec(
         body.pos = [pos[0], pos[1], pos[2] - body_z]
         body.quat = _rot_to_quat(rot)
         size = p.roving.size
+        ideal = mass == 0.0
+        if not ideal:
+            mass += p.roving.cable_mass
+            _add_cable(spec, body, pos, p.roving)
         # A massless body would be rejected by the compiler; the ideal case (mass 0) keeps
         # the body for a uniform name set but with a negligible 1e-9 kg.
         m = max(mass, 1e-9)
@@ -266,6 +281,33 @@ def build_spec(
             group=1,
         )
     return spec
+
+
+#: Length of the three cable tendons from the roving sensor to the world, m (any length
+#: well above the motion gives a linear spring-damper; 0.5 m is the cable's scale).
+_CABLE_TENDON_LENGTH = 0.5
+
+
+def _add_cable(spec: mujoco.MjSpec, body, pos, roving) -> None:
+    """The roving sensor's cable: a spring-damper from its measuring point to the world.
+
+    Three spatial tendons from a site at the sensor to world anchors 0.5 m away along
+    +x, +y and +z; each with the cable's stiffness and damping, rest length equal to the
+    built length, so small motion sees an isotropic spring-damper (no preload).
+    """
+    if roving.cable_stiffness == 0.0 and roving.cable_damping == 0.0:
+        return
+    body.add_site(name="roving_cable", pos=[0.0, 0.0, 0.0])
+    for axis, name in enumerate("xyz"):
+        anchor = np.asarray(pos, dtype=float).copy()
+        anchor[axis] += _CABLE_TENDON_LENGTH
+        spec.worldbody.add_site(name=f"roving_cable_{name}", pos=[float(v) for v in anchor])
+        tendon = spec.add_tendon(name=f"roving_cable_{name}")
+        tendon.stiffness = [float(roving.cable_stiffness), 0.0, 0.0]
+        tendon.damping = [float(roving.cable_damping), 0.0, 0.0]
+        tendon.springlength = [_CABLE_TENDON_LENGTH, _CABLE_TENDON_LENGTH]
+        tendon.wrap_site("roving_cable")
+        tendon.wrap_site(f"roving_cable_{name}")
 
 
 def build_model(
@@ -287,7 +329,10 @@ def build_model(
     roving_position : int in 2..14, optional
         Where the roving accelerometer's body is mounted; None: no roving body.
     roving_mass : float, optional
-        Its mass in kg; None: ``params.roving_mass`` (1 % of the moving mass); 0: ideal.
+        Its mass in kg; None: ``params.roving_mass`` (1 % of the moving mass); 0: the
+        ideal sensor, massless and cable-free. Any other value gets the cable of
+        ``params.roving`` too (half its free length's mass on the sensor and the
+        ``roving_cable_x/y/z`` tendons to the world, :func:`_add_cable`).
 
     Returns
     -------

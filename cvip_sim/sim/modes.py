@@ -91,12 +91,28 @@ class ModalTable:
         """Indices of the modes whose dominant motion is ``label``."""
         return np.flatnonzero(np.array(self.labels) == label)
 
-    def format(self, max_freq: float | None = None) -> str:
-        """A printable table (modes up to ``max_freq`` Hz, all by default)."""
+    def in_band(self, nyquist_hz: float) -> np.ndarray:
+        """Boolean mask of the modes below ``nyquist_hz`` (those an identification at
+        twice that rate must model; the anti-alias filters suppress the others)."""
+        if not (np.isfinite(nyquist_hz) and nyquist_hz > 0):
+            raise ValueError(f"nyquist_hz must be a number > 0, got {nyquist_hz!r}")
+        return self.frequencies_hz < nyquist_hz
+
+    def format(self, max_freq: float | None = None, nyquist_hz: float | None = None) -> str:
+        """A printable table (modes up to ``max_freq`` Hz, all by default).
+
+        With ``nyquist_hz`` every mode is marked ``in band`` (below it: the data of an
+        experiment sampled at 2 ``nyquist_hz`` contain it, so the identified model must
+        hold it) or ``above`` (the anti-alias filters suppress it), and a footer says
+        which shaker-table modes are in band (thesis 2-2-9: "a couple of severe shaker
+        table modes near 225 Hz" stay in the model at 1 kHz sampling).
+        """
+        band = "band     " if nyquist_hz is not None else ""
         lines = [
             f"{'#':>3} {'f [Hz]':>10} {'zeta':>7} {'f_d [Hz]':>10} {'err %':>8}  "
-            f"dominant motion (kinetic-energy share)",
+            f"{band}dominant motion (kinetic-energy share)",
         ]
+        inside = self.in_band(nyquist_hz) if nyquist_hz is not None else None
         for i, f in enumerate(self.frequencies_hz):
             if max_freq is not None and f > max_freq:
                 break
@@ -109,10 +125,30 @@ class ModalTable:
             lines.append(
                 f"{i + 1:>3} {f:>10.2f} {self.damping_ratios[i]:>7.4f} "
                 f"{self.discrete_frequencies_hz[i]:>10.2f} {100 * self.relative_errors[i]:>+8.3f}"
-                f"  {self.labels[i]:<12} ({', '.join(parts)})"
+                f"  {_band_mark(inside, i)}{self.labels[i]:<12} ({', '.join(parts)})"
             )
         lines.append(f"discrete check at dt = {self.timestep:g} s: f_d from s = log(z) / dt")
+        if inside is not None:
+            table = [i for i, lab in enumerate(self.labels) if lab.startswith("table")]
+            kept = [
+                f"{self.labels[i]} {self.frequencies_hz[i]:.0f} Hz" for i in table if inside[i]
+            ]
+            lines.append(
+                f"band: below the {nyquist_hz:g} Hz Nyquist frequency of "
+                f"{2 * nyquist_hz:g} Hz sampling, the identified model must hold the mode; "
+                "above it the anti-alias filters suppress it (thesis 2-2-9)."
+            )
+            lines.append(
+                f"table modes in band: {', '.join(kept) if kept else 'none'} "
+                f"({len(table) - len(kept)} of {len(table)} above)"
+            )
         return "\n".join(lines)
+
+
+def _band_mark(inside: np.ndarray | None, i: int) -> str:
+    if inside is None:
+        return ""
+    return "in band  " if inside[i] else "above    "
 
 
 def _net_force(model: mujoco.MjModel, data: mujoco.MjData, qpos, qvel) -> np.ndarray:

@@ -49,6 +49,7 @@ import the parameters from here (``from cvip_sim.sim.params import PlatformParam
 - :mod:`~cvip_sim.sim.params.sensors`: accelerometers, piezo sensor elements, charge
   amplifier, the roving sensor's mass;
 - :mod:`~cvip_sim.sim.params.simulation`: the physics integration settings;
+- :mod:`~cvip_sim.sim.params.scatter`: seeded manufacturing deviations from symmetry;
 - :mod:`~cvip_sim.sim.params.platform`: :class:`PlatformParams`, all of them together.
 """
 
@@ -58,6 +59,7 @@ from cvip_sim.sim.params.base import STANDARD_GRAVITY, cylinder_inertia
 from cvip_sim.sim.params.bodies import PayloadParams, PedestalParams, RingParams, TableParams
 from cvip_sim.sim.params.isolator import PassiveLayerParams, PiezoStackParams
 from cvip_sim.sim.params.platform import PlatformParams
+from cvip_sim.sim.params.scatter import ScatterParams
 from cvip_sim.sim.params.sensors import (
     AccelerometerParams,
     ChargeAmplifierParams,
@@ -80,6 +82,7 @@ __all__ = [
     "PlatformParams",
     "RingParams",
     "RovingSensorParams",
+    "ScatterParams",
     "SimulationParams",
     "SuspensionParams",
     "TableParams",

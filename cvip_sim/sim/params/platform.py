@@ -6,6 +6,7 @@ from dataclasses import dataclass, field, fields
 
 from cvip_sim.sim.params.bodies import PayloadParams, PedestalParams, RingParams, TableParams
 from cvip_sim.sim.params.isolator import PassiveLayerParams, PiezoStackParams, _heights
+from cvip_sim.sim.params.scatter import ScatterParams
 from cvip_sim.sim.params.sensors import (
     AccelerometerParams,
     ChargeAmplifierParams,
@@ -40,6 +41,9 @@ class PlatformParams:
     accelerometer, piezo_sensor, charge_amplifier : sensor parameters.
     roving : :class:`RovingSensorParams`.
     simulation : :class:`SimulationParams`.
+    scatter : :class:`ScatterParams`
+        Manufacturing deviations from the three-fold symmetry (default 1 % stiffness,
+        0.3 mm, 0.5 deg, seed 0; ``ScatterParams.off()`` for the exactly symmetric rig).
 
     Examples
     --------
@@ -62,6 +66,7 @@ class PlatformParams:
     charge_amplifier: ChargeAmplifierParams = field(default_factory=ChargeAmplifierParams)
     roving: RovingSensorParams = field(default_factory=RovingSensorParams)
     simulation: SimulationParams = field(default_factory=SimulationParams)
+    scatter: ScatterParams = field(default_factory=ScatterParams)
 
     def __post_init__(self) -> None:
         expected = {f.name: f.type for f in fields(self)}

@@ -106,7 +106,16 @@ class ChargeAmplifierParams:
 
 @dataclass(frozen=True)
 class RovingSensorParams:
-    """The roving accelerometer's own mass (a body at the mounted position).
+    """The roving accelerometer as the rig had it: its mass and its cable.
+
+    The sensor is a body welded at its mount; its cable runs to the laboratory frame and
+    is modelled as half its free length's mass riding on the sensor plus a spring-damper
+    from the sensor's measuring point to the world (three spatial tendons along the world
+    x, y and z axes, each 0.5 m long: a linear, isotropic spring-damper for small
+    motion; tendon damping is integrated implicitly by ``implicitfast``, and the small
+    stiffness is far from the explicit limit omega dt < 2). ``roving_mass=0`` in
+    :func:`cvip_sim.sim.model.build_model` is the ideal sensor: massless *and*
+    cable-free.
 
     Attributes
     ----------
@@ -114,20 +123,70 @@ class RovingSensorParams:
         0.01: thesis 2-2-9 Step 2, the roving sensor weighs "in the order of magnitude of
         only one percent of the total moving mass"; the default mass is this fraction of
         :attr:`PlatformParams.moving_mass` (6.65 kg -> 0.067 kg, a triax with its mounting
-        block and cable).
+        block; the cable is added by the fields below).
     mass : float or None
         Explicit mass in kg; None (default) uses ``mass_fraction``. 0 is the ideal case.
     size : float
         0.02 m edge of the sensor cube (its inertia, solid cube about its centre, which is
         placed at the mount's measuring point).
+    cable_mass_per_length : float
+        0.03 kg/m (assumption: a shielded four-core IEPE triax cable).
+    cable_free_length : float
+        0.5 m of cable hanging free between the sensor and its first clamp on the
+        laboratory frame (assumption); half of its mass, 7.5 g, moves with the sensor.
+    cable_stiffness : float
+        200 N/m per direction, sensor to laboratory frame (assumption: a bent 0.5 m
+        cable; 5 mm of motion, far more than any here, would pull with 1 N).
+    cable_damping : float
+        2 N s/m per direction (assumption: the cable's internal friction and rubbing).
+
+    Notes
+    -----
+    Calibration against thesis Table 2-2 (all 13 piezo experiments, reference data only,
+    PO-MOESP n = 60, s = 75, IIb, 20 s records, positions 2, 4, 6, 8, 10, 12; the
+    single-experiment fit on each record in brackets). Default sensor: piezo 99-100 %
+    (99-100), reference x 98-99 % (97-99), y 99 % (99-100), z 0-51 % (40-90; 2, 4, 6:
+    39, 16, 0 against 90, 86, 71). Massless, cable-free sensor: piezo 99 %, x 97 %,
+    y 98 %, z 41-44 %. Thesis: piezo 82-99 %, x 67-94 %, y 65-94 %, z 24-79 %. So the
+    model reproduces the z degradation on the table positions, not the x/y one, and no
+    cable of plausible size changes that: 10 N s/m and 500 N/m (five times the default
+    damping) gave the same table to the percent. Why: on the payload (8-14) the sensor
+    with its cable lowers the piston from 15.94 to 15.78 Hz and raises its damping ratio
+    from 0.0100 to 0.0135 (tilts 0.0098 -> 0.013), but the centre triad sees those modes
+    only weakly; on the table (2-7) it lowers the 224.5 Hz horizontal pair by 0.7 %,
+    equally at every position (a translation mode does not feel where a point mass sits
+    on the rim). Shifting that pair by a damping bandwidth (2.2 %) between positions
+    would take a cable of ~3e5 N/m or ~400 N s/m, not a cable. The thesis' rig changed
+    more between experiments than a 1 % point mass can explain (issue 17).
     """
 
     mass_fraction: float = 0.01
     mass: float | None = None
     size: float = 0.02
+    cable_mass_per_length: float = 0.03
+    cable_free_length: float = 0.5
+    cable_stiffness: float = 200.0
+    cable_damping: float = 2.0
 
     def __post_init__(self) -> None:
-        _check_nonnegative(self, "mass_fraction")
+        _check_nonnegative(
+            self,
+            "mass_fraction",
+            "cable_mass_per_length",
+            "cable_free_length",
+            "cable_stiffness",
+            "cable_damping",
+        )
         _check_positive(self, "size")
         if self.mass is not None:
             _check_nonnegative(self, "mass")
+
+    @property
+    def cable_mass(self) -> float:
+        """Cable mass that moves with the sensor (half the free length), kg."""
+        return 0.5 * self.cable_mass_per_length * self.cable_free_length
+
+    @property
+    def has_cable(self) -> bool:
+        """True if the cable adds mass, stiffness or damping."""
+        return max(self.cable_mass, self.cable_stiffness, self.cable_damping) > 0.0

@@ -22,25 +22,31 @@ __all__ = [
     "TABLE_DAMPING_RATIO",
     "TIGHTENED_SUSPENSION",
     "TIGHTENED_TARGET_HZ",
+    "VOICE_COIL_LEANS",
     "SuspensionParams",
     "VoiceCoilParams",
 ]
 
 #: Shaker-table configurations :func:`cvip_sim.sim.model.build_model` accepts.
 TABLE_CONFIGS: tuple[str, ...] = ("tightened", "loose", "rigid")
-#: Tightened table, uncoupled targets (x, y, z, rx, ry, rz), Hz. Thesis 2-2-9: "a couple of
-#: severe shaker table modes near 225 Hz", horizontal ones (their effect on payload z
-#: dominated), the rest "higher". The horizontal suspension couples with the table's
-#: rocking (the supported mass sits above the elastic centre), which lowers the coupled
-#: horizontal pair from the uncoupled 240 Hz to 225 Hz (checked by the modal tests). The
-#: others are assumptions: 400 Hz piston, 330 Hz rocking (372 Hz coupled), 300 Hz twist,
-#: all below 500 Hz so that they appear in the 1 kHz data as the thesis found.
-TIGHTENED_TARGET_HZ = (240.0, 240.0, 400.0, 330.0, 330.0, 300.0)
+#: Tightened table, uncoupled targets (x, y, z, rx, ry, rz), Hz. Thesis 2-2-9: at 1 kHz
+#: sampling "a couple of severe shaker table modes near 225 Hz" are left in the model,
+#: horizontal ones (their effect on payload z dominated), while the anti-alias filters
+#: had to suppress "all resonant modes above the new Nyquist frequency": so the pair is
+#: the only table modes below 500 Hz. The horizontal suspension couples with the table's
+#: rocking (the supported mass sits above the elastic centre), which raises the coupled
+#: horizontal pair from the uncoupled 200 Hz to 224.5 Hz (checked by the modal tests).
+#: The others are assumptions above the 500 Hz Nyquist frequency: 800 Hz piston, 700 Hz
+#: rocking (651 Hz coupled), 650 Hz twist (641 Hz coupled), inside the 5 kHz the thesis
+#: saw at 20 kHz and below the 3.2 kHz stability limit of the 1e-4 s integrator.
+TIGHTENED_TARGET_HZ = (200.0, 200.0, 800.0, 700.0, 700.0, 650.0)
 #: Loose table (leaf spring only), uncoupled targets (x, y, z, rx, ry, rz), Hz: "in the same
 #: frequency band as those of the CVIP 2" (2-2-1); assumption inside 15-40 Hz. The table
 #: and CVIP modes then couple strongly and the coupled modes spread over 14-55 Hz (the
 #: rocking pair is pushed up to ~54 Hz by the payload tilting against the table).
 LOOSE_TARGET_HZ = (18.0, 18.0, 30.0, 22.0, 22.0, 24.0)
+#: Ways the voice coils can lean (:attr:`VoiceCoilParams.lean`).
+VOICE_COIL_LEANS: tuple[str, ...] = ("radial", "tangential", "vertical")
 #: Damping ratio of the table suspension modes (assumption: bolted rods / leaf spring).
 TABLE_DAMPING_RATIO = 0.02
 
@@ -102,17 +108,34 @@ class VoiceCoilParams:
     angles_deg : tuple of 3 float
         90, 210, 330 deg (assumption; any 120 deg pattern works).
     inclination_deg : float
-        45 deg between vertical and tangential. Why: three parallel vertical forces can
-        only produce z, rx and ry, never the horizontal acceleration of the cold plate that
-        the feedforward of thesis 3-1 must reproduce. Tilting each coil towards the
-        tangent t_j = (-sin a_j, cos a_j, 0) gives the force directions
-        d_j = cos(b) e_z + sin(b) t_j; the three t_j span the horizontal plane (their
-        only null combination is equal currents, which the vertical parts pick up), so
-        the 3x3 map from currents to (F_x, F_y, F_z) is invertible, with equal singular
-        values sqrt(3/2) sin(b) (x, y) and sqrt(3) cos(b) (z): b = 45 deg gives a force
-        map of condition number sqrt(2). Equal currents also twist the table (rz), which
-        the stiff suspension resists. The conditioning of the full current-to-cold-plate
+        45 deg between the vertical and each coil's line of action (ignored for
+        ``lean="vertical"``).
+    lean : {"radial", "tangential", "vertical"}
+        Which way the coils lean: the horizontal part of coil j's line of action points
+        along the outward radius r_j = (cos a_j, sin a_j, 0) ("radial"), along the
+        tangent t_j = (-sin a_j, cos a_j, 0) ("tangential"), or the coils push straight up
+        ("vertical"). Default "radial". Why: the thesis gives no coil geometry, only its
+        consequences, and radial lean is the one that fits all three. (1) Correlated
+        currents were needed to move z (2-2-9): with inclined coils, independent currents
+        mostly drive the horizontal plane and only their common part lifts the table.
+        (2) Horizontal table modes near 225 Hz dominate the payload's vertical response
+        (2-2-9). (3) The proof of concept models roving x and y equally well at n = 11
+        (Table 2-6, 96-97 %). Tangential lean fails (3): equal currents then twist the
+        table, and its twist mode, which the centre triad and the axial stack sensors
+        cannot see by the three-fold symmetry, carried 86-91 % of the rim y variance
+        (roving y 16-17 % at n = 11, s = 75, 30 s records; radial: 95-96 %). Vertical
+        coils cannot drive x or y at all, which contradicts (2) and the feedforward of
+        thesis 3-1. The feedforward needs horizontal force; radial lean spans the
+        horizontal plane as the tangential one does (the r_j, like the t_j, sum to zero
+        and span the plane), so the 3x3 current-to-force map (F_x, F_y, F_z) has the
+        same singular values sqrt(3/2) sin(b) (x, y) and sqrt(3) cos(b) (z): b = 45 deg
+        gives condition number sqrt(2) for either lean (checked in
+        tests/test_fidelity.py). The conditioning of the full current-to-cold-plate
         acceleration transfer over 5-400 Hz is tested in tests/test_model_modes.py.
+    lean_azimuths_deg : tuple of 3 float or None
+        Explicit per-coil azimuth of the horizontal part of the line of action, measured
+        from coil j's outward radius towards its tangent (0: radial, 90: tangential);
+        overrides ``lean`` when given (for a measured or deliberately skewed geometry).
     """
 
     force_constant: float = 10.0
@@ -121,9 +144,23 @@ class VoiceCoilParams:
     attach_height: float = -0.030
     angles_deg: tuple[float, float, float] = (90.0, 210.0, 330.0)
     inclination_deg: float = 45.0
+    lean: str = "radial"
+    lean_azimuths_deg: tuple[float, float, float] | None = None
 
     def __post_init__(self) -> None:
         _check_positive(self, "force_constant", "radius")
+        if self.lean not in VOICE_COIL_LEANS:
+            raise ValueError(
+                f"VoiceCoilParams.lean must be one of {VOICE_COIL_LEANS}, got {self.lean!r}"
+            )
+        if self.lean_azimuths_deg is not None and not (
+            len(self.lean_azimuths_deg) == 3
+            and all(math.isfinite(v) for v in self.lean_azimuths_deg)
+        ):
+            raise ValueError(
+                "VoiceCoilParams.lean_azimuths_deg must be None or 3 finite angles in deg, "
+                f"got {self.lean_azimuths_deg!r}"
+            )
         _check_finite(self, "attach_height", "inclination_deg")
         lo, hi = self.current_range
         if not (math.isfinite(lo) and math.isfinite(hi) and lo < 0 < hi):
@@ -131,11 +168,39 @@ class VoiceCoilParams:
                 f"VoiceCoilParams.current_range must be (low < 0 < high), got "
                 f"{self.current_range!r}"
             )
+        if self.is_vertical:
+            return
         if not 0.0 < self.inclination_deg < 90.0:
             raise ValueError(
                 "VoiceCoilParams.inclination_deg must lie strictly between 0 (vertical) and "
-                f"90 (tangential) to drive x, y and z, got {self.inclination_deg!r}"
+                f"90 (horizontal) to drive x, y and z, got {self.inclination_deg!r}"
             )
+
+    @property
+    def is_vertical(self) -> bool:
+        """True when the coils push straight up (``lean="vertical"``, no explicit azimuths)."""
+        return self.lean == "vertical" and self.lean_azimuths_deg is None
+
+    def lean_offsets_deg(self) -> tuple[float, float, float]:
+        """Per-coil azimuth of the horizontal part, from the outward radius, deg."""
+        if self.lean_azimuths_deg is not None:
+            return tuple(float(v) for v in self.lean_azimuths_deg)
+        return (90.0,) * 3 if self.lean == "tangential" else (0.0,) * 3
+
+    def directions(self) -> tuple[tuple[float, float, float], ...]:
+        """Unit line of action of each coil (world frame, positive current).
+
+        Notes
+        -----
+        d_j = cos(b) e_z + sin(b) (cos p_j, sin p_j, 0), p_j = a_j + lean offset_j, with b
+        the inclination (0 for vertical coils) and a_j the coil azimuth.
+        """
+        b = 0.0 if self.is_vertical else math.radians(self.inclination_deg)
+        out = []
+        for a_deg, off in zip(self.angles_deg, self.lean_offsets_deg(), strict=True):
+            p = math.radians(a_deg + off)
+            out.append((math.sin(b) * math.cos(p), math.sin(b) * math.sin(p), math.cos(b)))
+        return tuple(out)
 
 
 def _suspension(
