@@ -10,23 +10,26 @@ mean). Prints:
   against raw ``mj_step(model, data, nstep=R S)`` of the same model (``R S = 10``
   physics steps per control step) under the same inputs (the episode's coil currents,
   the same piezo voltages, one ctrl per control step): the physics without signal
-  chain, task or Python loop. Target: env within 1.25x;
+  chain, task or Python loop. Target: env within 1.6x (moonshot 1.25x). In the same
+  rounds: the per-substep reference path (``PlantBatch(_reference=True)``, numpy
+  ``J``: the implementation before issue 18's item 4, what runs without numba; the
+  same bits);
 - Gymnasium's ``InvertedPendulum-v5`` (a MuJoCo env, 2 physics steps per env step) in
   the same run ("skipped" without ``gymnasium[mujoco]``'s imageio);
-- where one env step's time goes, in microseconds: reconstruction, physics (the
-  ``mj_forward`` / integrator loop, then the per-period triad and truth bookkeeping),
-  the AD side (stack forces and triads, converters, anti-alias FIR), the task (reward
-  ``J``, info, observation, action check);
+- where one env step's time goes, in microseconds: reconstruction, physics (one
+  ``mujoco.rollout`` call, then the per-period triad and truth bookkeeping),
+  the AD side (stack forces and triads, converters, anti-alias filters), the task
+  (reward ``J``, info, observation, action check);
 - 2 and 8 envs: ``gym.make_vec(..., vectorization_mode="sync")`` (``SyncVectorEnv``)
-  against the batched ``IsolationVectorEnv``. Target: 1.6x.
+  against the batched ``IsolationVectorEnv``. Target: 8 copies >= 2.5x.
 
-The two targets pull against each other where threads bring no parallel speed-up (this
-VM's 2 vCPUs run two busy threads at about the speed of one): with ``P`` the physics of
-one copy and ``O`` the rest of an env step, ``n`` synchronous envs cost ``n (P + O)``
-and the batch ``n P + O'`` with ``O' >= O``, so at ``n = 2`` the gain is at most
-``2 (P + O) / (2 P + O)``: 1.6x needs ``O >= 3 P``, while one env within 1.25x of raw
-MuJoCo means ``O <= P / 4`` (then the batch gains at most 1.1x). Every microsecond taken
-off ``O`` speeds up both contenders.
+The two targets pull against each other where threads bring little parallel speed-up
+(this VM's 2 vCPUs run two busy threads at about the speed of one): with ``P`` the
+physics of one copy, ``O`` the rest of an env step and ``s`` the rollout threads'
+speed-up, ``n`` synchronous envs cost ``n (P + O)`` and the batch about ``n P / s + O'``
+(``O'`` shared by the copies), so the batch gains at most ``s (1 + O / P)``: with one
+env within 1.6x of raw MuJoCo (``O <= 0.6 P``), 8 copies reach 2.5x only if ``s >=
+1.56``. Every microsecond taken off ``O`` speeds up both contenders.
 """
 
 from __future__ import annotations
@@ -44,6 +47,7 @@ import envs  # noqa: F401  (registers cvip/Isolation-v0)
 from cvip_sim.sim import batch as batch_module
 from cvip_sim.sim.plant import Plant
 from envs.isolation import IsolationEnv
+from envs.physics import PlantBatch
 from envs.vector import IsolationVectorEnv
 
 Runner = Callable[[int], None]
@@ -162,15 +166,15 @@ def breakdown(plant: Plant, steps: int, repeat: int) -> None:
     env = IsolationEnv(plant=plant)
     ph, core = env.core.physics, env.core
     timer = PieceTimer()
-    timer.wrap(ph, "reconstruct", "reconstruction (FIR, 10 kHz)")
+    timer.wrap(ph, "reconstruct", "reconstruction (10 kHz)")
     timer.wrap(ph, "simulate", "physics + triad/truth bookkeeping")
     timer.wrap(ph, "read", "AD side (read)")
     timer.wrap(ph, "_physical", "  stack forces, triads")
-    timer.wrap(ph._acquisition, "process", "  converters, noise, ADC, anti-alias FIR")
-    timer.wrap(ph, "_result", "  StepResult, truth columns")
+    timer.wrap(ph._acquisition, "process", "  converters, noise, ADC, anti-alias")
+    timer.wrap(ph, "_result", "  StepResult, truth columns (reference path only)")
     timer.wrap_callable_object(core, "j_filter", "  reward J filter")
     truth_moments = batch_module.truth_moments
-    timer.wrap(batch_module, "truth_moments", "  truth moments (in physics)")
+    timer.wrap(batch_module, "truth_moments", "  truth moments (reference path only)")
     total = timer.total
     actions = np.random.default_rng(1).uniform(-1, 1, (steps, 3))
     model, data = plant.model, mujoco.MjData(plant.model)
@@ -195,7 +199,7 @@ def breakdown(plant: Plant, steps: int, repeat: int) -> None:
                 best[key] = min(best.get(key, np.inf), value / steps)
     finally:
         batch_module.truth_moments = truth_moments
-    counted = best["reconstruction (FIR, 10 kHz)"] + best["physics + triad/truth bookkeeping"]
+    counted = best["reconstruction (10 kHz)"] + best["physics + triad/truth bookkeeping"]
     counted += best["AD side (read)"]
     best["task: J, reward, info, obs, checks"] = best["env.step"] - counted
     print("one env step, CPU us (best of rounds):")
@@ -218,6 +222,10 @@ def main() -> None:
     actions = rng.uniform(-1, 1, (1000, 3))
     runners = {"env": env_runner(env, actions)}
     runners["raw"] = raw_runner(plant, env.disturbance_record, actions * env.core.voltage_scale)
+    reference = IsolationEnv(plant=plant, reward_scale=env.reward_scale)
+    reference.core.physics = PlantBatch(plant, 1, _reference=True)
+    reference.core.j_filter._compiled = False
+    runners["reference"] = env_runner(reference, actions)
     try:
         pendulum = gym.make("InvertedPendulum-v5")
     except Exception as exc:  # gymnasium[mujoco] (imageio) missing
@@ -237,10 +245,13 @@ def main() -> None:
             f"{rate(t['pendulum'][1])} CPU (frame_skip {pendulum.unwrapped.frame_skip})"
         )
         pendulum.close()
-    print(
-        f"  env / raw time ratio   : {t['env'][0] / t['raw'][0]:5.2f}x wall, "
-        f"{t['env'][1] / t['raw'][1]:5.2f}x CPU (target <= 1.25x)"
-    )
+    labels = {"env": "env / raw time ratio   ", "reference": "  reference, no numba  "}
+    for name, label in labels.items():
+        target = " (target <= 1.6x, moonshot 1.25x)" if name == "env" else ""
+        print(
+            f"{label}: {t[name][0] / t['raw'][0]:5.2f}x wall, "
+            f"{t[name][1] / t['raw'][1]:5.2f}x CPU{target}"
+        )
     breakdown(plant, steps, repeat)
 
     for n in (2, 8):
@@ -253,7 +264,8 @@ def main() -> None:
             reward_scale=env.reward_scale,
         )
         batched = IsolationVectorEnv(n, plant=plant, reward_scale=env.reward_scale)
-        path = "mujoco.rollout threads" if batched.core.physics.use_rollout else "one loop"
+        threads = batched.core.physics._nthread
+        path = f"mujoco.rollout, {threads} threads" if threads else "mujoco.rollout, no pool"
         contenders = {
             "sync": vec_runner(sync, batch_actions),
             "batched": vec_runner(batched, batch_actions),
@@ -264,7 +276,7 @@ def main() -> None:
         print(
             f"{n} envs: SyncVectorEnv {n / t['sync'][0]:6.0f} env steps/s, IsolationVectorEnv "
             f"({path}) {n / t['batched'][0]:6.0f}/s wall: {t['sync'][0] / t['batched'][0]:4.2f}x "
-            f"wall, {t['sync'][1] / t['batched'][1]:4.2f}x CPU (target >= 1.6x)"
+            f"wall, {t['sync'][1] / t['batched'][1]:4.2f}x CPU (target >= 2.5x at 8)"
         )
 
 

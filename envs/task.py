@@ -20,6 +20,7 @@ import control
 import numpy as np
 from scipy import signal
 
+from cvip_sim.sim import chain_kernels
 from envs.disturbances import Disturbance
 
 __all__ = [
@@ -133,6 +134,23 @@ def weighting_inputs(weighting: control.StateSpace) -> np.ndarray | None:
     )
 
 
+def _statespace_matches(m: np.ndarray, nx: int, n: int) -> bool:
+    """True when the compiled step gives the numpy step's bits on a random block."""
+    if m.shape[1] > 128:  # numpy's pairwise sum splits longer rows; the kernel does not
+        return False
+    rng = np.random.default_rng(0)
+    xa = rng.standard_normal((n, m.shape[1]))
+    u = rng.standard_normal((n, m.shape[1] - nx))
+    p = m.shape[0] - nx
+    want_xa = xa.copy()
+    want_xa[:, nx:] = u
+    out = np.add.reduce(m * want_xa[:, None, :], axis=-1)
+    want_xa[:, :nx] = out[:, p:]
+    got_xa = xa.copy()
+    got = chain_kernels.statespace_step(m, got_xa, u, nx, p)
+    return np.array_equal(got, out[:, :p]) and np.array_equal(got_xa, want_xa)
+
+
 class JFilter:
     """Streaming state-space filter ``J`` over a batch: ``e_k = C x_k + D a_k``.
 
@@ -153,6 +171,12 @@ class JFilter:
     TypeError, ValueError
         Not a StateSpace; continuous or a different sampling time; inputs neither POI
         names nor six.
+
+    Notes
+    -----
+    Where numba is installed, a step is one call of
+    :func:`cvip_sim.sim.chain_kernels.statespace_step` (the same products and numpy's
+    pairwise sums: the same bits, checked on a test block at construction).
     """
 
     def __init__(self, weighting: control.StateSpace, dt: float, n: int = 1) -> None:
@@ -179,6 +203,9 @@ class JFilter:
         self._xa = np.zeros((n, nx + m))
         self._prod = np.empty((n, *self._m.shape))
         self._nx = nx
+        #: Step through cvip_sim.sim.chain_kernels.statespace_step (numba installed and
+        #: its sums equal to numpy's on a test block); False: the numpy form.
+        self._compiled = chain_kernels.AVAILABLE and _statespace_matches(self._m, nx, n)
 
     @property
     def x(self) -> np.ndarray:
@@ -194,6 +221,10 @@ class JFilter:
         # Products reduced row by row (not a BLAS product, whose summation order depends on
         # the batch size): a copy gets the same bits alone or in a batch.
         xa = self._xa
+        if self._compiled:
+            # The same products and sums in one compiled call (numpy's pairwise order).
+            u = a if self.inputs is None else a[:, self.inputs]
+            return chain_kernels.statespace_step(self._m, xa, u, self._nx, self._p)
         xa[:, self._nx :] = a if self.inputs is None else a[:, self.inputs]
         prod = np.multiply(self._m, xa[:, None, :], out=self._prod)
         out = np.add.reduce(prod, axis=-1)

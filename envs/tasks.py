@@ -4,6 +4,8 @@ rig or ideal sensors, with or without a voice-coil action, nominal or randomised
 One table, :data:`TASKS`, registers the family (dm_control suite's registry manner): each
 row is a Gymnasium id and the :class:`IsolationTaskEnv` arguments that make the task.
 ``cvip/Isolation-v0`` (:class:`envs.isolation.IsolationEnv`) stays registered unchanged.
+Every id's ``vector_entry_point`` is :class:`envs.task_vector.IsolationTaskVectorEnv`, so
+``gym.make_vec(id, n, vectorization_mode="vector_entry_point")`` batches the task.
 """
 
 from __future__ import annotations
@@ -34,8 +36,10 @@ __all__ = [
     "TASKS",
     "IsolationTaskEnv",
     "check_task_options",
+    "coldplate_core",
     "coldplate_disturbance",
     "register_tasks",
+    "resolve_task",
 ]
 
 #: Disturbance sources: name -> what the voice coils replay.
@@ -72,6 +76,7 @@ def register_tasks() -> None:
             gym.register(
                 id=env_id,
                 entry_point="envs.tasks:IsolationTaskEnv",
+                vector_entry_point="envs.task_vector:IsolationTaskVectorEnv",
                 kwargs=dict(kwargs),
                 max_episode_steps=MAX_EPISODE_STEPS,
             )
@@ -145,6 +150,68 @@ def check_task_options(options: dict | None, randomised: bool) -> dict[str, Any]
     out = check_reset_options({k: v for k, v in options.items() if k in RESET_OPTIONS})
     out.update(check_variant_options(options))
     return out
+
+
+def resolve_task(
+    disturbance_source: str,
+    sensors: str,
+    randomise: bool | Randomisation,
+    plant: Plant | None,
+    disturbance: Any,
+    noise_model: object,
+    kwargs: dict[str, Any],
+) -> tuple[Plant, Randomisation | None, bool, bool, dict[str, Any]]:
+    """Check a task's arguments: its plant, randomisation, whether the cold-plate source is
+    built here and its reward scale calibrated (:func:`coldplate_core`), and the env's
+    keyword arguments.
+
+    What :class:`IsolationTaskEnv` and :class:`envs.task_vector.IsolationTaskVectorEnv`
+    share; see the former's docstring for the arguments.
+    """
+    if disturbance_source not in DISTURBANCE_SOURCES:
+        raise ValueError(
+            f"disturbance_source must be one of {sorted(DISTURBANCE_SOURCES)}, "
+            f"got {disturbance_source!r}"
+        )
+    if sensors not in SENSORS:
+        raise ValueError(f"sensors must be one of {sorted(SENSORS)}, got {sensors!r}")
+    if isinstance(randomise, Randomisation):
+        randomisation = randomise
+    elif randomise is True or randomise is False:
+        randomisation = Randomisation() if randomise else None
+    else:
+        raise TypeError(
+            f"randomise must be a bool or an envs.randomisation.Randomisation, got "
+            f"{type(randomise).__name__}"
+        )
+    ideal = SignalChainConfig(noise=False, quantisation=False)
+    if plant is None:
+        plant = Plant(chain=ideal) if sensors == "ideal" else Plant()
+    elif sensors == "ideal" and (plant.chain.noise or plant.chain.quantisation):
+        raise ValueError(
+            "sensors='ideal' needs a plant whose chain has noise=False and "
+            "quantisation=False (or pass no plant)"
+        )
+    if randomisation is not None and plant.table is None:
+        raise ValueError("randomise needs a plant built by Plant(...), not Plant.from_model")
+    cold = disturbance_source == "cold_plate" and disturbance is None and noise_model is None
+    calibrate = cold and kwargs.get("reward_scale") is None
+    if calibrate:
+        # Calibrated by coldplate_core once the source exists (it needs the coil limit,
+        # which the env's physics knows): the env is built with a stand-in scale.
+        kwargs = {**kwargs, "reward_scale": 1.0}
+    return plant, randomisation, cold, calibrate, kwargs
+
+
+def coldplate_core(core: Any, plant: Plant, calibrate: bool) -> None:
+    """Give an :class:`envs.isolation.IsolationCore` the cold-plate source (and, with
+    ``calibrate``, the reward scale of that source on the nominal plant)."""
+    from envs.task import calibrate_reward_scale
+
+    core.disturbance = coldplate_disturbance(plant, core.coil_limit)
+    if calibrate:
+        core.reward_scale = float(calibrate_reward_scale(plant, core.disturbance, core.weighting))
+        core._neg_inv_scale = -1.0 / core.reward_scale
 
 
 class IsolationTaskEnv(IsolationEnv):
@@ -226,49 +293,13 @@ class IsolationTaskEnv(IsolationEnv):
         noise_model: object = None,
         **kwargs: Any,
     ) -> None:
-        if disturbance_source not in DISTURBANCE_SOURCES:
-            raise ValueError(
-                f"disturbance_source must be one of {sorted(DISTURBANCE_SOURCES)}, "
-                f"got {disturbance_source!r}"
-            )
-        if sensors not in SENSORS:
-            raise ValueError(f"sensors must be one of {sorted(SENSORS)}, got {sensors!r}")
-        if isinstance(randomise, Randomisation):
-            randomisation = randomise
-        elif randomise is True or randomise is False:
-            randomisation = Randomisation() if randomise else None
-        else:
-            raise TypeError(
-                f"randomise must be a bool or an envs.randomisation.Randomisation, got "
-                f"{type(randomise).__name__}"
-            )
-        ideal = SignalChainConfig(noise=False, quantisation=False)
-        if plant is None:
-            plant = Plant(chain=ideal) if sensors == "ideal" else Plant()
-        elif sensors == "ideal" and (plant.chain.noise or plant.chain.quantisation):
-            raise ValueError(
-                "sensors='ideal' needs a plant whose chain has noise=False and "
-                "quantisation=False (or pass no plant)"
-            )
-        if randomisation is not None and plant.table is None:
-            raise ValueError("randomise needs a plant built by Plant(...), not Plant.from_model")
-        cold = disturbance_source == "cold_plate" and disturbance is None and noise_model is None
-        calibrate = cold and kwargs.get("reward_scale") is None
-        if calibrate:
-            # Calibrated below, once the cold-plate source exists (it needs the coil limit,
-            # which the physics built by the base class knows).
-            kwargs = {**kwargs, "reward_scale": 1.0}
+        plant, randomisation, cold, calibrate, kwargs = resolve_task(
+            disturbance_source, sensors, randomise, plant, disturbance, noise_model, kwargs
+        )
         super().__init__(plant=plant, disturbance=disturbance, noise_model=noise_model, **kwargs)
         core = self.core
         if cold:
-            from envs.task import calibrate_reward_scale
-
-            core.disturbance = coldplate_disturbance(plant, core.coil_limit)
-            if calibrate:
-                core.reward_scale = float(
-                    calibrate_reward_scale(plant, core.disturbance, core.weighting)
-                )
-                core._neg_inv_scale = -1.0 / core.reward_scale
+            coldplate_core(core, plant, calibrate)
             self._init_kwargs.update(disturbance=core.disturbance, reward_scale=core.reward_scale)
         self._init_kwargs.update(
             disturbance_source=disturbance_source,

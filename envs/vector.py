@@ -37,8 +37,8 @@ class IsolationVectorEnv(VectorEnv):
     ``mujoco.rollout`` call on ``nthread`` threads and the signal chain, reward and
     observation are computed for the whole batch at once, which is what makes it faster
     than :class:`gymnasium.vector.SyncVectorEnv` (see ``benchmarks/bench_env.py``). Below
-    :data:`envs.physics.ROLLOUT_MIN_COPIES` copies the physics runs as a Python loop over
-    the copies instead (the thread hand-off costs more than it saves there).
+    :data:`envs.physics.ROLLOUT_MIN_COPIES` copies the rollout runs in the caller's
+    thread (a thread hand-off costs more than it saves there).
 
     Parameters
     ----------
@@ -212,13 +212,16 @@ class IsolationVectorEnv(VectorEnv):
                 out[i][key] = v
         return out
 
+    def _new_episode(self, i: int) -> int:
+        """Copy ``i``'s next episode from its generator and options; its noise seed."""
+        self._episode_start[i] = (self._rngs[i].bit_generator.state, self._options[i])
+        seed = self.core.new_episode(i, self._rngs[i], self._options[i])
+        self._options[i] = {}  # options hold for the reset they came with only
+        return seed
+
     def _reset_copies(self, idx: np.ndarray) -> np.ndarray:
         core = self.core
-        seeds = []
-        for i in idx:
-            self._episode_start[i] = (self._rngs[i].bit_generator.state, self._options[i])
-            seeds.append(core.new_episode(int(i), self._rngs[i], self._options[i]))
-            self._options[i] = {}  # options hold for the reset they came with only
+        seeds = [self._new_episode(int(i)) for i in idx]
         res = core.physics.reset(seeds, idx)
         if core.observation == "full":
             ph = core.physics
@@ -248,8 +251,11 @@ class IsolationVectorEnv(VectorEnv):
     def step(self, actions):
         if not self._started:
             raise RuntimeError("call reset() before step()")
+        return self._step_piezo(self.core.check_action(actions).reshape(self.num_envs, 3))
+
+    def _step_piezo(self, a: np.ndarray):
+        """The step of checked piezo actions ``a`` (num_envs, 3), autoreset included."""
         core = self.core
-        a = core.check_action(actions).reshape(self.num_envs, 3)
         restart = np.flatnonzero(self._autoreset)
         if restart.size:
             a = a.copy()

@@ -59,7 +59,8 @@ def test_batched_env_equals_single_envs_bit_for_bit(num_envs):
     assert (num_envs >= ROLLOUT_MIN_COPIES) == (num_envs == 4)
     plant = Plant()
     vec = IsolationVectorEnv(num_envs, plant=plant, **KW)
-    assert vec.core.physics.use_rollout == (num_envs >= ROLLOUT_MIN_COPIES)
+    # One rollout call either way: in the caller's thread below ROLLOUT_MIN_COPIES.
+    assert (vec.core.physics._nthread > 0) == (num_envs >= ROLLOUT_MIN_COPIES)
     singles = [IsolationEnv(plant=plant, **KW) for _ in range(num_envs)]
     obs, _ = vec.reset(seed=10)
     first = [env.reset(seed=10 + i)[0] for i, env in enumerate(singles)]

@@ -4,21 +4,32 @@
 one control sample at a time; :meth:`Plant.step` is its single-copy case. A control
 period costs:
 
-- physics, few copies: ``mj_forward`` then the integrator (``mj_implicit`` for the
-  implicit integrators; what ``mj_step`` does minus its NaN checks) per converter
-  sample, then ``mj_step`` for its other ``S - 1`` physics steps, one call each (the
-  ground truth needs every step's sensors), so the forward pass that gives the reading
-  at the end of a period is also the first half of the next period's first step:
-  exactly ``R S`` forward passes and integrations, as ``mj_step(nstep=R S)``;
-- physics, from :data:`ROLLOUT_MIN_COPIES` copies on: one ``mujoco.rollout`` call over
-  all copies on ``nthread`` threads with ``R S + 1`` steps (the last step's sensors are
-  the end-of-period reading, its state is discarded);
+- physics (default, any number of copies): one ``mujoco.rollout`` call per period
+  (threaded from :data:`ROLLOUT_MIN_COPIES` copies on, else in the caller's thread).
+  With one physics step per converter sample (``S = 1``, the default plant) the state
+  runs one physics step ahead (the lead path): the first step of a period uses the last
+  period's final converter sample, known when that period ends, so each call runs this
+  period's steps ``1 .. R - 1`` and the next one's step 0, ``R`` forward passes and
+  integrations, as ``mj_step(nstep=R)``; its raw sensors then go through one compiled
+  call for the triads, the truth, the ctrl peak and divergence
+  (:func:`cvip_sim.sim.chain_kernels.finish_period`). With ``S > 1``: ``R S + 1``
+  steps (the last step's sensors are the end-of-period reading, its state discarded);
+- physics, the reference path (``_reference=True``, and ``trace=True`` for
+  :meth:`Plant.step`): below :data:`ROLLOUT_MIN_COPIES` copies, ``mj_forward`` then the
+  integrator (``mj_implicit`` for the implicit integrators; what ``mj_step`` does minus
+  its NaN checks) per converter sample, then ``mj_step`` for its other ``S - 1`` physics
+  steps, one call each (the ground truth needs every step's sensors), so the forward
+  pass that gives the reading at the end of a period is also the first half of the next
+  period's first step;
 - signal chain: the stages of :mod:`cvip_sim.sim.chain_stages` on a batch axis
   (:mod:`cvip_sim.sim.batch_chain`: reconstruction FIR or IIR sections, analogue filters,
   charge-amplifier high-pass, noise, ADC range, quantisation, anti-alias FIR or IIR
-  sections, decimation), a fixed handful of numpy calls per control period; with an FIR
+  sections, decimation), one compiled call per side and period where numba is installed
+  (:mod:`cvip_sim.sim.chain_kernels`), else a fixed handful of numpy calls; with an FIR
   only the one decimated output is computed. The one-clock DA latency is here.
 
+Every path gives the same bits (``tests/test_envs_fast_path.py``,
+``tests/test_envs_physics.py``).
 The chain's arithmetic is that of the streaming stages, operation for operation, its
 noise drawn from one ``numpy.random.Generator`` per copy in the plant's order (see
 :mod:`cvip_sim.sim.batch_chain`). A copy therefore gives :meth:`Plant.run`'s numbers bit
@@ -30,15 +41,15 @@ from __future__ import annotations
 
 import os
 from collections.abc import Sequence
-from dataclasses import dataclass
-from functools import partial
 from typing import TYPE_CHECKING
 
 import mujoco
 import mujoco.rollout
 import numpy as np
 
+from cvip_sim.sim import chain_kernels
 from cvip_sim.sim.batch_chain import BatchAcquisition, BatchReconstruction
+from cvip_sim.sim.batch_parts import StepResult, as_slice, integrator
 from cvip_sim.sim.truth import truth_from_moments, truth_moments
 
 if TYPE_CHECKING:
@@ -47,65 +58,12 @@ if TYPE_CHECKING:
 __all__ = ["ROLLOUT_MIN_COPIES", "PlantBatch", "StepResult"]
 
 _STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
-#: From this many copies on, one threaded ``mujoco.rollout`` call beats the Python loop
-#: (2 cores: loop 0.59 ms vs rollout 0.77-1.05 ms for 2 copies, 3.2 ms vs 1.5 ms for 8).
+_CTRL_SPEC = mujoco.mjtState.mjSTATE_CTRL.value
+#: From this many copies on, the rollout runs on a thread pool; below, in the caller's
+#: thread (2 cores, threads: 0.77-1.05 ms for 2 copies against the reference loop's
+#: 0.59 ms, 1.5 ms against 3.2 ms for 8; without a pool one copy's period costs 1.1x
+#: ``mj_step(nstep=R)``, the loop's 1.7x).
 ROLLOUT_MIN_COPIES = 4
-
-
-def _as_slice(index: np.ndarray) -> slice | np.ndarray:
-    """A run of consecutive column indices as a slice (a view, no gather), else itself."""
-    if index.size and np.array_equal(index, np.arange(index[0], index[0] + index.size)):
-        return slice(int(index[0]), int(index[0]) + index.size)
-    return index
-
-
-@dataclass(frozen=True)
-class StepResult:
-    """Outputs of :meth:`PlantBatch.step` (and :meth:`PlantBatch.reset`) for every copy.
-
-    The arrays are views of buffers that the next call overwrites: copy what you keep.
-
-    Attributes
-    ----------
-    y : ndarray, shape (n, p)
-        Readings ``[piezo_1..3 (V), acc_1_x/y/z (m/s^2), roving triad]`` at ``t_{k+1}``.
-    poi_acc, cold_plate_acc : ndarray, shape (n, 6)
-        Ground-truth ``[alpha (rad/s^2), a (m/s^2)]`` at ``t_{k+1}`` (gravity included,
-        the accelerometer convention of the model): the triangular mean over the
-        physics steps of the periods ending at ``t_k`` and ``t_{k+1}``, the difference
-        of their mean velocities over ``T`` (see :mod:`cvip_sim.sim.plant`, "Ground truth").
-    stroke : ndarray, shape (n, 3)
-        Piezo stack length minus its equilibrium length, m (extension positive).
-    ctrl_peak : ndarray, shape (n, 6)
-        Largest ``|ctrl|`` the DA converter wrote during the period, per actuator.
-    diverged : ndarray of bool, shape (n,)
-        NaN, runaway motion (``|qpos - qpos_eq| > plant.max_excursion``) or a MuJoCo
-        state reset during the period.
-    sensordata : ndarray, shape (n, nsensordata)
-        All sensor values at ``t_{k+1}`` (under the ctrl then applied); the triads as the
-        mean of the physics steps either side of ``t_{k+1}``, the ground-truth columns
-        as ``poi_acc`` / ``cold_plate_acc``, as :class:`~cvip_sim.sim.plant.Plant` reads them.
-    """
-
-    y: np.ndarray
-    poi_acc: np.ndarray
-    cold_plate_acc: np.ndarray
-    stroke: np.ndarray
-    ctrl_peak: np.ndarray
-    diverged: np.ndarray
-    sensordata: np.ndarray
-
-
-def _integrator(model: mujoco.MjModel):
-    """The second half of ``mj_step`` for the model's integrator (after ``mj_forward``)."""
-    kind = mujoco.mjtIntegrator(model.opt.integrator)
-    if kind in (mujoco.mjtIntegrator.mjINT_IMPLICIT, mujoco.mjtIntegrator.mjINT_IMPLICITFAST):
-        return mujoco.mj_implicit
-    if kind == mujoco.mjtIntegrator.mjINT_EULER:
-        return mujoco.mj_Euler
-    if kind == mujoco.mjtIntegrator.mjINT_RK4:
-        return partial(mujoco.mj_RungeKutta, N=4)
-    raise ValueError(f"PlantBatch does not know the integrator {kind.name}")
 
 
 class PlantBatch:
@@ -121,16 +79,26 @@ class PlantBatch:
     n : int
         Number of independent copies.
     nthread : int or None
-        Threads of the ``mujoco.rollout`` path (default ``min(n, os.cpu_count())``).
+        Threads of the ``mujoco.rollout`` path (default ``min(n, os.cpu_count())`` from
+        :data:`ROLLOUT_MIN_COPIES` copies on, else 0: the caller's thread).
     use_rollout : bool or None
-        Step the physics with one threaded ``mujoco.rollout`` call (default: when
-        ``n >= 4``; below that its thread hand-off costs more than it saves, measured) or
-        with a per-copy Python loop of ``mj_forward`` / integrator. Both give the same
-        bits.
+        Step the physics with one ``mujoco.rollout`` call per period or with a per-copy
+        Python loop of ``mj_forward`` / integrator; both give the same bits. Default:
+        with numba installed the rollout, unless ``trace`` (threaded from
+        :data:`ROLLOUT_MIN_COPIES` copies on, below that in the caller's thread, where a
+        thread hand-off costs more than it saves, measured); without numba, or with
+        ``_reference``, the loop below :data:`ROLLOUT_MIN_COPIES` copies (the period's
+        bookkeeping in numpy costs as much as the loop saves, measured).
     trace : bool
         Keep every converter sample's ``qpos`` and MuJoCo clock of the last period in
         :attr:`qpos_trace` / :attr:`time_trace` (what :meth:`Plant.step` checks for
         divergence sample by sample); loop path only.
+    _reference : bool
+        The per-substep reference implementation, what runs where numba is not installed:
+        the Python loop below :data:`ROLLOUT_MIN_COPIES` copies and scipy's filter
+        kernels. The default path with numba (one ``mujoco.rollout`` call per period for
+        any ``n``, the compiled kernels of :mod:`cvip_sim.sim.chain_kernels`) gives its
+        bits (``tests/test_envs_fast_path.py``); kept to check that.
 
     Raises
     ------
@@ -156,11 +124,12 @@ class PlantBatch:
         nthread: int | None = None,
         use_rollout: bool | None = None,
         trace: bool = False,
+        _reference: bool = False,
     ) -> None:
         if not (isinstance(n, int) and n >= 1):
             raise ValueError(f"n must be an int >= 1, got {n!r}")
         model = plant.model
-        self._advance = _integrator(model)
+        self._advance = integrator(model)
         chain = plant.chain
         self.plant = plant
         self.model = model
@@ -171,7 +140,14 @@ class PlantBatch:
         self.input_low = plant.input_low.copy()
         self.input_high = plant.input_high.copy()
         self.max_excursion = plant.max_excursion
-        self.use_rollout = (n >= ROLLOUT_MIN_COPIES) if use_rollout is None else bool(use_rollout)
+        compiled = chain_kernels.AVAILABLE and not _reference
+        if use_rollout is None:
+            # With the compiled bookkeeping one rollout call per period beats the Python
+            # loop of 2 R S calls even for one copy (1.2x against 1.7x mj_step(nstep=R),
+            # benchmarks/bench_env.py); the reference keeps the loop below
+            # ROLLOUT_MIN_COPIES.
+            use_rollout = not trace if compiled else n >= ROLLOUT_MIN_COPIES
+        self.use_rollout = bool(use_rollout)
         self.trace = bool(trace) and not self.use_rollout
 
         # The plant's initial state and the sensors there (loaded equilibrium, zero ctrl).
@@ -192,10 +168,12 @@ class PlantBatch:
         self._physical_eq = physical_eq = plant._physical_eq.copy()
 
         # ---- signal chain (ReconstructionStage and AcquisitionStage, batched)
-        self._reconstruction = BatchReconstruction(chain, n, model.nu)
+        self._reconstruction = BatchReconstruction(chain, n, model.nu, compiled=compiled)
         #: Bound on |w| / max|u|: commands scaled below 1 / recon_gain never overshoot.
         self.recon_gain = self._reconstruction.gain
-        self._acquisition = acq = BatchAcquisition(chain, plant.channels, physical_eq, n)
+        self._acquisition = acq = BatchAcquisition(
+            chain, plant.channels, physical_eq, n, compiled=compiled
+        )
         self.channel_names = acq.channel_names
         self.p = acq.p
         self.na = acq.na
@@ -207,18 +185,46 @@ class PlantBatch:
 
         # ---- per-copy state
         self._data = [mujoco.MjData(model) for _ in range(0 if self.use_rollout else n)]
+        self._nthread = 0  # rollout threads (none on the loop path)
         nstep = r * self.substeps + 1
         if self.use_rollout:
-            self._nthread = max(
-                1, min(n, os.cpu_count() or 1) if nthread is None else int(nthread)
-            )
+            if nthread is None:
+                # Below ROLLOUT_MIN_COPIES: no pool, the copies run in the caller's thread.
+                nthread = min(n, os.cpu_count() or 1) if n >= ROLLOUT_MIN_COPIES else 0
+            self._nthread = max(0, int(nthread))
             self._rollout = mujoco.rollout.Rollout(nthread=self._nthread)
-            self._rollout_data = [mujoco.MjData(model) for _ in range(self._nthread)]
+            self._rollout_data = [mujoco.MjData(model) for _ in range(max(1, self._nthread))]
             self._models = [model] * n
             self._state = np.empty((n, self.nstate))
             self._ctrl_buf = np.zeros((n, nstep, model.nu))
             self._state_out = np.empty((n, nstep, self.nstate))
             self._sens_out = np.empty((n, nstep, model.nsensordata))
+        # The lead path (one physics step per converter sample, compiled kernels): each
+        # rollout runs R steps, the period's steps 1 .. R - 1 and the next period's step
+        # 0, whose ctrl (this period's last converter sample) is known: R forward passes
+        # and integrations per period, as mj_step(nstep=R) (the R S + 1 steps above
+        # repeat the forward pass at t_{k+1}). See simulate().
+        runs = all(
+            isinstance(as_slice(cols), slice)
+            for cols in (plant._acc_cols, np.sort(plant._truth_cols))
+        )
+        self._lead = compiled and self.use_rollout and self.substeps == 1 and r >= 2 and runs
+        self._lead_out: tuple | None = None  # finish_period's outputs for read()
+        if self._lead:
+            nstep = r
+            self._ctrl_buf = np.zeros((n, r, model.nu))
+            self._state_out = np.empty((n, r, self.nstate))
+            self._sens_out = np.empty((n, r, model.nsensordata))
+            # What a reset copy's first rollout starts from: the state after the first
+            # physics step from the equilibrium under zero ctrl (the step every copy's
+            # first period begins with), and the sensors it read at the equilibrium.
+            d = mujoco.MjData(model)
+            mujoco.mj_setState(model, d, self._x0, _STATE_SPEC)
+            d.ctrl[:] = 0.0
+            mujoco.mj_step(model, d)
+            self._sens_x0 = d.sensordata.copy()
+            self._x1 = np.empty(self.nstate)
+            mujoco.mj_getState(model, d, self._x1, _STATE_SPEC)
         self._nstep = nstep
         self._w_prev = np.zeros((n, model.nu))
         # Raw sensors of the period before's last converter sample (row 0), then this
@@ -230,13 +236,13 @@ class PlantBatch:
         self._sensed = self._sens_ext[:, 1:]
         self._fast_loop = not self.use_rollout and self.substeps == 1 and not self.trace
         self._acc_cols = plant._acc_cols.copy()
-        self._acc_sel = _as_slice(self._acc_cols)
+        self._acc_sel = as_slice(self._acc_cols)
         # Triad sensors of the physics step before each converter sample.
         self._acc_prev = np.empty((n, r, self._acc_cols.size))
         # The truth columns in sensordata order (columns are independent): a slice where
         # they are one run, read as a view.
         self._truth_cols = np.sort(plant._truth_cols)
-        self._truth_sel = _as_slice(self._truth_cols)
+        self._truth_sel = as_slice(self._truth_cols)
         # Ground-truth sensors of every physics step of the period, the equilibrium's,
         # and Q of the period before (see cvip_sim.sim.truth.truth_moments).
         self._truth_steps = np.empty((n, r * self.substeps, self._truth_cols.size))
@@ -315,8 +321,12 @@ class PlantBatch:
                 d.ctrl[:] = 0.0
                 mujoco.mj_forward(model, d)
                 self._sens_ext[i, 0] = d.sensordata
-        if self.use_rollout:
+        if self._lead:
+            self._state[idx] = self._x1
+            self._sens_ext[idx, 0] = self._sens_x0
+        elif self.use_rollout:
             self._state[idx] = self._x0
+        self._lead_out = None  # a period simulated but not read is gone
         self._reconstruction.reset(idx)
         self._w_prev[idx] = 0.0
         acq.reset(idx)
@@ -347,6 +357,52 @@ class PlantBatch:
         """Physics of one control period under the converter samples ``w`` (n, R, 6)."""
         model, r, s = self.model, self.decimation, self.substeps
         sensed = self._sensed
+        if self._lead:
+            # The state is one physics step ahead: at converter sample kR + 1, the first
+            # step of this period (under w[kR - 1]) done by the last call. Rollout step j
+            # runs under w[j]: steps 1 .. R - 1 of this period, then step 0 of the next.
+            ctrl = w
+            if not (w.flags.c_contiguous and w.dtype == np.float64):
+                ctrl = self._ctrl_buf
+                ctrl[:] = w
+            self._rollout.rollout(
+                self._models,
+                self._rollout_data,
+                self._state,
+                ctrl,
+                skip_checks=True,
+                nstep=self._nstep,
+                control_spec=_CTRL_SPEC,
+                state=self._state_out,
+                sensordata=self._sens_out,
+            )
+            acc, tc = self._acc_sel, self._truth_sel
+            # State, sensors of the period, truth, ctrl peak and divergence in one call
+            # (chain_kernels.finish_period); read() takes the last three.
+            self._lead_out = chain_kernels.finish_period(
+                self._state_out,
+                self._state,
+                self.qpos,
+                self.qvel,
+                self._sim_time,
+                self.k,
+                self.control_rate,
+                self.qpos_eq,
+                self.max_excursion,
+                w,
+                self._w_prev,
+                self._truth_index,
+                self.stack_length_eq,
+                self._sens_ext,
+                self._sens_out,
+                acc.start,
+                acc.stop,
+                tc.start,
+                tc.stop,
+                self._truth_rest,
+                self._truth_q,
+            )
+            return
         if self.use_rollout:
             ctrl = self._ctrl_buf
             if s == 1:
@@ -365,7 +421,7 @@ class PlantBatch:
                 ctrl,
                 skip_checks=True,
                 nstep=self._nstep,
-                control_spec=mujoco.mjtState.mjSTATE_CTRL.value,
+                control_spec=_CTRL_SPEC,
                 state=self._state_out,
                 sensordata=self._sens_out,
             )
@@ -457,6 +513,19 @@ class PlantBatch:
         """AD side of the period :meth:`simulate` just ran: ``y_{k+1}`` and the truth."""
         sensed = self._sensed
         last = sensed[:, -1]
+        if self._lead_out is not None and ctrl_peak is None:
+            truth, peak, diverged = self._lead_out  # fresh arrays of finish_period
+            self._lead_out = None
+            y = self._acquisition.process(self._physical(sensed, w), slice(None))
+            return StepResult(
+                y=y,
+                poi_acc=truth[:, :6],
+                cold_plate_acc=truth[:, 6:12],
+                stroke=truth[:, 12:],
+                ctrl_peak=peak,
+                diverged=diverged,
+                sensordata=last,
+            )
         # NaN propagates through max, so one comparison catches NaN and runaway; MuJoCo's
         # own reset on blow-up shows as a clock that disagrees with the expected time.
         excursion = np.abs(self.qpos - self.qpos_eq).max(axis=1)

@@ -24,6 +24,7 @@ from collections.abc import Sequence
 import numpy as np
 from scipy import signal
 
+from cvip_sim.sim import chain_kernels
 from cvip_sim.sim.chain_filters import StageFilter, charge_amplifier_coefficients
 from cvip_sim.sim.chain_stages import quantise
 from cvip_sim.sim.signal_chain import ChannelSpec, SignalChainConfig, stage_filter
@@ -45,37 +46,51 @@ def _probe(kernel, reference, *args) -> bool:
     )
 
 
-def _fast_lfilter():
+def _fast_lfilter(compiled: bool = True):
     """``(b, a, x, axis, zi) -> (y, zf)``: ``lfilter``'s compiled kernel without its checks.
 
-    The kernel (private scipy API, 5x less overhead) is used only where it returns
-    exactly what ``scipy.signal.lfilter`` returns on a test block; otherwise ``lfilter``.
+    With ``compiled`` and numba installed, :func:`cvip_sim.sim.chain_kernels.lfilter_axis1`
+    (the recursion on the chain's layout, no copies); else scipy's kernel (private API,
+    5x less overhead than ``lfilter``). Either is used only where it returns exactly what
+    ``scipy.signal.lfilter`` returns on a test block (a non-contiguous view, as the
+    chain passes); otherwise ``lfilter``.
     """
 
     def public(b, a, x, axis, zi):
         return signal.lfilter(b, a, x, axis=axis, zi=zi)
 
-    kernel = getattr(getattr(signal, "_sigtools", None), "_linear_filter", None)
-    if kernel is None:
-        return public
     b, a = charge_amplifier_coefficients(1.0, 1e4)
     rng = np.random.default_rng(0)
-    x, zi = rng.standard_normal((2, 10, 3)), rng.standard_normal((2, 1, 3))
-    ok = _probe(kernel, public, (b, a, x, 1, zi), (b, a, x, 1, zi))
-    return kernel if ok else public
+    x, zi = rng.standard_normal((2, 10, 5))[:, :, 1:4], rng.standard_normal((2, 1, 3))
+    candidates = [chain_kernels.lfilter_axis1] if compiled and chain_kernels.AVAILABLE else []
+    candidates.append(getattr(getattr(signal, "_sigtools", None), "_linear_filter", None))
+    for kernel in candidates:
+        if kernel is not None and _probe(kernel, public, (b, a, x, 1, zi), (b, a, x, 1, zi)):
+            return kernel
+    return public
 
 
-def _fast_sosfilt():
+def _fast_sosfilt(compiled: bool = True):
     """``(sos, x, zi) -> (y, zf)`` along axis 1 of ``x`` (m, L, p), ``zi`` (k, m, 2, p).
 
-    ``sosfilt`` moves the filtered axis last, makes the arrays contiguous and calls its
-    compiled kernel on ``(signals, samples)`` rows; done here with the layout fixed, its
-    argument checks (most of its cost on a 10-sample block) are skipped. Used only where
-    it returns exactly what ``scipy.signal.sosfilt`` returns on a test block.
+    With ``compiled`` and numba installed, :func:`cvip_sim.sim.chain_kernels.sosfilt_axis1`
+    (the recursion on this layout in one call). Else: ``sosfilt`` moves the filtered axis
+    last, makes the arrays contiguous and calls its compiled kernel on ``(signals,
+    samples)`` rows; done here with the layout fixed, its argument checks (most of its
+    cost on a 10-sample block) are skipped. Either is used only where it returns exactly
+    what ``scipy.signal.sosfilt`` returns on a test block.
     """
 
     def public(sos, x, zi):
         return signal.sosfilt(sos, x, axis=1, zi=zi)
+
+    if compiled and chain_kernels.AVAILABLE:
+        sos = signal.butter(4, 0.1, output="sos")
+        rng = np.random.default_rng(0)
+        x, zi = rng.standard_normal((2, 10, 5))[:, :, 1:4], rng.standard_normal((2, 2, 2, 3))
+        kernel = chain_kernels.sosfilt_axis1
+        if _probe(kernel, public, (sos, x, zi), (sos, x, zi)):
+            return kernel
 
     module = getattr(signal, "_sosfilt", None)
     kernel = getattr(module, "_sosfilt", None)
@@ -189,6 +204,9 @@ class BatchReconstruction:
         Number of copies.
     width : int
         Commands per copy (the actuators).
+    compiled : bool
+        Run the IIR sections through :mod:`cvip_sim.sim.chain_kernels` where numba is
+        installed (the same bits); False: scipy's kernels (the reference path).
 
     Notes
     -----
@@ -197,7 +215,9 @@ class BatchReconstruction:
     history of ``R`` repeated rows per command, gathered in one index.
     """
 
-    def __init__(self, chain: SignalChainConfig, n: int, width: int) -> None:
+    def __init__(
+        self, chain: SignalChainConfig, n: int, width: int, *, compiled: bool = True
+    ) -> None:
         self.decimation = r = chain.decimation
         recon = stage_filter(chain, "reconstruction")
         g = reconstruction_matrix(chain)
@@ -214,8 +234,16 @@ class BatchReconstruction:
         self._prod = np.empty((n, *self._gather.shape, width))
         self._kr = kr
         self._sos = np.ascontiguousarray(recon.sos)
-        self._sosfilt = _fast_sosfilt()
+        self._sosfilt = _fast_sosfilt(compiled)
         self._zi = np.zeros((recon.sos.shape[0], n, 2, width)) if recon.sos.size else None
+        # The whole period in one compiled call (chain_kernels.reconstruct_period).
+        self._fused = compiled and chain_kernels.AVAILABLE
+        self._fused_args = (
+            np.ascontiguousarray(h_r, dtype=float),
+            np.ascontiguousarray(self._gather),
+            self._sos if recon.sos.size else np.zeros((0, 6)),
+            self._zi if self._zi is not None else np.zeros((0, n, 2, width)),
+        )
 
     def reset(self, idx: np.ndarray) -> None:
         """Copies ``idx`` at rest: zero command history and filter state."""
@@ -225,6 +253,8 @@ class BatchReconstruction:
 
     def process(self, u: np.ndarray) -> np.ndarray:
         """``u_k`` (n, m) -> ``w[kR .. kR + R - 1]`` (n, R, m); advances the filter state."""
+        if self._fused:
+            return chain_kernels.reconstruct_period(u, self._ext, *self._fused_args)
         ext, kr, r = self._ext, self._kr, self.decimation
         ext[:, :kr] = ext[:, r:]
         ext[:, kr:] = u[:, None, :]
@@ -249,6 +279,8 @@ class BatchAcquisition:
         starts in steady state there).
     n : int
         Number of copies.
+    compiled : bool
+        As :class:`BatchReconstruction`: numba kernels for the high-pass and the sections.
 
     Attributes
     ----------
@@ -272,6 +304,8 @@ class BatchAcquisition:
         channels: Sequence[ChannelSpec],
         initial: np.ndarray,
         n: int,
+        *,
+        compiled: bool = True,
     ) -> None:
         self.n = n
         self.decimation = r = chain.decimation
@@ -305,8 +339,8 @@ class BatchAcquisition:
             )
             for fc, ix in groups.items()
         ]
-        self._lfilter = _fast_lfilter()
-        self._sosfilt = _fast_sosfilt()
+        self._lfilter = _fast_lfilter(compiled)
+        self._sosfilt = _fast_sosfilt(compiled)
         scaled = self._gain * initial
         self._hp_zi_eq = []
         for ix, bb, aa in self._hp_groups:
@@ -341,6 +375,31 @@ class BatchAcquisition:
         self.rngs: list[np.random.Generator] = []
         self._noise_buf = np.empty((n, r, p))
         self.clipped = np.zeros((n, p), dtype=np.int64)
+        # The whole AD side of a period in one compiled call (chain_kernels.acquire_period)
+        # where its layout applies: at most one high-pass group, a run of channels; the
+        # digital sections; every quantisation step > 0.
+        hp = self._hp_groups
+        self._fused = (
+            compiled
+            and chain_kernels.AVAILABLE
+            and self._digital_zi is not None
+            and (not hp or (len(hp) == 1 and isinstance(hp[0][0], slice)))
+            and (not self._quantise or self._all_lsb)
+        )
+        if self._fused:
+            if hp:
+                ch, bb, aa = hp[0]
+                self._hp_args = (ch.start, ch.stop, np.asarray(bb, float), np.asarray(aa, float))
+                self._hp_state = self._hp_zi[0]
+            else:
+                self._hp_args = (0, 0, np.ones(2), np.ones(2))
+                self._hp_state = np.zeros((n, 1, 0))
+            no_sections = np.zeros((0, 6))
+            self._analog_args = (
+                (self._analog_sos, self._analog_zi)
+                if self._analog_zi is not None
+                else (no_sections, np.zeros((0, n, 2, p)))
+            )
 
     def _batched(self, zi: np.ndarray | None) -> np.ndarray | None:
         return None if zi is None else np.repeat(zi[:, None], self.n, axis=1)
@@ -356,12 +415,43 @@ class BatchAcquisition:
         self._aa_ext[idx] = self._aa_eq
         self.clipped[idx] = 0
 
+    def _process_fused(self, x: np.ndarray, m: int) -> np.ndarray:
+        """:meth:`process` of all copies in one compiled call (the same bits)."""
+        if not self._noise:
+            noise = self._noise_buf
+        elif self.n == 1:
+            noise = self.rngs[0].standard_normal((m, self.p))[None]
+        else:
+            noise = self._noise_buf[:, :m]
+            for i in range(self.n):
+                noise[i] = self.rngs[i].standard_normal((m, self.p))
+        return chain_kernels.acquire_period(
+            x,
+            self._gain,
+            *self._hp_args,
+            self._hp_state,
+            *self._analog_args,
+            noise,
+            self._sigma,
+            self._noise,
+            self._adc_range,
+            self._limit,
+            self._lim_min,
+            self.clipped,
+            self._quantise,
+            self._lsb,
+            self._digital_sos,
+            self._digital_zi,
+        )
+
     def process(self, x: np.ndarray, idx) -> np.ndarray:
         """AD side for blocks ``x`` (m_copies, m, p) ending at a control instant: readings.
 
         ``idx`` selects the copies (their filter states, noise generators and counters).
         """
         m = x.shape[1]
+        if self._fused and isinstance(idx, slice) and idx == slice(None):
+            return self._process_fused(x, m)
         g = np.multiply(x, self._gain, out=x)  # x is the caller's fresh block
         for k, (ch, bb, aa) in enumerate(self._hp_groups):
             zi = self._hp_zi[k]
