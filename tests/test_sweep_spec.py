@@ -76,7 +76,7 @@ def test_a_value_of_the_wrong_type_is_named(data, match):
             "duration must be a positive",
         ),
         ({"parameters": [{"name": "campaign.positions", "values": [[2], [1]]}]}, "within 2..14"),
-        ({"pipeline": ["identify"]}, "non-empty prefix"),
+        ({"pipeline": ["identify"]}, "needs the .campaign. stage"),
         ({"pipeline": ["campaign"], "metrics": ["vaf_min"]}, "needs the 'identify' stage"),
         ({"metrics": ["vaff"]}, "unknown metric 'vaff'"),
         ({"figure": {"x": "identify.order", "y": "vaf_min"}}, "not a parameter"),

@@ -1,4 +1,5 @@
-"""``cvip-sim sweep``: run a sweep spec (campaign -> identify per point) into one table.
+"""``cvip-sim sweep``: run a sweep spec (campaign -> identify -> design -> closed loop per
+point) into one table.
 
 Each point is a pure function of the spec and its index (:mod:`cvip_sim.sweep`); rows are
 written as points finish, so running the same command again after an interruption
@@ -11,6 +12,7 @@ Examples
 
     cvip-sim sweep studies/data_budget.toml --out data_budget.h5 --workers 2
     cvip-sim sweep studies/data_budget.toml --dry-run
+    cvip-sim sweep studies/roving_mass.toml --out roving_mass.parquet  # Parquet (pyarrow)
     cvip-sim sweep spec.toml --out r.h5 --scheduler tcp://host:8786   # Dask (.[sweep])
     cvip-sim sweep spec.toml --out r.h5 --scheduler local --workers 4 # Dask LocalCluster
 """
@@ -29,12 +31,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="run a sweep spec (grid, random or Latin hypercube) into a results table",
         description=(
             "Vary campaign fields, identification settings and physical parameters over "
-            "a grid, random draws or a Latin hypercube; run campaign -> identify per "
-            "point; write one row per point (parameters, figures, status, error)."
+            "a grid, random draws or a Latin hypercube; run campaign -> identify -> design "
+            "-> closed loop (or the stages the spec names) per point; write one row per "
+            "point (parameters, figures, status, error)."
         ),
     )
     p.add_argument("spec", metavar="SPEC", help="sweep spec (.toml or .json)")
-    p.add_argument("--out", metavar="FILE", help="results table (.h5); required unless --dry-run")
+    p.add_argument(
+        "--out",
+        metavar="FILE",
+        help="results table: .parquet (needs pyarrow) or HDF5 (.h5); required unless --dry-run",
+    )
     p.add_argument("--workers", type=int, metavar="N", help="worker processes (default: cores)")
     p.add_argument(
         "--scheduler",
@@ -46,6 +53,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--figure",
         metavar="FILE",
         help="where the spec's figure goes (default: the table's name with .png)",
+    )
+    p.add_argument(
+        "--artefacts",
+        metavar="DIR",
+        help="keep each point's identified model as DIR/point-<index>-model.npz (off by default)",
     )
     p.add_argument("--overwrite", action="store_true", help="replace a finished table")
     p.add_argument("--dry-run", action="store_true", help="print the points, run nothing")
@@ -61,15 +73,27 @@ def run(args: argparse.Namespace) -> int:
         for pt in spec.points():
             values = ", ".join(f"{k}={v!r}" for k, v in pt.values.items())
             print(f"{pt.index:5d}  seed {pt.seed:10d}  {values}")
-        # Cost: the simulated record seconds (settle included), the dominant term of a
-        # point for short identifications.
+        # Cost: the simulated seconds (campaign records, settle included; MuJoCo loop
+        # runs, open and closed per controller), the dominant term of a point; designs
+        # on the true linearisation are made once per worker process.
+        from cvip_sim.sweep.stages import controllers_of
+
         seconds = 0.0
+        kinds = controllers_of(spec.metrics) or ("iff",)
         for pt in spec.points():
-            c = spec.campaign_spec(pt)
-            seconds += len(c.positions) * (c.duration + c.settle)
+            if "campaign" in spec.pipeline:
+                c = spec.campaign_spec(pt)
+                seconds += len(c.positions) * (c.duration + c.settle)
+            if "closed_loop" in spec.pipeline:
+                cl = spec.settings(pt, "closed_loop")
+                if cl["evaluation"] == "mujoco":
+                    seconds += 2 * len(kinds) * cl["duration"]
+        extra = ""
+        if "design" in spec.pipeline:
+            extra = f"; designs: {', '.join(kinds)}"
         print(
             f"{len(spec)} points, pipeline {' -> '.join(spec.pipeline)}, "
-            f"{seconds:g} s of simulated records in all"
+            f"{seconds:g} s of simulated records in all{extra}"
         )
         return 0
     if not args.out:
@@ -83,6 +107,7 @@ def run(args: argparse.Namespace) -> int:
         workers=args.workers,
         scheduler=args.scheduler,
         overwrite=args.overwrite,
+        artefacts=args.artefacts,
     )
     print(
         f"wrote {done.path}: {len(spec)} points ({done.resumed} resumed, {done.computed} "

@@ -21,7 +21,7 @@ from typing import Any
 from cvip_sim.experiments.workers import make_pool, stop_pool
 from cvip_sim.sweep.pipeline import run_point
 from cvip_sim.sweep.spec import SweepSpec
-from cvip_sim.sweep.table import ResultsWriter
+from cvip_sim.sweep.table import open_writer
 
 __all__ = ["ENGINES", "SweepRun", "run_sweep"]
 
@@ -46,14 +46,14 @@ def _progress(total: int, initial: int, enabled: bool | None):
     return tqdm(total=total, initial=initial, disable=not enabled, desc="sweep", unit="pt")
 
 
-def _local(spec, todo, workers, store) -> None:
+def _local(spec, todo, workers, store, artefacts) -> None:
     if workers == 1:
         for i in todo:
-            store(run_point(spec, i))
+            store(run_point(spec, i, artefacts))
         return
     pool = make_pool(workers)
     try:
-        futures = [pool.submit(run_point, spec, i) for i in todo]
+        futures = [pool.submit(run_point, spec, i, artefacts) for i in todo]
         for fut in cf.as_completed(futures):
             store(fut.result())
     except BaseException:
@@ -62,7 +62,7 @@ def _local(spec, todo, workers, store) -> None:
     pool.shutdown(wait=True)
 
 
-def _dask(spec, todo, workers, scheduler, store) -> None:
+def _dask(spec, todo, workers, scheduler, store, artefacts) -> None:
     try:
         from distributed import Client, LocalCluster, as_completed
     except ImportError as exc:
@@ -77,7 +77,8 @@ def _dask(spec, todo, workers, scheduler, store) -> None:
         client = Client(scheduler)
     try:
         # pure=True: the key is a hash of (spec, index), the task's only inputs.
-        futures = client.map(run_point, [spec] * len(todo), todo, pure=True, retries=1)
+        n = len(todo)
+        futures = client.map(run_point, [spec] * n, todo, [artefacts] * n, pure=True, retries=1)
         for fut in as_completed(futures):
             store(fut.result())
     finally:
@@ -96,6 +97,7 @@ def run_sweep(
     overwrite: bool = False,
     progress: bool | None = None,
     on_row: Callable[[dict[str, Any]], None] | None = None,
+    artefacts: str | os.PathLike[str] | None = None,
 ) -> SweepRun:
     """Run every point of ``spec`` not yet in ``out`` and write the table.
 
@@ -104,8 +106,9 @@ def run_sweep(
     spec : SweepSpec
         The sweep.
     out : path-like
-        Final table (``.h5``); rows go to ``<out>.partial`` while running, and a partial
-        file of the same spec is resumed (its points are not run again).
+        Final table (``.h5``, or ``.parquet`` with pyarrow); rows go to ``<out>.partial``
+        while running, and a partial table of the same spec is resumed (its points are
+        not run again).
     engine : {"inprocess", "process", "dask"}
         Where points run. ``"process"`` with ``workers=1`` runs in this process.
     workers : int, optional
@@ -119,6 +122,9 @@ def run_sweep(
         Progress bar (default: when stderr is a terminal).
     on_row : callable, optional
         Called with each row after it is written.
+    artefacts : path-like, optional
+        Folder for each point's identified model (:func:`~cvip_sim.sweep.pipeline.run_point`);
+        on a Dask cluster a path the workers can write. Default: none kept.
 
     Returns
     -------
@@ -131,7 +137,7 @@ def run_sweep(
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
     if scheduler is not None and engine != "dask":
         raise ValueError(f"scheduler is for the dask engine, got engine={engine!r}")
-    writer = ResultsWriter(out, spec, overwrite=overwrite)
+    writer = open_writer(out, spec, overwrite=overwrite)
     counts = {"computed": 0, "failed": 0}
     try:
         done = writer.done()
@@ -148,13 +154,14 @@ def run_sweep(
 
         try:
             if engine == "dask":
-                _dask(spec, todo, workers, scheduler, store)
+                _dask(spec, todo, workers, scheduler, store, artefacts)
             else:
                 _local(
                     spec,
                     todo,
                     1 if engine == "inprocess" else min(workers, max(len(todo), 1)),
                     store,
+                    artefacts,
                 )
         finally:
             bar.close()

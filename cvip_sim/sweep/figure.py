@@ -7,7 +7,7 @@ table names the axes (:attr:`~cvip_sim.sweep.spec.SweepSpec.figure`).
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -44,18 +44,31 @@ def summarise(
     return out
 
 
-def plot_sweep(table: Mapping[str, np.ndarray], x: str, y: str, group: str = "") -> Figure:
-    """Plot :func:`summarise`: median line and replicate range band per group."""
+def plot_sweep(
+    table: Mapping[str, np.ndarray],
+    x: str,
+    y: str | Sequence[str],
+    group: str = "",
+    ylabel: str = "",
+) -> Figure:
+    """Plot :func:`summarise`: median line and replicate range band per group.
+
+    ``y`` may name several metrics (e.g. the merged and the single-experiment VAF): one
+    curve each (per group), on one axis. ``ylabel`` names the axis (default: the metric,
+    or "value" for several).
+    """
+    ys = [y] if isinstance(y, str) else list(y)
     fig = Figure(figsize=(6.0, 4.0), layout="constrained")
     FigureCanvasAgg(fig)  # no pyplot, no global figure manager
     ax = fig.add_subplot()
-    for g, (xs, med, lo, hi) in summarise(table, x, y, group).items():
-        label = f"{group} = {g}" if group else None
-        (line,) = ax.plot(xs, med, "o-", label=label)
-        ax.fill_between(xs, lo, hi, color=line.get_color(), alpha=0.2)
+    for metric in ys:
+        for g, (xs, med, lo, hi) in summarise(table, x, metric, group).items():
+            parts = ([metric] if len(ys) > 1 else []) + ([f"{group} = {g}"] if group else [])
+            (line,) = ax.plot(xs, med, "o-", label=", ".join(parts) or None)
+            ax.fill_between(xs, lo, hi, color=line.get_color(), alpha=0.2)
     ax.set_xlabel(x)
-    ax.set_ylabel(y)
+    ax.set_ylabel(ylabel or (ys[0] if len(ys) == 1 else "value"))
     ax.grid(True, alpha=0.3)
-    if group:
-        ax.legend()
+    if group or len(ys) > 1:
+        ax.legend(fontsize="small")
     return fig

@@ -1,4 +1,5 @@
-"""One point of a sweep: campaign -> identify, as a pure function of (spec, index).
+"""One point of a sweep: campaign -> identify -> design -> closed loop, a pure function
+of (spec, index).
 
 :func:`run_point` is the task every engine runs (in this process, a process pool or a
 Dask cluster): it simulates the point's campaign in memory
@@ -6,13 +7,18 @@ Dask cluster): it simulates the point's campaign in memory
 :func:`ident.identify_roving` on the leading ``train_fraction`` of every record and scores
 the model on the rest (validation VAF, thesis Tables 2-1 .. 2-10), after the thesis'
 preprocessing as ``cvip-sim identify`` does it (detrend, 3 Hz high-pass, removal of the
-2-sample delay; ``identify.preprocess = "none"`` skips it). Whatever a point
-raises becomes a row with status ``"failed"`` and the error text, so one bad point never
-stops a sweep.
+2-sample delay; ``identify.preprocess = "none"`` skips it). The ``vaf_single_*`` figures
+identify each experiment alone with ordinary PO-MOESP (:func:`ident.po_moesp`, all its
+outputs, thesis Table 2-3 Step 3) at the merged model's order and score it on the same
+validation data: the merged model's roving VAF against them is the thesis' Tables 2-2 /
+2-4 finding as numbers. The design and closed-loop stages are
+:mod:`cvip_sim.sweep.loop_stages`. Whatever a point raises becomes a row with status
+``"failed"`` and the error text, so one bad point never stops a sweep.
 """
 
 from __future__ import annotations
 
+import os
 import traceback
 import warnings
 from typing import Any
@@ -38,7 +44,38 @@ def _campaign(spec: SweepSpec, point, phase: str | None):
     return [r.experiment for r in results], figures
 
 
-def _identify(experiments, settings: dict[str, Any]) -> dict[str, float]:
+def _single_vafs(train, valid, order: int, settings: dict[str, Any]) -> np.ndarray:
+    """VAF (%) per output (rows) and experiment (columns) of one PO-MOESP model each."""
+    from ident import estimate_x0, lsim, po_moesp, vaf
+
+    cols = []
+    for tr, va in zip(train, valid, strict=True):
+        u, y = tr.u, np.hstack([tr.y_ref, tr.y_rov])
+        # Unit-invariant scaling as identify_roving's weights="rms": the SVD would
+        # otherwise be dominated by the channels with the largest numbers.
+        su = (
+            np.sqrt(np.mean(u**2, axis=0)) if settings["weights"] == "rms" else np.ones(u.shape[1])
+        )
+        sy = (
+            np.sqrt(np.mean(y**2, axis=0)) if settings["weights"] == "rms" else np.ones(y.shape[1])
+        )
+        su, sy = np.where(su > 0, su, 1.0), np.where(sy > 0, sy, 1.0)
+        a, b, c, d, _ = po_moesp(
+            u / su,
+            y / sy,
+            int(settings["s"]),
+            order,
+            bd=settings["bd"],
+            stabilize=bool(settings["stabilize"]),
+        )
+        uv, yv = va.u / su, np.hstack([va.y_ref, va.y_rov]) / sy
+        with np.errstate(all="ignore"):
+            x0 = estimate_x0(a, b, c, d, uv, yv)
+            cols.append(vaf(yv, lsim(a, b, c, d, uv, x0)))  # VAF is scale-free per output
+    return np.stack(cols, axis=1)
+
+
+def _identify(experiments, settings: dict[str, Any], metrics) -> tuple[dict[str, float], Any]:
     from ident import identify_roving
 
     if settings["preprocess"] == "thesis":
@@ -47,9 +84,13 @@ def _identify(experiments, settings: dict[str, Any]) -> dict[str, float]:
         steps = [
             ("detrend", {"type": "linear"}),
             ("highpass", {"cutoff": float(settings["highpass"])}),
-            ("remove_delay", {"delay": int(settings["delay"])}),
         ]
-        experiments = list(preprocess(experiments, steps).experiments)
+        if int(settings["delay"]):
+            steps.append(("remove_delay", {"delay": int(settings["delay"])}))
+        done = preprocess(experiments, steps)
+        experiments, history = list(done.experiments), tuple(done.history)
+    else:
+        history = ()
     frac = float(settings["train_fraction"])
     if not 0 < frac < 1:
         raise ValueError(f"identify.train_fraction must be in (0, 1), got {frac}")
@@ -75,7 +116,7 @@ def _identify(experiments, settings: dict[str, Any]) -> dict[str, float]:
     vaf = model.vaf(valid)  # (l0 + lj, J)
     fit = model.fit(valid)
     l0 = len(model.ref_names)
-    return {
+    out = {
         "vaf_min": float(np.min(vaf)),
         "vaf_median": float(np.median(vaf)),
         "vaf_roving_min": float(np.min(vaf[l0:])),
@@ -85,9 +126,29 @@ def _identify(experiments, settings: dict[str, Any]) -> dict[str, float]:
         "order": float(model.A.shape[0]),
         "spectral_radius": float(np.max(np.abs(np.linalg.eigvals(model.A)))),
     }
+    if any(m.startswith("vaf_single_") for m in metrics):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # as above: the VAF carries it
+            single = _single_vafs(train, valid, int(model.A.shape[0]), settings)
+        out["vaf_single_roving_min"] = float(np.min(single[l0:]))
+        out["vaf_single_roving_median"] = float(np.median(single[l0:]))
+        out["vaf_single_reference_median"] = float(np.median(single[:l0]))
+    return out, (model, history)
 
 
-def run_point(spec: SweepSpec, index: int) -> dict[str, Any]:
+def _save_model(artefacts, index: int, model, history) -> None:
+    from pathlib import Path
+
+    from ident import save_roving_model
+
+    folder = Path(artefacts)
+    folder.mkdir(parents=True, exist_ok=True)
+    save_roving_model(model, folder / f"point-{index:05d}-model.npz", preprocessing=history)
+
+
+def run_point(
+    spec: SweepSpec, index: int, artefacts: str | os.PathLike[str] | None = None
+) -> dict[str, Any]:
     """Run point ``index`` of ``spec`` and return its row.
 
     Parameters
@@ -96,6 +157,11 @@ def run_point(spec: SweepSpec, index: int) -> dict[str, Any]:
         The sweep.
     index : int
         Point index, ``0 <= index < len(spec)``.
+    artefacts : path-like, optional
+        A folder for the point's large artefacts: its identified model as
+        ``point-<index>-model.npz`` (:func:`ident.save_roving_model`, with the
+        preprocessing; ``cvip-sim closed-loop --design-model`` reads it). Written
+        atomically; the row does not depend on it. Default: none are kept.
 
     Returns
     -------
@@ -108,10 +174,21 @@ def run_point(spec: SweepSpec, index: int) -> dict[str, Any]:
     row: dict[str, Any] = {"index": point.index, "seed": point.seed, **point.values}
     figures: dict[str, float] = {}
     try:
-        settings = spec.identify_settings(point)
-        experiments, figures = _campaign(spec, point, settings["phase"] or None)
+        settings = spec.settings(point, "identify")
+        model = None
+        if "campaign" in spec.pipeline:
+            experiments, figures = _campaign(spec, point, settings["phase"] or None)
         if "identify" in spec.pipeline:
-            figures.update(_identify(experiments, settings))
+            found, (model, history) = _identify(experiments, settings, spec.metrics)
+            figures.update(found)
+            if artefacts is not None:
+                _save_model(artefacts, point.index, model, history)
+        if "design" in spec.pipeline:
+            from cvip_sim.sweep.loop_stages import closed_loop, design
+
+            designs = design(spec, point, model, settings)
+            if "closed_loop" in spec.pipeline:
+                figures.update(closed_loop(spec, point, designs))
         status, error = STATUS_OK, ""
     except Exception as exc:  # a failed point is a result, not the end of the sweep
         status = STATUS_FAILED

@@ -30,6 +30,14 @@ import numpy as np
 from cvip_sim.experiments.excitation import WhiteNoiseExcitation
 from cvip_sim.experiments.spec import CampaignSpec, _is_int, _is_real
 from cvip_sim.experiments.spec_file import read_spec_file, write_spec_file
+from cvip_sim.sweep.stages import (
+    IDENTIFY_DEFAULTS,
+    METRICS,
+    PIPELINE,
+    STAGE_DEFAULTS,
+    STAGE_TYPES,
+    check_pipeline,
+)
 
 __all__ = [
     "IDENTIFY_DEFAULTS",
@@ -41,36 +49,7 @@ __all__ = [
     "SweepSpec",
 ]
 
-#: The stages a point may run, in order; a spec runs a non-empty prefix.
-PIPELINE: tuple[str, ...] = ("campaign", "identify")
 SAMPLINGS: tuple[str, ...] = ("grid", "random", "lhs")
-#: Identification settings of a point (``cvip-sim identify``'s defaults).
-IDENTIFY_DEFAULTS: dict[str, Any] = {
-    "order": 8,
-    "s": 10,
-    "merge": "IIb",
-    "bd": "regression",
-    "weights": "rms",
-    "stabilize": True,
-    "base": 0,
-    "train_fraction": 2 / 3,
-    "phase": "",  # "" = the campaign's first phase
-    "preprocess": "thesis",  # detrend, high-pass, remove the known delay (2-2-9); or "none"
-    "highpass": 3.0,
-    "delay": 2,
-}
-#: The figures a point can keep, by the stage that produces them.
-METRICS: dict[str, str] = {
-    "clipped": "campaign",  # samples clipped by converter ranges, all experiments
-    "vaf_min": "identify",  # validation VAF (%) over every output and position
-    "vaf_median": "identify",
-    "vaf_roving_min": "identify",  # the roving triad's outputs only (thesis Tables 2-2, 2-4)
-    "vaf_roving_median": "identify",
-    "vaf_reference_median": "identify",  # the reference pool's outputs only
-    "fit_median": "identify",  # normalised RMS fit (%)
-    "order": "identify",
-    "spectral_radius": "identify",  # largest |eigenvalue| of the identified A
-}
 
 
 def _is_str(v: object) -> bool:
@@ -100,28 +79,20 @@ _TOP_TYPES: dict[str, tuple] = {
     "metrics": (_is_list_of(_is_str), "a list of strings"),
     "campaign": (lambda v: isinstance(v, Mapping), "a table"),
     "identify": (lambda v: isinstance(v, Mapping), "a table"),
+    "design": (lambda v: isinstance(v, Mapping), "a table"),
+    "closed_loop": (lambda v: isinstance(v, Mapping), "a table"),
     "params": (lambda v: isinstance(v, Mapping), "a table"),
     "parameters": (_is_list_of(lambda x: isinstance(x, Mapping)), "a list of tables"),
     "figure": (lambda v: isinstance(v, Mapping), "a table"),
 }
 _FIGURE_TYPES: dict[str, tuple] = {
     "x": (_is_str, "a string"),
-    "y": (_is_str, "a string"),
+    "y": (
+        lambda v: _is_str(v) or (_is_list_of(_is_str)(v) and len(v) > 0),
+        "a string or a list of strings",
+    ),
     "group": (_is_str, "a string"),
-}
-_IDENTIFY_TYPES: dict[str, tuple] = {
-    "order": (lambda v: _is_int(v) or v == "auto", "an integer or 'auto'"),
-    "s": (_is_int, "an integer"),
-    "merge": (_is_str, "a string"),
-    "bd": (_is_str, "a string"),
-    "weights": (_is_str, "a string ('rms' or 'none')"),
-    "stabilize": (_is_bool, "true or false"),
-    "base": (_is_int, "an integer"),
-    "train_fraction": (_is_real, "a number"),
-    "phase": (_is_str, "a string"),
-    "preprocess": (lambda v: v in ("thesis", "none"), "'thesis' or 'none'"),
-    "highpass": (_is_real, "a number (Hz)"),
-    "delay": (_is_int, "an integer (samples)"),
+    "ylabel": (_is_str, "a string"),
 }
 _SCALAR = (lambda v: _is_real(v) or _is_str(v) or _is_bool(v), "a number, string or boolean")
 _PARAMETER_TYPES: dict[str, tuple] = {
@@ -134,6 +105,7 @@ _PARAMETER_TYPES: dict[str, tuple] = {
     "high": (_is_real, "a number"),
     "log": (_is_bool, "true or false"),
     "integer": (_is_bool, "true or false"),
+    "relative": (_is_bool, "true or false"),
 }
 
 
@@ -179,16 +151,17 @@ def _check_name(name: str) -> None:
                 f"unknown parameter {name!r}: campaign fields are {sorted(known | exc)} "
                 "(the seed is derived per point, never varied)"
             )
-    elif group == "identify":
-        if rest not in IDENTIFY_DEFAULTS:
+    elif group in STAGE_DEFAULTS:
+        if rest not in STAGE_DEFAULTS[group]:
             raise ValueError(
-                f"unknown parameter {name!r}: identify settings are {sorted(IDENTIFY_DEFAULTS)}"
+                f"unknown parameter {name!r}: {group} settings are {sorted(STAGE_DEFAULTS[group])}"
             )
     elif group == "params":
         _params_leaf(rest)
     else:
         raise ValueError(
-            f"unknown parameter {name!r}: names start with campaign., identify. or params."
+            f"unknown parameter {name!r}: names start with campaign., identify., design., "
+            "closed_loop. or params."
         )
 
 
@@ -198,7 +171,9 @@ class Parameter:
 
     A grid takes every value; random and Latin-hypercube sampling map a uniform number
     ``u`` in ``[0, 1)`` to ``values[floor(u k)]`` or to ``low + u (high - low)`` (in
-    ``log10`` when ``log``; rounded when ``integer``).
+    ``log10`` when ``log``; rounded when ``integer``). With ``relative`` (``params.``
+    numbers only) a value is a factor of the field's default: the sweep follows a changed
+    default instead of restating it (``params.roving.mass_fraction`` at 0 .. 3x).
     """
 
     name: str
@@ -207,9 +182,25 @@ class Parameter:
     high: float | None = None
     log: bool = False
     integer: bool = False
+    relative: bool = False
 
     def __post_init__(self) -> None:
         _check_name(self.name)
+        if self.relative:
+            base = (
+                _params_leaf(self.name.removeprefix("params."))
+                if self.name.startswith("params.")
+                else None
+            )
+            if base is None or not _is_real(base) or _is_bool(base):
+                raise ValueError(
+                    f"parameter {self.name!r}: relative values need a params. field with a "
+                    f"numeric default, got default {base!r}"
+                )
+            if self.integer:
+                raise ValueError(
+                    f"parameter {self.name!r}: relative and integer exclude each other"
+                )
         object.__setattr__(self, "values", tuple(self.values))
         has_range = self.low is not None or self.high is not None
         if bool(self.values) == has_range:
@@ -257,7 +248,8 @@ class SweepSpec:
     Parameters
     ----------
     parameters : tuple of Parameter
-        The varied settings (``campaign.FIELD``, ``identify.SETTING``, ``params.PATH``).
+        The varied settings (``campaign.FIELD``, ``identify.SETTING``,
+        ``design.SETTING``, ``closed_loop.SETTING``, ``params.PATH``).
     sampling : {"grid", "random", "lhs"}
         Cartesian product of the values, independent uniform draws, or a Latin hypercube
         (:class:`scipy.stats.qmc.LatinHypercube`).
@@ -267,43 +259,49 @@ class SweepSpec:
         Repeats of every grid combination or draw, each with its own derived seed
         (Monte Carlo over noise and excitation).
     pipeline : tuple of str
-        A prefix of :data:`PIPELINE`.
+        Stages of :data:`PIPELINE` in its order, each with what it needs
+        (:func:`~cvip_sim.sweep.stages.check_pipeline`); default campaign -> identify.
     metrics : tuple of str
         Figures to keep, from :data:`METRICS`, each produced by a stage in ``pipeline``.
     campaign, identify, params : dict
         Base campaign fields, identification settings, fixed parameter overrides.
+    design, closed_loop : dict
+        Base settings of those stages (:data:`~cvip_sim.sweep.stages.DESIGN_DEFAULTS`,
+        :data:`~cvip_sim.sweep.stages.CLOSED_LOOP_DEFAULTS`).
     seed : int
         The sweep seed; point ``i``'s seeds derive from ``(seed, i)``.
     figure : dict
-        ``{"x": PARAMETER, "y": METRIC, "group": PARAMETER}`` (group optional): the
-        figure ``cvip-sim sweep`` writes next to the table; empty for none.
+        ``{"x": PARAMETER, "y": METRIC or [METRIC, ...], "group": PARAMETER}`` (group
+        optional; several metrics are drawn as curves on one axis; ``ylabel`` optional):
+        the figure
+        ``cvip-sim sweep`` writes next to the table; empty for none.
     """
 
     parameters: tuple[Parameter, ...] = ()
     sampling: str = "grid"
     n_points: int = 0
     replicates: int = 1
-    pipeline: tuple[str, ...] = PIPELINE
+    pipeline: tuple[str, ...] = PIPELINE[:2]
     metrics: tuple[str, ...] = ("vaf_min", "vaf_median")
     campaign: dict[str, Any] | None = None  # a dict after __post_init__
     identify: dict[str, Any] | None = None  # a dict after __post_init__
     params: dict[str, Any] | None = None  # a dict after __post_init__
     seed: int = 0
     figure: dict[str, Any] | None = None  # a dict after __post_init__
+    design: dict[str, Any] | None = None  # a dict after __post_init__
+    closed_loop: dict[str, Any] | None = None  # a dict after __post_init__
 
     def __post_init__(self) -> None:
-        for key in ("campaign", "identify", "params", "figure"):
+        for key in ("campaign", "identify", "params", "figure", "design", "closed_loop"):
             object.__setattr__(self, key, dict(getattr(self, key) or {}))
         object.__setattr__(self, "parameters", tuple(self.parameters))
         object.__setattr__(self, "pipeline", tuple(self.pipeline))
         object.__setattr__(self, "metrics", tuple(self.metrics))
         if self.sampling not in SAMPLINGS:
             raise ValueError(f"sampling must be one of {SAMPLINGS}, got {self.sampling!r}")
-        if not self.pipeline or self.pipeline != PIPELINE[: len(self.pipeline)]:
-            raise ValueError(
-                f"pipeline must be a non-empty prefix of {list(PIPELINE)}, "
-                f"got {list(self.pipeline)}"
-            )
+        for stage in STAGE_DEFAULTS:
+            _check_types(getattr(self, stage), STAGE_TYPES[stage], stage)
+        check_pipeline(self.pipeline, {**STAGE_DEFAULTS["design"], **self.design}["model"])
         for m in self.metrics:
             if m not in METRICS:
                 raise ValueError(f"unknown metric {m!r}; known: {sorted(METRICS)}")
@@ -324,7 +322,6 @@ class SweepSpec:
             raise ValueError(f"replicates must be >= 1, got {self.replicates}")
         if self.seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {self.seed}")
-        _check_types(self.identify, _IDENTIFY_TYPES, "identify")
         _check_types(self.figure, _FIGURE_TYPES, "figure")
         if self.figure:
             if not {"x", "y"} <= set(self.figure):
@@ -334,10 +331,10 @@ class SweepSpec:
                     raise ValueError(
                         f"figure.{key} {self.figure[key]!r} is not a parameter: {names}"
                     )
-            if self.figure["y"] not in self.metrics:
-                raise ValueError(
-                    f"figure.y {self.figure['y']!r} is not a kept metric: {list(self.metrics)}"
-                )
+            ys = [self.figure["y"]] if _is_str(self.figure["y"]) else self.figure["y"]
+            for y in ys:
+                if y not in self.metrics:
+                    raise ValueError(f"figure.y {y!r} is not a kept metric: {list(self.metrics)}")
         if "seed" in self.campaign:
             raise ValueError(
                 "campaign.seed is derived per point from the sweep seed; leave it out"
@@ -348,8 +345,12 @@ class SweepSpec:
         # varied field (a position out of range, a negative duration) is refused now,
         # not as a failed point after hours.
         for i in range(len(self)):
-            self.campaign_spec(self.point(i))
-            self.platform_params(self.point(i))
+            pt = self.point(i)
+            self.campaign_spec(pt)
+            self.platform_params(pt)
+            check_pipeline(self.pipeline, self.settings(pt, "design")["model"])
+            for stage in ("identify", "closed_loop"):
+                self.settings(pt, stage)
 
     # -- points ----------------------------------------------------------------------
     def _n_designs(self) -> int:
@@ -409,25 +410,30 @@ class SweepSpec:
             data["excitation"] = exc
         return CampaignSpec.from_dict({**data, "seed": point.seed})
 
+    def settings(self, point: Point, stage: str) -> dict[str, Any]:
+        """The settings of ``stage`` (identify, design, closed_loop) at ``point``:
+        defaults, then the spec's base table, then the varied values."""
+        if stage not in STAGE_DEFAULTS:
+            raise ValueError(f"stage must be one of {sorted(STAGE_DEFAULTS)}, got {stage!r}")
+        out = {**STAGE_DEFAULTS[stage], **getattr(self, stage)}
+        for name, value in point.values.items():
+            if name.startswith(f"{stage}."):
+                out[name.removeprefix(f"{stage}.")] = value
+        _check_types(out, STAGE_TYPES[stage], stage)
+        return out
+
     def identify_settings(self, point: Point) -> dict[str, Any]:
         """The identification settings of ``point`` (defaults, base, varied)."""
-        out = {**IDENTIFY_DEFAULTS, **self.identify}
-        for name, value in point.values.items():
-            if name.startswith("identify."):
-                out[name.removeprefix("identify.")] = value
-        _check_types(out, _IDENTIFY_TYPES, "identify")
-        return out
+        return self.settings(point, "identify")
 
     def platform_params(self, point: Point):
         """The :class:`~cvip_sim.sim.params.PlatformParams` of ``point``, or ``None`` (default)."""
         overrides = dict(self.params)
-        overrides.update(
-            {
-                n.removeprefix("params."): v
-                for n, v in point.values.items()
-                if n.startswith("params.")
-            }
-        )
+        relative = {p.name for p in self.parameters if p.relative}
+        for n, v in point.values.items():
+            if n.startswith("params."):
+                path = n.removeprefix("params.")
+                overrides[path] = v * _params_leaf(path) if n in relative else v
         if not overrides:
             return None
         from cvip_sim.sim.params import PlatformParams
@@ -447,6 +453,8 @@ class SweepSpec:
                 d["values"] = list(p.values)
             else:
                 d.update(low=p.low, high=p.high, log=p.log, integer=p.integer)
+            if p.relative:
+                d["relative"] = True
             params.append(d)
         return {
             "seed": self.seed,
@@ -460,6 +468,8 @@ class SweepSpec:
             "params": dict(self.params),
             "parameters": params,
             "figure": dict(self.figure),
+            "design": dict(self.design),
+            "closed_loop": dict(self.closed_loop),
         }
 
     @classmethod

@@ -10,8 +10,10 @@ resume. A resumed sweep skips every point already in the file, and only the same
 in, the rows are sorted by index and written to ``out`` (temporary name, then rename), so
 the final table does not depend on the engine or the order points finished in.
 
-Parquet (pyarrow) is not written: it would be a new dependency for the same columns;
-:func:`read_table` gives the columns as numpy arrays, ready for ``pandas.DataFrame``.
+An ``out`` ending in ``.parquet`` is written as Parquet instead, same columns, also
+incremental and resumable (:mod:`cvip_sim.sweep.table_parquet`, pyarrow, the optional
+``parquet`` extra): :func:`open_writer` chooses by the suffix. :func:`read_table` gives
+the columns of either as numpy arrays, ready for ``pandas.DataFrame``.
 """
 
 from __future__ import annotations
@@ -23,34 +25,19 @@ from typing import Any
 import numpy as np
 
 from cvip_sim._version import __version__
+from cvip_sim.sweep.columns import _STR, PARQUET_SUFFIX, PARTIAL_SUFFIX, columns
 from cvip_sim.sweep.spec import SweepSpec
 
-__all__ = ["PARTIAL_SUFFIX", "ResultsWriter", "columns", "read_table"]
+__all__ = [
+    "PARQUET_SUFFIX",
+    "PARTIAL_SUFFIX",
+    "ResultsWriter",
+    "columns",
+    "open_writer",
+    "read_table",
+]
 
-PARTIAL_SUFFIX = ".partial"
 _GROUP = "table"
-_STR = "str"
-
-
-def columns(spec: SweepSpec) -> list[tuple[str, str]]:
-    """The table's ``(name, kind)`` columns (kind: int, float, bool or str)."""
-    out = [("index", "int"), ("seed", "int")]
-    for p in spec.parameters:
-        vals = p.values
-        if not vals:
-            kind = "int" if p.integer else "float"
-        elif all(isinstance(v, bool) for v in vals):
-            kind = "bool"
-        elif all(isinstance(v, int) and not isinstance(v, bool) for v in vals):
-            kind = "int"
-        elif all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals):
-            kind = "float"
-        else:
-            kind = _STR  # mixed or strings: stored as text (e.g. "auto" next to 12)
-        out.append((p.name, kind))
-    out += [(m, "float") for m in spec.metrics]
-    out += [("status", _STR), ("error", _STR)]
-    return out
 
 
 def _dtype(kind: str):
@@ -181,9 +168,30 @@ def _read_group(f, cols, n_rows: int) -> dict[str, np.ndarray]:
     return out
 
 
+def _is_parquet(path: Path) -> bool:
+    name = path.name.removesuffix(PARTIAL_SUFFIX)
+    return name.endswith(PARQUET_SUFFIX)
+
+
+def open_writer(out: str | os.PathLike[str], spec: SweepSpec, *, overwrite: bool = False):
+    """The writer for ``out``: Parquet for a ``.parquet`` name, else HDF5 (same interface:
+    ``done``, ``append``, ``finalize``, ``close``)."""
+    if _is_parquet(Path(out)):
+        from cvip_sim.sweep.table_parquet import ParquetWriter
+
+        return ParquetWriter(out, spec, overwrite=overwrite)
+    return ResultsWriter(out, spec, overwrite=overwrite)
+
+
 def read_table(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
-    """The columns of a sweep table (finished or ``.partial``) as numpy arrays, by name."""
+    """The columns of a sweep table (HDF5 or Parquet by the name; finished or
+    ``.partial``) as numpy arrays, by name."""
     import h5py
+
+    if _is_parquet(Path(path)):
+        from cvip_sim.sweep.table_parquet import read_parquet_table
+
+        return read_parquet_table(path)
 
     with h5py.File(path, "r") as f:
         group = f[_GROUP]
