@@ -29,6 +29,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "cvip_sim.cli.closed_loop",
     "cvip_sim.cli.sweep",
     "cvip_sim.cli.report",
+    "cvip_sim.cli.calibrate",
 )
 
 
