@@ -66,32 +66,42 @@ def test_iff_and_wiener_beat_zero_action(nominal, name):
     assert total > zero + 20.0
 
 
-@pytest.mark.parametrize(
-    "payload",
-    [
-        pytest.param(
-            0.8,
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="measured: the rho_pa = 1 cautious design for the shaker-noise task "
-                "diverges at payload x0.8 (linear loop |z| = 1.090; x0.9 .. x1.2 0.99937)",
-            ),
-        ),
-        1.2,
-    ],
-)
-def test_cautious_wiener_is_stable_at_the_payload_extremes(payload):
+@pytest.fixture(scope="module")
+def randomised():
     env = make("cvip/IsolationRandomised-v1")
-    policy = baselines.cautious_wiener(env)
+    return env, baselines.cautious_wiener(env)
+
+
+@pytest.mark.parametrize("payload", [0.8, 0.9, 1.0, 1.1, 1.2])
+def test_cautious_wiener_is_stable_on_the_randomised_payload_range(randomised, payload):
+    # The rho_pa = 1 design at the default command budget diverged at x0.8 (linear loop
+    # |z| = 1.043, 1.090 at earlier physics defaults); the recipe's budget search is what
+    # makes this pass at the low end.
+    env, policy = randomised
     opts = {"payload_scale": payload, "table": "tightened", "roving_mass": 0.0}
     zero = episode(env, None, options=opts)[0]
     total, term, peak = episode(env, policy, options=opts)
-    # Measured (1 s, seed 0, x1.2): zero -1229, cautious -931; x1.0: -1315 and -1056.
     # Stable and better than doing nothing; whether it touches the stack range (peak
-    # 1.0) differs between dependency versions (it does at the floors: -951), so the
-    # saturation is not asserted (the policy clips to [-1, 1] anyway).
+    # 1.0) differs between dependency versions, so the saturation is not asserted (the
+    # policy clips to [-1, 1] anyway).
     assert not term and np.isfinite(total), (term, total, peak)
     assert total > zero + 20.0
+    assert baselines.loop_spectral_radius(env.unwrapped.plant, policy.controller) < 1.0
+
+
+@pytest.mark.parametrize("table", ["tightened", "loose"])
+@pytest.mark.parametrize("roving_mass", [0.0, 0.133])
+@pytest.mark.parametrize("payload", [0.8, 1.2])
+def test_cautious_wiener_loop_is_stable_at_the_corners_of_the_randomisation(
+    randomised, payload, roving_mass, table
+):
+    from envs.randomisation import PlantVariant, build_variant_plant
+
+    env, policy = randomised
+    plant = build_variant_plant(
+        env.unwrapped._nominal, PlantVariant(payload, roving_mass, table), 9
+    )
+    assert baselines.loop_spectral_radius(plant, policy.controller) < 1.0
 
 
 def test_design_is_for_the_nominal_plant_and_memoised(nominal):
@@ -136,3 +146,25 @@ def test_rejects_what_is_not_a_cvip_env():
         baselines.iff(gym.make("CartPole-v1"))
     with pytest.raises(ValueError, match="kind"):
         baselines.design_for(make("cvip/Isolation-v1", duration=0.1), "lqg")
+
+
+def test_design_cache_on_disk_round_trips(tmp_path):
+    env = make("cvip/Isolation-v1", duration=0.1)
+    first = baselines.design_for(env, "iff", cache_dir=tmp_path)
+    (path,) = tmp_path.glob("iff-*.npz")
+    loaded = baselines.design_for(env, "iff", cache_dir=tmp_path)
+    assert loaded is not first  # read from the file, not the process memo
+    for a, b in zip(
+        (first.A, first.B, first.C, first.D), (loaded.A, loaded.B, loaded.C, loaded.D), strict=True
+    ):
+        np.testing.assert_array_equal(a, b)
+    assert list(loaded.input_labels) == list(first.input_labels)
+    assert loaded.dt == first.dt
+    # Another plant (loose table) is another file.
+    from cvip_sim.sim.plant import Plant
+
+    nominal = env.unwrapped.plant
+    loose = Plant(nominal.params, table="loose", chain=nominal.chain)
+    other = make("cvip/Isolation-v1", duration=0.1, plant=loose)
+    baselines.design_for(other, "iff", cache_dir=tmp_path)
+    assert len(list(tmp_path.glob("iff-*.npz"))) == 2 and path.exists()

@@ -32,6 +32,18 @@ COMMAND_MODULES: tuple[str, ...] = (
     "cvip_sim.cli.calibrate",
 )
 
+#: Entry-point group through which packages above ``cvip_sim`` add subcommands
+#: (``envs``' ``env-bench``, or a user's plugin; value: a module with ``register``).
+#: ``cvip_sim.cli`` never names them, so the layers stay one-way.
+PLUGIN_GROUP = "cvip_sim.commands"
+
+
+def plugin_modules() -> tuple[str, ...]:
+    """The command modules installed under :data:`PLUGIN_GROUP`, by entry-point name."""
+    from importlib.metadata import entry_points
+
+    return tuple(ep.value for ep in sorted(entry_points(group=PLUGIN_GROUP), key=lambda e: e.name))
+
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the top-level parser with every subcommand registered."""
@@ -43,7 +55,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"cvip-sim {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for name in COMMAND_MODULES:
+    for name in (*COMMAND_MODULES, *plugin_modules()):
         importlib.import_module(name).register(sub)
     return parser
 

@@ -1,0 +1,402 @@
+"""The baseline leaderboard of the task family: task x controller, scored over seeds.
+
+Every task of :data:`envs.tasks.TASKS` (default) is run with every controller of
+:data:`CONTROLLERS` (doing nothing, and the three baselines of :mod:`envs.baselines`) for
+the same seeds, so within a task each controller meets the same disturbance record and,
+on a randomised task, the same plant variant (common random numbers: the differences
+between controllers are not seed noise).
+
+Score
+-----
+The episode score is the mean reward per step of the episode (the return over the steps
+taken; reward ``reward_poi + reward_ctrl``, :class:`envs.isolation.IsolationEnv`): ``-1``
+is the uncontrolled platform's stationary weighted POI power (the reward scale), so
+higher is better. A short episode from rest is not stationary, so compare with the
+zero-action column rather than with ``-1`` (measured: -1.15 on the shaker-noise tasks,
+-50 on the cold-plate ones, whose reward scale does not match their first half second).
+The mean, not the return, so that an episode cut short by a runaway does not score
+better for having fewer steps. A table cell is the mean and the sample standard
+deviation over the seeds.
+
+Instability
+-----------
+An episode counts as *unstable* when either
+
+- the env terminated it (a stack over its stroke, or the simulation ran away:
+  ``|qpos - qpos_eq| > max_excursion`` or NaN), or
+- the controller's own state overflowed (a non-finite action: an IMC controller is often
+  unstable itself, and with its commands clipped the plant stays bounded while the
+  controller winds up), which also ends the episode, or
+- the linear loop of the controller with the *episode's* plant (the drawn payload,
+  roving mass and table, :func:`cvip_sim.sim.linearize.linearize` with the signal chain)
+  has a pole on or outside the unit circle (spectral radius ``>= 1``,
+  :func:`envs.baselines.loop_spectral_radius`).
+
+The second criterion catches a design that diverges slowly: a loop pole at
+``|z| = 1.0005`` needs several seconds to leave the runaway bound, longer than a short
+episode. The saturation of the stacks is not a criterion: the baselines clip to the
+action range and a clipped but bounded episode is scored as it is.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "CONTROLLERS",
+    "DEFAULT_DURATION",
+    "DEFAULT_SEEDS",
+    "Cell",
+    "EpisodeScore",
+    "Leaderboard",
+    "default_tasks",
+    "render_text",
+    "run_leaderboard",
+]
+
+#: Controllers of the table, in column order: ``"zero"`` (action 0) and the baselines.
+CONTROLLERS: tuple[str, ...] = ("zero", "iff", "wiener", "cautious_wiener")
+#: Column headings of :func:`render_text`.
+LABELS: dict[str, str] = {
+    "zero": "zero action",
+    "iff": "IFF",
+    "wiener": "Wiener",
+    "cautious_wiener": "cautious Wiener",
+}
+#: Default seeds (``cvip-sim env-bench``): three per cell.
+DEFAULT_SEEDS: tuple[int, ...] = (0, 1, 2)
+#: Default fixed-payload rows of each randomised task (:func:`run_leaderboard`).
+DEFAULT_EXTREMES: tuple[float, ...] = (0.8, 1.2)
+#: Default episode length, s (500 steps at 1 kHz): the default table (16 rows x 4
+#: controllers x 3 seeds) then runs in under 3 minutes with the designs cached (report).
+DEFAULT_DURATION: float = 0.5
+
+
+def default_tasks() -> tuple[str, ...]:
+    """Every registered task of the v1 family (:data:`envs.tasks.TASKS`), in table order."""
+    from envs.tasks import TASKS
+
+    return tuple(TASKS)
+
+
+@dataclass(frozen=True)
+class EpisodeScore:
+    """One episode of one controller on one task.
+
+    Attributes
+    ----------
+    task, controller : str
+        Row label (the Gymnasium id, with `` x0.8`` for a fixed-payload row, see
+        :func:`run_leaderboard`) and :data:`CONTROLLERS` name.
+    seed : int
+        The reset seed.
+    score : float
+        Mean reward per step (module docstring).
+    steps : int
+        Steps taken (fewer than the episode length when it terminated).
+    terminated : bool
+        The env ended the episode (runaway or over-stroke).
+    diverged : bool
+        The controller's action went non-finite (its state overflowed); episode ended.
+    loop_radius : float
+        Spectral radius of the linear loop on the episode's plant; NaN for zero action.
+    variant : dict or None
+        The episode's plant variant (``payload_scale``, ``roving_mass``, ``table``) on a
+        randomised task, else ``None``.
+    """
+
+    task: str
+    controller: str
+    seed: int
+    score: float
+    steps: int
+    terminated: bool
+    diverged: bool
+    loop_radius: float
+    variant: dict[str, Any] | None
+
+    @property
+    def unstable(self) -> bool:
+        """Terminated, diverged, or a linear loop pole on or outside the unit circle."""
+        return (
+            self.terminated
+            or self.diverged
+            or (not math.isnan(self.loop_radius) and self.loop_radius >= 1)
+        )
+
+
+@dataclass(frozen=True)
+class Cell:
+    """A table cell: ``n`` episodes of one controller on one task.
+
+    Attributes
+    ----------
+    mean, spread : float
+        Mean and sample standard deviation (``ddof=1``; 0 for one seed) of the scores.
+    n, unstable : int
+        Episodes, and how many of them were unstable (module docstring).
+    """
+
+    task: str
+    controller: str
+    mean: float
+    spread: float
+    n: int
+    unstable: int
+
+
+@dataclass(frozen=True)
+class Leaderboard:
+    """The measured table (:func:`run_leaderboard`).
+
+    Attributes
+    ----------
+    tasks, controllers : tuple of str
+        Row labels (task ids, and the fixed-payload rows ``"<id> x0.8"``) and columns.
+    seeds : tuple of int
+    duration : float
+        Episode length, s.
+    episodes : tuple of EpisodeScore
+    design_seconds, episode_seconds : float
+        Wall time spent designing the baselines and running the episodes.
+    """
+
+    tasks: tuple[str, ...]
+    controllers: tuple[str, ...]
+    seeds: tuple[int, ...]
+    duration: float
+    episodes: tuple[EpisodeScore, ...]
+    design_seconds: float
+    episode_seconds: float
+
+    def cell(self, task: str, controller: str) -> Cell:
+        """The cell of ``task`` x ``controller`` (KeyError naming them if absent)."""
+        eps = [e for e in self.episodes if e.task == task and e.controller == controller]
+        if not eps:
+            raise KeyError(f"no episodes of controller {controller!r} on task {task!r}")
+        scores = np.array([e.score for e in eps])
+        spread = float(np.std(scores, ddof=1)) if len(scores) > 1 else 0.0
+        return Cell(
+            task,
+            controller,
+            float(np.mean(scores)),
+            spread,
+            len(eps),
+            sum(e.unstable for e in eps),
+        )
+
+    def beats_zero(self, controller: str) -> dict[str, bool]:
+        """Per task: the controller's mean score is above zero action's."""
+        return {t: self.cell(t, controller).mean > self.cell(t, "zero").mean for t in self.tasks}
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-ready form: settings, the cells and every episode."""
+        return {
+            "tasks": list(self.tasks),
+            "controllers": list(self.controllers),
+            "seeds": list(self.seeds),
+            "duration": self.duration,
+            "design_seconds": self.design_seconds,
+            "episode_seconds": self.episode_seconds,
+            "cells": [asdict(self.cell(t, c)) for t in self.tasks for c in self.controllers],
+            "episodes": [{**asdict(e), "unstable": e.unstable} for e in self.episodes],
+        }
+
+
+def _run_episode(env, policy, seed: int, options) -> tuple[float, int, bool, bool]:
+    """Mean reward per step, steps, terminated, diverged (non-finite action)."""
+    obs, _ = env.reset(seed=seed, options=options)
+    if policy is not None:
+        policy.reset()
+    zero = np.zeros(env.action_space.shape, env.action_space.dtype)
+    total, steps = 0.0, 0
+    # A diverging controller overflows before its action goes non-finite: expected here.
+    with np.errstate(over="ignore", invalid="ignore"):
+        while True:
+            a = zero if policy is None else policy(obs)
+            if not np.all(np.isfinite(a)):
+                return total / max(steps, 1), steps, False, True
+            obs, r, term, trunc, _ = env.step(a)
+            total += float(r)
+            steps += 1
+            if term or trunc:
+                return total / steps, steps, bool(term), False
+
+
+def run_leaderboard(
+    tasks: Sequence[str] | None = None,
+    controllers: Sequence[str] = CONTROLLERS,
+    seeds: Sequence[int] = DEFAULT_SEEDS,
+    *,
+    duration: float = DEFAULT_DURATION,
+    extremes: Sequence[float] = DEFAULT_EXTREMES,
+    design_cache: str | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> Leaderboard:
+    """Score every controller on every task over ``seeds`` (module docstring).
+
+    Parameters
+    ----------
+    tasks : sequence of str, optional
+        Registered ids; default :func:`default_tasks`.
+    controllers : sequence of str
+        Names from :data:`CONTROLLERS`.
+    seeds : sequence of int
+        Reset seeds, the same for every controller.
+    duration : float
+        Episode length, s (``> 0``; ``round(duration * 1000)`` steps).
+    extremes : sequence of float
+        Payload factors of extra rows for every randomised task: the task with
+        ``reset(options={"payload_scale": p, "roving_mass": 0.0, "table": "tightened"})``,
+        labelled ``"<id> x<p>"``. The random draws seldom reach the ends of the payload
+        range, where a nominal design is most likely to go unstable; these rows put
+        every seed there.
+    design_cache : path-like, optional
+        Directory of the on-disk design cache (:func:`envs.baselines.design_for`);
+        ``None`` designs in the process only.
+    progress : callable, optional
+        Called with one line of text per design and per task.
+
+    Returns
+    -------
+    Leaderboard
+
+    Raises
+    ------
+    ValueError
+        Unknown controller or task, empty seeds, non-integer seeds, or a bad duration.
+    """
+    import gymnasium as gym
+
+    import envs  # noqa: F401  (registers the ids)
+    from envs import baselines
+
+    tasks = default_tasks() if tasks is None else tuple(tasks)
+    controllers = tuple(controllers)
+    seeds = tuple(seeds)
+    bad = [c for c in controllers if c not in CONTROLLERS]
+    if bad or not controllers:
+        raise ValueError(f"controllers must be a non-empty subset of {CONTROLLERS}, got {bad}")
+    unknown = [t for t in tasks if t not in gym.registry]
+    if unknown or not tasks:
+        raise ValueError(f"tasks must be registered ids (see envs.tasks.TASKS), got {unknown}")
+    if not seeds or not all(isinstance(s, (int, np.integer)) and s >= 0 for s in seeds):
+        raise ValueError(f"seeds must be a non-empty sequence of ints >= 0, got {seeds!r}")
+    if not (math.isfinite(duration) and duration > 0):
+        raise ValueError(f"duration must be finite and > 0 s, got {duration!r}")
+    extremes = tuple(extremes)
+    if not all(isinstance(p, (int, float)) and math.isfinite(p) and p > 0 for p in extremes):
+        raise ValueError(f"extremes must be payload factors > 0, got {extremes!r}")
+    say = progress or (lambda _line: None)
+    steps = max(1, round(duration * 1000))
+    episodes: list[EpisodeScore] = []
+    design_s = episode_s = 0.0
+    radii: dict[tuple, float] = {}
+    rows: list[str] = []
+    for task in tasks:
+        env = gym.make(task, duration=steps / 1000, max_episode_steps=steps)
+        policies = {}
+        for name in controllers:
+            if name == "zero":
+                policies[name] = None
+                continue
+            t0 = time.perf_counter()
+            policies[name] = getattr(baselines, name)(env, cache_dir=design_cache)
+            dt = time.perf_counter() - t0
+            design_s += dt
+            say(f"{task}: {name} designed in {dt:.1f} s")
+        setups: list[tuple[str, dict | None]] = [(task, None)]
+        if getattr(env.unwrapped, "randomisation", None) is not None:
+            setups += [
+                (f"{task} x{p:g}", {"payload_scale": p, "roving_mass": 0.0, "table": "tightened"})
+                for p in extremes
+            ]
+        t0 = time.perf_counter()
+        for row, options in setups:
+            rows.append(row)
+            for name, policy in policies.items():
+                for seed in seeds:
+                    score, n, term, div = _run_episode(env, policy, int(seed), options)
+                    variant = getattr(env.unwrapped, "variant", None)
+                    radius = math.nan
+                    if policy is not None:
+                        key = (task, name, variant)
+                        if key not in radii:
+                            radii[key] = baselines.loop_spectral_radius(
+                                env.unwrapped.plant, policy.controller
+                            )
+                        radius = radii[key]
+                    episodes.append(
+                        EpisodeScore(
+                            row,
+                            name,
+                            int(seed),
+                            score,
+                            n,
+                            term,
+                            div,
+                            float(radius),
+                            None if variant is None else variant.as_dict(),
+                        )
+                    )
+        dt = time.perf_counter() - t0
+        episode_s += dt
+        say(f"{task}: {len(setups) * len(policies) * len(seeds)} episodes in {dt:.1f} s")
+        env.close()
+    return Leaderboard(
+        tuple(rows), controllers, seeds, steps / 1000, tuple(episodes), design_s, episode_s
+    )
+
+
+def render_text(board: Leaderboard) -> str:
+    """The leaderboard as a text table: ``mean +- spread`` per cell, unstable episodes marked.
+
+    A cell reads ``-1234 +- 56`` and, where episodes were unstable, ``[k/n unstable]``.
+    Below the table: which baselines beat zero action on every task, the unstable counts
+    per controller, and the wall times.
+    """
+    cols = board.controllers
+    width = max(len(t) for t in board.tasks)
+    cells = {(t, c): board.cell(t, c) for t in board.tasks for c in cols}
+    text = {}
+    for (t, c), cell in cells.items():
+        s = f"{cell.mean:.3f} +- {cell.spread:.3f}"
+        if cell.unstable:
+            s += f" [{cell.unstable}/{cell.n} unstable]"
+        text[t, c] = s
+    colw = {c: max(len(LABELS[c]), *(len(text[t, c]) for t in board.tasks)) for c in cols}
+    head = "  ".join([f"{'task':<{width}}", *(f"{LABELS[c]:>{colw[c]}}" for c in cols)])
+    lines = [
+        f"Mean reward per step over seeds {list(board.seeds)}, {board.duration:g} s episodes "
+        "(higher is better; the zero-action column is the uncontrolled platform)",
+        head,
+        "-" * len(head),
+    ]
+    for t in board.tasks:
+        lines.append("  ".join([f"{t:<{width}}", *(f"{text[t, c]:>{colw[c]}}" for c in cols)]))
+    lines.append("")
+    if "zero" in cols:
+        for c in cols:
+            if c == "zero":
+                continue
+            won = board.beats_zero(c)
+            lines.append(
+                f"{LABELS[c]} beats zero action on {sum(won.values())}/{len(won)} tasks"
+                + ("" if all(won.values()) else f" (not: {[t for t, w in won.items() if not w]})")
+            )
+    for c in cols:
+        n = sum(cells[t, c].unstable for t in board.tasks)
+        total = sum(cells[t, c].n for t in board.tasks)
+        lines.append(f"{LABELS[c]}: {n}/{total} episodes unstable")
+    lines.append(
+        "unstable = terminated by the env, controller state overflowed, or a linear-loop "
+        "pole |z| >= 1 on the episode's plant"
+    )
+    lines.append(f"design {board.design_seconds:.1f} s, episodes {board.episode_seconds:.1f} s")
+    return "\n".join(lines)

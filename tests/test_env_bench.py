@@ -1,0 +1,171 @@
+"""``cvip-sim env-bench`` and :mod:`envs.leaderboard`: the baseline table and its counts.
+
+Short episodes (0.05-0.1 s) and IFF only, whose design takes about a second: what is
+tested is the table's bookkeeping, the instability counting and the command, not the
+scores (those are measured by the command itself, see the report in the module).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import control
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import envs  # noqa: F401  (registers the ids)
+from cvip_sim.cli import COMMAND_MODULES, main, plugin_modules
+from envs import baselines, leaderboard
+from envs.leaderboard import EpisodeScore, render_text, run_leaderboard
+
+RANDOMISED = "cvip/IsolationRandomised-v1"
+
+
+@pytest.fixture(scope="module")
+def board():
+    return run_leaderboard([RANDOMISED], ("zero", "iff"), (0, 1), duration=0.1, extremes=(0.8,))
+
+
+def test_every_row_controller_and_seed_is_scored(board):
+    assert board.tasks == (RANDOMISED, f"{RANDOMISED} x0.8")
+    assert len(board.episodes) == 2 * 2 * 2
+    for e in board.episodes:
+        assert e.steps == 100 and not e.terminated and not e.diverged
+        assert np.isfinite(e.score) and e.score < 0  # mean reward per step
+    cell = board.cell(RANDOMISED, "iff")
+    scores = [e.score for e in board.episodes if e.task == RANDOMISED and e.controller == "iff"]
+    assert cell.n == 2 and cell.mean == pytest.approx(np.mean(scores))
+    assert cell.spread == pytest.approx(np.std(scores, ddof=1))
+
+
+def test_controllers_meet_the_same_plant_variant_per_seed(board):
+    # Common random numbers: the draw depends on the seed, not on the controller.
+    by = {(e.task, e.controller, e.seed): e for e in board.episodes}
+    for seed in (0, 1):
+        assert by[RANDOMISED, "zero", seed].variant == by[RANDOMISED, "iff", seed].variant
+    assert by[RANDOMISED, "iff", 0].variant != by[RANDOMISED, "iff", 1].variant
+    fixed = by[f"{RANDOMISED} x0.8", "iff", 0].variant
+    assert fixed == {"payload_scale": 0.8, "roving_mass": 0.0, "table": "tightened"}
+
+
+def test_loop_radius_is_measured_on_the_episode_plant(board):
+    for e in board.episodes:
+        if e.controller == "zero":
+            assert math.isnan(e.loop_radius) and not e.unstable
+        else:
+            assert 0.0 < e.loop_radius < 1.0 and not e.unstable
+
+
+def test_instability_is_termination_divergence_or_a_loop_pole_outside_the_unit_circle():
+    base = dict(task="t", controller="iff", seed=0, score=-1.0, steps=10, variant=None)
+    calm = dict(terminated=False, diverged=False)
+    assert not EpisodeScore(**calm, loop_radius=0.999, **base).unstable
+    assert EpisodeScore(**calm, loop_radius=1.001, **base).unstable
+    assert EpisodeScore(terminated=True, diverged=False, loop_radius=0.5, **base).unstable
+    assert EpisodeScore(terminated=False, diverged=True, loop_radius=0.5, **base).unstable
+    assert EpisodeScore(terminated=True, diverged=False, loop_radius=math.nan, **base).unstable
+
+
+class _WindUp:
+    """A policy whose state overflows after a few steps (an unstable controller, clipped)."""
+
+    def __init__(self, env):
+        self.shape, self.dtype, self.k = env.action_space.shape, env.action_space.dtype, 0
+
+    def reset(self):
+        self.k = 0
+
+    def __call__(self, obs):
+        self.k += 1
+        return np.full(self.shape, np.nan if self.k > 5 else 0.5, self.dtype)
+
+
+def test_a_controller_that_overflows_ends_the_episode_as_diverged():
+    env = gym.make("cvip/Isolation-v1", duration=0.05, max_episode_steps=50)
+    score, steps, term, diverged = leaderboard._run_episode(env, _WindUp(env), 0, None)
+    assert (steps, term, diverged) == (5, False, True)
+    assert np.isfinite(score) and score < 0  # mean reward of the steps taken
+
+
+def test_loop_spectral_radius_sees_a_destabilising_controller():
+    env = gym.make("cvip/Isolation-v1", duration=0.05, max_episode_steps=50)
+    plant = env.unwrapped.plant
+    ports = dict(inputs=[f"piezo_{i}" for i in (1, 2, 3)], outputs=[f"pz_{i}" for i in (1, 2, 3)])
+    ok = baselines.loop_spectral_radius(
+        plant, control.ss([], [], [], np.zeros((3, 3)), 1e-3, **ports)
+    )
+    assert ok < 1.0
+    # Positive feedback of the piezo sensor voltage with a large gain pushes a pole out.
+    bad = baselines.loop_spectral_radius(
+        plant, control.ss([], [], [], 1e4 * np.eye(3), 1e-3, **ports)
+    )
+    assert bad > 1.0
+
+
+def test_text_table_and_json(board):
+    text = render_text(board)
+    assert f"{RANDOMISED} x0.8" in text and "IFF" in text and "zero action" in text
+    assert "IFF beats zero action on" in text
+    assert "episodes unstable" in text
+    d = json.loads(json.dumps(board.to_dict()))
+    assert len(d["episodes"]) == 8 and len(d["cells"]) == 4
+    assert {c["controller"] for c in d["cells"]} == {"zero", "iff"}
+
+
+def test_bad_arguments_are_named():
+    with pytest.raises(ValueError, match="controllers"):
+        run_leaderboard([RANDOMISED], ("zero", "lqg"), (0,))
+    with pytest.raises(ValueError, match="tasks"):
+        run_leaderboard(["cvip/Nope-v1"], ("zero",), (0,))
+    with pytest.raises(ValueError, match="seeds"):
+        run_leaderboard([RANDOMISED], ("zero",), ())
+    with pytest.raises(ValueError, match="duration"):
+        run_leaderboard([RANDOMISED], ("zero",), (0,), duration=0.0)
+
+
+def test_command_prints_the_table_and_writes_json_and_the_design_cache(tmp_path, capsys):
+    out = tmp_path / "board.json"
+    cache = tmp_path / "designs"
+    argv = [
+        "env-bench",
+        "--tasks",
+        "cvip/Isolation-v1",
+        "--controllers",
+        "zero",
+        "iff",
+        "--seeds",
+        "0",
+        "--duration",
+        "0.05",
+        "--json",
+        str(out),
+        "--design-cache",
+        str(cache),
+    ]
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    assert "cvip/Isolation-v1" in text and "IFF beats zero action on" in text
+    d = json.loads(out.read_text())
+    assert d["tasks"] == ["cvip/Isolation-v1"] and len(d["episodes"]) == 2
+    files = list(cache.glob("iff-*.npz"))
+    assert len(files) == 1
+    # A second run loads the design from disk: same episodes, bit for bit.
+    assert main([*argv[:-4], "--json", "-", "--design-cache", str(cache)]) == 0
+    again = json.loads(capsys.readouterr().out)
+    assert again["episodes"] == d["episodes"]
+
+
+def test_the_command_comes_from_the_entry_point_group_not_from_cvip_sim_cli():
+    # cvip_sim.cli never names envs (tests/test_layout.py checks its imports; here its
+    # module list): envs adds env-bench through the entry-point group.
+    assert not any(name.startswith("envs") for name in COMMAND_MODULES)
+    assert "envs.cli_bench" in plugin_modules()
+
+
+def test_command_input_error_is_one_line(capsys):
+    argv = ["env-bench", "--tasks", "cvip/Nope-v1", "--controllers", "zero", "--no-design-cache"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("cvip-sim env-bench: error: tasks must be")
