@@ -46,3 +46,18 @@ def test_sb3_trains_and_predicts_in_the_action_space():
     action, _ = model.predict(obs, deterministic=True)
     assert env.action_space.contains(action.astype(env.action_space.dtype))
     env.step(action)
+
+
+def test_the_readme_example_runs(capsys):
+    # The README's SB3 snippet (the ```py block), with fewer training steps.
+    import re
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+    (code,) = re.findall(r"^```py\n(.*?)^```", readme, flags=re.S | re.M)
+    assert "TOTAL_TIMESTEPS = 5000" in code
+    code = code.replace("TOTAL_TIMESTEPS = 5000", "TOTAL_TIMESTEPS = 1000")
+    exec(compile(code, "README.md SB3 snippet", "exec"), {})
+    out = capsys.readouterr().out
+    for name in ("PPO", "IFF", "zero"):
+        assert re.search(rf"^{name} +-?\d+$", out, flags=re.M), out
