@@ -135,7 +135,16 @@ def test_zero_action_reproduces_open_loop_plant_run(plant):
     np.testing.assert_array_equal(poi, rec.poi_acc[1:] - rec.poi_acc[0])
     table = np.array([i["table_acc"] for i in infos])
     np.testing.assert_array_equal(table, rec.cold_plate_acc[1:] - rec.cold_plate_acc[0])
-    assert np.all(np.sqrt(np.mean(poi**2, axis=0)) > 1e-3)  # the disturbance moves the payload
+    # The disturbance moves the payload in every direction. Each RMS is compared with the
+    # largest of its kind (angular, linear): the coils drive the payload's z only through
+    # the common part of the three currents, onto the table's piston, now at 803 Hz (4x
+    # stiffer): a_z 3.2e-4 m/s^2 = 6.7e-4 of a_x 0.48 (1.4e-3 with the 400 Hz piston). The
+    # radially leaning coils do not twist the table, only the scatter does: alpha_z
+    # 4.7e-3 rad/s^2 = 4.1e-4 of the tilts' 11.5 (8e-6 with ScatterParams.off(); 4.4 before,
+    # with the tangential lean). The tilts and the horizontal pair reach 0.94-1.
+    rms = np.sqrt(np.mean(poi**2, axis=0))
+    kind = np.repeat([rms[:3].max(), rms[3:].max()], 3)
+    assert np.all(rms > 1e-4 * kind) and np.all(kind > 1e-2), (rms, kind)
 
 
 def test_info_terms(plant):

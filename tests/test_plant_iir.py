@@ -51,7 +51,11 @@ def test_linear_model_reproduces_the_plant():
 
 
 def test_impulse_response_starts_two_samples_late():
-    """Thesis 2-2-9: y_0 untouched, y_1 only the filters' skirts, the response from y_2."""
+    """Thesis 2-2-9: y_0 untouched, y_1 only the filters' skirts, the response from y_2.
+
+    Measured (impulse on voice coil 1, lags 1 / 2 over the channel's peak): piezo_1
+    0.0006 / 0.075, piezo_3 0.0007 / 0.070, acc_1_y 0.008 / 0.39, acc_1_z 0.035 / 0.41.
+    """
     cfg = SignalChainConfig.butterworth(noise=False, quantisation=False)
     imp = np.zeros((6, 6))
     imp[0, 0] = 1.0
@@ -60,6 +64,17 @@ def test_impulse_response_starts_two_samples_late():
     peak = resp.max(axis=0)
     assert np.all(resp[0] == 0.0)
     assert np.all(resp[1] < 0.05 * peak)
-    for channel in (0, 2, 3, 5):  # piezo_1, piezo_3, acc_1_x, acc_1_z, as for the FIR chain
+    # The radially leaning coil 1 (at 90 deg) pushes along y and up: acc_1_y and acc_1_z
+    # (acc_1_x sees it only through the scatter, peak 3.3e-3 against 1.35 m/s^2).
+    for channel in (4, 5):
         assert resp[2, channel] > 0.1 * peak[channel], (channel, resp[:, channel] / peak[channel])
+    # The stacks see coil 1 only through the 224.5 Hz horizontal pair's rocking, which
+    # builds up over 4 samples (ideally sampled: 0.15 / 0.16 / 0.49 / 1 of its peak at lags
+    # 1-4; with the 300-400 Hz table modes of before it peaked at lag 2): the table's twist,
+    # rocking and piston now sit at 642-803 Hz, above Nyquist, and the anti-alias filters
+    # remove them. So lag 2 holds 0.07 of the peak, still 100x lag 1: the response starts
+    # there, it has not yet grown.
+    for channel in (0, 2):  # piezo_1, piezo_3
+        assert resp[2, channel] > 0.05 * peak[channel], (channel, resp[:, channel] / peak[channel])
+        assert resp[2, channel] > 50.0 * resp[1, channel], (channel, resp[:, channel])
     assert cfg.delay_samples() == pytest.approx(2.0, abs=0.05)

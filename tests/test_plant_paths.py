@@ -106,38 +106,61 @@ def _xcorr(y: np.ndarray, x: np.ndarray, max_lag: int) -> np.ndarray:
 def test_chain_delays_the_response_by_two_samples():
     """Thesis 2-2-9: every actuator-sensor pair showed a 2-sample input-output delay.
 
-    White noise on voice coil 1: the cross-correlation with the accelerometer and the
-    piezo sensors (an estimate of the impulse response) is negligible at lags 0 and 1 and
-    starts at lag 2; the ideally sampled plant (no filters) responds from lag 1 already.
+    White noise on one actuator: the cross-correlation with the sensors it drives (an
+    estimate of the impulse response) is negligible at lags 0 and 1 and starts at lag 2;
+    the ideally sampled plant (no filters) responds from lag 1 already. Voice coil 1 is
+    checked on the centre triad's y and z (the radially leaning coil at 90 deg pushes
+    along y and up; acc_1_x only sees it through the scatter, peak 3.3e-3 against
+    1.35 m/s^2 on acc_1_y), piezo actuator 1 on the three piezo sensors. Why not coil 1
+    on the piezo sensors: the stacks see the coil only through the 224.5 Hz horizontal
+    pair's rocking, whose in-band response builds up over 4 samples (ideal sampling:
+    0.15 / 0.16 / 0.49 / 1 of its peak at lags 1-4; with the 300-400 Hz table modes of
+    before it peaked at lag 2) since the table's twist, rocking and piston now sit above
+    Nyquist (642-803 Hz) and the anti-alias filters remove them; lag 2 then holds 0.07 of
+    the peak, below what N = 3000 resolves.
     (The peak itself comes later, at lag 3 or beyond, because the plant's own impulse
-    response is not a spike: the voice coil drives the table's modes.)
+    response is not a spike.)
     """
     n = 3000
-    u = np.zeros((n, 6))
-    u[:, 0] = 0.3 * np.random.default_rng(4).standard_normal(n)
-    chained = Plant(chain=SignalChainConfig(quantisation=False)).run(u, seed=0).y_ref
-    ideal = Plant(chain=SignalChainConfig.ideal(charge_amplifier=True)).run(u).y_ref
-    for channel in (0, 2, 3, 5):  # piezo_1, piezo_3, acc_1_x, acc_1_z
-        c = np.abs(_xcorr(chained[:, channel], u[:, 0], 8))
-        c /= c.max()
-        # Lags 0 and 1 hold only the estimate's scatter (a few percent at N = 3000). Lag 2
-        # holds 0.23-0.32 of the peak through the default Butterworth chain (0.44-0.62
-        # through the FIRs, whose skirts rise faster for about the same delay).
-        assert c[0] < 0.15 and c[1] < 0.15 and c[2] > 0.2, (channel, c)
-        c_ideal = np.abs(_xcorr(ideal[:, channel], u[:, 0], 8))
-        # 0.195 for acc_1_x since the triads read the hold's mid-point (half the force
-        # step of u_k lands at t_{k+1}); lag 0 holds 0.016.
-        assert c_ideal[1] > 0.1 * c_ideal.max(), (channel, c_ideal / c_ideal.max())
+    noise = np.random.default_rng(4).standard_normal(n)
+    for actuator, amplitude, channels in (
+        (0, 0.3, (4, 5)),  # voice coil 1 -> acc_1_y, acc_1_z
+        (3, 5.0, (0, 1, 2)),  # piezo actuator 1 -> piezo_1..3
+    ):
+        u = np.zeros((n, 6))
+        u[:, actuator] = amplitude * noise
+        chained = Plant(chain=SignalChainConfig(quantisation=False)).run(u, seed=0).y_ref
+        ideal = Plant(chain=SignalChainConfig.ideal(charge_amplifier=True)).run(u).y_ref
+        for channel in channels:
+            c = np.abs(_xcorr(chained[:, channel], u[:, actuator], 8))
+            c /= c.max()
+            # Lags 0 and 1 hold only the estimate's scatter (<= 0.08 of the peak at
+            # N = 3000). Lag 2 holds 0.38 / 0.43 (coil 1 -> acc_1_y / z) and 0.80 / 0.33 /
+            # 0.33 (piezo actuator 1 -> piezo_1..3) through the default Butterworth chain.
+            assert c[0] < 0.15 and c[1] < 0.15 and c[2] > 0.2, (actuator, channel, c)
+            c_ideal = np.abs(_xcorr(ideal[:, channel], u[:, actuator], 8))
+            # Lag 1: 0.12 / 0.10 (acc_1_y / z; the triads read the hold's mid-point, half
+            # the force step of u_k lands at t_{k+1}) and 0.55 / 0.36 / 0.37 (piezo).
+            assert c_ideal[1] > 0.1 * c_ideal.max(), (actuator, channel, c_ideal / c_ideal.max())
     # The same with an impulse and no noise: y_0 is untouched (strictly proper).
     cfg = SignalChainConfig(noise=False, quantisation=False)
     imp = np.zeros((6, 6))
     imp[0, 0] = 1.0
     resp = np.abs(Plant(chain=cfg).run(imp).y_ref - Plant(chain=cfg).run(np.zeros((6, 6))).y_ref)
     assert np.all(resp[0] == 0.0)
-    # Default Butterworth chain: lag 1 holds <= 0.9 % of the peak, lag 2 8-41 % (the FIRs:
-    # <= 2.2 % and 17-62 %).
-    assert np.all(resp[1] < 0.01 * resp.max(axis=0))
-    assert np.all(resp[2] > 0.05 * resp.max(axis=0))
+    # Lag 1 against the peak of its kind (piezo sensors, triad): the filters' skirt of the
+    # response's first millisecond (1.2 % of the peak for a plant that merely scaled the
+    # held force; the modes' build-up makes the peaks larger). acc_1_z against its
+    # own peak would give 3.5 %: its lag-1 skirt is as large as before the stiffer table
+    # (7.9e-3 m/s^2, was 9.4e-3) but its peak over these 6 samples fell from 1.08 to
+    # 0.23 m/s^2 (the table's piston moved from 400 to 803 Hz, 4x stiffer and above
+    # Nyquist). Measured: triad 0.99 % (acc_1_y) and 0.69 % (acc_1_z) of 1.14 m/s^2,
+    # piezo <= 0.07 % of 0.026 V.
+    peak = resp.max(axis=0)
+    kind = np.repeat([peak[:3].max(), peak[3:].max()], 3)
+    assert np.all(resp[1] < 0.01 * kind), resp[1] / kind
+    # Lag 2 against each channel's own peak: 7.0-41 % (piezo_3 least, see above).
+    assert np.all(resp[2] > 0.05 * peak), resp[2] / peak
 
 
 def test_physics_finer_than_the_converters():

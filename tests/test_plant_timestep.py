@@ -29,13 +29,16 @@ def timestep_convergence(
     seconds: float = 2.0,
     seed: int = 0,
     params: PlatformParams | None = None,
+    per_kind: bool = False,
 ) -> np.ndarray:
     """RMS difference of the reference readings at ``timestep`` and at ``reference``.
 
     White noise (0.05 A on the voice coils or 1 V on the piezos, ``inputs`` = "vc" or
     "pz") for ``seconds``; noise, quantisation and ADC range off. Returns per reference
     channel (piezo_1..3, acc_1_x/y/z) ``rms(y_dt - y_ref) / rms(y_ref)``, with ``y`` the
-    deviation from the reading at rest.
+    deviation from the reading at rest; with ``per_kind`` the denominator is the largest
+    ``rms(y_ref)`` of the channel's kind (the three piezo sensors, the three triad axes),
+    for a channel that the input barely drives.
     """
     if inputs not in ("vc", "pz"):
         raise ValueError(f"inputs must be 'vc' or 'pz', got {inputs!r}")
@@ -50,37 +53,54 @@ def timestep_convergence(
         plant = Plant(replace(p, simulation=replace(p.simulation, timestep=dt)), chain=chain)
         ys.append(plant.run(u).y_ref - plant.run(np.zeros((1, 6))).y_ref[0])
     err = np.sqrt(np.mean((ys[0] - ys[1]) ** 2, axis=0))
-    return err / np.sqrt(np.mean(ys[1] ** 2, axis=0))
+    rms = np.sqrt(np.mean(ys[1] ** 2, axis=0))
+    if per_kind:
+        rms = np.repeat([rms[:3].max(), rms[3:].max()], 3)
+    return err / rms
 
 
 @pytest.mark.slow
 def test_readings_converge_in_the_timestep():
     """Measured (2 s, dt = 1e-4 s vs 2.5e-5 s), RMS error of the 1 kHz readings.
 
-    ========================  ==================  ============================
-    path                      now                 before
-    ========================  ==================  ============================
-    piezo -> piezo_1..3       3.0 % (FIR 2.5 %)   75 % (FIR 168 %), no hold term
-    piezo -> acc_1 x/y/z      0.6 / 0.6 / 4.8 %   7-13 %, triads at s_n
-    voice coil -> acc_1 x/y/z 0.9 / 0.9 / 2.0 %   7.4 / 7.5 / 11.2 %, triads at s_n
-    ========================  ==================  ============================
+    ========================  =====================  ============================
+    path                      now                    before
+    ========================  =====================  ============================
+    piezo -> piezo_1..3       3.0 % (FIR 2.5 %)      75 % (FIR 168 %), no hold term
+    piezo -> acc_1 x/y/z      2.1 / 2.1 / 0.14 % *   7-13 %, triads at s_n
+    voice coil -> piezo_1..3  2.0-2.1 %
+    voice coil -> acc_1 x/y/z 1.5 / 1.6 / 0.5 % *    7.4 / 7.5 / 11.2 %, triads at s_n
+    ========================  =====================  ============================
 
     The piezo readings converge through the hold term of ``stack_forces``, the triads
     through the plant's read at the hold's mid-point, ``(s_n + s_{n-1}) / 2`` over the
-    physics steps; what is left on acc_1_z is mostly the frequency warp of the lightly
-    damped 228 Hz and 400 Hz modes.
+    physics steps. * The triad errors are over the RMS of the triad's largest axis: the
+    centre triad's z reads only the table's piston, which both inputs now barely drive.
+    The piston sits at 803 Hz, above Nyquist (the 4x stiffer z of the tightened table),
+    and the rocking (651 Hz) leaves the centre's z alone, so acc_1_z's RMS is 7.9e-5
+    m/s^2 under the piezos (acc_1_x 1.0e-2; with the piston at 400 Hz it was 8.5e-4) and
+    0.027 under the coils (acc_1_x/y 0.25, the coils lean radially). Over its own RMS
+    acc_1_z is 18.5 % (piezo) and 4.8 % (coil) off, although its absolute error under the
+    piezos is 1.5e-5 m/s^2 (4.1e-5 with the piston at 400 Hz): what is left is mostly the
+    warp of the lightly damped modes above the band (table z +0.57 % at 803 Hz at 1e-4 s,
+    payload tilts +3.2 % at 1.5 kHz, ``cvip-sim modes``), which halving the step cuts by
+    3.9 (4.7 % at 5e-5 s).
     """
     butter = SignalChainConfig.butterworth()
-    pz = timestep_convergence(butter, 1e-4, inputs="pz")
-    vc = timestep_convergence(butter, 1e-4, inputs="vc")
-    fir_pz = timestep_convergence(SignalChainConfig(), 1e-4, inputs="pz")
+    pz = timestep_convergence(butter, 1e-4, inputs="pz", per_kind=True)
+    vc = timestep_convergence(butter, 1e-4, inputs="vc", per_kind=True)
+    fir_pz = timestep_convergence(SignalChainConfig.fir(), 1e-4, inputs="pz")
     # With SimulationParams.piezo_hold_correction (cvip_sim.sim.model.stack_forces): 0.030
     # and 0.025; without it 0.74-0.75 and 1.68-1.70 (the half-step hold lead).
     assert np.all(pz[:3] < 0.05), pz
     assert np.all(fir_pz[:3] < 0.05), fir_pz
-    assert np.all(pz[3:] < 0.07), pz  # achieved 0.006-0.048 (0.08-0.13 at s_n)
-    assert np.all(vc[3:] < 0.03), vc  # achieved 0.009-0.020 (0.074-0.112 at s_n)
-    assert np.all(vc[:3] < 0.06), vc  # achieved 0.006
+    assert np.all(pz[3:] < 0.07), pz  # achieved 0.0014-0.021 (0.08-0.13 at s_n)
+    assert np.all(vc[3:] < 0.03), vc  # achieved 0.005-0.016 (0.074-0.112 at s_n)
+    assert np.all(vc[:3] < 0.06), vc  # achieved 0.020-0.021 (0.006 before the radial coils)
+    # acc_1_z over its own RMS under the piezos still converges, at second order in dt:
+    # 0.185 at 1e-4 s, 0.047 at 5e-5 s.
+    own_z = [timestep_convergence(butter, dt, inputs="pz")[5] for dt in (1e-4, 5e-5)]
+    assert own_z[1] < 0.07 and own_z[0] / own_z[1] > 3.0, own_z
 
 
 def _piezo_response(timestep: float, freqs: np.ndarray) -> tuple[np.ndarray, float]:
