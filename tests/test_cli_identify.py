@@ -233,3 +233,42 @@ def test_identify_refine_prints_the_before_after_table(tmp_path, capsys, monkeyp
     lowest = text.split("lowest validation VAF ")[1].split(",")[0]
     before, after = (float(v.strip(" %")) for v in lowest.split("->"))
     assert after > before, lowest
+
+
+def _white_noise_campaign(tmp_path):
+    rng = np.random.default_rng(0)
+    _, exps = campaign(4, 2, 3, 1, 3, 3000, rng, noise=0.05)
+    exps = [
+        RovingExperiment(u=e.u, y_ref=e.y_ref, y_rov=e.y_rov, position=p, phase="all")
+        for e, p in zip(exps, (2, 3, 8), strict=True)
+    ]
+    meta = CampaignMeta(
+        sample_rate=1000.0, positions=(2, 3, 8), phases=("all",), geometry=_geometry()
+    )
+    return write_campaign(tmp_path / "c.h5", meta, exps)
+
+
+def _residual_counts(text: str) -> tuple[int, int, int]:
+    line = next(x for x in text.splitlines() if x.startswith("white: "))
+    white, _, rest = line.removeprefix("white: ").partition(" of ")
+    total, _, rest = rest.partition(" cells; independent of the inputs: ")
+    indep = rest.split(" of ")[0]
+    return int(white), int(indep), int(total)
+
+
+def test_identify_residuals_pass_at_the_true_order_and_fail_undermodelled(tmp_path, capsys):
+    # Order-4 system, white output noise: at order 4 the one-step errors are the noise
+    # (white, independent of the inputs); at order 2 the missing modes colour them.
+    path = _white_noise_campaign(tmp_path)
+    argv = ["identify", str(path), "-s", "8", "--preprocess", "none", "--residuals"]
+    assert main([*argv, "--order", "4"]) == 0
+    text = capsys.readouterr().out
+    assert "whiteness (Ljung-Box)" in text and "independence of the inputs" in text
+    white, indep, total = _residual_counts(text)
+    assert total == 4 * 3
+    assert white >= total - 1 and indep >= total - 1, text  # 99 %: one chance failure
+    assert main([*argv, "--order", "2"]) == 0
+    white2, indep2, _ = _residual_counts(capsys.readouterr().out)
+    assert white2 <= total // 2 and indep2 <= total // 2
+    assert main([*argv[:-1], "--order", "4"]) == 0  # off by default
+    assert "whiteness (Ljung-Box)" not in capsys.readouterr().out

@@ -154,6 +154,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="with --refine: print the refined model's modes (natural frequency, damping) "
         "with standard deviations from the Jacobian at the optimum (ident.uncertainty)",
     )
+    p.add_argument(
+        "--residuals",
+        action="store_true",
+        help="residual tests of the one-step prediction errors on the validation data "
+        "(MATLAB resid: Ljung-Box whiteness and independence of the inputs, per output and "
+        "position; the Kalman gains identified from the training data, ident.innovation; "
+        "about a minute for n = 20 and six 60 s experiments)",
+    )
     p.add_argument("--out", metavar="FILE", help="write the model to this .npz file")
     p.add_argument(
         "--stabilisation-plot",
@@ -265,6 +273,8 @@ def run(args: argparse.Namespace) -> int:
         print_validation(model, valid, campaign, args, history)
     except ValueError as exc:  # e.g. an unstable model diverging: say why, no nan cells
         failed = exc
+    if args.residuals and failed is None:
+        print_residuals(model, train, valid)
     if args.out:
         print(f"\nwrote {save_model(args.out, model, history)}")
     if not model.reference_observable:
@@ -288,6 +298,46 @@ def print_modes(refinement) -> None:
     print(f"modes of the refined optimum{note}, first-order standard deviations")
     print(modes.table())
     print()
+
+
+def print_residuals(model, train, valid, *, confidence: float = 0.99) -> None:
+    """Whiteness and input-independence verdicts of the one-step prediction errors on the
+    validation data, per output and position, with the p-values behind them."""
+    from ident import identify_innovation, roving_residuals
+    from ident.validation import value_table
+
+    predictor = identify_innovation(model, train)
+    results = roving_residuals(predictor, valid, confidence=confidence)
+    positions = [e.position for e in valid]
+    names = model.output_names()
+    white = np.full((len(names), len(positions)), np.nan)
+    indep = np.full_like(white, np.nan)
+    for k, pos in enumerate(positions):
+        r = results[pos]
+        for i, name in enumerate(r.output_names):
+            white[names.index(name), k] = r.whiteness_p[i]
+            indep[names.index(name), k] = r.independence_p[i]
+    alpha = 1 - confidence
+    n_ok = [int(np.sum(v[np.isfinite(v)] > alpha)) for v in (white, indep)]
+    total = int(np.isfinite(white).sum())
+    n = valid[0].n_samples
+    print(
+        f"\nresidual tests of the one-step prediction errors (validation, N = {n}, "
+        f"{100 * confidence:g} %): p-values, a cell passes above {alpha:g}"
+    )
+    print("whiteness (Ljung-Box)")
+    print(value_table(white, names, positions, unit="", decimals=3))
+    print("independence of the inputs")
+    print(value_table(indep, names, positions, unit="", decimals=3))
+    print(
+        f"white: {n_ok[0]} of {total} cells; independent of the inputs: {n_ok[1]} of {total}"
+        + (
+            " (at this N the tests see any model error: a high VAF with failed tests means "
+            "structure the model lacks, e.g. modes above its order)"
+            if min(n_ok) < total
+            else ""
+        )
+    )
 
 
 def print_validation(model, valid, campaign, args, history) -> None:
