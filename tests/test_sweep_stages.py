@@ -312,8 +312,9 @@ def test_controllers_can_be_designed_on_the_points_identified_model():
     assert run_point(true, 0)["spectral_radius_iff"] != row["spectral_radius_iff"]
 
 
-def test_identified_models_are_kept_per_point_only_when_asked(tmp_path):
+def test_campaigns_and_models_are_kept_per_point_only_when_asked(tmp_path):
     from ident import load_roving_file
+    from ident.data import load_campaign
 
     spec = SweepSpec.from_dict(
         {
@@ -328,10 +329,24 @@ def test_identified_models_are_kept_per_point_only_when_asked(tmp_path):
     folder = tmp_path / "models"
     run_sweep(spec, tmp_path / "kept.h5", engine="process", workers=2, artefacts=folder)
     assert sorted(p.name for p in folder.iterdir()) == [
+        "point-00000-campaign.h5",
         "point-00000-model.npz",
+        "point-00001-campaign.h5",
         "point-00001-model.npz",
     ]
+    # The kept campaign is the point's data: identified again at the point's settings it
+    # gives the point's model.
+    from cvip_sim.sweep.pipeline import _identify
+
+    point = spec.point(1)
+    kept = load_campaign(folder / "point-00001-campaign.h5")
+    assert kept.meta.seed == spec.campaign_spec(point).seed
+    assert not kept.meta.has_truth
+    _, (model_again, _) = _identify(
+        kept.experiments(kept.meta.phases[0]), spec.settings(point, "identify"), spec.metrics
+    )
     saved = load_roving_file(folder / "point-00001-model.npz")
+    np.testing.assert_allclose(model_again.A, saved.model.A, rtol=1e-10, atol=1e-12)
     assert saved.model.A.shape == (6, 6)
     assert [st.name for st in saved.preprocessing] == ["detrend", "highpass", "remove_delay"]
     np.testing.assert_array_equal(

@@ -57,7 +57,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--artefacts",
         metavar="DIR",
-        help="keep each point's identified model as DIR/point-<index>-model.npz (off by default)",
+        help="keep each point's campaign and identified model as "
+        "DIR/point-<index>-campaign.h5 and -model.npz (off by default)",
     )
     p.add_argument("--overwrite", action="store_true", help="replace a finished table")
     p.add_argument("--dry-run", action="store_true", help="print the points, run nothing")

@@ -33,7 +33,7 @@ STATUS_OK = "ok"
 STATUS_FAILED = "failed"
 
 
-def _campaign(spec: SweepSpec, point, phase: str | None):
+def _campaign(spec: SweepSpec, point, phase: str | None, artefacts=None):
     from cvip_sim.experiments.campaign import run_experiment
 
     cspec = spec.campaign_spec(point)
@@ -41,7 +41,28 @@ def _campaign(spec: SweepSpec, point, phase: str | None):
     phase = phase or cspec.phases[0]
     results = [run_experiment(cspec, p, phase, params) for p in cspec.positions]
     figures = {"clipped": float(sum(sum(r.clipped.values()) for r in results))}
-    return [r.experiment for r in results], figures
+    experiments = [r.experiment for r in results]
+    if artefacts is not None:
+        _save_campaign(artefacts, point.index, cspec, params, phase, experiments)
+    return experiments, figures
+
+
+def _save_campaign(artefacts, index: int, cspec, params, phase: str, experiments) -> None:
+    import dataclasses
+    from pathlib import Path
+
+    from cvip_sim.experiments.campaign import campaign_meta
+    from ident.campaign_writer import write_campaign
+
+    # The point simulated one phase and no true models (a linearisation per position
+    # would cost more than the point), so the file holds the records and the spec and
+    # parameters that reproduce them; `cvip-sim identify` reads it.
+    meta = dataclasses.replace(
+        campaign_meta(dataclasses.replace(cspec, phases=(phase,)), params), has_truth=False
+    )
+    folder = Path(artefacts)
+    folder.mkdir(parents=True, exist_ok=True)
+    write_campaign(folder / f"point-{index:05d}-campaign.h5", meta, experiments, overwrite=True)
 
 
 def _single_vafs(train, valid, order: int, settings: dict[str, Any]) -> np.ndarray:
@@ -158,10 +179,12 @@ def run_point(
     index : int
         Point index, ``0 <= index < len(spec)``.
     artefacts : path-like, optional
-        A folder for the point's large artefacts: its identified model as
-        ``point-<index>-model.npz`` (:func:`ident.save_roving_model`, with the
+        A folder for the point's large artefacts: its campaign as
+        ``point-<index>-campaign.h5`` (the simulated phase's records with the spec and
+        parameters, no true models; ``cvip-sim identify`` reads it) and its identified
+        model as ``point-<index>-model.npz`` (:func:`ident.save_roving_model`, with the
         preprocessing; ``cvip-sim closed-loop --design-model`` reads it). Written
-        atomically; the row does not depend on it. Default: none are kept.
+        atomically; the row does not depend on them. Default: none are kept.
 
     Returns
     -------
@@ -177,7 +200,7 @@ def run_point(
         settings = spec.settings(point, "identify")
         model = None
         if "campaign" in spec.pipeline:
-            experiments, figures = _campaign(spec, point, settings["phase"] or None)
+            experiments, figures = _campaign(spec, point, settings["phase"] or None, artefacts)
         if "identify" in spec.pipeline:
             found, (model, history) = _identify(experiments, settings, spec.metrics)
             figures.update(found)
