@@ -272,3 +272,12 @@ def test_identify_residuals_pass_at_the_true_order_and_fail_undermodelled(tmp_pa
     assert white2 <= total // 2 and indep2 <= total // 2
     assert main([*argv[:-1], "--order", "4"]) == 0  # off by default
     assert "whiteness (Ljung-Box)" not in capsys.readouterr().out
+    figs = tmp_path / "figs"
+    figs.mkdir()
+    assert main([*argv, "--order", "4", "--residuals-plot", str(figs)]) == 0
+    written = sorted(p.name for p in figs.iterdir())
+    assert written == ["residuals_pos2.png", "residuals_pos3.png", "residuals_pos8.png"]
+    assert all((figs / n).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for n in written)
+    capsys.readouterr()
+    assert main([*argv[:-1], "--order", "4", "--residuals-plot", str(figs)]) == 2
+    assert "--residuals-plot needs --residuals" in capsys.readouterr().err

@@ -162,6 +162,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "position; the Kalman gains identified from the training data, ident.innovation; "
         "about a minute for n = 20 and six 60 s experiments)",
     )
+    p.add_argument(
+        "--residuals-plot",
+        metavar="DIR",
+        help="with --residuals: write the auto- and cross-correlation figure of every "
+        "position as DIR/residuals_pos<k>.png (MATLAB resid's figure)",
+    )
     p.add_argument("--out", metavar="FILE", help="write the model to this .npz file")
     p.add_argument(
         "--stabilisation-plot",
@@ -188,6 +194,10 @@ def run(args: argparse.Namespace) -> int:
     from ident import identify_roving
     from ident.data import load_campaign
 
+    if args.residuals_plot and not args.residuals:
+        raise ValueError("--residuals-plot needs --residuals")
+    if args.residuals_plot and not Path(args.residuals_plot).is_dir():
+        raise ValueError(f"--residuals-plot must be an existing directory: {args.residuals_plot}")
     if args.uncertainty and not args.refine:
         raise ValueError("--uncertainty needs --refine (it is taken at the refined optimum)")
     if not 0 < args.train_fraction < 1:
@@ -274,7 +284,14 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:  # e.g. an unstable model diverging: say why, no nan cells
         failed = exc
     if args.residuals and failed is None:
-        print_residuals(model, train, valid)
+        results = print_residuals(model, train, valid)
+        if args.residuals_plot:
+            from cvip_sim.viz.plots import save
+            from cvip_sim.viz.residuals import plot_residuals
+
+            for pos, analysis in results.items():
+                fig = plot_residuals(analysis, title=f"roving position {pos}")
+                print(f"wrote {save(fig, Path(args.residuals_plot) / f'residuals_pos{pos}.png')}")
     if args.out:
         print(f"\nwrote {save_model(args.out, model, history)}")
     if not model.reference_observable:
@@ -300,9 +317,10 @@ def print_modes(refinement) -> None:
     print()
 
 
-def print_residuals(model, train, valid, *, confidence: float = 0.99) -> None:
+def print_residuals(model, train, valid, *, confidence: float = 0.99) -> dict:
     """Whiteness and input-independence verdicts of the one-step prediction errors on the
-    validation data, per output and position, with the p-values behind them."""
+    validation data, per output and position, with the p-values behind them; returns the
+    analyses by position."""
     from ident import identify_innovation, roving_residuals
     from ident.validation import value_table
 
@@ -338,6 +356,7 @@ def print_residuals(model, train, valid, *, confidence: float = 0.99) -> None:
             else ""
         )
     )
+    return results
 
 
 def print_validation(model, valid, campaign, args, history) -> None:
