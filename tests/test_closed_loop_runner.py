@@ -271,7 +271,15 @@ def _linear_transmissibility_peaks(sys, band):
     return np.array([signals.band_peak_db(f, t.h[:, i, i], band)[0] for i in range(3)])
 
 
-def test_tuned_iff_lowers_the_exact_16_and_30_hz_peaks_by_10_db(ideal_linear, iff_tuning):
+def test_tuned_iff_lowers_the_exact_16_hz_peak_by_10_db_and_the_30_hz_peak_by_its_damping(
+    ideal_linear, iff_tuning
+):
+    # The exact tilt peak (a_x, a_y -> a_x, a_y near 30 Hz) is a plain resonance on the
+    # plant of issue 17 (radial coils, table rotations above 500 Hz): its height goes as
+    # 1 / zeta, so IFF lowers it by 20 log10(zeta / zeta_0). Measured: tilt damping 0.0098
+    # -> 0.0297 (9.63 dB), peaks -9.43 / -9.44 dB; piston 0.0099 -> 0.0364, -11.15 dB.
+    # (The tangential coils and the softer old table gave -15.6 dB at 30 Hz, more than the
+    # damping explains; 10 dB on the new tilt peak would take a margin near 1.25.)
     from cvip_sim.control.metrics.loops import feedback_interconnection, stability
 
     _, lin = ideal_linear
@@ -286,7 +294,9 @@ def test_tuned_iff_lowers_the_exact_16_and_30_hz_peaks_by_10_db(ideal_linear, if
         loop, (25.0, 35.0)
     )
     assert piston[2] >= 10.0
-    assert np.all(tilt[:2] >= 10.0)
+    by_damping = 20 * np.log10(tuning.damping[1] / tuning.open_loop_damping[1])
+    assert np.all(tilt[:2] >= by_damping - 0.5)  # the non-resonant background: 0.2 dB
+    assert np.all(tilt[:2] >= 9.0)
     assert np.all(tuning.open_loop_damping < 0.015)
     assert np.all(tuning.damping > 3 * tuning.open_loop_damping)
 

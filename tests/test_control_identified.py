@@ -174,7 +174,7 @@ def ideal_campaign_designs(tmp_path_factory, ideal_linear):
     from cvip_sim.experiments.spec import CampaignSpec
     from ident.data import load_campaign
     from ident.preprocess import preprocess
-    from ident.roving import ReferenceObservabilityWarning, identify_roving
+    from ident.roving import identify_roving
 
     spec = CampaignSpec(
         positions=ROVING, phases=("all",), duration=12.0, roving_mass=0.0, sensor_noise=False
@@ -182,15 +182,21 @@ def ideal_campaign_designs(tmp_path_factory, ideal_linear):
     path = tmp_path_factory.mktemp("ideal") / "ideal.h5"
     camp = load_campaign(run_campaign(spec, path, workers=1))
     exps = preprocess(camp.experiments("all"), [("detrend", {"type": "constant"})]).experiments
-    # The rim triads see table rotations (rz 299 Hz, rx/ry 366 Hz) that the centre triad
-    # and the piezos do not; the rigid-body relation still needs them. s = 50: from 12 s of
+    # With the radially leaning coils (issue 17) the table's rotation modes sit above the
+    # 500 Hz Nyquist frequency (rz 641 Hz, rx/ry 651 Hz coupled) and the anti-alias filter
+    # removes them, so the reference pool (centre triad and piezos) observes every mode the
+    # rim triads see: ``on_unobservable="raise"`` makes a position with unexplained roving
+    # data an error here (measured: unexplained shares 0-0.0016 against the tolerance
+    # 0.1). (With the tangential coils before, the twist at 299 Hz and the
+    # rocking at 366 Hz were in band and invisible to the pool, and this fixture expected
+    # the ReferenceObservabilityWarning.) s = 50: from 12 s of
     # data, s = 75 leaves a near-DC error in pz -> piezo that puts the IFF stability limit
     # of the model at a real pole crossing z = 1 (2.7e4 instead of 1.19e5); from 40 s
     # records s = 75 is as good as s = 50. The model has a drift mode 12 s of data cannot
     # place (|z| = 0.9999, 0.016 Hz; other seeds put one outside the unit circle, which
     # Listing B.27's stabilisation moves to 1 - 1e-8); identified_plant drops it.
-    with pytest.warns(ReferenceObservabilityWarning):
-        model = identify_roving(list(exps), order=60, s=50, stabilize=True)
+    model = identify_roving(list(exps), order=60, s=50, stabilize=True, on_unobservable="raise")
+    assert model.unobservable_positions == ()
     pts = platform_points()
     ident_plant = identified_plant(
         model, camp.meta.geometry, cold_plate=pts["cold_plate"], poi=pts["poi"]
@@ -204,7 +210,7 @@ def test_iff_designed_on_an_identified_model_keeps_80_percent_of_its_improvement
     ideal_campaign_designs, shared_design
 ):
     # IFF tuned on the identified plant and on the true linearisation, both run in MuJoCo
-    # on one coil-noise disturbance.
+    # on one coil-noise disturbance. Measured: 3.84 dB both.
     from cvip_sim.control import closed_loop as cl
     from cvip_sim.control.design import design_controller
     from cvip_sim.control.evaluation import evaluate
@@ -232,9 +238,11 @@ def test_wiener_designed_on_an_identified_model_keeps_80_percent_of_its_improvem
     # The nominal Wiener filter against the cold-plate vibration the shaker replicates
     # (C_vc with its default lag, designed on the true linearisation: it is the test rig,
     # not the controller), designed on the identified plant and on the true linearisation,
-    # both run in MuJoCo on one disturbance realisation. Measured: 8.63 dB true, 8.52 dB
-    # identified (99 %). Before (effort weight 1e-3, drift mode kept) the identified
-    # design's loop had a pole at |z| = 1.00028 (0.36 Hz) on the plant and diverged.
+    # both run in MuJoCo on one disturbance realisation. Measured: 6.46 dB true, 6.42 dB
+    # identified (99 %; 8.63 / 8.52 dB with the tangential coils before issue 17, whose
+    # plant left more of the weighted POI variance to the piezos: exact linear design
+    # values 5.99 dB now, 8.77 dB then). Before (effort weight 1e-3, drift mode kept) the
+    # identified design's loop had a pole at |z| = 1.00028 (0.36 Hz) on the plant and diverged.
     from cvip_sim.control import closed_loop as cl
     from cvip_sim.control import design as recipes
     from cvip_sim.control.evaluation import evaluate
@@ -345,7 +353,8 @@ def test_a_drift_mode_left_in_the_design_plant_spoils_the_wiener_design(
 @pytest.mark.slow
 def test_the_cli_designs_on_an_identified_model_file(ideal_campaign_designs, tmp_path, capsys):
     # identify --out, then closed-loop --design-model: the Wiener filter designed on the
-    # file's model runs against the cold plate. Measured (8 s): 10.05 dB, true model 10.39.
+    # file's model runs against the cold plate. Measured (6 s, the plant of issue 17):
+    # 10.07 dB (before it, 8 s: 10.05 dB, true model 10.39).
     from cvip_sim.cli import main
 
     campaign_file = ideal_campaign_designs[3]

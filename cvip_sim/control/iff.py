@@ -510,7 +510,11 @@ def tune_leaky_iff(
     0.030 / 0.026 at ``g_lim / 2``, for exact 16 Hz a_z-transmissibility reductions of
     12.3, 10.7 and 9.6 dB: -10 dB at 16 Hz needs a margin below about 1.7. With the
     5 Hz leak and the margin 1.5: damping 0.034 / 0.030, -10.5 dB at 16 Hz and -15.5 dB
-    at 30 Hz (a_x, a_y).
+    at 30 Hz (a_x, a_y). Since the radially leaning coils and the stiffer table of
+    issue 17 (default scatter on): ``g_lim`` = 1.36e5 (a pole at 274 Hz), damping
+    0.036 / 0.030 at the margin 1.5, -11.2 dB at 16 Hz and -9.4 dB at 30 Hz; the tilt
+    peak is now a plain resonance, lowered by the damping ratio alone (9.6 dB), and
+    -10 dB there would take a margin near 1.25 (9.9 dB at 1.3).
     """
     dt = float(linear_plant.dt)
     ins, outs = list(linear_plant.input_labels), list(linear_plant.output_labels)
