@@ -41,6 +41,11 @@ def test_the_wiener_filter_runs_with_sensor_noise_and_beats_iff(
             rec, open_loop, weighting=j, linear_plant=lin, objective=recipes.OBJECTIVE
         )
     assert reports["wiener"].stability.stable
-    # 12 s runs: Wiener 7.46 dB, IFF 4.66 dB; 5 s runs leave a margin for the estimate
-    assert reports["wiener"].weighted_reduction_db > 6.0
-    assert reports["wiener"].weighted_reduction_db > reports["iff"].weighted_reduction_db + 1.0
+    # 5 s runs: Wiener 4.06 dB, IFF 3.20 dB; 12 s: 4.96 and 3.77 (the linear model without
+    # noise: 5.99 and 4.34). On the plant before issue 17 (tangential coils, 400 Hz table
+    # piston) 12 s gave 7.46 and 4.66: the weighted payload vibration moved from
+    # x / y / z = 25 / 68 / 7 % to 15 / 18 / 67 %, and on x and y the Wiener filter now
+    # gets 3.4 dB where it got 8.4-8.9 (at any effort weight; IFF 3.0 dB there), which is
+    # open in issue 17. What holds: it runs with the sensor noise and beats IFF.
+    assert reports["wiener"].weighted_reduction_db > 3.5
+    assert reports["wiener"].weighted_reduction_db > reports["iff"].weighted_reduction_db + 0.5

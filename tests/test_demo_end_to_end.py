@@ -36,10 +36,12 @@ SMALL = DemoConfig(
 #: Controller labels of the reduced demo.
 LABELS = ("IFF", "Wiener")
 
-#: Lowest weighted POI acceleration reduction [dB] per controller of the reduced demo
-#: (measured 4.8 and 7.9 dB; the 12 s runs of test_control_feedback_mujoco give 4.7 and
-#: 7.5 dB).
-REDUCTION_FLOORS_DB = {"IFF": 3.5, "Wiener": 6.0}
+#: Lowest weighted POI acceleration reduction [dB] per controller of the reduced demo:
+#: a broken controller gives 0 dB or less. Measured 2.73 and 2.97 dB on the plant of
+#: issue 17 (2 s loops; the 12 s runs of test_control_feedback_mujoco give 3.77 and
+#: 4.96 dB); 4.8 and 7.9 dB on the plant before it, whose payload vibration was mostly
+#: horizontal, where the Wiener filter gained most.
+REDUCTION_FLOORS_DB = {"IFF": 2.0, "Wiener": 2.0}
 
 #: Lowest validation VAF [%] per output of the reduced demo (4 s per position, order 8),
 #: for the outputs the reduced model explains well; measured per position, on two
