@@ -59,8 +59,12 @@ def test_structural_subsystem_of_the_true_model_matches_its_frequency_response()
     full = sys_[[list(sys_.output_labels).index(r) for r in refs], 0]
     for f in (5.0, 60.0, 300.0):
         zk = np.exp(1j * 2 * np.pi * f * sys_.dt)
-        # rtol 1e-8: the default chain's IIR sections round at 1.6e-9 here (FIR: < 1e-9)
-        np.testing.assert_allclose(sub(zk), full(zk), rtol=1e-8)
+        # 1e-8 of the column's largest response: the default chain's IIR sections round
+        # at 1.6e-9 here (FIR: < 1e-9). Of the column, not per entry: radial coil 1 at
+        # 90 deg drives acc_1_x only through the scatter (1e-3 of acc_1_y), where the same
+        # rounding is 1.1e-8 of the entry (numpy 2.0).
+        want = full(zk)
+        np.testing.assert_allclose(sub(zk), want, rtol=0, atol=1e-8 * np.abs(want).max())
 
 
 def test_structural_subsystem_refuses_unknown_names():
