@@ -33,7 +33,7 @@ from envs.randomisation import (
     build_variant_plant,
     check_variant_options,
 )
-from envs.tasks import check_task_options, coldplate_core, resolve_task
+from envs.tasks import apply_task, check_task_options, resolve_task
 from envs.vector import IsolationVectorEnv
 
 __all__ = ["CopyPhysics", "IsolationTaskVectorEnv"]
@@ -142,20 +142,11 @@ class IsolationTaskVectorEnv(IsolationVectorEnv):
         super().__init__(
             num_envs, plant=plant, disturbance=disturbance, noise_model=noise_model, **kwargs
         )
+        apply_task(
+            self, plant, cold, calibrate, disturbance_source, sensors, coil_action,
+            randomise, randomisation,
+        )  # fmt: skip
         core = self.core
-        if cold:
-            coldplate_core(core, plant, calibrate)
-            self._init_kwargs.update(disturbance=core.disturbance, reward_scale=core.reward_scale)
-        self._init_kwargs.update(
-            disturbance_source=disturbance_source,
-            sensors=sensors,
-            coil_action=bool(coil_action),
-            randomise=randomise if randomisation is None else randomisation,
-        )
-        self.disturbance_source = disturbance_source
-        self.sensors = sensors
-        self.coil_action = bool(coil_action)
-        self.randomisation = randomisation
         self.variants: list[PlantVariant | None] = [None] * num_envs
         if randomisation is not None:
             # Plants per variant are shared by the copies (an MjModel is read-only), the

@@ -214,6 +214,35 @@ def coldplate_core(core: Any, plant: Plant, calibrate: bool) -> None:
         core._neg_inv_scale = -1.0 / core.reward_scale
 
 
+def apply_task(
+    env: Any,
+    plant: Plant,
+    cold: bool,
+    calibrate: bool,
+    disturbance_source: str,
+    sensors: str,
+    coil_action: bool,
+    randomise: bool | Randomisation,
+    randomisation: Randomisation | None,
+) -> None:
+    """The task's part of an env's construction, the same for one env and a batch: the
+    cold-plate source, the task's settings (recorded for pickling) and its attributes."""
+    core = env.core
+    if cold:
+        coldplate_core(core, plant, calibrate)
+        env._init_kwargs.update(disturbance=core.disturbance, reward_scale=core.reward_scale)
+    env._init_kwargs.update(
+        disturbance_source=disturbance_source,
+        sensors=sensors,
+        coil_action=bool(coil_action),
+        randomise=randomise if randomisation is None else randomisation,
+    )
+    env.disturbance_source = disturbance_source
+    env.sensors = sensors
+    env.coil_action = bool(coil_action)
+    env.randomisation = randomisation
+
+
 class IsolationTaskEnv(IsolationEnv):
     """A task of the ``cvip/...-v1`` family: :class:`envs.isolation.IsolationEnv` plus the
     disturbance source, the sensor model, a voice-coil action and domain randomisation.
@@ -297,20 +326,11 @@ class IsolationTaskEnv(IsolationEnv):
             disturbance_source, sensors, randomise, plant, disturbance, noise_model, kwargs
         )
         super().__init__(plant=plant, disturbance=disturbance, noise_model=noise_model, **kwargs)
+        apply_task(
+            self, plant, cold, calibrate, disturbance_source, sensors, coil_action,
+            randomise, randomisation,
+        )  # fmt: skip
         core = self.core
-        if cold:
-            coldplate_core(core, plant, calibrate)
-            self._init_kwargs.update(disturbance=core.disturbance, reward_scale=core.reward_scale)
-        self._init_kwargs.update(
-            disturbance_source=disturbance_source,
-            sensors=sensors,
-            coil_action=bool(coil_action),
-            randomise=randomise if randomisation is None else randomisation,
-        )
-        self.disturbance_source = disturbance_source
-        self.sensors = sensors
-        self.coil_action = bool(coil_action)
-        self.randomisation = randomisation
         self._nominal = plant
         self._plants = (
             None if randomisation is None else PlantCache(plant, randomisation.roving_position)
