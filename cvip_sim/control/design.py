@@ -236,11 +236,15 @@ def design_controller(
         Alternative linear models (``cautious``: e.g. payload mass -20 %, +20 %).
     rho : float
         ``rho_pa`` of the artificial feedback-uncertainty path (Eq. 3-19), ``cautious`` only.
-        Measured with the variants payload x0.8 and x1.2: with the default sensor noise
-        ``rho = 1`` keeps the loop stable on payload x0.8 .. x1.2 (so does the nominal
-        filter); with ideal sensors ``rho = 1`` leaves x0.8, x1.1 and x1.2 unstable,
-        ``rho = 10`` x1.2 (``|z| = 1.0003``), and ``rho = 100`` is stable on all five (the
-        nominal filter only on x1.0).
+        Measured before issue 17's physics with the variants payload x0.8 and x1.2: with
+        the default sensor noise ``rho = 1`` kept the loop stable on payload x0.8 .. x1.2
+        (so did the nominal filter); with ideal sensors ``rho = 1`` left x0.8, x1.1 and
+        x1.2 unstable, ``rho = 10`` x1.2 (``|z| = 1.0003``), and ``rho = 100`` was stable
+        on all five (the nominal filter only on x1.0). On the current plant ``rho = 1``
+        alone leaves the shaker-noise loop unstable at x0.8 (``|z|`` up to 1.459 over
+        payload, table and roving mass) and a larger ``rho`` does not help: the
+        envs' cautious baseline (:func:`envs.baselines.cautious_wiener`) lowers
+        ``command_limit`` instead (8, 4, 2 V) until the whole range is stable.
     noise_model : control.StateSpace, optional
         The piezo-sensor noise of the plant the controller will run on
         (:func:`sensor_noise_model`); default that of the default plant and chain (noise
