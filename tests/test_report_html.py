@@ -331,6 +331,12 @@ def test_cli_writes_the_report_and_leaves_it_out_of_the_listing(out_dir, tmp_pat
         write_report(copy, tmp_path / "r.txt")
 
 
+def test_a_report_of_the_current_directory_is_titled_by_its_name(out_dir, monkeypatch):
+    monkeypatch.chdir(out_dir)
+    page = build_report(".")
+    assert f"<title>cvip-sim report: {out_dir.name}</title>" in page
+
+
 def test_missing_empty_or_corrupt_directories_name_the_argument(out_dir, tmp_path, capsys):
     with pytest.raises(FileNotFoundError, match=r"DIR .*nope: no such directory"):
         scan(tmp_path / "nope")

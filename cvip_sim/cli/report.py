@@ -302,7 +302,8 @@ def build_report(directory: str | os.PathLike[str], *, exclude: Path | None = No
         )
         if s is not None
     ]
-    title = f"cvip-sim report: {inventory.directory.name or inventory.directory}"
+    where = inventory.directory.resolve()  # `cvip-sim report .` is named after the folder
+    title = f"cvip-sim report: {where.name or where}"
     return render_page(title, rs.header(inventory, built=now), sections)
 
 
