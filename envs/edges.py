@@ -28,6 +28,7 @@ from cvip_sim.sim.plant import Plant
 
 __all__ = [
     "RESET_OPTIONS",
+    "CoreObservations",
     "check_option_keys",
     "check_reset_options",
     "dict_space",
@@ -148,6 +149,25 @@ def split_observation(groups: dict[str, list[str]], obs: np.ndarray) -> dict[str
         out[key] = obs[..., k : k + m].copy()
         k += m
     return out
+
+
+class CoreObservations:
+    """What an env over an :class:`envs.isolation.IsolationCore` (one env or a batch)
+    says of its observation: the names of its entries and the observation as returned
+    (``dtype``, flat or the ``Dict`` of its groups)."""
+
+    core: Any
+    dtype: Any
+    dict_observation: bool
+
+    @property
+    def observation_names(self) -> tuple[str, ...]:
+        """One name per entry of the (flat) observation, e.g. ``piezo_1`` or ``qvel_ring_z``."""
+        return self.core.observation_names
+
+    def _out(self, obs: np.ndarray):
+        obs = obs.astype(self.dtype)
+        return split_observation(self.core.groups, obs) if self.dict_observation else obs
 
 
 def plant_record(plant: Plant) -> dict[str, Any]:

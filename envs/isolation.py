@@ -23,6 +23,7 @@ from envs.disturbances import (
     check_disturbance,
 )
 from envs.edges import (
+    CoreObservations,
     check_reset_options,
     dict_space,
     generator_from_state,
@@ -31,7 +32,6 @@ from envs.edges import (
     picklable_spec,
     plant_record,
     rebuild_plant,
-    split_observation,
     ss_rebuild,
     ss_record,
 )
@@ -267,7 +267,7 @@ class IsolationCore:
         return reward_poi + reward_ctrl, terminated, truncated, info
 
 
-class IsolationEnv(gym.Env):
+class IsolationEnv(CoreObservations, gym.Env):
     """Active isolation of the CVIP 2 payload from shaker-table vibration (``cvip/Isolation-v0``).
 
     ## Description
@@ -497,15 +497,6 @@ class IsolationEnv(gym.Env):
         self._render_data: mujoco.MjData | None = None
         self._needs_reset = True
         self._episode_start: tuple[dict, dict] | None = None
-
-    @property
-    def observation_names(self) -> tuple[str, ...]:
-        """One name per entry of the (flat) observation, e.g. ``piezo_1`` or ``qvel_ring_z``."""
-        return self.core.observation_names
-
-    def _out(self, obs: np.ndarray):
-        obs = obs.astype(self.dtype)
-        return split_observation(self.core.groups, obs) if self.dict_observation else obs
 
     def __getstate__(self) -> dict[str, Any]:
         # MuJoCo's Rollout and the signal chain's filter closures do not pickle: keep what

@@ -14,13 +14,13 @@ from gymnasium.vector.utils import batch_space
 from cvip_sim.sim.plant import Plant
 from envs.disturbances import Disturbance
 from envs.edges import (
+    CoreObservations,
     check_option_keys,
     check_reset_options,
     dict_space,
     generator_from_state,
     plant_record,
     rebuild_plant,
-    split_observation,
     ss_rebuild,
     ss_record,
 )
@@ -29,7 +29,7 @@ from envs.isolation import IsolationCore
 __all__ = ["IsolationVectorEnv"]
 
 
-class IsolationVectorEnv(VectorEnv):
+class IsolationVectorEnv(CoreObservations, VectorEnv):
     """``num_envs`` copies of :class:`envs.isolation.IsolationEnv` in one batch.
 
     Same task, spaces, rewards and ``info`` keys as the single env (see its docstring),
@@ -153,15 +153,6 @@ class IsolationVectorEnv(VectorEnv):
     @property
     def reward_scale(self) -> float:
         return self.core.reward_scale
-
-    @property
-    def observation_names(self) -> tuple[str, ...]:
-        """One name per entry of a copy's (flat) observation."""
-        return self.core.observation_names
-
-    def _out(self, obs: np.ndarray):
-        obs = obs.astype(self.dtype)
-        return split_observation(self.core.groups, obs) if self.dict_observation else obs
 
     def __getstate__(self) -> dict[str, Any]:
         # As IsolationEnv: MuJoCo's Rollout and the filter closures are rebuilt on unpickle.
