@@ -353,6 +353,22 @@ class PlantBatch:
         """What the DA converter writes over the period: ``[w_prev, w[:-1]]`` (n, R, 6)."""
         return np.concatenate([self._w_prev[:, None], w[:, :-1]], axis=1)
 
+    def _roll(self, ctrl: np.ndarray) -> None:
+        """One rollout call over the period into the preallocated state/sensor buffers."""
+        # Buffers are allocated with the exact shapes at set-up: skip the wrapper's
+        # argument checks (their numpy calls cost more than the physics of a copy).
+        self._rollout.rollout(
+            self._models,
+            self._rollout_data,
+            self._state,
+            ctrl,
+            skip_checks=True,
+            nstep=self._nstep,
+            control_spec=_CTRL_SPEC,
+            state=self._state_out,
+            sensordata=self._sens_out,
+        )
+
     def simulate(self, w: np.ndarray) -> None:
         """Physics of one control period under the converter samples ``w`` (n, R, 6)."""
         model, r, s = self.model, self.decimation, self.substeps
@@ -365,17 +381,7 @@ class PlantBatch:
             if not (w.flags.c_contiguous and w.dtype == np.float64):
                 ctrl = self._ctrl_buf
                 ctrl[:] = w
-            self._rollout.rollout(
-                self._models,
-                self._rollout_data,
-                self._state,
-                ctrl,
-                skip_checks=True,
-                nstep=self._nstep,
-                control_spec=_CTRL_SPEC,
-                state=self._state_out,
-                sensordata=self._sens_out,
-            )
+            self._roll(ctrl)
             acc, tc = self._acc_sel, self._truth_sel
             # State, sensors of the period, truth, ctrl peak and divergence in one call
             # (chain_kernels.finish_period); read() takes the last three.
@@ -412,19 +418,7 @@ class PlantBatch:
                 ctrl[:, :s] = self._w_prev[:, None]
                 ctrl[:, s:-1] = np.repeat(w[:, :-1], s, axis=1)
                 ctrl[:, -1] = w[:, -1]
-            # Buffers are allocated with the exact shapes at set-up: skip the wrapper's
-            # argument checks (their numpy calls cost more than the physics of a copy).
-            self._rollout.rollout(
-                self._models,
-                self._rollout_data,
-                self._state,
-                ctrl,
-                skip_checks=True,
-                nstep=self._nstep,
-                control_spec=_CTRL_SPEC,
-                state=self._state_out,
-                sensordata=self._sens_out,
-            )
+            self._roll(ctrl)
             sensed[:] = self._sens_out[:, s::s]
             self._acc_prev[:] = self._sens_out[:, s - 1 : r * s : s][:, :, self._acc_cols]
             self._truth_steps[:] = self._sens_out[:, : r * s][:, :, self._truth_cols]
