@@ -149,9 +149,8 @@ def test_identify_compares_with_the_true_model_where_the_file_has_one(tmp_path, 
     assert len(cells) == 4 * 2 and max(cells) < 0.5, block
 
 
-def test_identify_reports_a_diverging_validation_instead_of_nan(tmp_path, capsys, monkeypatch):
-    # A model whose simulation overflows over the validation record (issue 14: pages of
-    # overflow warnings and a table of nan% with exit status 0).
+def _scale_identified_a(monkeypatch, factor: float) -> None:
+    """Make ``cvip-sim identify`` return its model with ``A`` scaled by ``factor``."""
     import dataclasses
 
     import control
@@ -160,11 +159,11 @@ def test_identify_reports_a_diverging_validation_instead_of_nan(tmp_path, capsys
 
     real = ident.identify_roving
 
-    def diverging(*args, **kwargs):
+    def scaled(*args, **kwargs):
         model = real(*args, **kwargs)
         s = model.system
         bad = control.ss(
-            3.0 * model.A,
+            factor * model.A,
             model.B,
             model.C,
             model.D,
@@ -174,7 +173,13 @@ def test_identify_reports_a_diverging_validation_instead_of_nan(tmp_path, capsys
         )
         return dataclasses.replace(model, system=bad)
 
-    monkeypatch.setattr(ident, "identify_roving", diverging)
+    monkeypatch.setattr(ident, "identify_roving", scaled)
+
+
+def test_identify_reports_a_diverging_validation_instead_of_nan(tmp_path, capsys, monkeypatch):
+    # A model whose simulation overflows over the validation record (issue 14: pages of
+    # overflow warnings and a table of nan% with exit status 0).
+    _scale_identified_a(monkeypatch, 3.0)
     path = _truth_campaign(tmp_path)
     argv = ["identify", str(path), "--order", "4", "-s", "6", "--preprocess", "none"]
     with warnings.catch_warnings():
@@ -198,29 +203,7 @@ def test_identify_skips_a_true_model_whose_channels_do_not_match(tmp_path, capsy
 def test_identify_refine_prints_the_before_after_table(tmp_path, capsys, monkeypatch):
     # A deliberately perturbed subspace model (A scaled by 0.99): --refine recovers it
     # and says so; without --refine nothing is refined (the flag is off by default).
-    import dataclasses
-
-    import control
-
-    import ident
-
-    real = ident.identify_roving
-
-    def perturbed(*args, **kwargs):
-        model = real(*args, **kwargs)
-        s = model.system
-        bad = control.ss(
-            0.99 * model.A,
-            model.B,
-            model.C,
-            model.D,
-            s.dt,
-            inputs=list(s.input_labels),
-            outputs=list(s.output_labels),
-        )
-        return dataclasses.replace(model, system=bad)
-
-    monkeypatch.setattr(ident, "identify_roving", perturbed)
+    _scale_identified_a(monkeypatch, 0.99)
     path = _truth_campaign(tmp_path)
     argv = ["identify", str(path), "--order", "4", "-s", "6", "--preprocess", "none"]
     assert main(argv) == 0
