@@ -7,6 +7,7 @@ import mujoco
 import mujoco.rollout
 import numpy as np
 import pytest
+from peaks import peak_of_kind
 
 from cvip_sim.sim.linearize import lift, linearize, output_names
 from cvip_sim.sim.plant import INPUT_NAMES, Plant
@@ -61,20 +62,9 @@ def test_chained_model_reproduces_the_plant(plant):
     lin = control.forced_response(sys, U=u.T).outputs.T
     peak = np.abs(dev).max(axis=0)
     assert np.all(peak > 0)
-    # Truth channels against the peak of their kind (angular or linear, same body): with
-    # radially leaning coils only the manufacturing scatter drives the twist, so alpha_z
-    # is ~1e-3 of alpha_x/y and its own peak would inflate the same absolute error.
-    kinds = [_truth_kind(n) for n in names]
-    scale = np.array([max(p for p, k2 in zip(peak, kinds, strict=True) if k2 == k) for k in kinds])
-    err = np.abs(lin - dev).max(axis=0) / scale
+    # Truth channels against the peak of their kind (angular or linear, same body).
+    err = np.abs(lin - dev).max(axis=0) / peak_of_kind(peak, names)
     assert err.max() < 1e-4, dict(zip(names, err, strict=True))
-
-
-def _truth_kind(name: str) -> str:
-    parts = name.split("_")
-    if name.startswith(("cold_plate_", "poi_")) and parts[-2] in ("alpha", "a"):
-        return f"{parts[0]}_{parts[-2]}"
-    return name
 
 
 def test_chain_stages_switched_off_are_left_out_of_the_model():

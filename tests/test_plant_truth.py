@@ -23,6 +23,7 @@ import mujoco
 import mujoco.rollout
 import numpy as np
 import pytest
+from peaks import peak_of_kind
 
 from cvip_sim.sim.chain_stages import ReconstructionStage
 from cvip_sim.sim.linearize import linearize
@@ -178,10 +179,7 @@ def test_linearized_truth_reproduces_the_plant():
     got = np.hstack([rec.cold_plate_acc, rec.poi_acc])
     dev = got - got[0]
     lin = control.forced_response(sys, U=u.T).outputs.T
-    peak = np.abs(dev).max(axis=0)
-    kind = [(n.split("_")[0], n.split("_")[-2]) for n in names]  # (body, "alpha" | "a")
-    scale = np.array([max(p for p, k2 in zip(peak, kind, strict=True) if k2 == k) for k in kind])
-    err = np.abs(lin - dev).max(axis=0) / scale
+    err = np.abs(lin - dev).max(axis=0) / peak_of_kind(np.abs(dev).max(axis=0), names)
     assert err.max() < 1e-4, dict(zip(names, err, strict=True))
     np.testing.assert_array_equal(sys.D, 0.0)
 
