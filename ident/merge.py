@@ -58,19 +58,10 @@ class MergeResult:
         Singular values used for order selection: of the reference data of all
         experiments (``"IIa"``, ``"IIb"``) or of the base experiment's data
         (``"Ia"``, ``"Ib"``).
-    unexplained : ndarray, shape (J,)
-        Per experiment, ``||E_j||_2 / ||R_62:64^(j,j)||_2`` with ``E_j`` the part of the
-        roving data outside the row space of the reference-observed state sequence of
-        order ``n`` (reference SVD of all experiments for IIa/IIb, of experiment ``j``
-        for Ia/Ib), less the white-noise edge (see ``_unexplained``). Near 0: the
-        reference pool sees every mode the roving sensor sees; large: a mode visible to
-        the roving sensor is not, or only near the noise floor, observable from the
-        reference pool at this order.
     """
 
     os_ord: np.ndarray
     singular_values: np.ndarray
-    unexplained: np.ndarray
 
 
 def _right_pinv(x: np.ndarray, xi: np.ndarray) -> np.ndarray:
@@ -79,38 +70,6 @@ def _right_pinv(x: np.ndarray, xi: np.ndarray) -> np.ndarray:
         # No roving channels (lj = 0): LAPACK's gelsy rejects an empty right-hand side.
         return np.zeros((0, xi.shape[0]))
     return sla.lstsq(xi.T, x.T, check_finite=False, lapack_driver="gelsy")[0].T
-
-
-def _unexplained(rov: np.ndarray, xi: np.ndarray) -> float:
-    """Structured part of ``rov`` outside the row space of ``xi``, relative to ``||rov||``.
-
-    The residual ``E`` of projecting the roving data on the state's row space holds
-    noise plus whatever the state misses. Noise in ``R_62:64`` is close to a matrix of
-    independent entries, whose largest singular value is near the Marchenko-Pastur
-    edge ``sigma (sqrt(r) + sqrt(c))``; ``sigma`` is estimated from the bulk of ``E``'s
-    spectrum (beyond its first ``n`` singular values) and the edge is subtracted in
-    quadrature, so white measurement noise alone gives values near 0.
-    """
-    if rov.size == 0:
-        return 0.0
-    # Singular values from the small Gram matrices (a diagnostic: ~1e-8 relative is
-    # plenty). With E = rov (I - q q^T): E E^T = rov rov^T - (rov q)(rov q)^T.
-    gram = rov @ rov.T
-    norm = np.sqrt(max(sla.eigvalsh(gram, check_finite=False)[-1], 0.0))
-    if norm == 0:
-        return 0.0
-    n = xi.shape[0]
-    q = sla.qr(xi.T, mode="economic", check_finite=False)[0]
-    rq = rov @ q
-    resid_shape = rov.shape
-    sv = np.sqrt(np.maximum(sla.eigvalsh(gram - rq @ rq.T, check_finite=False)[::-1], 0.0))
-    r, c = resid_shape[0], resid_shape[1] - n
-    k = min(n, sv.size - 1)
-    excess = sv[0] ** 2
-    if r - k >= 2 and c - k >= 2:
-        sigma2 = np.sum(sv[k:] ** 2) / ((r - k) * (c - k))
-        excess -= sigma2 * (np.sqrt(r) + np.sqrt(c)) ** 2
-    return float(np.sqrt(max(excess, 0.0)) / norm)
 
 
 def _check_scaling(o0: np.ndarray, j: int, base: int) -> None:
@@ -192,14 +151,11 @@ def merge(data: CompressedData, n: int, method: str = "IIb", *, base: int = 0) -
         )
     sl0 = s * l0
     rov_blocks = []
-    unexplained = np.zeros(n_exp)
     if method in ("IIa", "IIb"):
         fac = reference_factorisation(data, n)
         xis = [fac.state(j) for j in range(n_exp)]
         for j in range(n_exp):
-            rov = data.rov_data(j)
-            rov_blocks.append(_right_pinv(rov, xis[j]))
-            unexplained[j] = _unexplained(rov, xis[j])
+            rov_blocks.append(_right_pinv(data.rov_data(j), xis[j]))
         stacked = np.vstack([fac.u, *rov_blocks])
         sv_out = fac.singular_values
         if method == "IIa":
@@ -208,10 +164,6 @@ def merge(data: CompressedData, n: int, method: str = "IIb", *, base: int = 0) -
     else:
         locs = [local_factorisation(data, j, n) for j in range(n_exp)]
         sv_out = locs[base].singular_values
-        for j in range(n_exp):
-            ref = data.ref_data(j)
-            xi_ref = svd(ref)[2][:n]  # row space of the reference-observed state
-            unexplained[j] = _unexplained(data.rov_data(j), xi_ref)
         o0_base = locs[base].u[:sl0]
         if method == "Ia":
             for j, loc in enumerate(locs):
@@ -231,4 +183,4 @@ def merge(data: CompressedData, n: int, method: str = "IIb", *, base: int = 0) -
                 blocks.append(_rank_pinv_apply(r62[j], r52[j], n) @ r52[base])
             stacked = svd(np.vstack(blocks))[0][:, :n]
     idx = global_obsv_permutation(s, l0, lj, n_exp)
-    return MergeResult(stacked[idx], sv_out, unexplained)
+    return MergeResult(stacked[idx], sv_out)

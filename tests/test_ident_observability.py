@@ -4,11 +4,13 @@ import warnings
 
 import numpy as np
 import pytest
+import scipy.linalg as sla
 import scipy.signal as sig
 from ident_systems import random_stable, simulate
 
 from ident import ReferenceObservabilityWarning, RovingExperiment, identify_roving
 from ident.compress import compress
+from ident.factorise import reference_factorisation, svd
 from ident.merge import merge
 from ident.observability import check_reference_observability, unexplained_shares
 
@@ -38,6 +40,54 @@ def coloured_campaign(seed, *, noise=0.05, coloured=True, hidden=0.0, n=6, n_sam
     return exps
 
 
+def _spectral_unexplained(rov: np.ndarray, xi: np.ndarray) -> float:
+    """Structured part of ``rov`` outside the row space of ``xi``, relative to ``||rov||``.
+
+    The residual ``E`` of projecting the roving data on the state's row space holds
+    noise plus whatever the state misses. Noise in ``R_62:64`` is close to a matrix of
+    independent entries, whose largest singular value is near the Marchenko-Pastur
+    edge ``sigma (sqrt(r) + sqrt(c))``; ``sigma`` is estimated from the bulk of ``E``'s
+    spectrum (beyond its first ``n`` singular values) and the edge is subtracted in
+    quadrature, so white measurement noise alone gives values near 0.
+    """
+    if rov.size == 0:
+        return 0.0
+    # Singular values from the small Gram matrices (a diagnostic: ~1e-8 relative is
+    # plenty). With E = rov (I - q q^T): E E^T = rov rov^T - (rov q)(rov q)^T.
+    gram = rov @ rov.T
+    norm = np.sqrt(max(sla.eigvalsh(gram, check_finite=False)[-1], 0.0))
+    if norm == 0:
+        return 0.0
+    n = xi.shape[0]
+    q = sla.qr(xi.T, mode="economic", check_finite=False)[0]
+    rq = rov @ q
+    resid_shape = rov.shape
+    sv = np.sqrt(np.maximum(sla.eigvalsh(gram - rq @ rq.T, check_finite=False)[::-1], 0.0))
+    r, c = resid_shape[0], resid_shape[1] - n
+    k = min(n, sv.size - 1)
+    excess = sv[0] ** 2
+    if r - k >= 2 and c - k >= 2:
+        sigma2 = np.sum(sv[k:] ** 2) / ((r - k) * (c - k))
+        excess -= sigma2 * (np.sqrt(r) + np.sqrt(c)) ** 2
+    return float(np.sqrt(max(excess, 0.0)) / norm)
+
+
+def old_spectral_measure(data, n, method):
+    """The measure ``ident.merge`` reported before the check of ident.observability.
+
+    Per experiment ``||E_j||_2 / ||R_62:64^(j,j)||_2`` less the white-noise edge, with
+    ``E_j`` the roving data outside the row space of the reference-observed state (the
+    reference SVD of all experiments for IIb, of experiment ``j`` for Ia). Kept here only
+    to show that it false-alarms where the energy-share check does not.
+    """
+    if method == "IIb":
+        fac = reference_factorisation(data, n)
+        xis = [fac.state(j) for j in range(data.n_experiments)]
+    else:
+        xis = [svd(data.ref_data(j))[2][:n] for j in range(data.n_experiments)]
+    return np.array([_spectral_unexplained(data.rov_data(j), xi) for j, xi in enumerate(xis)])
+
+
 def compressed(exps):
     ys = [np.hstack([e.y_ref, e.y_rov]) for e in exps]
     return compress(exps[0].u, ys, S, L0)
@@ -52,8 +102,8 @@ def test_no_false_alarm_on_observable_systems_with_coloured_noise(method):
         chk = check_reference_observability(data, merged.os_ord, [2, 3, 4], method=method)
         assert chk.observable, (seed, chk.message())
         assert np.all(chk.shares < 0.1)
-        old_alarms += bool(np.any(merged.unexplained > 0.1))
-    # The spectral-norm measure of ident.merge raised false alarms on the same data.
+        old_alarms += bool(np.any(old_spectral_measure(data, 6, method) > 0.1))
+    # The spectral-norm measure ident.merge used to report false-alarms on the same data.
     assert old_alarms >= 5
 
 
