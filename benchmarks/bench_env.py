@@ -16,10 +16,12 @@ mean). Prints:
   same bits);
 - Gymnasium's ``InvertedPendulum-v5`` (a MuJoCo env, 2 physics steps per env step) in
   the same run ("skipped" without ``gymnasium[mujoco]``'s imageio);
-- where one env step's time goes, in microseconds: reconstruction, physics (one
-  ``mujoco.rollout`` call, then the per-period triad and truth bookkeeping),
-  the AD side (stack forces and triads, converters, anti-alias filters), the task
-  (reward ``J``, info, observation, action check);
+- where one env step's time goes, in microseconds: reconstruction (one compiled call),
+  physics (one ``mujoco.rollout`` call, and its ratio to raw ``mj_step``), the period's
+  bookkeeping and AD side (triads, truth, stack forces, converters, anti-alias filters:
+  one compiled call), the task kernel
+  (``J``, reward, info arrays) and the rest in Python (action check, plant inputs, the
+  info dict, the observation); each timed piece carries ~1 us of timer overhead;
 - 2 and 8 envs: ``gym.make_vec(..., vectorization_mode="sync")`` (``SyncVectorEnv``)
   against the batched ``IsolationVectorEnv``. Target: 8 copies >= 2.5x.
 
@@ -44,7 +46,7 @@ import mujoco
 import numpy as np
 
 import envs  # noqa: F401  (registers cvip/Isolation-v0)
-from cvip_sim.sim import batch as batch_module
+from cvip_sim.sim import chain_kernels
 from cvip_sim.sim.plant import Plant
 from envs.isolation import IsolationEnv
 from envs.physics import PlantBatch
@@ -166,21 +168,19 @@ def breakdown(plant: Plant, steps: int, repeat: int) -> None:
     env = IsolationEnv(plant=plant)
     ph, core = env.core.physics, env.core
     timer = PieceTimer()
-    timer.wrap(ph, "reconstruct", "reconstruction (10 kHz)")
-    timer.wrap(ph, "simulate", "physics + triad/truth bookkeeping")
-    timer.wrap(ph, "read", "AD side (read)")
-    timer.wrap(ph, "_physical", "  stack forces, triads")
-    timer.wrap(ph._acquisition, "process", "  converters, noise, ADC, anti-alias")
-    timer.wrap(ph, "_result", "  StepResult, truth columns (reference path only)")
-    timer.wrap_callable_object(core, "j_filter", "  reward J filter")
-    truth_moments = batch_module.truth_moments
-    timer.wrap(batch_module, "truth_moments", "  truth moments (reference path only)")
+    timer.wrap(ph._reconstruction, "process_into", "reconstruction (10 kHz)")
+    timer.wrap(ph, "_roll", "physics: one mujoco.rollout call")
+    timer.wrap(chain_kernels, "finish_acquire", "period bookkeeping + AD side (1 call)")
+    timer.wrap(ph, "_finish", "  bookkeeping (3-call path)")
+    timer.wrap(ph._acquisition, "process_physical", "  stack forces, AD side (3-call path)")
+    timer.wrap(core, "task_arrays", "task kernel: J, reward, info arrays")
     total = timer.total
     actions = np.random.default_rng(1).uniform(-1, 1, (steps, 3))
     model, data = plant.model, mujoco.MjData(plant.model)
     data.qpos[:] = plant.equilibrium_qpos
     mujoco.mj_forward(model, data)
     best: dict[str, float] = {}
+    finish_acquire = chain_kernels.finish_acquire
     try:
         for _ in range(repeat):
             env.reset(seed=0)
@@ -198,13 +198,16 @@ def breakdown(plant: Plant, steps: int, repeat: int) -> None:
             for key, value in pieces.items():
                 best[key] = min(best.get(key, np.inf), value / steps)
     finally:
-        batch_module.truth_moments = truth_moments
-    counted = best["reconstruction (10 kHz)"] + best["physics + triad/truth bookkeeping"]
-    counted += best["AD side (read)"]
-    best["task: J, reward, info, obs, checks"] = best["env.step"] - counted
-    print("one env step, CPU us (best of rounds):")
+        chain_kernels.finish_acquire = finish_acquire
+    top = [k for k in total if not k.startswith("  ")]
+    best["rest: action check, plant inputs, info dict, obs"] = best["env.step"] - sum(
+        best[k] for k in top
+    )
+    print("one env step, CPU us (best of rounds; pieces not run on this path show 0):")
     for key, value in best.items():
-        print(f"  {key:42s} {value * 1e6:7.1f}")
+        print(f"  {key:48s} {value * 1e6:7.1f}")
+    ratio = best["physics: one mujoco.rollout call"] / best["raw mj_step(nstep=10)"]
+    print(f"  rollout / raw mj_step(nstep=10): {ratio:.3f}")
 
 
 def main() -> None:

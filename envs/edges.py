@@ -1,7 +1,7 @@
 """Gymnasium edges of ``cvip/Isolation-v0``: names, ``Dict`` observations, reset options,
 pickling.
 
-What the single and the vectorised env share beyond :class:`envs.isolation.IsolationCore`:
+What the single and the vectorised env share beyond :class:`envs.core.IsolationCore`:
 
 - observation names (dm_control's named access): one name per observation entry and the
   groups of the ``Dict`` observation (``piezo``, ``triad``, ``qpos``, ``qvel``);
@@ -152,7 +152,7 @@ def split_observation(groups: dict[str, list[str]], obs: np.ndarray) -> dict[str
 
 
 class CoreObservations:
-    """What an env over an :class:`envs.isolation.IsolationCore` (one env or a batch)
+    """What an env over an :class:`envs.core.IsolationCore` (one env or a batch)
     says of its observation: the names of its entries and the observation as returned
     (``dtype``, flat or the ``Dict`` of its groups)."""
 

@@ -42,7 +42,7 @@ __all__ = ["CopyPhysics", "IsolationTaskVectorEnv"]
 class CopyPhysics:
     """``n`` one-copy :class:`~envs.physics.PlantBatch` es behind the batch interface.
 
-    What :class:`envs.isolation.IsolationCore` and the vector env read of their physics
+    What :class:`envs.core.IsolationCore` and the vector env read of their physics
     (``reset``, ``step``, the equilibria and the state), per copy; each copy's physics may
     be of another plant (:meth:`set`). The :class:`~envs.physics.StepResult` holds the
     first six readings (piezo, table triad: what an observation takes; a roving triad,
@@ -105,6 +105,12 @@ class CopyPhysics:
     def step(self, u: np.ndarray) -> StepResult:
         """As :meth:`PlantBatch.step`, copy by copy."""
         return self._stack([c.step(u[i : i + 1]) for i, c in enumerate(self.copies)])
+
+    def step_arrays(self, u: np.ndarray) -> tuple[np.ndarray, ...]:
+        """As :meth:`PlantBatch.step_arrays`, copy by copy (each part stacked)."""
+        parts = [c.step_arrays(u[i : i + 1]) for i, c in enumerate(self.copies)]
+        y, *rest = (np.concatenate(field) for field in zip(*parts, strict=True))
+        return (y[:, :6], *rest)  # as _stack: the first six readings
 
 
 class IsolationTaskVectorEnv(IsolationVectorEnv):

@@ -204,7 +204,7 @@ def resolve_task(
 
 
 def coldplate_core(core: Any, plant: Plant, calibrate: bool) -> None:
-    """Give an :class:`envs.isolation.IsolationCore` the cold-plate source (and, with
+    """Give an :class:`envs.core.IsolationCore` the cold-plate source (and, with
     ``calibrate``, the reward scale of that source on the nominal plant)."""
     from envs.task import calibrate_reward_scale
 

@@ -12,6 +12,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from cvip_sim.sim.plant import Plant
+from envs.core import IsolationCore
 from envs.disturbances import Disturbance
 from envs.edges import (
     CoreObservations,
@@ -24,7 +25,6 @@ from envs.edges import (
     ss_rebuild,
     ss_record,
 )
-from envs.isolation import IsolationCore
 
 __all__ = ["IsolationVectorEnv"]
 
@@ -254,9 +254,9 @@ class IsolationVectorEnv(CoreObservations, VectorEnv):
             # Put the ended copies somewhere sane (a diverged state may hold NaN) before the
             # batch step; their real reset, with their episode seed, follows it.
             core.physics.reset([0] * restart.size, restart)
-        res = core.physics.step(core.plant_inputs(a))
+        res = core.physics.step_arrays(core.plant_inputs(a))
         rewards, terminated, truncated, info = core.evaluate(a, res)
-        obs = core.observe(res)
+        obs = core.observe_y(res[0])
         if restart.size:
             obs[restart] = self._reset_copies(restart)
             rewards[restart] = 0.0
@@ -271,8 +271,9 @@ class IsolationVectorEnv(CoreObservations, VectorEnv):
             )
         self._autoreset = done
         infos = dict(info)
-        for key in info:
-            infos[f"_{key}"] = np.ones(self.num_envs, dtype=bool)
+        masks = np.ones((len(info), self.num_envs), dtype=bool)  # one block, a row per key
+        for key, mask in zip(info, masks, strict=True):
+            infos[f"_{key}"] = mask
         self._obs[:] = obs
         return self._out(obs), rewards.astype(np.float64), terminated, truncated, infos
 

@@ -184,3 +184,137 @@ def test_compiled_j_filter_equals_numpy_bit_for_bit(inputs):
         a = rng.standard_normal((3, 6)) * 10.0 ** rng.integers(-4, 3)
         np.testing.assert_array_equal(fast(a), slow(a))
     np.testing.assert_array_equal(fast.x, slow.x)
+
+
+@pytest.mark.skipif(not chain_kernels.AVAILABLE, reason="numba not installed")
+@pytest.mark.parametrize("num_envs", [None, 3])
+def test_task_kernel_equals_the_numpy_task_with_ctrl_cost_and_stroke_ends(num_envs):
+    # Same (compiled) physics on both sides; only the task's arithmetic differs: the one
+    # compiled call of envs.task_kernels against IsolationCore's numpy form. A tight
+    # stroke margin ends episodes by stroke violation; a control cost adds reward_ctrl.
+    plant = Plant()
+    kw = {"plant": plant, "duration": 0.04, "reward_scale": 1.0, "ctrl_cost_weight": 0.3}
+    kw["stroke_margin"] = -0.9
+    if num_envs is None:
+        fast, slow = IsolationEnv(**kw), IsolationEnv(**kw)
+        actions = np.random.default_rng(8).uniform(-1.2, 1.2, (60, 3)).clip(-1, 1)
+    else:
+        fast, slow = IsolationVectorEnv(num_envs, **kw), IsolationVectorEnv(num_envs, **kw)
+        actions = np.random.default_rng(8).uniform(-1.2, 1.2, (60, num_envs, 3)).clip(-1, 1)
+    assert fast.core._task_kernel and fast.core.j_filter._compiled
+    slow.core.j_filter._compiled = False  # IsolationCore.evaluate's numpy form
+    ended = 0
+    if num_envs is None:
+        for seed in (1, 2):
+            got, want = _trajectory(fast, actions, seed), _trajectory(slow, actions, seed)
+            _assert_same(got, want)
+            ended += bool(want[-1][3])
+        assert ended  # a stroke violation was checked
+        return
+    for env in (fast, slow):
+        env.reset(seed=4)
+    for a in actions:  # through terminations and autoresets
+        got, want = fast.step(a), slow.step(a)
+        for g, w in zip(got[:4], want[:4], strict=True):
+            np.testing.assert_array_equal(g, w)
+        assert got[4].keys() == want[4].keys()
+        for key in want[4]:
+            np.testing.assert_array_equal(got[4][key], want[4][key], err_msg=key)
+        ended += int(np.sum(want[4]["stroke_violation"]))
+    assert ended
+
+
+def test_a_sum_of_squares_that_differs_from_einsum_is_not_used(monkeypatch):
+    from envs import task_kernels
+
+    if not task_kernels.AVAILABLE:
+        assert not task_kernels.sum_squares_matches(1, (6, 3))
+        return
+    assert task_kernels.sum_squares_matches(1, (6, 3))
+    assert task_kernels.sum_squares_matches(8, (6, 3))
+
+    def in_order(x):  # a plain sequential sum: not einsum's bits
+        out = np.zeros(x.shape[0])
+        for j in range(x.shape[1]):
+            out = out + x[:, j] * x[:, j]
+        return out
+
+    monkeypatch.setattr(task_kernels, "sum_squares_rows", in_order)
+    assert not task_kernels.sum_squares_matches(1, (6, 3))
+    env = IsolationEnv(plant=Plant(), duration=0.01, reward_scale=1.0)
+    assert not env.core._task_kernel
+    env.reset(seed=0)
+    env.step(np.zeros(3, dtype=np.float32))  # the numpy form runs
+
+
+@pytest.mark.skipif(not chain_kernels.AVAILABLE, reason="numba not installed")
+def test_one_compiled_call_per_period_and_the_fallback_where_blas_differs(monkeypatch):
+    plant = Plant()
+    one = PlantBatch(plant, 2)
+    assert one._lean and one._one_call
+    monkeypatch.setattr(chain_kernels, "dot", lambda a, b: np.nextafter(a @ b, np.inf))
+    split = PlantBatch(plant, 2)  # the products stay in numpy, between two calls
+    assert split._lean and not split._one_call
+    ref = PlantBatch(plant, 2, _reference=True)
+    u = np.zeros((2, 6))
+    rng = np.random.default_rng(3)
+    for batch in (one, split, ref):
+        batch.reset([5, 6])
+    for _ in range(30):
+        u[:, 3:] = rng.uniform(-20, 20, (2, 3))
+        u[:, :3] = rng.uniform(-0.2, 0.2, (2, 3))
+        got = [np.array(a) for a in one.step_arrays(u)]
+        mid = [np.array(a) for a in split.step_arrays(u)]
+        want = ref.step(u)
+        fields = ("y", "poi_acc", "cold_plate_acc", "stroke", "ctrl_peak", "diverged")
+        for name, g, m in zip(fields, got, mid, strict=True):
+            np.testing.assert_array_equal(g, getattr(want, name), err_msg=name)
+            np.testing.assert_array_equal(m, getattr(want, name), err_msg=name)
+
+
+@pytest.mark.skipif(not chain_kernels.AVAILABLE, reason="numba not installed")
+def test_noise_blocks_give_each_generators_draws_in_order_across_refills_and_resets():
+    # The fused AD side draws NOISE_PERIODS periods of noise per generator call; the
+    # staged path one period per call. Over several refills, with copies reset at
+    # different times (a reset copy's block restarts from its new generator), the
+    # readings must agree bit for bit.
+    plant = Plant()
+    args = (plant.chain, plant.channels, plant._physical_eq, 3)
+    fused = batch_chain.BatchAcquisition(*args)
+    staged = batch_chain.BatchAcquisition(*args, compiled=False)
+    assert fused._fused and fused._noise and not staged._fused
+    for acq in (fused, staged):
+        acq.rngs = [np.random.default_rng(s) for s in (1, 2, 3)]
+        acq.reset(np.arange(3))
+    rng = np.random.default_rng(0)
+    periods = 3 * batch_chain.NOISE_PERIODS + 5
+    for k in range(periods):
+        if k in (7, 40, 41):  # copy 1 (and 0 at 41) start again, as PlantBatch.reset does
+            idx = np.array([1] if k != 41 else [0, 1])
+            for acq in (fused, staged):
+                for i in idx:
+                    acq.rngs[i] = np.random.default_rng(100 + k + i)
+                acq.reset(idx)
+            x0 = np.repeat(plant._physical_eq[None, None], idx.size, axis=0)
+            np.testing.assert_array_equal(
+                fused.process(x0.copy(), idx), staged.process(x0.copy(), idx)
+            )
+        x = plant._physical_eq + rng.standard_normal((3, 10, plant._physical_eq.size))
+        np.testing.assert_array_equal(
+            fused.process(x.copy(), slice(None)), staged.process(x.copy(), slice(None))
+        )
+
+
+def test_without_numba_the_env_runs_numpy_throughout_and_gives_the_same_bits(monkeypatch):
+    from envs import task_kernels
+
+    plant = Plant()
+    kw = {"plant": plant, "duration": 0.03, "reward_scale": 1.0, "ctrl_cost_weight": 0.1}
+    fast = IsolationEnv(**kw)
+    monkeypatch.setattr(chain_kernels, "AVAILABLE", False)
+    monkeypatch.setattr(task_kernels, "AVAILABLE", False)
+    slow = IsolationEnv(**kw)
+    assert not slow.core._task_kernel and not slow.core.j_filter._compiled
+    assert not slow.core.physics._lead and not slow.core.physics._lean
+    actions = np.random.default_rng(6).uniform(-1, 1, (40, 3))
+    _assert_same(_trajectory(slow, actions, 9), _trajectory(fast, actions, 9))

@@ -11,9 +11,11 @@ period costs:
   period's final converter sample, known when that period ends, so each call runs this
   period's steps ``1 .. R - 1`` and the next one's step 0, ``R`` forward passes and
   integrations, as ``mj_step(nstep=R)``; its raw sensors then go through one compiled
-  call for the triads, the truth, the ctrl peak and divergence
-  (:func:`cvip_sim.sim.chain_kernels.finish_period`). With ``S > 1``: ``R S + 1``
-  steps (the last step's sensors are the end-of-period reading, its state discarded);
+  call for the triads, the truth, the ctrl peak and divergence, the stack-force map and
+  the whole AD side (:func:`cvip_sim.sim.chain_kernels.finish_acquire`, into buffers:
+  :meth:`PlantBatch.step_arrays`, the envs' hot path, allocates nothing per period).
+  With ``S > 1``: ``R S + 1`` steps (the last step's sensors are the end-of-period
+  reading, its state discarded);
 - physics, the reference path (``_reference=True``, and ``trace=True`` for
   :meth:`Plant.step`): below :data:`ROLLOUT_MIN_COPIES` copies, ``mj_forward`` then the
   integrator (``mj_implicit`` for the implicit integrators; what ``mj_step`` does minus
@@ -49,7 +51,13 @@ import numpy as np
 
 from cvip_sim.sim import chain_kernels
 from cvip_sim.sim.batch_chain import BatchAcquisition, BatchReconstruction
-from cvip_sim.sim.batch_parts import StepResult, as_slice, integrator
+from cvip_sim.sim.batch_parts import (
+    StepResult,
+    as_slice,
+    integrator,
+    loop_period,
+    loop_period_fast,
+)
 from cvip_sim.sim.truth import truth_from_moments, truth_moments
 
 if TYPE_CHECKING:
@@ -227,6 +235,20 @@ class PlantBatch:
             mujoco.mj_getState(model, d, self._x1, _STATE_SPEC)
         self._nstep = nstep
         self._w_prev = np.zeros((n, model.nu))
+        # step_arrays' path (see there): the lead path with the fused chain on both sides.
+        self._lean = self._lead and self._reconstruction._fused and acq._fused
+        self._w = np.zeros((n, r, model.nu))  # converter samples of the period (lean path)
+        self._w2d = self._w.reshape(n * r, model.nu)  # a view
+        cols = plant._force_cols
+        self._force_cols = np.ascontiguousarray(cols if self._lean else cols[:0])
+        self._sub = np.empty((n * r, self._force_cols.size))
+        self._force_js = plant._force_js_used
+        self._force_jc = plant._force_jc
+        self._force_offset = np.asarray(plant._force_offset, dtype=float)
+        self._acc_index = np.ascontiguousarray(plant._acc_index)
+        self._forces = np.empty((n * r, 3))
+        self._coupling = np.empty((n * r, 3))
+        self._x = np.empty((n, r, 3 + self._acc_index.size))
         # Raw sensors of the period before's last converter sample (row 0), then this
         # period's (rows 1..R). With one physics step per converter sample, row i is what
         # sensordata holds after the integration of step kR + i (the integrators leave it
@@ -256,6 +278,35 @@ class PlantBatch:
         #: Per converter sample of the last period (``trace=True``): qpos and MuJoCo clock.
         self.qpos_trace = np.empty((n, r, model.nq)) if self.trace else None
         self.time_trace = np.empty((n, r)) if self.trace else None
+        if self._lead:
+            # finish_period's arguments before and after w (the buffers are updated in
+            # place, never rebound).
+            acc, tc = self._acc_sel, self._truth_sel
+            self._finish_args = (
+                self._state_out, self._state, self.qpos, self.qvel, self._sim_time, self.k,
+                self.control_rate, self.qpos_eq, self.max_excursion,
+            )  # fmt: skip
+            self._finish_args2 = (
+                self._w_prev, self._truth_index, self.stack_length_eq, self._sens_ext,
+                self._sens_out, acc.start, acc.stop, tc.start, tc.stop, self._truth_rest,
+                self._truth_q,
+            )  # fmt: skip
+        # The whole period after the rollout in one compiled call where the kernels' BLAS
+        # gives numpy's products (chain_kernels.dot_matches on these shapes).
+        self._one_call = self._lean and chain_kernels.dot_matches(
+            ((n * r, self._force_cols.size), self._force_js), ((n * r, model.nu), self._force_jc)
+        )
+        if self._one_call:
+            # Its outputs are buffers (views made once), overwritten by the next call.
+            truth = np.empty((n, self._truth_index.size))
+            peak, diverged = np.empty((n, model.nu)), np.zeros(n, dtype=bool)
+            y = np.empty((n, self.p))
+            self._outputs = (y, truth[:, :6], truth[:, 6:12], truth[:, 12:], peak, diverged)
+            self._one_call_args = (
+                *self._finish_args, self._w, *self._finish_args2, truth, peak, diverged,
+                self._force_cols, self._sub, self._force_js, self._force_jc, self._force_offset,
+                self._acc_index, self._x, *acq.kernel_args, y,
+            )  # fmt: skip
 
     # ------------------------------------------------------------------ helpers
     def _physical(self, sensordata: np.ndarray, ctrl: np.ndarray) -> np.ndarray:
@@ -369,6 +420,51 @@ class PlantBatch:
             sensordata=self._sens_out,
         )
 
+    def _finish(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The lead path's bookkeeping after the period's rollout (fresh truth, peak,
+        diverged; the stack-force columns gathered into ``_sub``)."""
+        n = self.n
+        truth = np.empty((n, self._truth_index.size))
+        peak = np.empty((n, self.model.nu))
+        diverged = np.empty(n, dtype=bool)
+        chain_kernels.finish_period(
+            *self._finish_args, w, *self._finish_args2, truth, peak, diverged,
+            self._force_cols, self._sub,
+        )  # fmt: skip
+        return truth, peak, diverged
+
+    def step_arrays(self, u: np.ndarray) -> tuple[np.ndarray, ...]:
+        """:meth:`step` as the tuple ``(y, poi_acc, cold_plate_acc, stroke, ctrl_peak,
+        diverged)`` of :class:`StepResult`'s fields, for the envs' hot path.
+
+        The arrays may be buffers that the next call overwrites (copy what you keep).
+        With the compiled kernels and one physics step per converter sample, a period is
+        three compiled calls: the reconstruction, the rollout, and the bookkeeping, the
+        stack-force products and the AD side in one (:func:`chain_kernels.finish_acquire`;
+        where the kernels' BLAS differs from numpy's, the products stay in numpy between
+        two calls); otherwise :meth:`step`. The same bits either way.
+        """
+        if not self._lean:
+            res = self.step(u)
+            return res.y, res.poi_acc, res.cold_plate_acc, res.stroke, res.ctrl_peak, res.diverged
+        w = self._w
+        self._reconstruction.process_into(u, w)
+        self._roll(w)
+        if self._one_call:
+            self._acquisition.reserve_noise(self.decimation)
+            chain_kernels.finish_acquire(*self._one_call_args)
+            return self._outputs
+        truth, peak, diverged = self._finish(w)
+        # The plant's _physical: the two products as it forms them (BLAS, so in numpy),
+        # the sums and the triad columns in the AD side's kernel.
+        np.matmul(self._sub, self._force_js, out=self._forces)
+        np.matmul(self._w2d, self._force_jc, out=self._coupling)
+        y = self._acquisition.process_physical(
+            self._sens_ext, self._forces, self._coupling, self._force_offset, self._acc_index,
+            self._x,
+        )  # fmt: skip
+        return y, truth[:, :6], truth[:, 6:12], truth[:, 12:], peak, diverged
+
     def simulate(self, w: np.ndarray) -> None:
         """Physics of one control period under the converter samples ``w`` (n, R, 6)."""
         model, r, s = self.model, self.decimation, self.substeps
@@ -382,32 +478,9 @@ class PlantBatch:
                 ctrl = self._ctrl_buf
                 ctrl[:] = w
             self._roll(ctrl)
-            acc, tc = self._acc_sel, self._truth_sel
             # State, sensors of the period, truth, ctrl peak and divergence in one call
             # (chain_kernels.finish_period); read() takes the last three.
-            self._lead_out = chain_kernels.finish_period(
-                self._state_out,
-                self._state,
-                self.qpos,
-                self.qvel,
-                self._sim_time,
-                self.k,
-                self.control_rate,
-                self.qpos_eq,
-                self.max_excursion,
-                w,
-                self._w_prev,
-                self._truth_index,
-                self.stack_length_eq,
-                self._sens_ext,
-                self._sens_out,
-                acc.start,
-                acc.stop,
-                tc.start,
-                tc.stop,
-                self._truth_rest,
-                self._truth_q,
-            )
+            self._lead_out = self._finish(w)
             return
         if self.use_rollout:
             ctrl = self._ctrl_buf
@@ -429,61 +502,9 @@ class PlantBatch:
             self.qvel[:] = final[:, 1 + nq : 1 + nq + nv]
             self._sim_time[:] = final[:, 0]
         elif self._fast_loop:
-            fwd, integrate, ext = mujoco.mj_forward, self._advance, self._sens_ext
-            for b, d in enumerate(self._data):
-                # d holds the state at t_k with mj_forward done under w[kR - 1] (its
-                # sensors in ext[b, 0]): the first half of the first physics step.
-                ctrl_d, sd, ext_b, w_b = d.ctrl, d.sensordata, ext[b], w[b]
-                integrate(model, d)
-                for i in range(1, r):
-                    ctrl_d[:] = w_b[i - 1]
-                    fwd(model, d)
-                    ext_b[i] = sd  # the state at converter sample kR + i under its ctrl
-                    integrate(model, d)
-                ctrl_d[:] = w_b[r - 1]
-                fwd(model, d)
-                ext_b[r] = sd
-                self.qpos[b] = d.qpos
-                self.qvel[b] = d.qvel
-                self._sim_time[b] = d.time
-            before = ext[:, :r]  # sensordata before each physics step of the period
-            self._acc_prev[:] = before[:, :, self._acc_sel]
-            moments = truth_moments(before[:, :, self._truth_sel], self._truth_rest)
-            ext[:, 0] = ext[:, r]  # raw, before the averaging below
+            moments = loop_period_fast(self, w)
         else:
-            fwd, integrate, stp = mujoco.mj_forward, self._advance, mujoco.mj_step
-            trace, acc, acc_prev = self.trace, self._acc_cols, self._acc_prev
-            tc = self._truth_cols
-            for b, d in enumerate(self._data):
-                # d holds the state at t_k with mj_forward done under w[kR - 1]: the first
-                # half of the first physics step.
-                ctrl_d, sd, sens_b, w_b = d.ctrl, d.sensordata, sensed[b], w[b]
-                steps_b = self._truth_steps[b]
-                for i in range(r):
-                    if i:
-                        ctrl_d[:] = w_b[i - 1]
-                        fwd(model, d)
-                        # The sensors of the state at converter sample kR + i under its
-                        # ctrl.
-                        sens_b[i - 1] = sd
-                    steps_b[i * s] = sd[tc]
-                    integrate(model, d)
-                    # The integrators leave sensordata alone: after each mj_step it holds
-                    # the sensors of the state before that step.
-                    for j in range(1, s):
-                        stp(model, d)
-                        steps_b[i * s + j] = sd[tc]
-                    # Now the last physics step's before converter sample kR + i + 1.
-                    acc_prev[b, i] = sd[acc]
-                    if trace:
-                        self.qpos_trace[b, i] = d.qpos
-                        self.time_trace[b, i] = d.time
-                ctrl_d[:] = w_b[r - 1]
-                fwd(model, d)
-                sens_b[r - 1] = sd
-                self.qpos[b] = d.qpos
-                self.qvel[b] = d.qvel
-                self._sim_time[b] = d.time
+            loop_period(self, w)
         # The triads at t_n: (s_n + s_{n-1}) / 2 over the physics steps; the truth at
         # t_{k+1} (in the last row): the triangular mean over this period's and the last
         # one's physics steps. As Plant.run reads them.
@@ -545,6 +566,9 @@ class PlantBatch:
         (then the reconstructed command cannot leave the range); the caller checks, this
         hot path does not (:meth:`Plant.step` does).
         """
+        if self._lean:
+            fresh = [a.copy() for a in self.step_arrays(u)]
+            return StepResult(*fresh, self._sensed[:, -1])
         w = self.reconstruct(u)
         self.simulate(w)
         return self.read(w)

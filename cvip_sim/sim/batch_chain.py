@@ -29,7 +29,10 @@ from cvip_sim.sim.chain_filters import StageFilter, charge_amplifier_coefficient
 from cvip_sim.sim.chain_stages import quantise
 from cvip_sim.sim.signal_chain import ChannelSpec, SignalChainConfig, stage_filter
 
-__all__ = ["BatchAcquisition", "BatchReconstruction", "reconstruction_matrix"]
+__all__ = ["NOISE_PERIODS", "BatchAcquisition", "BatchReconstruction", "reconstruction_matrix"]
+
+#: Control periods of sensor noise drawn per generator call on the compiled path.
+NOISE_PERIODS = 32
 
 
 def _probe(kernel, reference, *args) -> bool:
@@ -254,7 +257,16 @@ class BatchReconstruction:
     def process(self, u: np.ndarray) -> np.ndarray:
         """``u_k`` (n, m) -> ``w[kR .. kR + R - 1]`` (n, R, m); advances the filter state."""
         if self._fused:
-            return chain_kernels.reconstruct_period(u, self._ext, *self._fused_args)
+            w = np.empty((u.shape[0], self.decimation, u.shape[1]))
+            chain_kernels.reconstruct_period(u, self._ext, *self._fused_args, w)
+            return w
+        return self._process_staged(u)
+
+    def process_into(self, u: np.ndarray, w: np.ndarray) -> None:
+        """:meth:`process` into ``w`` (n, R, m), C-ordered float64 (fused path only)."""
+        chain_kernels.reconstruct_period(u, self._ext, *self._fused_args, w)
+
+    def _process_staged(self, u: np.ndarray) -> np.ndarray:
         ext, kr, r = self._ext, self._kr, self.decimation
         ext[:, :kr] = ext[:, r:]
         ext[:, kr:] = u[:, None, :]
@@ -374,6 +386,16 @@ class BatchAcquisition:
         self._aa_period = slice(r + self.na - 2, r - 2 if r >= 2 else None, -1)
         self.rngs: list[np.random.Generator] = []
         self._noise_buf = np.empty((n, r, p))
+        # Fused path: each copy's noise drawn NOISE_PERIODS periods at a time into its
+        # block (one generator call instead of one per period; the same numbers in the
+        # same order: a draw of (a + b, p) rows is the draws of (a, p) then (b, p)).
+        # _noise_row[i]: rows of copy i's block already used; the block is read only
+        # through _noise_rows / the kernel, refilled (with the unused rows kept first)
+        # when a copy has fewer rows left than a draw needs.
+        self._block_rows = NOISE_PERIODS * max(r, 1)
+        self._noise_block = np.empty((n, self._block_rows, p))
+        self._noise_row = np.full(n, self._block_rows, dtype=np.int64)
+        self._rows_left = 0  # min over copies of the rows left in their blocks
         self.clipped = np.zeros((n, p), dtype=np.int64)
         # The whole AD side of a period in one compiled call (chain_kernels.acquire_period)
         # where its layout applies: at most one high-pass group, a run of channels; the
@@ -400,12 +422,46 @@ class BatchAcquisition:
                 if self._analog_zi is not None
                 else (no_sections, np.zeros((0, n, 2, p)))
             )
+            #: The compiled AD side's arguments after the block (buffers updated in place).
+            self.kernel_args = (
+                self._gain, *self._hp_args, self._hp_state, *self._analog_args,
+                self._noise_block, self._noise_row, self._sigma, self._noise,
+                self._adc_range, self._limit, self._lim_min, self.clipped, self._quantise,
+                self._lsb, self._digital_sos, self._digital_zi,
+            )  # fmt: skip
 
     def _batched(self, zi: np.ndarray | None) -> np.ndarray | None:
         return None if zi is None else np.repeat(zi[:, None], self.n, axis=1)
 
+    def _refill(self, m: int) -> None:
+        """Every copy with fewer than ``m`` unused noise rows: its block refilled."""
+        block, row, rows = self._noise_block, self._noise_row, self._block_rows
+        for i in np.flatnonzero(rows - row < m).tolist():
+            left = rows - int(row[i])
+            block[i, :left] = block[i, rows - left :]
+            self.rngs[i].standard_normal(out=block[i, left:])
+            row[i] = 0
+        self._rows_left = rows - int(row.max())
+
+    def _noise_rows(self, copies, m: int) -> np.ndarray:
+        """The next ``m`` noise rows of each of ``copies`` (len(copies), m, p), consumed."""
+        if self._rows_left < m:
+            self._refill(m)
+        out = np.empty((len(copies), m, self.p))
+        row = self._noise_row
+        for j, i in enumerate(copies):
+            out[j] = self._noise_block[i, row[i] : row[i] + m]
+            row[i] += m
+        self._rows_left = self._block_rows - int(row.max())
+        return out
+
     def reset(self, idx: np.ndarray) -> None:
-        """Copies ``idx``: every filter in steady state at the equilibrium, no clips."""
+        """Copies ``idx``: every filter in steady state at the equilibrium, no clips.
+
+        Their noise blocks are emptied: the next draw starts from their generators (set
+        before this call)."""
+        self._noise_row[idx] = self._block_rows
+        self._rows_left = 0
         for zi, zi_eq in zip(self._hp_zi, self._hp_zi_eq, strict=True):
             zi[idx] = zi_eq
         sections = (self._analog_zi, self._analog_zi_eq), (self._digital_zi, self._digital_zi_eq)
@@ -417,32 +473,30 @@ class BatchAcquisition:
 
     def _process_fused(self, x: np.ndarray, m: int) -> np.ndarray:
         """:meth:`process` of all copies in one compiled call (the same bits)."""
-        if not self._noise:
-            noise = self._noise_buf
-        elif self.n == 1:
-            noise = self.rngs[0].standard_normal((m, self.p))[None]
-        else:
-            noise = self._noise_buf[:, :m]
-            for i in range(self.n):
-                noise[i] = self.rngs[i].standard_normal((m, self.p))
-        return chain_kernels.acquire_period(
-            x,
-            self._gain,
-            *self._hp_args,
-            self._hp_state,
-            *self._analog_args,
-            noise,
-            self._sigma,
-            self._noise,
-            self._adc_range,
-            self._limit,
-            self._lim_min,
-            self.clipped,
-            self._quantise,
-            self._lsb,
-            self._digital_sos,
-            self._digital_zi,
+        self.reserve_noise(m)
+        y = np.empty((self.n, self.p))
+        chain_kernels.acquire_period(x, *self.kernel_args, y)
+        return y
+
+    def reserve_noise(self, m: int) -> None:
+        """Make sure every copy's noise block holds ``m`` unused rows, which the next
+        compiled call takes (fused path)."""
+        if self._noise:
+            if self._rows_left < m:
+                self._refill(m)
+            self._rows_left -= m
+
+    def process_physical(self, ext, forces, coupling, offset, acc_index, x) -> np.ndarray:
+        """:meth:`process` of all copies from the period's sensors (fused path only).
+
+        See :func:`cvip_sim.sim.chain_kernels.acquire_physical`; ``x`` is scratch.
+        """
+        self.reserve_noise(self.decimation)
+        y = np.empty((self.n, self.p))
+        chain_kernels.acquire_physical(
+            ext, forces, coupling, offset, acc_index, x, *self.kernel_args, y
         )
+        return y
 
     def process(self, x: np.ndarray, idx) -> np.ndarray:
         """AD side for blocks ``x`` (m_copies, m, p) ending at a control instant: readings.
@@ -458,7 +512,11 @@ class BatchAcquisition:
             g[:, :, ch], zi[idx] = self._lfilter(bb, aa, g[:, :, ch], 1, zi[idx])
         if self._analog_zi is not None:
             g = _sections(self._sosfilt, self._analog_sos, g, self._analog_zi, idx)
-        if self._noise:
+        if self._noise and self._fused:
+            # The copies' noise blocks hold their generators' next draws: read from them.
+            copies = range(self.n)[idx] if isinstance(idx, slice) else idx
+            g += self._noise_rows(copies, m) * self._sigma
+        elif self._noise:
             if isinstance(idx, slice) and self.n == 1:
                 g += self.rngs[0].standard_normal((m, self.p)) * self._sigma
             else:

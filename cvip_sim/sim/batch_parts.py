@@ -1,5 +1,6 @@
 """Parts of :class:`cvip_sim.sim.batch.PlantBatch`: its step result, the integrator call,
-column runs as slices (kept apart so that the batch module stays short)."""
+column runs as slices, the per-substep loop paths of its period (kept apart so that the
+batch module stays short)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,9 @@ from functools import partial
 import mujoco
 import numpy as np
 
-__all__ = ["StepResult", "as_slice", "integrator"]
+from cvip_sim.sim.truth import truth_moments
+
+__all__ = ["StepResult", "as_slice", "integrator", "loop_period", "loop_period_fast"]
 
 
 def as_slice(index: np.ndarray) -> slice | np.ndarray:
@@ -66,3 +69,70 @@ def integrator(model: mujoco.MjModel):
     if kind == mujoco.mjtIntegrator.mjINT_RK4:
         return partial(mujoco.mj_RungeKutta, N=4)
     raise ValueError(f"PlantBatch does not know the integrator {kind.name}")
+
+
+def loop_period_fast(batch, w: np.ndarray):
+    """:meth:`PlantBatch.simulate`'s loop path with one physics step per converter sample:
+    ``mj_forward`` and the integrator per step, per copy; the truth's moments."""
+    model, r = batch.model, batch.decimation
+    fwd, integrate, ext = mujoco.mj_forward, batch._advance, batch._sens_ext
+    for b, d in enumerate(batch._data):
+        # d holds the state at t_k with mj_forward done under w[kR - 1] (its
+        # sensors in ext[b, 0]): the first half of the first physics step.
+        ctrl_d, sd, ext_b, w_b = d.ctrl, d.sensordata, ext[b], w[b]
+        integrate(model, d)
+        for i in range(1, r):
+            ctrl_d[:] = w_b[i - 1]
+            fwd(model, d)
+            ext_b[i] = sd  # the state at converter sample kR + i under its ctrl
+            integrate(model, d)
+        ctrl_d[:] = w_b[r - 1]
+        fwd(model, d)
+        ext_b[r] = sd
+        batch.qpos[b] = d.qpos
+        batch.qvel[b] = d.qvel
+        batch._sim_time[b] = d.time
+    before = ext[:, :r]  # sensordata before each physics step of the period
+    batch._acc_prev[:] = before[:, :, batch._acc_sel]
+    moments = truth_moments(before[:, :, batch._truth_sel], batch._truth_rest)
+    ext[:, 0] = ext[:, r]  # raw, before the averaging below
+    return moments
+
+
+def loop_period(batch, w: np.ndarray) -> None:
+    """:meth:`PlantBatch.simulate`'s loop path in general (``S`` physics steps per converter
+    sample, ``trace``): the reference, one MuJoCo call per physics step."""
+    model, r, s, sensed = batch.model, batch.decimation, batch.substeps, batch._sensed
+    fwd, integrate, stp = mujoco.mj_forward, batch._advance, mujoco.mj_step
+    trace, acc, acc_prev = batch.trace, batch._acc_cols, batch._acc_prev
+    tc = batch._truth_cols
+    for b, d in enumerate(batch._data):
+        # d holds the state at t_k with mj_forward done under w[kR - 1]: the first
+        # half of the first physics step.
+        ctrl_d, sd, sens_b, w_b = d.ctrl, d.sensordata, sensed[b], w[b]
+        steps_b = batch._truth_steps[b]
+        for i in range(r):
+            if i:
+                ctrl_d[:] = w_b[i - 1]
+                fwd(model, d)
+                # The sensors of the state at converter sample kR + i under its
+                # ctrl.
+                sens_b[i - 1] = sd
+            steps_b[i * s] = sd[tc]
+            integrate(model, d)
+            # The integrators leave sensordata alone: after each mj_step it holds
+            # the sensors of the state before that step.
+            for j in range(1, s):
+                stp(model, d)
+                steps_b[i * s + j] = sd[tc]
+            # Now the last physics step's before converter sample kR + i + 1.
+            acc_prev[b, i] = sd[acc]
+            if trace:
+                batch.qpos_trace[b, i] = d.qpos
+                batch.time_trace[b, i] = d.time
+        ctrl_d[:] = w_b[r - 1]
+        fwd(model, d)
+        sens_b[r - 1] = sd
+        batch.qpos[b] = d.qpos
+        batch.qvel[b] = d.qvel
+        batch._sim_time[b] = d.time

@@ -6,16 +6,22 @@ dozen numbers, each costing more in call overhead than in arithmetic (1.7x the p
 ``benchmarks/bench_env.py``). These kernels do each side in one call: the DA side
 (:func:`reconstruct_period`), the period's sensors, truth and divergence after the
 rollout (:func:`finish_period`, :func:`period_tail`), the AD side
-(:func:`acquire_period`), and, for the env, the reward filter's step
-(:func:`statespace_step`); :func:`sosfilt_axis1` and :func:`lfilter_axis1` are scipy's
-filters on the chain's layout ``(copies, samples, channels)``.
+(:func:`acquire_period`, from the sensors: :func:`acquire_physical`), all of a period
+after its rollout in one call (:func:`finish_acquire`), and, for the env, the reward
+filter's step (:func:`statespace_step`); :func:`sosfilt_axis1` and :func:`lfilter_axis1`
+are scipy's filters on the chain's layout ``(copies, samples, channels)``. The kernels
+write into arrays they are given (returning an array from a kernel costs about 0.6 us,
+more than most of their arithmetic); a call's cost is mostly its arguments' unboxing,
+about 0.08 us each.
 
 Same bits: each is written operation for operation as the numpy and scipy code it
 replaces (``sosfilt``: ``scipy/signal/_sosfilt.pyx``; ``lfilter``: the direct form II
 transposed of ``scipy/signal/_lfilter.c``, coefficients divided by ``a[0]`` first; the
 reductions in numpy's order: ``np.add.reduce`` over a non-last axis adds in order, over
 a last axis pairwise), and numba, without ``fastmath``, neither reorders nor fuses
-floating-point operations (no FMA). The users check on a test block that a kernel
+floating-point operations (no FMA). The stack-force products are BLAS calls (with FMA)
+in numpy and in :func:`finish_acquire` (numba's ``np.dot``, scipy's BLAS): used only
+where :func:`dot_matches` finds numpy's bits. The users check on a test block that a kernel
 returns exactly what the code it replaces returns, and fall back on that code if not
 (:mod:`cvip_sim.sim.batch_chain`'s ``_probe``, :class:`envs.task.JFilter`);
 ``tests/test_envs_fast_path.py`` compares whole trajectories.
@@ -39,6 +45,10 @@ except ImportError:  # pragma: no cover - exercised where numba is not installed
 __all__ = [
     "AVAILABLE",
     "acquire_period",
+    "acquire_physical",
+    "dot",
+    "dot_matches",
+    "finish_acquire",
     "finish_period",
     "lfilter_axis1",
     "period_tail",
@@ -134,7 +144,8 @@ def _period_tail(ext, sens, acc_lo, acc_hi, tr_lo, tr_hi, rest, truth_q):
 
 def _finish_period(
     out, state, qpos, qvel, sim_time, k, rate, qpos_eq, max_excursion, w, w_prev, truth_index,
-    stack_eq, ext, sens, acc_lo, acc_hi, tr_lo, tr_hi, rest, truth_q,
+    stack_eq, ext, sens, acc_lo, acc_hi, tr_lo, tr_hi, rest, truth_q, truth, peak, diverged,
+    force_cols, sub,
 ):  # fmt: skip
     """The bookkeeping of a period on :class:`cvip_sim.sim.batch.PlantBatch`'s lead path.
 
@@ -142,11 +153,13 @@ def _finish_period(
     the next rollout's start ``state`` (``out[:, -1]``), the state at ``t_{k+1}``
     (``qpos``, ``qvel``, ``sim_time`` from ``out[:, -2]``), ``k += 1``, the sensors of
     the period (:func:`period_tail` on ``ext``), ``w_prev`` = the period's last
-    converter sample. Returns fresh arrays: the truth columns ``truth_index`` of the
-    last row (the last three, the stack lengths, minus ``stack_eq``), the peak ``|w|``
-    per actuator (NaN propagating, as ``np.max``), and divergence (NaN or ``|qpos -
-    qpos_eq| > max_excursion``, or a clock off ``k / rate`` by more than 1e-6 s per s),
-    as :meth:`~cvip_sim.sim.batch.PlantBatch.read` forms them.
+    converter sample. Writes ``truth`` (n, nt): the truth columns ``truth_index`` of
+    the last row (the last three, the stack lengths, minus ``stack_eq``), ``peak`` (n,
+    nu): the peak ``|w|`` per actuator (NaN propagating, as ``np.max``), ``diverged``
+    (n,): NaN or ``|qpos - qpos_eq| > max_excursion``, or a clock off ``k / rate`` by more
+    than 1e-6 s per s, as :meth:`~cvip_sim.sim.batch.PlantBatch.read` forms them; and
+    ``sub`` (n R, len(force_cols)): the period's sensor columns ``force_cols`` (the
+    stack-force map's, gathered for its product; none when empty).
     """
     n, r, nstate = out.shape
     nq = qpos.shape[1]
@@ -163,10 +176,11 @@ def _finish_period(
         k[b] += 1
     period_tail(ext, sens, acc_lo, acc_hi, tr_lo, tr_hi, rest, truth_q)  # the compiled one
     nt = truth_index.size
-    truth = np.empty((n, nt))
-    peak = np.empty((n, nu))
-    diverged = np.empty(n, dtype=np.bool_)
+    nf = force_cols.size
     for b in range(n):
+        for i in range(r):
+            for j in range(nf):
+                sub[b * r + i, j] = ext[b, 1 + i, force_cols[j]]
         runaway = False
         for j in range(nq):
             if not abs(qpos[b, j] - qpos_eq[j]) <= max_excursion:
@@ -185,14 +199,13 @@ def _finish_period(
                     m = v
             peak[b, c] = m
             w_prev[b, c] = w[b, r - 1, c]
-    return truth, peak, diverged
 
 
 def _acquire_period(
-    g, gain, hp_lo, hp_hi, hp_b, hp_a, hp_zi, asos, azi, noise, sigma, has_noise,
-    adc, limit, lim_min, clipped, quant, lsb, dsos, dzi,
+    g, gain, hp_lo, hp_hi, hp_b, hp_a, hp_zi, asos, azi, noise, noise_row, sigma, has_noise,
+    adc, limit, lim_min, clipped, quant, lsb, dsos, dzi, y,
 ):  # fmt: skip
-    """The AD side of one block (n, m, p), in place on ``g``; the readings (n, p).
+    """The AD side of one block (n, m, p), in place on ``g``; the readings into ``y`` (n, p).
 
     :meth:`cvip_sim.sim.batch_chain.BatchAcquisition.process` in one pass per stage
     group, operation for operation: gain; the charge amplifier's high-pass on channels
@@ -201,7 +214,9 @@ def _acquire_period(
     k = 0); the noise ``noise * sigma``; then, where the block's max or min passes
     ``lim_min`` (NaN nowhere), the ADC range ``limit`` with clips counted in
     ``clipped``; quantisation to ``lsb``; the digital sections ``dsos`` (state ``dzi``),
-    whose last output is the reading.
+    whose last output is the reading. Copy ``b``'s noise is the rows ``noise_row[b] ..
+    noise_row[b] + m - 1`` of ``noise[b]`` (its generator's next draws; ``noise_row[b]``
+    advances by ``m``).
     """
     n, m, p = g.shape
     nb = hp_b.size
@@ -209,7 +224,6 @@ def _acquire_period(
     an = hp_a / hp_a[0]
     ka = asos.shape[0]
     kd = dsos.shape[0]
-    y = np.empty((n, p))
     mx = -np.inf
     mn = np.inf
     nan = False
@@ -230,7 +244,7 @@ def _acquire_period(
                     azi[s, b, 1, c] = asos[s, 2] * v - asos[s, 5] * v_new
                     v = v_new
                 if has_noise:
-                    v = v + noise[b, k, c] * sigma[c]
+                    v = v + noise[b, noise_row[b] + k, c] * sigma[c]
                 if v != v:
                     nan = True
                 mx = max(mx, v)
@@ -253,21 +267,101 @@ def _acquire_period(
                     dzi[s, b, 1, c] = dsos[s, 2] * v - dsos[s, 5] * v_new
                     v = v_new
                 y[b, c] = v
-    return y
+        if has_noise:
+            noise_row[b] += m
 
 
-def _reconstruct_period(u, ext, taps, gather, sos, zi):
+def _acquire_physical(
+    ext, forces, coupling, offset, acc_index, x, gain, hp_lo, hp_hi, hp_b, hp_a, hp_zi, asos,
+    azi, noise, noise_row, sigma, has_noise, adc, limit, lim_min, clipped, quant, lsb, dsos,
+    dzi, y,
+):  # fmt: skip
+    """The AD side of the period from its sensors: the physical values, then
+    :func:`acquire_period`.
+
+    ``x`` (n, R, 3 + len(acc_index)) gets what the plant's ``_physical`` forms from the
+    sensors ``ext[:, 1:]`` (see :func:`finish_period`): the stack forces ``(forces +
+    coupling) + offset`` (the rows of the two products of the stack-force map, on the
+    gathered sensor columns and on the converter samples, added as ``_physical`` adds
+    them), then the triad columns ``acc_index``; then the AD side runs in place on it.
+    """
+    n, r = x.shape[:2]
+    na = acc_index.size
+    for b in range(n):
+        for i in range(r):
+            row = b * r + i
+            for j in range(3):
+                x[b, i, j] = (forces[row, j] + coupling[row, j]) + offset[j]
+            for j in range(na):
+                x[b, i, 3 + j] = ext[b, 1 + i, acc_index[j]]
+    acquire_period(
+        x, gain, hp_lo, hp_hi, hp_b, hp_a, hp_zi, asos, azi, noise, noise_row, sigma,
+        has_noise, adc, limit, lim_min, clipped, quant, lsb, dsos, dzi, y,
+    )  # fmt: skip
+
+
+def _dot(a, b):
+    """``a @ b`` through numba's BLAS binding (scipy's BLAS); used only where it gives
+    numpy's bits (checked on the shapes in use: :func:`dot_matches`)."""
+    return np.dot(a, b)
+
+
+def _finish_acquire(
+    out, state, qpos, qvel, sim_time, k, rate, qpos_eq, max_excursion, w, w_prev, truth_index,
+    stack_eq, ext, sens, acc_lo, acc_hi, tr_lo, tr_hi, rest, truth_q, truth, peak, diverged,
+    force_cols, sub, js, jc, offset, acc_index, x, gain, hp_lo, hp_hi, hp_b, hp_a, hp_zi, asos,
+    azi, noise, noise_row, sigma, has_noise, adc, limit, lim_min, clipped, quant, lsb, dsos,
+    dzi, y,
+):  # fmt: skip
+    """All of a lead-path period after its rollout in one call: :func:`finish_period`, the
+    plant's two stack-force products (``sub @ js``, ``w @ jc``, as numpy's ``matmul``
+    forms them where :func:`dot_matches`), :func:`acquire_physical`."""
+    finish_period(
+        out, state, qpos, qvel, sim_time, k, rate, qpos_eq, max_excursion, w, w_prev,
+        truth_index, stack_eq, ext, sens, acc_lo, acc_hi, tr_lo, tr_hi, rest, truth_q, truth,
+        peak, diverged, force_cols, sub,
+    )  # fmt: skip
+    n, r, nu = w.shape
+    forces = np.dot(sub, js)
+    coupling = np.dot(w.reshape((n * r, nu)), jc)
+    acquire_physical(
+        ext, forces, coupling, offset, acc_index, x, gain, hp_lo, hp_hi, hp_b, hp_a, hp_zi,
+        asos, azi, noise, noise_row, sigma, has_noise, adc, limit, lim_min, clipped, quant,
+        lsb, dsos, dzi, y,
+    )  # fmt: skip
+
+
+def dot_matches(*pairs: tuple[np.ndarray, np.ndarray]) -> bool:
+    """True when the compiled ``a @ b`` equals numpy's bit for bit on each ``(a, b)``.
+
+    The kernels' BLAS (scipy's, through numba) and numpy's may be different builds; the
+    products of :func:`finish_acquire` are used only where they agree on random blocks of
+    the shapes in use (else the products stay in numpy).
+    """
+    if not AVAILABLE:
+        return False
+    rng = np.random.default_rng(0)
+    for a_shape, b in pairs:
+        for scale in (1e-6, 1.0, 1e6):
+            a = rng.standard_normal(a_shape) * scale
+            bb = np.ascontiguousarray(b)
+            if not np.array_equal(dot(a, bb), a @ bb):
+                return False
+    return True
+
+
+def _reconstruct_period(u, ext, taps, gather, sos, zi, w):
     """The DA side of one period: :meth:`cvip_sim.sim.batch_chain.BatchReconstruction.process`.
 
     ``ext`` (n, kr + R, nu) holds the held command's history (updated), ``taps`` (L,)
     the FIR read through ``gather`` (L, R) and summed in tap order (``np.add.reduce``'s
     order); then the sections ``sos`` (state ``zi`` (k, n, 2, nu), none when k = 0).
+    Writes ``w`` (n, R, nu).
     """
     n, rows, nu = ext.shape
     ntap, r = gather.shape
     kr = rows - r
     ks = sos.shape[0]
-    w = np.empty((n, r, nu))
     for b in range(n):
         for j in range(kr):
             for c in range(nu):
@@ -286,7 +380,6 @@ def _reconstruct_period(u, ext, taps, gather, sos, zi):
                     zi[s, b, 1, c] = sos[s, 2] * v - sos[s, 5] * v_new
                     v = v_new
                 w[b, j, c] = v
-    return w
 
 
 def _pairwise_sum(a, lo, n):
@@ -352,9 +445,13 @@ if AVAILABLE:
     period_tail = numba.njit(cache=True, nogil=True)(_period_tail)
     finish_period = numba.njit(cache=True, nogil=True)(_finish_period)
     acquire_period = numba.njit(cache=True, nogil=True)(_acquire_period)
+    acquire_physical = numba.njit(cache=True, nogil=True)(_acquire_physical)
+    dot = numba.njit(cache=True, nogil=True)(_dot)
+    finish_acquire = numba.njit(cache=True, nogil=True)(_finish_acquire)
     reconstruct_period = numba.njit(cache=True, nogil=True)(_reconstruct_period)
     _pairwise_sum = numba.njit(cache=True, nogil=True)(_pairwise_sum)
     statespace_step = numba.njit(cache=True, nogil=True)(_statespace_step)
 else:  # pragma: no cover - where numba is not installed
     sosfilt_axis1 = lfilter_axis1 = period_tail = finish_period = None
-    acquire_period = reconstruct_period = statespace_step = None
+    acquire_period = acquire_physical = reconstruct_period = statespace_step = None
+    dot = finish_acquire = None
