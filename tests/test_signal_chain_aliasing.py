@@ -82,3 +82,17 @@ def test_fir_chain_aliases_the_hold_images_onto_the_drive():
     """The check above can fail: through the FIRs acc_1_z reads 3.7x the truth at 16 Hz."""
     ratio = _triad_over_truth(SignalChainConfig.fir(**QUIET), 16.0)
     assert ratio > 2.0, ratio
+
+
+@pytest.mark.parametrize("f", [16.0, 60.0])
+@pytest.mark.parametrize("side", ["both", "anti_alias"])
+def test_elliptic_chain_triad_reads_the_true_cold_plate_acceleration(f, side):
+    """The check the default fails above, met by the elliptic design (6th order, 0.01 dB,
+    40 dB, edge 500 Hz; zeros on the hold's images near 1 kHz). Measured: both sides
+    1.002 at 16 Hz, 1.013 at 60 Hz; on the anti-alias side only (the Butterworth
+    reconstruction) 0.989 and 0.989."""
+    butter_recon = {"reconstruction_design": "butterworth", "reconstruction_order": 4}
+    chain = SignalChainConfig.elliptic(**QUIET, **({} if side == "both" else butter_recon))
+    assert chain.side_design("anti_alias") == ("elliptic", 6)
+    ratio = _triad_over_truth(chain, f)
+    assert ratio == pytest.approx(1.0, abs=0.05), ratio

@@ -2,7 +2,8 @@
 
 The digital anti-alias and reconstruction low-passes of thesis 2-2-9 footnote 5 (the
 least-squares FIRs of :func:`fir_lowpass`, the Butterworth sections of
-:func:`butterworth_lowpass`), the analogue 2 kHz filters discretised at the converter rate
+:func:`butterworth_lowpass`, the elliptic sections of :func:`elliptic_lowpass`), the
+analogue 2 kHz filters discretised at the converter rate
 (:func:`analog_lowpass`) and the charge amplifier's DC-blocking high-pass
 (:func:`charge_amplifier_coefficients`); :class:`StageFilter` holds the filters of one side
 of the chain (:func:`cvip_sim.sim.signal_chain.stage_filter` picks them for a
@@ -25,6 +26,7 @@ __all__ = [
     "butterworth_lowpass",
     "charge_amplifier_coefficients",
     "dc_group_delay",
+    "elliptic_lowpass",
     "fir_lowpass",
     "fir_state_space",
     "highpass_state_space",
@@ -90,7 +92,62 @@ def butterworth_lowpass(order: int, corner: float, rate: float) -> np.ndarray:
     -0.02 dB at 200 Hz, -33 dB at 1246 Hz, -49 dB at 1833 Hz, -62 dB at 2.4 kHz; group
     delay at DC 8.25 converter samples (0.82 ms).
     """
-    sos = np.asarray(signal.butter(order, corner, fs=rate, output="sos"), dtype=float)
+    return _unit_dc_gain(signal.butter(order, corner, fs=rate, output="sos"))
+
+
+def elliptic_lowpass(
+    order: int, passband: float, ripple_db: float, attenuation_db: float, rate: float
+) -> np.ndarray:
+    """Digital elliptic (Cauer) low-pass as second-order sections, unit DC gain.
+
+    Thesis 2-2-9: the anti-alias and reconstruction filters "needed to suppress all
+    resonant modes above the new Nyquist frequency, while not introducing too much phase
+    shift for the remaining modes"; footnote 5: "digital anti alias and reconstruction
+    filters with a passband frequency of 500 Hz". This design reads the 500 Hz as the
+    passband edge (the ripple band ends there) and puts the stopband zeros just above
+    it, where the hold's images of the 1 kHz command (``1 kHz +- f``) and the table's
+    piston mode lie.
+
+    Parameters
+    ----------
+    order : int
+        Filter order (``ceil(order / 2)`` sections).
+    passband : float
+        Passband edge, Hz: the gain stays within ``ripple_db`` of its DC value up to here.
+    ripple_db : float
+        Peak-to-peak passband ripple, dB.
+    attenuation_db : float
+        Minimum stopband attenuation, dB (relative to the passband maximum).
+    rate : float
+        Sample rate, Hz.
+
+    Returns
+    -------
+    sos : ndarray, shape (ceil(order / 2), 6)
+        Sections ``[b0, b1, b2, 1, a1, a2]`` (``scipy.signal.sosfilt`` form), scaled so
+        that the DC gain of the cascade is 1 to rounding.
+
+    Notes
+    -----
+    ``scipy.signal.ellip(order, ripple_db, attenuation_db, passband, fs=rate,
+    output="sos")``: equiripple in the passband and in the stopband, zeros on the unit
+    circle. An even order starts the passband at the bottom of its ripple
+    (``-ripple_db`` at DC), so after the DC scaling the passband lies in
+    ``[0, +ripple_db]`` dB: static signals (gravity on the accelerometers) pass
+    unchanged. At 10 kHz, order 6, 0.01 dB, 40 dB, 500 Hz: 0.00..+0.01 dB to 500 Hz,
+    -13 dB at 600 Hz, -25 dB at 640 Hz, at least -40 dB from 672 Hz up (zeros at
+    687, 860 and 1933 Hz; -42 dB at 984 Hz, -41 dB at 1016 and 1246 Hz, where the 4th-order
+    Butterworth at 500 Hz gives -24, -26 and -33 dB); group delay at DC 8.50 converter
+    samples (the Butterworth's 8.25); step overshoot 19 % (the Butterworth's 11 %).
+    """
+    return _unit_dc_gain(
+        signal.ellip(order, ripple_db, attenuation_db, passband, fs=rate, output="sos")
+    )
+
+
+def _unit_dc_gain(sos: np.ndarray) -> np.ndarray:
+    """``sos`` as floats with the first section's numerator scaled to a DC gain of 1."""
+    sos = np.asarray(sos, dtype=float)
     dc = np.prod(sos[:, :3].sum(axis=1) / sos[:, 3:].sum(axis=1))
     sos[0, :3] /= dc
     return sos

@@ -18,7 +18,8 @@ amplifier's DC-blocking high-pass for the piezo force sensors), the analogue ant
 filter (with ``analog`` on), white sensor noise, the ADC range (clipping) and
 quantisation, then the digital anti-alias filter and decimation to the control rate.
 
-Two designs of the digital filters (:attr:`SignalChainConfig.filter_design`):
+Three designs of the digital filters (:attr:`SignalChainConfig.filter_design`; the
+reconstruction side may differ, :attr:`SignalChainConfig.reconstruction_design`):
 
 - ``"butterworth"`` (the default): 4th-order IIR Butterworth low-passes with the corner at
   500 Hz, streamed as second-order sections, with the analogue 2 kHz filters of footnote 5
@@ -32,6 +33,12 @@ Two designs of the digital filters (:attr:`SignalChainConfig.filter_design`):
   16 Hz coil sine the centre triad acc_1_z reads 3.7x the cold plate's true acceleration
   (60 Hz: 1.8x); with the Butterworth chain 1.00x (1.03x). Kept for comparison with the
   first sessions' results.
+- ``"elliptic"`` (:meth:`SignalChainConfig.elliptic`): 6th-order elliptic low-passes,
+  passband edge 500 Hz, 0.01 dB ripple, 40 dB stopband from 672 Hz up, with the
+  analogue filters. On issue 17's stiff table (piston 803 Hz) the Butterworths pass the
+  hold's images at 984 / 1016 Hz at -24 / -26 dB per filter and acc_1_z reads 1.26x the truth
+  at 16 Hz (60 Hz: 1.20x); elliptic on both sides 1.002x (1.013x), on the anti-alias
+  side only 0.989x (0.989x).
 
 Timing (what the plant does with these stages, see :mod:`cvip_sim.sim.plant`): the AD sample at
 ``t_n`` sees the DA value written at ``t_{n-1}`` (one converter clock of pipeline latency),
@@ -45,8 +52,10 @@ with a zero-order hold (the 1 kHz staircase, readings at ``t_k``: the "no chain"
   the analogue filters 1.80 ms);
 - :meth:`SignalChainConfig.fir`: reconstruction FIR 8 + DA latency 1 + DA hold of the
   smoothed command 0.5 + anti-alias FIR 10 = 19.5, i.e. 1.95 ms;
+- :meth:`SignalChainConfig.elliptic`: elliptic 8.50 + 0.97 + 1 + 0.5 + 0.97 + elliptic
+  8.50 = 20.4, i.e. 2.04 ms (elliptic on one side, Butterworth on the other: 2.02 ms);
 
-both the "input-output delay of 2 samples" the thesis found (2-2-9).
+all the "input-output delay of 2 samples" the thesis found (2-2-9).
 
 The analogue filters (about 2 kHz) are on by default; :meth:`SignalChainConfig.fir` turns
 them off, since with the FIRs their group delay (0.1 ms each for a second-order
@@ -72,6 +81,7 @@ from cvip_sim.sim.chain_filters import (
     StageFilter,
     analog_lowpass,
     butterworth_lowpass,
+    elliptic_lowpass,
     fir_lowpass,
 )
 
@@ -84,7 +94,7 @@ __all__ = [
 ]
 
 #: Designs of the digital low-passes (:attr:`SignalChainConfig.filter_design`).
-FILTER_DESIGNS: tuple[str, ...] = ("fir", "butterworth")
+FILTER_DESIGNS: tuple[str, ...] = ("fir", "butterworth", "elliptic")
 #: Stage switches of :class:`SignalChainConfig` (``ideal()`` turns all off).
 STAGES: tuple[str, ...] = (
     "reconstruction",
@@ -108,7 +118,7 @@ class SignalChainConfig:
     converter_rate : float
         AD/DA converter rate, Hz (thesis footnote 5: 10 kHz). Must be an integer multiple
         of ``control_rate``; the physics timestep must divide ``1 / converter_rate``.
-    filter_design : {"butterworth", "fir"}
+    filter_design : {"butterworth", "elliptic", "fir"}
         Design of the digital anti-alias and reconstruction low-passes (default
         ``"butterworth"``, see Notes). ``"fir"``: the linear-phase least-squares FIRs of
         :func:`~cvip_sim.sim.chain_filters.fir_lowpass` (``anti_alias_taps``,
@@ -116,15 +126,32 @@ class SignalChainConfig:
         low-passes of order ``iir_order`` with their -3 dB corner at ``passband``
         (:func:`~cvip_sim.sim.chain_filters.butterworth_lowpass`), which suppress the
         piezo-stack modes above 1.2 kHz (the FIRs pass them at -12..-16 dB, see Notes).
+        ``"elliptic"`` (:meth:`elliptic`): IIR elliptic low-passes of order
+        ``iir_order`` with their passband edge at ``passband``, ``passband_ripple_db`` of
+        ripple and ``stopband_attenuation_db`` of stopband attenuation
+        (:func:`~cvip_sim.sim.chain_filters.elliptic_lowpass`), whose stopband zeros sit
+        on the hold's images near 1 kHz (see Notes).
     passband, stopband : float
-        Band edges, Hz. Passband 500 Hz as in the thesis (the Butterworth corner); the
+        Band edges, Hz. Passband 500 Hz as in the thesis (footnote 5: "a passband
+        frequency of 500 Hz"; the Butterworth corner, the elliptic passband edge); the
         stopband edge sets the transition band of the least-squares FIR design.
     anti_alias_taps, reconstruction_taps : int
         Odd FIR lengths (linear phase, group delay ``(taps - 1) / 2`` converter samples);
         used with ``filter_design="fir"``. The defaults 21 and 17 make the FIR chain's
         input-output delay 1.95 control samples.
     iir_order : int
-        Order of each Butterworth low-pass (1..12).
+        Order of each IIR (Butterworth or elliptic) low-pass (1..12).
+    passband_ripple_db : float
+        Peak-to-peak passband ripple of the elliptic design, dB (> 0, below
+        ``stopband_attenuation_db``; default 0.01 dB).
+    stopband_attenuation_db : float
+        Minimum stopband attenuation of the elliptic design, dB (default 40 dB).
+    reconstruction_design : {None, "butterworth", "elliptic", "fir"}
+        Design of the reconstruction side's digital filter where it differs from the
+        anti-alias side's; None (default): ``filter_design`` on both sides.
+    reconstruction_order : int or None
+        Order of the reconstruction side's IIR filter where it differs (1..12); None
+        (default): ``iir_order``.
     analog_corner : float
         -3 dB corner of the analogue anti-alias and reconstruction filters (thesis
         footnote 5: "about 2 kHz"), Hz; used when ``analog`` is on.
@@ -160,7 +187,9 @@ class SignalChainConfig:
         Non-positive or non-finite rates, a converter rate that is not an integer
         multiple of the control rate, band edges outside ``(0, converter_rate / 2)`` or
         in the wrong order, even or non-positive tap counts, an unknown
-        ``filter_design``, filter orders out of range.
+        ``filter_design`` or ``reconstruction_design``, filter orders out of range, a
+        passband ripple or stopband attenuation that is not finite, not positive, or
+        (ripple) not below the attenuation.
 
     Notes
     -----
@@ -180,11 +209,26 @@ class SignalChainConfig:
     warps them by +2..9 %. A 4th-order Butterworth at 500 Hz attenuates 1 kHz by 24 dB,
     1246 Hz by 33 dB, 1833 Hz by 49 dB, 2.4 kHz by 62 dB, with a maximally flat,
     ripple-free passband (-0.02 dB at 200 Hz) and 0.82 ms of group delay at DC.
-    Chebyshev-II and elliptic designs reach more stopband attenuation per order but stop
-    at their stopband floor (40-50 dB) and have more delay near 500 Hz; a Bessel filter of
-    the same delay attenuates 1246 Hz by only 5 dB. With the 2 kHz second-order analogue
-    filters (0.1 ms each) the chain's delay is 1.99 control samples
-    (:meth:`delay_samples`), the thesis' 2 samples.
+    A Bessel filter of the same delay attenuates 1246 Hz by only 5 dB. With the 2 kHz
+    second-order analogue filters (0.1 ms each) the chain's delay is 1.99 control
+    samples (:meth:`delay_samples`), the thesis' 2 samples.
+
+    Why the elliptic design exists (issue 17). With the tightened table's piston at
+    803 Hz the hold's images at ``1 kHz -+ 16 Hz`` move the cold plate 7.7x and 5.8x as
+    much as its 16 Hz line, and the Butterworths (-24..-26 dB each there) let them fold
+    back: acc_1_z reads 1.26x the truth at 16 Hz, 1.20x at 60 Hz (complex alias error
+    ``|sum of folded image lines| / |line|`` 0.51 at 16 Hz, 1.75 at 200 Hz). The
+    elliptic design reads footnote 5's "passband frequency of 500 Hz" as the passband
+    edge and puts its zeros at 687, 860 and 1933 Hz: at least 40 dB from 672 Hz
+    up, so it "suppress[es] all resonant modes above the new Nyquist frequency" (2-2-9)
+    at 0.025 control samples more delay per side than the Butterworth. On both sides:
+    1.002x / 1.013x, alias error at most 0.011 from 16 to 350 Hz, 2.04 samples of delay,
+    but the reconstruction's step overshoot rises from 11 % to 19 % (its peak gain
+    ``sum |h|`` from 1.30 to 2.00), which drives closed-loop piezo commands past their
+    range. On the anti-alias side only (``reconstruction_design="butterworth",
+    reconstruction_order=4``): 0.989x / 0.989x, alias error 0.072 at 16 Hz and 0.071 at
+    200 Hz, 2.02 samples, the commands untouched. Per filter the elliptic's phase lags the
+    Butterworth's by 1.0 deg at 100 Hz, 2.7 deg at 200 Hz, 11 deg at 400 Hz.
     """
 
     control_rate: float = 1000.0
@@ -197,6 +241,10 @@ class SignalChainConfig:
     anti_alias: bool = True
     filter_design: str = "butterworth"
     iir_order: int = 4
+    passband_ripple_db: float = 0.01
+    stopband_attenuation_db: float = 40.0
+    reconstruction_design: str | None = None
+    reconstruction_order: int | None = None
     analog: bool = True
     analog_corner: float = 2000.0
     analog_order: int = 2
@@ -214,10 +262,34 @@ class SignalChainConfig:
             raise ValueError(
                 f"filter_design must be one of {FILTER_DESIGNS}, got {self.filter_design!r}"
             )
-        for name, top in (("iir_order", 12), ("analog_order", 8)):
+        if self.reconstruction_design is not None and (
+            self.reconstruction_design not in FILTER_DESIGNS
+        ):
+            raise ValueError(
+                f"reconstruction_design must be None or one of {FILTER_DESIGNS}, "
+                f"got {self.reconstruction_design!r}"
+            )
+        orders = [("iir_order", 12), ("analog_order", 8)]
+        if self.reconstruction_order is not None:
+            orders.append(("reconstruction_order", 12))
+        for name, top in orders:
             order = getattr(self, name)
             if not (isinstance(order, int) and not isinstance(order, bool) and 1 <= order <= top):
                 raise ValueError(f"{name} must be an int in 1..{top}, got {order!r}")
+        for name in ("passband_ripple_db", "stopband_attenuation_db"):
+            value = getattr(self, name)
+            if not (
+                isinstance(value, int | float)
+                and not isinstance(value, bool)
+                and math.isfinite(value)
+                and value > 0
+            ):
+                raise ValueError(f"{name} must be a finite number of dB > 0, got {value!r}")
+        if not self.passband_ripple_db < self.stopband_attenuation_db:
+            raise ValueError(
+                f"passband_ripple_db ({self.passband_ripple_db} dB) must be below "
+                f"stopband_attenuation_db ({self.stopband_attenuation_db} dB)"
+            )
         for name in (
             "control_rate",
             "converter_rate",
@@ -315,6 +387,48 @@ class SignalChainConfig:
         fields.update(overrides)
         return cls(**fields)  # type: ignore[arg-type]
 
+    @classmethod
+    def elliptic(cls, **overrides: object) -> SignalChainConfig:
+        """Elliptic digital filters on both sides, plus the analogue filters.
+
+        Thesis 2-2-9: the filters "needed to suppress all resonant modes above the new
+        Nyquist frequency, while not introducing too much phase shift for the remaining
+        modes"; footnote 5: "digital anti alias and reconstruction filters with a
+        passband frequency of 500 Hz". ``filter_design="elliptic"``, ``iir_order=6``,
+        ``passband=500`` (the passband edge), ``analog=True``, with the default 0.01 dB
+        of ripple and 40 dB of stopband attenuation
+        (:func:`~cvip_sim.sim.chain_filters.elliptic_lowpass`). Other fields as given in
+        ``overrides`` (``reconstruction_design="butterworth", reconstruction_order=4``
+        keeps the default reconstruction filter).
+        """
+        fields: dict[str, object] = {
+            "filter_design": "elliptic",
+            "iir_order": 6,
+            "passband": 500.0,
+            "analog": True,
+        }
+        fields.update(overrides)
+        return cls(**fields)  # type: ignore[arg-type]
+
+    def side_design(self, stage: str) -> tuple[str, int]:
+        """``(design, order)`` of the digital filter of the ``"reconstruction"`` or
+        ``"anti_alias"`` side (the order is that of an IIR design).
+
+        Raises
+        ------
+        KeyError
+            ``stage`` is neither ``"reconstruction"`` nor ``"anti_alias"``.
+        """
+        if stage not in ("reconstruction", "anti_alias"):
+            raise KeyError(f"stage must be 'reconstruction' or 'anti_alias', got {stage!r}")
+        design, order = self.filter_design, self.iir_order
+        if stage == "reconstruction":
+            if self.reconstruction_design is not None:
+                design = self.reconstruction_design
+            if self.reconstruction_order is not None:
+                order = self.reconstruction_order
+        return design, order
+
     def delay_samples(self) -> float:
         """Delay the chain adds to the zero-order-hold sampled physics, control samples.
 
@@ -390,18 +504,26 @@ def stage_filter(config: SignalChainConfig, stage: str) -> StageFilter:
     KeyError
         ``stage`` is neither ``"reconstruction"`` nor ``"anti_alias"``.
     """
-    if stage not in ("reconstruction", "anti_alias"):
-        raise KeyError(f"stage must be 'reconstruction' or 'anti_alias', got {stage!r}")
+    design, order = config.side_design(stage)
     none = np.zeros((0, 6))
     fir, digital = np.ones(1), none
+    rate = config.converter_rate
     if getattr(config, stage):
-        if config.filter_design == "fir":
+        if design == "fir":
             taps = (
                 config.reconstruction_taps if stage == "reconstruction" else config.anti_alias_taps
             )
-            fir = fir_lowpass(taps, config.passband, config.stopband, config.converter_rate)
+            fir = fir_lowpass(taps, config.passband, config.stopband, rate)
+        elif design == "elliptic":
+            digital = elliptic_lowpass(
+                order,
+                config.passband,
+                config.passband_ripple_db,
+                config.stopband_attenuation_db,
+                rate,
+            )
         else:
-            digital = butterworth_lowpass(config.iir_order, config.passband, config.converter_rate)
+            digital = butterworth_lowpass(order, config.passband, rate)
     analog = (
         analog_lowpass(config.analog_order, config.analog_corner, config.converter_rate)
         if config.analog
