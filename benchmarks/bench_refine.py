@@ -57,6 +57,12 @@ def main() -> None:
     p.add_argument("--max-nfev", type=int, default=10)
     p.add_argument("--max-gb", type=float, default=4.0, help="refuse larger Jacobians")
     p.add_argument("--method", choices=["gauss-newton", "trf", "both"], default="gauss-newton")
+    p.add_argument(
+        "--weighting",
+        choices=["output", "channel"],
+        default="output",
+        help="refine_roving's weighting (default output: every virtual output weighs the same)",
+    )
     args = p.parse_args()
     rng = np.random.default_rng(0)
     lv = args.l0 + args.J * args.lj
@@ -103,11 +109,14 @@ def main() -> None:
     print(f"identify_roving (baseline): {t_ident:.2f} s")
     for method in methods:
         t0 = time.perf_counter()
-        result = refine_roving(model, train, valid, max_nfev=args.max_nfev, method=method)
+        result = refine_roving(
+            model, train, valid, max_nfev=args.max_nfev, method=method, weighting=args.weighting
+        )
         t_refine = time.perf_counter() - t0
         print(
-            f"refine_roving ({method}): {t_refine:.2f} s = {t_refine / t_ident:.1f} x the "
-            f"baseline, {result.n_parameters} parameters, {result.iterations} iterations, "
+            f"refine_roving ({method}, {args.weighting} weighting): {t_refine:.2f} s = "
+            f"{t_refine / t_ident:.1f} x the baseline, {result.n_parameters} parameters, "
+            f"{result.iterations} iterations, "
             f"{result.n_evaluations} evaluations ({result.message}), training cost "
             f"{result.cost_history[0]:.6g} -> {result.cost_history[-1]:.6g}"
         )

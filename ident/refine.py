@@ -6,7 +6,16 @@ toolbox's ``doptlti``) as missing. Starting from the :class:`ident.RovingModel` 
 (default) or one-step prediction error of exactly the channels each experiment recorded
 (reference + its roving sensor), with one initial state per experiment as in thesis
 Algorithm 2 (Eqs. 2-70 .. 2-76), by ``scipy.optimize.least_squares`` (trust-region
-reflective).
+reflective) or Levenberg-Marquardt on analytic normal equations.
+
+Weighting
+---------
+The residuals are those of the identification's weighted outputs (unit RMS per virtual
+output by default), and by default each (experiment, channel) block is scaled so that
+every virtual output of the merged model, reference or roving, has the same total
+weight (:func:`residual_scales`): without it a reference output, recorded by all ``J``
+experiments, counts ``J`` times as much as a roving output and the fit trades the
+roving outputs' accuracy for the references' (``weighting="channel"`` keeps that cost).
 
 Parameterisation
 ----------------
@@ -39,8 +48,9 @@ sensitivity recursions per mode give ``J^T J`` and ``J^T r`` experiment by exper
 (:mod:`ident.refine_gn`; see ``benchmarks/bench_refine.py``). The Jacobian at the
 optimum is kept in :attr:`RefinementResult.optimum` for :mod:`ident.uncertainty`.
 
-Length: the parameterisation, its Jacobian pattern and the record of the optimum belong
-together (the uncertainty needs the exact parameter layout the optimiser used).
+Length: the parameterisation, its weighting, its Jacobian pattern and the record of the
+optimum belong together (the uncertainty needs the exact parameter layout the optimiser
+used).
 """
 
 from __future__ import annotations
@@ -58,10 +68,19 @@ from ident.refine_gn import R_MAX
 from ident.roving import RovingModel
 from ident.simulate import estimate_x0, lsim, vaf_table
 
-__all__ = ["CRITERIA", "METHODS", "RefinementOptimum", "RefinementResult", "refine_roving"]
+__all__ = [
+    "CRITERIA",
+    "METHODS",
+    "WEIGHTINGS",
+    "RefinementOptimum",
+    "RefinementResult",
+    "refine_roving",
+    "residual_scales",
+]
 
 CRITERIA = ("simulation", "prediction")
 METHODS = ("auto", "trf", "gauss-newton")
+WEIGHTINGS = ("output", "channel")
 
 # Above this condition number of the eigenvector basis the modal form is not used.
 _MAX_COND = 1e8
@@ -103,6 +122,11 @@ class RefinementOptimum:
     gram, gram_weighted : ndarray, shape (p, p), or None
         ``J^T J`` and ``J^T S J`` (``S`` the residual mean square of every experiment's
         channel) of ``method="gauss-newton"``, which has them instead of the Jacobian.
+    weighting : str
+        The ``weighting`` of :func:`refine_roving`.
+    residual_scales : tuple of ndarray
+        Per experiment, the factor ``s_ji`` of every recorded channel ``i`` in
+        ``r_ji = s_ji (y_w - y_hat_w)`` (:func:`residual_scales`); empty means all 1.
     """
 
     theta: np.ndarray
@@ -122,6 +146,8 @@ class RefinementOptimum:
     samples: tuple[int, ...] = ()
     gram: np.ndarray | None = None
     gram_weighted: np.ndarray | None = None
+    weighting: str = "channel"
+    residual_scales: tuple[np.ndarray, ...] = ()
 
     def matrices(
         self, theta: np.ndarray | None = None
@@ -181,6 +207,8 @@ class RefinementResult:
         Parameters, Jacobian and residuals at the optimum of :attr:`refined` (``None``
         if no optimisation was possible); the input of
         :func:`ident.uncertainty.refinement_uncertainty`.
+    weighting : str
+        ``"output"`` or ``"channel"`` (:func:`refine_roving`).
     """
 
     model: RovingModel
@@ -200,11 +228,13 @@ class RefinementResult:
     n_parameters: int
     message: str
     optimum: RefinementOptimum | None = None
+    weighting: str = "output"
 
     def summary(self) -> str:
         """Before/after validation VAF tables and one line on what was returned."""
         lines = [
-            f"refinement ({self.criterion} error, {self.n_parameters} parameters): "
+            f"refinement ({self.criterion} error, {self.weighting} weighting, "
+            f"{self.n_parameters} parameters): "
             f"{self.iterations} iterations, {self.n_evaluations} evaluations, "
             f"{self.seconds:.1f} s, training cost {self.cost_history[0]:.4g} -> "
             f"{self.cost_history[-1]:.4g}",
@@ -306,6 +336,7 @@ def _check(
     criterion: str,
     max_nfev: object,
     method: str = "trf",
+    weighting: str = "output",
 ) -> tuple[list[RovingExperiment], list[RovingExperiment]]:
     if not isinstance(model, RovingModel):
         raise TypeError(f"model must be a RovingModel, got {type(model).__name__}")
@@ -313,6 +344,8 @@ def _check(
         raise ValueError(f"criterion must be one of {CRITERIA}, got {criterion!r}")
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    if weighting not in WEIGHTINGS:
+        raise ValueError(f"weighting must be one of {WEIGHTINGS}, got {weighting!r}")
     if method == "gauss-newton" and criterion != "simulation":
         raise ValueError("method 'gauss-newton' needs criterion 'simulation'")
     if isinstance(max_nfev, bool) or not isinstance(max_nfev, int | np.integer) or max_nfev < 1:
@@ -350,6 +383,7 @@ def refine_roving(
     max_nfev: int = 30,
     tol: float = 1e-8,
     method: str = "auto",
+    weighting: str = "output",
 ) -> RefinementResult:
     """Refine a roving model by least squares on the recorded channels of every experiment.
 
@@ -386,6 +420,20 @@ def refine_roving(
         over the data, ``tol`` its relative cost decrease. It keeps no Jacobian
         (:attr:`RefinementOptimum.jacobian` is ``None``; ``gram``/``gram_weighted``
         serve :mod:`ident.uncertainty` instead).
+    weighting : {"output", "channel"}
+        How the recorded channels of the experiments are weighted against each other
+        (:func:`residual_scales`). ``"output"`` (default): every virtual output of the
+        merged model, reference or roving, has the same total weight. Why: on the
+        default 60 s simulator campaign (positions 2-7, voice coils, n = 19) the
+        refinement with ``"channel"`` raised every reference channel but lowered
+        roving z at every position, on the training data too (not overfitting: a
+        trade; lowest training VAF 99.29 -> 99.16 %, lowest validation VAF 98.99 ->
+        98.83 %, start model returned); with ``"output"`` roving z rose on both
+        (lowest training VAF 99.29 -> 99.38 %, validation 98.99 -> 99.05 %, mean
+        99.51 -> 99.57 %) and the refined model is returned. The same trade shows on a small
+        under-modelled campaign in tests/test_ident_refine_weighting.py.
+        ``"channel"``: every recorded channel of every experiment has weight 1 (the
+        reference outputs count ``J`` times as much as a roving output).
 
     Returns
     -------
@@ -397,26 +445,27 @@ def refine_roving(
         ``model`` is not a RovingModel, or ``train``/``valid`` are not sequences of
         RovingExperiment.
     ValueError
-        Unknown ``criterion`` or ``method``, bad ``max_nfev``, ``train`` not covering the model's
-        positions once each, ``valid`` with repeated or foreign positions, mismatched
-        channel counts, or a start model that cannot be validated.
+        Unknown ``criterion``, ``method`` or ``weighting``, bad ``max_nfev``, ``train`` not
+        covering the model's positions once each, ``valid`` with repeated or foreign
+        positions, mismatched channel counts, or a start model that cannot be validated.
 
     Notes
     -----
     Cost (thesis Algorithm 2's structure, Eqs. 2-70, 2-76):
-    ``V = 1/2 sum_j sum_k |W_j (y_j(k) - C_j x_j(k) - D_j u_j(k))|^2`` with
-    ``x_j(k+1) = A x_j(k) + B u_j(k)``, ``x_j(0) = x0_j`` (simulation), or
-    ``x_j(k+1) = A x_j(k) + B u_j(k) + K_j e_j(k)`` (prediction), over the rows ``C_j``,
-    ``D_j`` of the channels experiment ``j`` recorded; ``W_j`` the output weights of the
-    identification. The parameterisation and the Jacobian are described in the module
-    docstring. Inputs that no training experiment excites keep their ``B``/``D``
-    columns. The comparison on ``valid`` uses :meth:`RovingModel.vaf` (least-squares
-    ``x0`` per validation experiment): the refined model is never returned when it is
-    worse there, so a refinement that overfits the training data, or diverges, returns
-    the start with the reason.
+    ``V = 1/2 sum_j sum_k |S_j W_j (y_j(k) - C_j x_j(k) - D_j u_j(k))|^2``
+    with ``x_j(k+1) = A x_j(k) + B u_j(k)``, ``x_j(0) = x0_j`` (simulation), or
+    ``x_j(k+1) = A x_j(k) + B u_j(k) + K_j e_j(k)`` (prediction), over the rows
+    ``C_j``, ``D_j`` of the channels experiment ``j`` recorded; ``W_j`` the output
+    weights of the identification (unit RMS per virtual output by default) and ``S_j``
+    the diagonal of ``weighting``'s :func:`residual_scales`. The parameterisation and
+    the Jacobian are described in the module docstring. Inputs that no training
+    experiment excites keep their ``B``/``D`` columns. The comparison on ``valid`` uses
+    :meth:`RovingModel.vaf` (least-squares ``x0`` per validation experiment): the
+    refined model is never returned when it is worse there, so a refinement that
+    overfits the training data, or diverges, returns the start with the reason.
     """
     t_start = time.perf_counter()
-    train, valid = _check(model, train, valid, criterion, max_nfev, method)
+    train, valid = _check(model, train, valid, criterion, max_nfev, method, weighting)
     if method == "auto":
         method = "gauss-newton" if criterion == "simulation" else "trf"
     names = tuple(model.output_names())
@@ -443,6 +492,7 @@ def refine_roving(
             n_parameters=n_par,
             message=msg,
             optimum=opt,
+            weighting=weighting,
         )
 
     a0, b0, c0, d0 = model.A, model.B, model.C, model.D
@@ -465,6 +515,7 @@ def refine_roving(
     us = [np.asarray(e.u, dtype=float) * v for e in exps]
     ys = [np.hstack([e.y_ref, e.y_rov]) * w[r] for e, r in zip(exps, rows, strict=True)]
     active = np.flatnonzero(np.any([np.any(u != u[:1], axis=0) for u in us], axis=0))
+    scales = residual_scales(rows, [len(u) for u in us], lv, weighting)
     ma = len(active)
 
     # Weighted, scaled, modal start: x = T x_m, u_s = u v, y_w = w y.
@@ -523,7 +574,10 @@ def refine_roving(
     def residuals(theta):
         a, b, c, d, x0 = unpack(theta)
         with np.errstate(all="ignore"):
-            parts = [(ys[j] - sim(a, b, c, d, j, x0[j])).ravel() for j in range(n_exp)]
+            parts = [
+                ((ys[j] - sim(a, b, c, d, j, x0[j])) * scales[j][None, :]).ravel()
+                for j in range(n_exp)
+            ]
         return np.concatenate(parts)
 
     history = [0.5 * float(np.sum(residuals(theta0) ** 2))]
@@ -567,6 +621,8 @@ def refine_roving(
         dt=float(model.system.dt),
         criterion=criterion,
         samples=tuple(len(u) for u in us),
+        weighting=weighting,
+        residual_scales=scales,
     )
     try:
         if method == "gauss-newton":
@@ -667,6 +723,74 @@ def refine_roving(
         refined_vaf,
         optimum,
     )
+
+
+def residual_scales(
+    rows: Sequence[np.ndarray], lengths: Sequence[int], n_outputs: int, weighting: str
+) -> tuple[np.ndarray, ...]:
+    """Factor of every recorded channel's residuals in the cost of :func:`refine_roving`.
+
+    Parameters
+    ----------
+    rows : sequence of ndarray of int
+        Per experiment ``j``, the virtual outputs (rows of ``C``) it recorded.
+    lengths : sequence of int
+        Per experiment, its training samples ``N_j``.
+    n_outputs : int
+        Virtual outputs ``l0 + J lj`` of the model.
+    weighting : {"output", "channel"}
+        ``"output"``: every virtual output has the same total weight, however many
+        experiments recorded it. ``"channel"``: every recorded channel of every
+        experiment has weight 1.
+
+    Returns
+    -------
+    tuple of ndarray
+        Per experiment ``j``, ``s_j`` with ``len(rows[j])`` entries.
+
+    Raises
+    ------
+    ValueError
+        Unknown ``weighting``, mismatched ``rows``/``lengths``, a row outside
+        ``n_outputs``, or a virtual output that no experiment recorded.
+
+    Notes
+    -----
+    The cost is ``V = 1/2 sum_j sum_{i in rows_j} s_ji^2 sum_k e_ji(k)^2``
+    (thesis Eq. 2-70 per experiment, summed as in Algorithm 2), ``e_ji`` the weighted
+    output error of channel ``i`` of experiment ``j``. With ``"channel"``
+    (``s_ji = 1``) a reference output, recorded by all ``J`` experiments, counts ``J``
+    times as much as a roving output, recorded by one: the least-squares fit trades
+    roving accuracy for reference accuracy (seen on the default 60 s simulator
+    campaign, positions 2-7: the worst roving channel's validation VAF fell while every
+    reference channel's rose). ``"output"`` sets
+    ``s_ji^2 = N_bar / sum_{j' records i} N_j'`` (``N_bar`` the mean record length), so
+    every virtual output, reference or roving, weighs ``N_bar`` samples in all: each
+    model output of the merged model is fitted with equal weight, as the thesis'
+    validation (a VAF per output, Tables 2-1 .. 2-10) judges them. With equal record
+    lengths a roving channel keeps weight 1 and a reference channel gets ``1 / J``.
+    """
+    if weighting not in WEIGHTINGS:
+        raise ValueError(f"weighting must be one of {WEIGHTINGS}, got {weighting!r}")
+    rows = [np.asarray(r, dtype=int) for r in rows]
+    lengths = [int(n) for n in lengths]
+    if len(rows) != len(lengths) or not rows:
+        raise ValueError(
+            f"rows and lengths must have one entry per experiment, got {len(rows)} and "
+            f"{len(lengths)}"
+        )
+    if any(r.size and (r.min() < 0 or r.max() >= n_outputs) for r in rows):
+        raise ValueError(f"rows must index the {n_outputs} virtual outputs")
+    if weighting == "channel":
+        return tuple(np.ones(len(r)) for r in rows)
+    recorded = np.zeros(n_outputs)
+    for r, n in zip(rows, lengths, strict=True):
+        np.add.at(recorded, r, n)
+    if np.any(recorded == 0):
+        missing = np.flatnonzero(recorded == 0).tolist()
+        raise ValueError(f"virtual outputs {missing} are recorded by no experiment")
+    n_bar = sum(lengths) / len(lengths)
+    return tuple(np.sqrt(n_bar / recorded[r]) for r in rows)
 
 
 def _sparsity(

@@ -168,13 +168,22 @@ def _experiment(opt, theta, j, u, y, rows, sens):
     return e, (gram, phi_e, loads)
 
 
+def _scales(opt, n_exp: int) -> tuple[np.ndarray | None, ...]:
+    """Per experiment the residual scale of every recorded channel (``None``: all 1)."""
+    scales = tuple(getattr(opt, "residual_scales", ()) or ())
+    return scales if len(scales) == n_exp else (None,) * n_exp
+
+
 def normal_equations(
     opt, theta: np.ndarray, us: list[np.ndarray], ys: list[np.ndarray], rows: list[np.ndarray]
 ) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
     """Cost ``1/2 |r|^2``, gradient ``J^T r``, ``J^T J`` and ``J^T S J`` of the residuals.
 
     The residuals are the output errors of thesis Eq. 2-70 with one ``x0`` per
-    experiment (Algorithm 2's structure), weighted as in :func:`ident.refine_roving`.
+    experiment (Algorithm 2's structure), weighted as in :func:`ident.refine_roving`:
+    ``r_ji(k) = s_ji e_ji(k)`` with ``s_ji`` the
+    :attr:`ident.refine.RefinementOptimum.residual_scales` of channel ``i`` of
+    experiment ``j`` (all 1 when ``opt`` has none).
 
     ``opt`` is a :class:`ident.refine.RefinementOptimum` (its layout; ``theta`` replaces
     its parameters); ``us``, ``ys`` the weighted inputs and recorded outputs of every
@@ -188,25 +197,31 @@ def normal_equations(
     meat = np.zeros((p, p))
     g = np.zeros(p)
     cost = 0.0
+    scales = _scales(opt, len(us))
     for j, (u, y, r) in enumerate(zip(us, ys, rows, strict=True)):
         e, (gram, phi_e, loads) = _experiment(opt, theta, j, u, y, r, True)
-        cost += 0.5 * float(np.sum(e**2))
-        ms = np.mean(e**2, axis=0) if len(e) else np.zeros(e.shape[1])
+        s2 = np.ones(e.shape[1]) if scales[j] is None else np.asarray(scales[j]) ** 2
+        cost += 0.5 * float(np.sum(e**2 @ s2))
+        ms = s2 * np.mean(e**2, axis=0) if len(e) else np.zeros(e.shape[1])
         for ri, m_r in enumerate(loads):
             t = (m_r.T @ gram).T  # Gram M_r, dense (n_s, p)
+            if s2[ri] != 1.0:  # scale the (n_s, p) factor, not the (p, p) block
+                t *= s2[ri]
             block = m_r.T @ t
             h += block
             meat += ms[ri] * block
-            g -= m_r.T @ phi_e[:, ri]
+            g -= s2[ri] * (m_r.T @ phi_e[:, ri])
     return cost, g, 0.5 * (h + h.T), 0.5 * (meat + meat.T)
 
 
 def _cost(opt, theta, us, ys, rows) -> float:
     total = 0.0
+    scales = _scales(opt, len(us))
     with np.errstate(all="ignore"):
         for j, (u, y, r) in enumerate(zip(us, ys, rows, strict=True)):
             e, _ = _experiment(opt, theta, j, u, y, r, False)
-            total += 0.5 * float(np.sum(e**2))
+            s2 = 1.0 if scales[j] is None else np.asarray(scales[j])[None, :] ** 2
+            total += 0.5 * float(np.sum(e**2 * s2))
     return total if np.isfinite(total) else np.inf
 
 

@@ -13,8 +13,10 @@ With ``method="gauss-newton"`` (thesis scale) the refinement keeps ``J^T J`` and
 
 Covariance
 ----------
-The refinement minimises ``1/2 |r|^2`` with the identification's fixed channel weights
-(RMS by default), not with the inverse noise variances, so the covariance of *that*
+The refinement minimises ``1/2 |r|^2`` with fixed channel weights (the identification's,
+RMS by default, times the residual scales of :func:`ident.refine.residual_scales`, so
+that every virtual output weighs the same; the Jacobian and the residuals at the optimum
+carry them), not with the inverse noise variances, so the covariance of *that*
 estimator is the sandwich ``(J^T J)^+ J^T S J (J^T J)^+`` with ``S`` diagonal, the
 residual variance of every row's group (``sigma_c^2``: the residual mean square of one
 channel of one experiment, so experiments may differ in noise, corrected by the degrees

@@ -148,8 +148,9 @@ def test_bad_input_is_named():
 
 def test_the_optimum_holds_the_jacobian_and_residuals_at_the_refined_parameters():
     # What ident.uncertainty needs: theta, dr/dtheta and r at the optimum, in the layout
-    # of RefinementOptimum. Rebuild the weighted residuals from optimum.matrices and
-    # compare with central differences along random directions.
+    # of RefinementOptimum. Rebuild the weighted residuals from optimum.matrices (and
+    # the residual scales of the default weighting, "output": 1/sqrt(J) on the reference
+    # channels) and compare with central differences along random directions.
     from ident import lsim
 
     _, train, valid, model = _setup(seed=3, noise=0.05)
@@ -165,9 +166,13 @@ def test_the_optimum_holds_the_jacobian_and_residuals_at_the_refined_parameters(
         for j, pos in enumerate(model.positions):
             e, rows = by_pos[pos], model.output_rows(pos)
             y = np.hstack([e.y_ref, e.y_rov]) * w[rows]
-            out.append((y - lsim(a, b, c[rows], d[rows], e.u * v, x0[j])).ravel())
+            err = y - lsim(a, b, c[rows], d[rows], e.u * v, x0[j])
+            out.append((err * opt.residual_scales[j][None, :]).ravel())
         return np.concatenate(out)
 
+    assert opt.weighting == "output"
+    for s in opt.residual_scales:  # l0 = 2 reference channels of J = 3 experiments
+        np.testing.assert_allclose(s, [3**-0.5, 3**-0.5, 1.0])
     np.testing.assert_allclose(residuals(opt.theta), opt.residuals, rtol=1e-10, atol=1e-12)
     assert (
         opt.jacobian.shape

@@ -149,6 +149,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "normal equations, memory p^2: thesis-scale models; simulation error only)",
     )
     p.add_argument(
+        "--refine-weighting",
+        choices=["output", "channel"],
+        default="output",
+        help="--refine's weighting: output (default: every reference and roving output "
+        "of the merged model weighs the same, however many experiments recorded it) or "
+        "channel (every recorded channel of every experiment weighs the same, so the "
+        "reference outputs count J times)",
+    )
+    p.add_argument(
         "--uncertainty",
         action="store_true",
         help="with --refine: print the refined model's modes (natural frequency, damping) "
@@ -271,7 +280,12 @@ def run(args: argparse.Namespace) -> int:
         from ident.refine import refine_roving
 
         refinement = refine_roving(
-            model, train, valid, criterion=args.refine_criterion, method=args.refine_method
+            model,
+            train,
+            valid,
+            criterion=args.refine_criterion,
+            method=args.refine_method,
+            weighting=args.refine_weighting,
         )
         print(refinement.summary())
         print()
