@@ -163,6 +163,30 @@ def test_the_reduced_design_plant_keeps_every_block_within_its_bound(plant, cvc)
         cvip_problem(plant, cvc, reduction_rtol=-1.0, **CVIP)
 
 
+@pytest.mark.parametrize("payload_scale", [0.8, 1.0, 1.2])
+def test_every_reduced_model_keeps_its_stated_bound_at_a_tight_rtol(cvc, payload_scale):
+    # uncertainty_from_models reduces each payload variant with its own scaling. At
+    # rtol 1e-4 the nominal h_ys missed its bound (3.2e-5) 10 times at 59 Hz and h_es
+    # its own 3-5 times on every payload: balanced_truncation's Gramian factors, taken in
+    # coordinates that balanced only A, were 13 decades apart.
+    from cvip_sim.control.statespace import peak_gain
+
+    plant = cvip_test_plant(payload_scale, delay=2)
+    full = cvip_problem(plant, cvc, **CVIP)
+    red = cvip_problem(plant, cvc, reduction_rtol=1e-4, **CVIP)
+    bt = red.reduction
+    assert bt.error_bound <= 1e-4 * bt.hankel_singular_values[0]
+    # the measured frequencies: the piston mode (14-18 Hz by payload) and C_vc's 59 Hz
+    f = np.concatenate(
+        [np.linspace(0.0, 500.0, 2001), np.linspace(12.0, 22.0, 401), np.linspace(55, 65, 401)]
+    )
+    s_e, s_y = peak_gain(full.h_es), peak_gain(full.h_ys)
+    s_u = s_e / peak_gain(full.h_eu)
+    for name, scale in (("h_es", s_e), ("h_ys", s_y), ("h_eu", s_e / s_u), ("p_yu", s_y / s_u)):
+        err = np.abs(freqresp(getattr(full, name), f) - freqresp(getattr(red, name), f)).max()
+        assert err <= bt.error_bound * scale, name
+
+
 def test_a_design_on_the_reduced_plant_loses_little(plant, cvc, noise):
     full = nominal_wiener(plant, cvc, options=FeedbackOptions(noise_model=noise), **CVIP)
     red = nominal_wiener(
@@ -195,19 +219,9 @@ def factors(plant, cvc):
     ("name", "right"),
     [
         ("pl_pa", True),
-        pytest.param(
-            "ps_vc",
-            False,
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="5.23e-3 of the peak against 5e-3 since the feedforward's "
-                "epsilon_2 went 8.6e-3 -> 3.2e-3 (3.08e-3 before). Tightening the "
-                "reduction to 1e-4 still leaves 3.3e-3: the per-model reduced h_ys of "
-                "control.problem breaks its own stated bound (2.0e-3 of the peak at "
-                "16 Hz against 7.1e-4 at rtol 1e-4), a defect in the reduction's "
-                "bound, not in the final truncation; open.",
-            ),
-        ),
+        # 5.23e-3 of the peak (bound 5e-3) while balanced_truncation took its Gramian
+        # factors in A-balanced coordinates; 1.3e-4 with their diagonals equalised
+        ("ps_vc", False),
         ("ps_pa_right", True),
         ("ps_pa_left", False),
     ],

@@ -124,6 +124,24 @@ def test_the_cvip_plant_keeps_its_response_in_the_passband():
     assert err <= red.error_bound
 
 
+def test_a_realisation_with_gramians_decades_apart_keeps_the_bound():
+    # P_ps,vc C_vc of the test plant (41 states): with A balanced alone its Gramian
+    # factors had norms 1.8 and 4.8e6, the Hankel singular values from the 24th on were
+    # wrong by up to 10x, and these truncations missed their bound 1.17 and 2.96 times
+    # (0.62 and 0.63 with the Gramians' diagonals equalised first).
+    from test_control_models import cold_plate_noise_model
+
+    from cvip_sim.control.feedforward import shaker_feedforward
+    from cvip_sim.control.statespace import select, series
+
+    plant = cvip_test_plant(delay=2)
+    c_vc = shaker_feedforward(plant, cold_plate_noise_model(), u=["vc_1"], y=["cold_plate_az"])
+    h_ys = series(select(plant, inputs=["vc_1"], outputs=["piezo_1"]), c_vc)
+    for r in (21, 23):
+        red = balanced_truncation(h_ys, r)
+        assert worst_error(h_ys, red.system) <= red.error_bound, r
+
+
 def test_an_unstable_system_or_a_bad_order_is_refused(system):
     unstable = make_ss(np.array([[1.01]]), [[1.0]], [[1.0]], [[0.0]], DT)
     with pytest.raises(ValueError, match="stable"):

@@ -108,10 +108,15 @@ def cvip_problem(
 
     one realisation whose four blocks share the states of ``J``, the plant and
     ``C_vc`` (so the reduced blocks share theirs too, and the IMC controller carries
-    them once). The static scalings make each block's size comparable, so that the
-    bound ``2 sum_{i>r} sigma_i <= rtol sigma_1`` is relative for every block:
+    them once). The static scalings make the sizes of three blocks one:
     ``S_e = max sigma(H_es)``, ``S_y = max sigma(H_ys)`` and ``S_u = S_e / max
-    sigma(H_eu)`` (peak gains on a frequency grid). The reduced blocks are scaled back.
+    sigma(H_eu)`` (peak gains on a frequency grid, which can miss a lightly damped peak:
+    27 % below the piston mode's on the 1.2-payload test plant). The fourth,
+    ``P_ps,pa S_u / S_y``, is then fixed (13.8 on the test plant) and sets ``sigma_1``
+    (7.7), so the bound ``error_bound = 2 sum_{i>r} sigma_i <= rtol sigma_1`` is not
+    ``rtol`` of every block: what holds is that no block's error exceeds ``error_bound``
+    times its scale (``S_e``, ``S_y``, ``S_e / S_u``, ``S_y / S_u``). The reduced blocks
+    are scaled back.
     """
     u, y, z = list(u), list(y), list(z)
     dt = require_discrete(plant, disturbance, names=["plant", "disturbance"])

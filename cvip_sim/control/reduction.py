@@ -20,7 +20,7 @@ import control
 import numpy as np
 from scipy import linalg
 
-from cvip_sim.control.realization import balance_states
+from cvip_sim.control.realization import balance_states, diagonal_scaling
 from cvip_sim.control.statespace import (
     make_ss,
     matrices,
@@ -116,8 +116,25 @@ def hankel_singular_values(sys: control.StateSpace) -> np.ndarray:
     if sys.nstates == 0:
         sampling_time(sys, "hankel_singular_values: sys")
         return np.zeros(0)
-    lc, lo = gramian_factors(balance_states(sys))
+    lc, lo = gramian_factors(_gramian_coordinates(sys))
     return linalg.svd(lo.T @ lc, compute_uv=False)
+
+
+def _gramian_coordinates(sys: control.StateSpace) -> control.StateSpace:
+    """The realisation whose Gramian factors :func:`gramian_factors` can resolve.
+
+    :func:`_psd_factor` keeps a Gramian's eigenvalues only down to rounding of its
+    largest one, so the factors resolve ``sigma_i^2 = lambda_i(P Q)`` only where
+    neither ``P`` nor ``Q`` is small in the direction that carries it. Balancing ``A``
+    alone left the scaled generalised plant of :func:`cvip_sim.control.problem.cvip_problem`
+    (43 states) with ``||lc|| = 1.8`` against ``||lo|| = 4.8e6``: ``P`` and ``Q`` 13 decades
+    apart, the Hankel singular values wrong from the 29th on (the 32nd 86 times too
+    large) and the truncation 12 times its bound at order 30 (``rtol = 1e-4``).
+    :func:`cvip_sim.control.realization.diagonal_scaling` makes the Gramians' diagonals
+    equal by an exact power-of-two scaling (after the same balancing of ``A``); there the
+    factors have norms 5.8 and 5.3 and every order keeps its bound.
+    """
+    return diagonal_scaling(balance_states(sys))
 
 
 def hankel_order(hsv: np.ndarray, rtol: float) -> int:
@@ -201,8 +218,15 @@ def balanced_truncation(
 
         \\| G - G_r \\|_\\infty \\le 2 \\sum_{i > r} \\sigma_i .
 
-    ``A`` is first balanced by an exact power-of-two diagonal scaling so that states in
-    very different units (metres next to volts) do not spoil the Gramians.
+    The states are first rescaled by exact powers of two, balancing ``A`` and then
+    equalising the Gramians' diagonals (:func:`_gramian_coordinates`), so that states in
+    very different units (metres next to volts) do not spoil the Gramian factors: with
+    ``A`` balanced alone the computed truncations of the CVIP generalised plant broke the
+    bound above by up to 5e8 times. The factors come from the Gramians themselves, not
+    from a square-root Lyapunov solver (Hammarling's, which scipy lacks), so they resolve
+    the Hankel singular values only to about ``sqrt(eps) sigma_1``: a bound below that
+    floor is not met (measured on ``P_ps,vc C_vc`` of the test plant: errors of
+    ``3e-9 sigma_1`` at orders whose bound is ``2e-15 sigma_1``).
 
     References
     ----------
@@ -221,7 +245,7 @@ def balanced_truncation(
         if not 0 <= order <= n:
             raise ValueError(f"balanced_truncation: order must be in [0, {n}], got {order}")
     names = {"inputs": list(sys.input_labels), "outputs": list(sys.output_labels)}
-    scaled = balance_states(sys)
+    scaled = _gramian_coordinates(sys) if n else sys
     A, B, C, D = matrices(scaled)
     if n == 0:
         return BalancedReduction(sys, np.zeros(0), 0, 0.0)
