@@ -341,23 +341,50 @@ def _drift_design_reduction_db(truth_and_model, cold_plate_feedforward, min_hz) 
     return 10 * np.log10(passive / h2_norm_squared(loop))
 
 
+def test_the_command_rms_does_not_depend_on_the_design_plants_realisation(
+    truth_and_model, cold_plate_feedforward
+):
+    # The drift-dropped design plant has the true plant's transfer function in the Schur
+    # basis of drop_slow_modes (||B|| ||C|| 1e8 against 7.6e4). Closed on that
+    # realisation, the Stein solve of the effort search's estimate was off: a negative
+    # variance for this IFF loop (0.068 V RMS on the true plant), 84.7 V against
+    # 0.0685 V for the tuned IFF and 76.7 V against 0.084 V for a Wiener design, so the
+    # search raised the effort weight for nothing.
+    from cvip_sim.control.design import _command_rms, sensor_noise_model
+    from cvip_sim.control.iff import leaky_iff
+    from cvip_sim.control.interconnect import closed_loop_poles
+
+    lin, model = truth_and_model
+    _, c_vc = cold_plate_feedforward
+    pts = platform_points()
+    design = identified_plant(
+        _drifting(model), _world_frames(), cold_plate=pts["cold_plate"], poi=pts["poi"]
+    )
+    k = leaky_iff(9.0e4, leak_hz=5.0, dt=float(lin.dt))
+    assert np.max(np.abs(closed_loop_poles(lin, k))) < 1.0
+    noise = sensor_noise_model()
+    want = _command_rms(lin, k, c_vc, noise)
+    assert 0.01 < want < 1.0
+    assert _command_rms(design, k, c_vc, noise) == pytest.approx(want, rel=1e-6)
+
+
 def test_a_wiener_design_with_the_drift_mode_dropped_works_on_the_plant(
     truth_and_model, cold_plate_feedforward
 ):
-    # Measured on the plant of issue 17: 4.31 dB (2.96 with multi-threaded BLAS), against
-    # 5.99 dB for the design on the true model (8.8 before issue 17). The gap is the
-    # effort search: on the drift-dropped design plant it estimates 66.6 V RMS of piezo
-    # command for a controller that needs 0.055 V on the true plant (a slow closed-loop
-    # pole, |z| = 0.99937, driven by the sensor noise) and raises the effort weight
-    # tenfold; open.
+    # Measured on the plant of issue 17: 5.76 dB, against 5.99 dB for the design on the
+    # true model (8.8 before issue 17). It was 4.31 dB (2.96 with multi-threaded BLAS)
+    # while the effort search's command estimate was a Stein solve on the design plant's
+    # own badly conditioned realisation: 66.6 .. 76.7 V RMS for a controller that needs
+    # 0.084 V, so it raised the effort weight tenfold
+    # (test_the_command_rms_does_not_depend_on_the_design_plants_realisation).
     got = _drift_design_reduction_db(truth_and_model, cold_plate_feedforward, MIN_MODE_HZ)
-    assert got > 2.5
+    assert got > 0.8 * 5.99
 
 
 @pytest.mark.xfail(
     strict=True,
     reason="on the plant of issue 17 the drift mode no longer sets the peak gains that "
-    "scale the regularisers: kept, the design gives 5.94 dB (dropped 4.31); before "
+    "scale the regularisers: kept, the design gives 5.96 dB (dropped 5.76); before "
     "issue 17 it did nothing (< 1 dB, and 0.02 dB on two of seven real 12 s campaigns)",
 )
 def test_a_drift_mode_left_in_the_design_plant_spoils_the_wiener_design(

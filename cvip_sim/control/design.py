@@ -220,6 +220,7 @@ def design_controller(
     noise_model: control.StateSpace | None = None,
     reduction_rtol: float | None = DESIGN_RTOL,
     command_limit: float | None = None,
+    memo: dict | None = None,
 ) -> control.StateSpace:
     """Synthesise ``iff``, ``wiener`` or ``cautious`` on a linear model (module docstring).
 
@@ -244,7 +245,7 @@ def design_controller(
         alone leaves the shaker-noise loop unstable at x0.8 (``|z|`` up to 1.459 over
         payload, table and roving mass) and a larger ``rho`` does not help: the
         envs' cautious baseline (:func:`envs.baselines.cautious_wiener`) lowers
-        ``command_limit`` instead (8, 4, 2 V) until the whole range is stable.
+        ``command_limit`` instead (8 V halved down to 1/16 V) until the whole range is stable.
     noise_model : control.StateSpace, optional
         The piezo-sensor noise of the plant the controller will run on
         (:func:`sensor_noise_model`); default that of the default plant and chain (noise
@@ -258,6 +259,14 @@ def design_controller(
         Piezo command (V) the design keeps ``PEAK_FACTOR`` standard deviations of each
         command below; default the runner's clipping bound of the default stacks
         (80 % of 50 V).
+    memo : dict, optional
+        Kept by the caller between calls that differ in ``command_limit`` only (the same
+        objects for every other argument; another argument raises ``ValueError``): the
+        uncertainty factors, the generalised plants and the effort steps' designs, loop
+        checks and command RMS already computed are taken from it. The results are those
+        of calls without it; a budget search (:func:`envs.baselines.cautious_wiener`)
+        then repeats no step. Within one call the generalised plant of each reduction
+        bound is computed once whether or not a memo is given.
 
     Notes
     -----
@@ -303,6 +312,7 @@ def design_controller(
         uncertainty_from_models,
     )
     from cvip_sim.control.interconnect import closed_loop_poles
+    from cvip_sim.control.problem import cvip_problem
     from cvip_sim.control.weighting import band_weighting
 
     z = [f"poi_{c}" for c in OBJECTIVE]
@@ -318,15 +328,52 @@ def design_controller(
         command_limit = min(np.abs(PlatformParams().stacks.voltage_range)) * 0.8
     if not (np.isfinite(command_limit) and command_limit > 0):
         raise ValueError(f"command_limit must be finite and > 0, got {command_limit!r}")
-    unc = {}
+    held = (kind, rho, reduction_rtol, linear_plant, disturbance_model, weighting, noise_model)
+    held += tuple(variants)
+    if memo is not None:
+        first = memo.setdefault("arguments", held)
+        same = len(first) == len(held) and first[:3] == held[:3]
+        if not (same and all(a is b for a, b in zip(first[3:], held[3:], strict=True))):
+            raise ValueError(
+                "memo was filled by a design_controller call with other arguments "
+                "(only command_limit may differ)"
+            )
+    unc = {} if memo is None else memo.setdefault("uncertainty", {})
+    steps = {} if memo is None else memo.setdefault("steps", {})
+    rms = {} if memo is None else memo.setdefault("rms", {})
+    # The generalised plant per reduction bound: the effort weight does not enter it.
+    problems = {} if memo is None else memo.setdefault("problems", {})
+
+    def problem(rtol):
+        if rtol not in problems:
+            problems[rtol] = cvip_problem(
+                linear_plant, disturbance_model, **ports, reduction_rtol=rtol
+            )
+        return problems[rtol]
+
+    def step(rtol, effort):
+        # The design of (rtol, effort) and whether its loop on linear_plant is stable.
+        if (rtol, effort) not in steps:
+            k = design(rtol, effort)
+            poles = closed_loop_poles(linear_plant, k)
+            steps[rtol, effort] = (k, bool(np.max(np.abs(poles), initial=0.0) < 1.0))
+        return steps[rtol, effort]
 
     def design(rtol, effort):
         opts = FeedbackOptions(effort_weight=effort, noise_model=noise, reduction_rtol=rtol)
+        prob = problem(rtol)
         if kind == "wiener":
-            return nominal_wiener(linear_plant, disturbance_model, **ports, options=opts)
+            return nominal_wiener(
+                linear_plant, disturbance_model, **ports, options=opts, problem=prob
+            )
         if rtol not in unc:
             unc[rtol] = uncertainty_from_models(
-                linear_plant, list(variants), disturbance_model, reduction_rtol=rtol, **ports
+                linear_plant,
+                list(variants),
+                disturbance_model,
+                reduction_rtol=rtol,
+                nominal_problem=prob,
+                **ports,
             )
         return cautious_wiener(
             linear_plant,
@@ -335,17 +382,18 @@ def design_controller(
             rho_pa=rho,
             **ports,
             options=opts,
+            problem=prob,
         )
 
     effort = EFFORT_WEIGHT
     for _ in range(EFFORT_STEPS):
         for rtol in _tightening(reduction_rtol):
-            k = design(rtol, effort)
-            if np.max(np.abs(closed_loop_poles(linear_plant, k)), initial=0.0) < 1.0:
+            k, stable = step(rtol, effort)
+            if stable:
                 break
-        ratio = (
-            PEAK_FACTOR * _command_rms(linear_plant, k, disturbance_model, noise) / command_limit
-        )
+        if (rtol, effort) not in rms:
+            rms[rtol, effort] = _command_rms(linear_plant, k, disturbance_model, noise)
+        ratio = PEAK_FACTOR * rms[rtol, effort] / command_limit
         if ratio <= 1.0:
             break
         effort *= max(ratio, 3.0)
@@ -441,8 +489,22 @@ def load_design_plant(path: str | Path, params=None) -> control.StateSpace:
 
 
 def _command_rms(linear_plant, controller, disturbance_model, noise) -> float:
-    """Largest piezo-command RMS of the loop on ``linear_plant`` under ``C_vc s`` and noise."""
+    """Largest piezo-command RMS of the loop on ``linear_plant`` under ``C_vc s`` and noise.
+
+    The loop is closed on a balanced realisation of the blocks it uses (``C_vc``'s and the
+    controller's inputs to the sensors): the variance does not depend on the realisation,
+    but the Stein solve's accuracy does. The drift-dropped identified design plant
+    (``test_a_wiener_design_with_the_drift_mode_dropped_works_on_the_plant``) comes in
+    the Schur basis of :func:`cvip_sim.control.reduction.drop_slow_modes` with
+    ``||B|| ||C|| = 1e8`` (7.6e4 for the true plant, same transfer function); closed on
+    that, the loop matrix kept entries of 1.3e6 under any diagonal scaling, the Gramian's
+    residual was 2.7 % of it, and the estimate 76.7 V instead of the 0.084 V an impulse
+    response gives (and this function gives on the true plant, either way). Balanced, the
+    residual is 4.5e-14 and the answer 0.084 V; the truncation drops only states whose
+    Hankel singular values are at rounding level.
+    """
     from cvip_sim.control.interconnect import close_loop
+    from cvip_sim.control.reduction import balanced_truncation
     from cvip_sim.control.statespace import (
         block_diag,
         gain,
@@ -452,13 +514,19 @@ def _command_rms(linear_plant, controller, disturbance_model, noise) -> float:
         stein,
     )
 
+    d_in = list(disturbance_model.output_labels)
+    linear_plant = select(
+        linear_plant,
+        inputs=[*d_in, *controller.output_labels],
+        outputs=list(controller.input_labels),
+    )
+    linear_plant = balanced_truncation(linear_plant, linear_plant.nstates).system
     outs = list(linear_plant.output_labels)
     pick = np.array([[1.0 if o == y else 0.0 for y in noise.output_labels] for o in outs])
     into_y = series(gain(pick, linear_plant.dt, outputs=outs), noise)
     n_in = [f"noise:{nm}" for nm in noise.input_labels]
     aug = hstack(linear_plant, into_y, inputs=[*linear_plant.input_labels, *n_in])
     loop = close_loop(aug, controller)
-    d_in = list(disturbance_model.output_labels)
     cmds = [f"{nm}:cmd" for nm in controller.output_labels]
     driven = series(
         select(loop, inputs=[*d_in, *n_in], outputs=cmds),

@@ -50,7 +50,7 @@ from dataclasses import dataclass
 import control
 import numpy as np
 
-from cvip_sim.control.problem import cvip_problem
+from cvip_sim.control.problem import CvipProblem, cvip_problem
 from cvip_sim.control.reduction import BalancedReduction, balanced_truncation
 from cvip_sim.control.statespace import (
     gain,
@@ -156,6 +156,7 @@ def uncertainty_from_models(
     z: Sequence[str],
     weighting: control.StateSpace | None = None,
     reduction_rtol: float | None = None,
+    nominal_problem: CvipProblem | None = None,
 ) -> Uncertainty:
     """Uncertainty factors from a set of plausible plants (e.g. payload mass +-x %).
 
@@ -170,6 +171,9 @@ def uncertainty_from_models(
         As for :func:`cvip_problem`; with ``reduction_rtol`` every model is reduced
         (with its own scaling) before the differences are taken, and each stacked factor
         is truncated again with the same relative bound.
+    nominal_problem : CvipProblem, optional
+        ``cvip_problem`` of ``nominal`` with these arguments, if the caller has it
+        (:func:`cvip_sim.control.design.design_controller` keeps one per bound).
 
     Returns
     -------
@@ -185,7 +189,9 @@ def uncertainty_from_models(
     if len(variants) == 0:
         raise ValueError("uncertainty_from_models: variants is empty")
     opts = {"u": u, "y": y, "z": z, "reduction_rtol": reduction_rtol}
-    base = cvip_problem(nominal, disturbance, weighting=weighting, **opts)
+    base = nominal_problem
+    if base is None:
+        base = cvip_problem(nominal, disturbance, weighting=weighting, **opts)
     probs = [cvip_problem(v, disturbance, weighting=base.weighting, **opts) for v in variants]
     k = len(probs)
     scale = 1.0 / np.sqrt(k)
@@ -259,6 +265,7 @@ def augmented_problem(
     rho_pa: float = 0.0,
     rho_ps: float = 0.0,
     options: FeedbackOptions | None = None,
+    problem: CvipProblem | None = None,
 ) -> AugmentedProblem:
     """Stack the blocks of Eq. 3-19 (parameters as :func:`cautious_wiener`)."""
     u, y, z = list(u), list(y), list(z)
@@ -281,14 +288,18 @@ def augmented_problem(
     noise_block = None
     if options.noise_model is not None:
         noise_block = _noise_block(options.noise_model, y, float(plant.dt))
-    prob = cvip_problem(
-        plant,
-        disturbance,
-        u=u,
-        y=y,
-        z=z,
-        weighting=weighting,
-        reduction_rtol=options.reduction_rtol,
+    prob = (
+        problem
+        if problem is not None
+        else cvip_problem(
+            plant,
+            disturbance,
+            u=u,
+            y=y,
+            z=z,
+            weighting=weighting,
+            reduction_rtol=options.reduction_rtol,
+        )
     )
     dt = float(plant.dt)
     m, l = len(u), len(y)
@@ -367,6 +378,7 @@ def cautious_wiener(
     rho_pa: float = 0.0,
     rho_ps: float = 0.0,
     options: FeedbackOptions | None = None,
+    problem: CvipProblem | None = None,
 ) -> control.StateSpace:
     """Cautious Wiener filter via IMC (thesis Eqs. 3-11/3-16, and 3-19 with ``rho``).
 
@@ -384,6 +396,11 @@ def cautious_wiener(
     options : FeedbackOptions, optional
         Effort weight, sensor-noise regularisation, the sensor noise model and the
         reduction bound; default ``FeedbackOptions()``.
+    problem : CvipProblem, optional
+        ``cvip_problem(plant, disturbance, u=u, y=y, z=z, weighting=weighting,
+        reduction_rtol=options.reduction_rtol)``, if the caller has it: it does not depend
+        on the effort weight, so an effort search computes it once
+        (:func:`cvip_sim.control.design.design_controller`).
 
     Returns
     -------
@@ -410,6 +427,7 @@ def cautious_wiener(
         rho_pa=rho_pa,
         rho_ps=rho_ps,
         options=options,
+        problem=problem,
     )
     w = causal_wiener(prob.h_es, prob.h_eu, prob.h_ys)
     p_yu = prob.p_yu
@@ -431,6 +449,7 @@ def nominal_wiener(
     z: Sequence[str],
     weighting: control.StateSpace | None = None,
     options: FeedbackOptions | None = None,
+    problem: CvipProblem | None = None,
 ) -> control.StateSpace:
     """Nominal Wiener filter with IMC conversion, thesis Eqs. 3-3 .. 3-9.
 
@@ -440,4 +459,6 @@ def nominal_wiener(
     the regularised cost ``E[|e|^2 + eps_u^2 |u|^2]`` with sensor noise of level
     ``eps_y``.
     """
-    return cautious_wiener(plant, disturbance, u=u, y=y, z=z, weighting=weighting, options=options)
+    return cautious_wiener(
+        plant, disturbance, u=u, y=y, z=z, weighting=weighting, options=options, problem=problem
+    )
