@@ -35,6 +35,15 @@ for the process (:func:`functools.lru_cache`, 16 entries): a Wiener design takes
 the recipe, the source of the design code (``cvip_sim/control``, ``cvip_sim/sim`` and this
 module) and the numpy/scipy/control versions, so a changed recipe or library never
 serves a stale design.
+
+Nothing is computed twice in a process: the linear models of plants built by
+``Plant(...)`` are memoised per content (:func:`_linear`: the compiled model, the
+parameters, the roving mount and the chain; 256 entries), shared by the designs, the
+stability grid and :func:`loop_spectral_radius`, whose radii are memoised per plant and
+controller content; the cautious budget search shares one
+:func:`~cvip_sim.control.design.design_controller` memo across its budgets (the
+uncertainty factors and the effort steps a smaller budget repeats), and a budget whose
+controller equals an earlier one's is not checked on the grid again.
 """
 
 from __future__ import annotations
@@ -66,13 +75,18 @@ BASELINES: dict[str, str] = {"iff": "iff", "wiener": "wiener", "cautious_wiener"
 CAUTIOUS_PAYLOADS: tuple[float, float] = (0.8, 1.2)
 #: Piezo command budgets (V, ``design_controller(command_limit=...)``) the cautious design
 #: tries in turn until its loop is stable on every plant of :func:`_stability_grid`. A
-#: smaller budget raises the control-effort weight (``design_controller``'s effort
-#: search), which lowers ``||W||`` where the model is uncertain: the small-gain condition
-#: of thesis Eq. 3-17. Measured on the shaker-noise task: at the default budget (32 V)
-#: the ``rho_pa = 1`` loop has ``|z| = 1.043`` at payload x0.8 (raising ``rho_pa`` to 10
-#: made it worse, 1.180; wider variants x0.7/x1.3 worse still, 1.357; ``rho_pa = 0``
-#: 1.027), at 8 V it is stable on the whole grid (0.99937).
-CAUTIOUS_COMMAND_BUDGETS: tuple[float, ...] = (8.0, 4.0, 2.0)
+#: budget below the design's peak command (``PEAK_FACTOR`` times its RMS) raises the
+#: control-effort weight (``design_controller``'s effort search), which lowers ``||W||``
+#: where the model is uncertain: the small-gain condition of thesis Eq. 3-17. Halving
+#: from 8 V down to 1/16 V: the cautious commands are small (RMS 42 mV on the cold-plate
+#: task), so only the budgets below a few hundred mV bind there. Measured (seed-free,
+#: the physics of this writing): shaker noise stable at 8 V (command RMS 0.45 V after
+#: two effort steps); ideal sensors at 4 V (RMS 0.12 V); cold plate at 0.25 V (8 .. 0.5 V
+#: all stop at the first design, RMS 42 mV, |z| 1.000111 at payload x1.2 on the loose
+#: table; 0.25 V: RMS 17 mV). The list
+#: went down to 2 V only while the command estimate of ``design_controller`` was wrong
+#: by orders of magnitude on some realisations (fixed with it).
+CAUTIOUS_COMMAND_BUDGETS: tuple[float, ...] = (8.0, 4.0, 2.0, 1.0, 0.5, 0.25, 0.125, 0.0625)
 #: Payload factors of the stability check of the cautious design (the randomised range
 #: 0.8 .. 1.2 in steps of 0.05).
 STABILITY_PAYLOADS: tuple[float, ...] = tuple(round(0.8 + 0.05 * i, 2) for i in range(9))
@@ -104,6 +118,80 @@ class _DesignKey:
         return isinstance(other, _DesignKey) and other._digest == self._digest
 
 
+def _plant_digest(plant) -> str | None:
+    """sha256 of what :func:`cvip_sim.sim.linearize.linearize` reads from ``plant``.
+
+    The compiled model (MJB bytes: masses, the roving body, the table), the parameters
+    (sensor channels), the roving mount, the chain and the control rate; the equilibrium
+    is a function of the model for a plant built by ``Plant(...)``. ``None`` for a plant
+    of ``Plant.from_model`` (``table`` None), whose equilibrium may be given.
+    """
+    import mujoco
+
+    if getattr(plant, "table", None) is None:
+        return None
+    buf = np.empty(mujoco.mj_sizeModel(plant.model), np.uint8)
+    mujoco.mj_saveModel(plant.model, None, buf)
+    h = hashlib.sha256(buf.tobytes())
+    parts = (plant.params, plant.table, plant.roving_position, plant.chain)
+    h.update(repr((parts, float(plant.control_rate))).encode())
+    return h.hexdigest()
+
+
+def _system_digest(sys: control.StateSpace) -> str:
+    """sha256 of a state-space system's matrices, ports and sample time."""
+    h = hashlib.sha256(repr((sys.input_labels, sys.output_labels, sys.dt)).encode())
+    for m in (sys.A, sys.B, sys.C, sys.D):
+        m = np.ascontiguousarray(m, dtype=float)
+        h.update(repr(m.shape).encode())
+        h.update(m.tobytes())
+    return h.hexdigest()
+
+
+class _Keyed:
+    """A hashable handle on an object by a content digest (``lru_cache`` keys on it).
+
+    The memoised function drops ``obj`` once it has computed from it (:meth:`take`), so a
+    cache entry keeps its result, not the plant or the controller it came from.
+    """
+
+    def __init__(self, obj, digest: str) -> None:
+        self.obj = obj
+        self._digest = digest
+
+    def __hash__(self) -> int:
+        return hash(self._digest)
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, _Keyed) and other._digest == self._digest
+
+    def take(self):
+        """The object, released from the handle (which stays a valid key)."""
+        obj, self.obj = self.obj, None
+        return obj
+
+
+@lru_cache(maxsize=256)
+def _linear_memo(key: _Keyed) -> control.StateSpace:
+    from cvip_sim.control.design import linear_outputs
+    from cvip_sim.sim.linearize import linearize
+
+    return linearize(key.take(), outputs=linear_outputs())
+
+
+def _linear(plant) -> control.StateSpace:
+    """``linearize(plant, outputs=linear_outputs())``, memoised per plant content
+    (:func:`_plant_digest`; a ``Plant.from_model`` plant is linearised every time).
+    Callers must not modify the returned system."""
+    digest = _plant_digest(plant)
+    if digest is None:
+        from cvip_sim.control.design import linear_outputs
+        from cvip_sim.sim.linearize import linearize
+
+        return linearize(plant, outputs=linear_outputs())
+    return _linear_memo(_Keyed(plant, digest))
+
+
 def _nominal_plant(env: Any):
     """The plant a baseline is designed for (module docstring): never an episode variant."""
     core = getattr(env.unwrapped, "core", None)
@@ -133,18 +221,12 @@ def _disturbance_model(shaping: tuple[np.ndarray, ...], dt: float) -> control.St
 
 @lru_cache(maxsize=16)
 def _design(kind: str, key: _DesignKey) -> control.StateSpace:
-    from cvip_sim.control.design import (
-        design_controller,
-        linear_outputs,
-        payload_variant,
-        sensor_noise_model,
-    )
+    from cvip_sim.control.design import design_controller, payload_variant, sensor_noise_model
     from cvip_sim.control.interconnect import closed_loop_poles
-    from cvip_sim.sim.linearize import linearize
     from cvip_sim.sim.plant import Plant
 
     plant = key.plant
-    lin = linearize(plant, outputs=linear_outputs())
+    lin = _linear(plant)
     if kind == "iff":
         return design_controller("iff", lin)
     variants = []
@@ -161,18 +243,33 @@ def _design(kind: str, key: _DesignKey) -> control.StateSpace:
                 roving_position=plant.roving_position,
                 chain=plant.chain,
             )
-            variants.append(linearize(varied, outputs=linear_outputs()))
+            variants.append(_linear(varied))
     disturbance = _disturbance_model(key.shaping, float(lin.dt))
     noise = sensor_noise_model(plant)
     if kind == "wiener":
         return design_controller(kind, lin, disturbance, noise_model=noise)
     radii = []
     grid = _stability_grid(plant)
+    # One memo for every budget: the uncertainty factors do not depend on the budget, and
+    # a smaller budget walks the same effort steps first (design_controller's memo).
+    memo: dict = {}
+    checked: dict[str, float] = {}
     for budget in CAUTIOUS_COMMAND_BUDGETS:
         k = design_controller(
-            kind, lin, disturbance, variants=variants, noise_model=noise, command_limit=budget
+            kind,
+            lin,
+            disturbance,
+            variants=variants,
+            noise_model=noise,
+            command_limit=budget,
+            memo=memo,
         )
-        radius = max(float(np.max(np.abs(closed_loop_poles(g, k)), initial=0.0)) for g in grid)
+        digest = _system_digest(k)
+        if digest not in checked:  # a budget whose search stopped at the same design
+            checked[digest] = max(
+                float(np.max(np.abs(closed_loop_poles(g, k)), initial=0.0)) for g in grid
+            )
+        radius = checked[digest]
         radii.append(radius)
         if radius < 1.0:
             return k
@@ -190,8 +287,6 @@ def _stability_grid(plant) -> list[control.StateSpace]:
     the roving-mass range of :class:`envs.randomisation.Randomisation` (its defaults, at
     its mount): the corners and the payload axis of what a randomised task draws.
     """
-    from cvip_sim.control.design import linear_outputs
-    from cvip_sim.sim.linearize import linearize
     from envs.randomisation import (
         VARIANT_TABLES,
         PlantVariant,
@@ -201,10 +296,7 @@ def _stability_grid(plant) -> list[control.StateSpace]:
 
     r = Randomisation()
     return [
-        linearize(
-            build_variant_plant(plant, PlantVariant(s, m, t), r.roving_position),
-            outputs=linear_outputs(),
-        )
+        _linear(build_variant_plant(plant, PlantVariant(s, m, t), r.roving_position))
         for s in STABILITY_PAYLOADS
         for t in VARIANT_TABLES
         for m in r.roving_mass
@@ -308,14 +400,27 @@ def loop_spectral_radius(plant: Any, controller: control.StateSpace) -> float:
     ``plant`` is a :class:`cvip_sim.sim.plant.Plant` (an episode's variant, say); it is
     linearised with its signal chain (:func:`cvip_sim.sim.linearize.linearize`) and the
     loop ``u_pa = C y_ps`` closed (:func:`cvip_sim.control.interconnect.closed_loop_poles`).
-    A value ``>= 1`` means the loop diverges (or does not decay) on that plant.
+    A value ``>= 1`` means the loop diverges (or does not decay) on that plant. Memoised
+    per plant and controller content (module docstring): the leaderboard asks for the
+    same plant variant with every controller and on every task that draws it.
     """
-    from cvip_sim.control.design import linear_outputs
-    from cvip_sim.control.interconnect import closed_loop_poles
-    from cvip_sim.sim.linearize import linearize
+    digest = _plant_digest(plant)
+    if digest is None:
+        return _radius(_linear(plant), controller)
+    key = f"{digest} {_system_digest(controller)}"
+    return _radius_memo(_Keyed((plant, controller), key))
 
-    lin = linearize(plant, outputs=linear_outputs())
+
+def _radius(lin: control.StateSpace, controller: control.StateSpace) -> float:
+    from cvip_sim.control.interconnect import closed_loop_poles
+
     return float(np.max(np.abs(closed_loop_poles(lin, controller)), initial=0.0))
+
+
+@lru_cache(maxsize=1024)
+def _radius_memo(key: _Keyed) -> float:
+    plant, controller = key.take()
+    return _radius(_linear(plant), controller)
 
 
 class BaselinePolicy(StateSpacePolicy):
@@ -377,10 +482,8 @@ def cautious_wiener(
     plant, its uncertainty from payload mass x0.8 and x1.2 (:data:`CAUTIOUS_PAYLOADS`),
     verified stable on the randomised plant range (module docstring).
 
-    Measured on ``cvip/Isolation-v1``'s shaker noise: at the default command budget the
-    loop is stable at payload x0.85 .. x1.2 (spectral radius 0.99937) but not at x0.8
-    (1.043 at the physics defaults of this writing; it diverges in the env); at the 8 V
-    budget it is stable on the whole grid (0.99937). Ideal sensors need a smaller budget
-    (8 V: 1.025 at x0.8).
+    The command budget that made it stable on each task is listed at
+    :data:`CAUTIOUS_COMMAND_BUDGETS` (8 V shaker noise, 4 V ideal sensors, 0.25 V cold
+    plate).
     """
     return BaselinePolicy(design_for(env, "cautious", cache_dir=cache_dir), env, "cautious_wiener")

@@ -8,7 +8,7 @@ Examples
 --------
 ::
 
-    cvip-sim env-bench                          # every v1 task, 3 seeds, 1 s episodes
+    cvip-sim env-bench                          # every v1 task, 3 seeds, 0.5 s episodes
     cvip-sim env-bench --tasks cvip/Isolation-v1 --seeds 0 1 2 3 4 --duration 2
     cvip-sim env-bench --json board.json        # the table, and every episode as JSON
     cvip-sim env-bench --json -                 # JSON on stdout instead of the table

@@ -163,8 +163,9 @@ class Leaderboard:
     duration : float
         Episode length, s.
     episodes : tuple of EpisodeScore
-    design_seconds, episode_seconds : float
-        Wall time spent designing the baselines and running the episodes.
+    design_seconds, episode_seconds, radius_seconds : float
+        Wall time spent designing the baselines, running the episodes, and linearising
+        the episodes' plants for the loop radius (not part of ``episode_seconds``).
     """
 
     tasks: tuple[str, ...]
@@ -174,6 +175,7 @@ class Leaderboard:
     episodes: tuple[EpisodeScore, ...]
     design_seconds: float
     episode_seconds: float
+    radius_seconds: float = 0.0
 
     def cell(self, task: str, controller: str) -> Cell:
         """The cell of ``task`` x ``controller`` (KeyError naming them if absent)."""
@@ -204,6 +206,7 @@ class Leaderboard:
             "duration": self.duration,
             "design_seconds": self.design_seconds,
             "episode_seconds": self.episode_seconds,
+            "radius_seconds": self.radius_seconds,
             "cells": [asdict(self.cell(t, c)) for t in self.tasks for c in self.controllers],
             "episodes": [{**asdict(e), "unstable": e.unstable} for e in self.episodes],
         }
@@ -296,8 +299,7 @@ def run_leaderboard(
     say = progress or (lambda _line: None)
     steps = max(1, round(duration * 1000))
     episodes: list[EpisodeScore] = []
-    design_s = episode_s = 0.0
-    radii: dict[tuple, float] = {}
+    design_s = episode_s = radius_s = 0.0
     rows: list[str] = []
     for task in tasks:
         env = gym.make(task, duration=steps / 1000, max_episode_steps=steps)
@@ -317,7 +319,7 @@ def run_leaderboard(
                 (f"{task} x{p:g}", {"payload_scale": p, "roving_mass": 0.0, "table": "tightened"})
                 for p in extremes
             ]
-        t0 = time.perf_counter()
+        t0, r0 = time.perf_counter(), radius_s
         for row, options in setups:
             rows.append(row)
             for name, policy in policies.items():
@@ -326,12 +328,13 @@ def run_leaderboard(
                     variant = getattr(env.unwrapped, "variant", None)
                     radius = math.nan
                     if policy is not None:
-                        key = (task, name, variant)
-                        if key not in radii:
-                            radii[key] = baselines.loop_spectral_radius(
-                                env.unwrapped.plant, policy.controller
-                            )
-                        radius = radii[key]
+                        # Memoised per plant and controller content: a variant is
+                        # linearised once for every controller and task that meets it.
+                        t1 = time.perf_counter()
+                        radius = baselines.loop_spectral_radius(
+                            env.unwrapped.plant, policy.controller
+                        )
+                        radius_s += time.perf_counter() - t1
                     episodes.append(
                         EpisodeScore(
                             row,
@@ -345,12 +348,22 @@ def run_leaderboard(
                             None if variant is None else variant.as_dict(),
                         )
                     )
-        dt = time.perf_counter() - t0
+        dt = time.perf_counter() - t0 - (radius_s - r0)
         episode_s += dt
-        say(f"{task}: {len(setups) * len(policies) * len(seeds)} episodes in {dt:.1f} s")
+        say(
+            f"{task}: {len(setups) * len(policies) * len(seeds)} episodes in {dt:.1f} s, "
+            f"loop radii {radius_s - r0:.1f} s"
+        )
         env.close()
     return Leaderboard(
-        tuple(rows), controllers, seeds, steps / 1000, tuple(episodes), design_s, episode_s
+        tuple(rows),
+        controllers,
+        seeds,
+        steps / 1000,
+        tuple(episodes),
+        design_s,
+        episode_s,
+        radius_s,
     )
 
 
@@ -398,5 +411,8 @@ def render_text(board: Leaderboard) -> str:
         "unstable = terminated by the env, controller state overflowed, or a linear-loop "
         "pole |z| >= 1 on the episode's plant"
     )
-    lines.append(f"design {board.design_seconds:.1f} s, episodes {board.episode_seconds:.1f} s")
+    lines.append(
+        f"design {board.design_seconds:.1f} s, episodes {board.episode_seconds:.1f} s, "
+        f"loop radii {board.radius_seconds:.1f} s"
+    )
     return "\n".join(lines)

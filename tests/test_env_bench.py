@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 
 import control
 import gymnasium as gym
@@ -169,3 +170,30 @@ def test_command_input_error_is_one_line(capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("cvip-sim env-bench: error: tasks must be")
+
+
+def test_each_plant_variant_is_linearised_once_for_every_task_and_controller(monkeypatch):
+    # The x0.8 row of two randomised tasks is one plant, met by IFF on both; so is each
+    # seed's draw when both tasks draw it. Linearised once each (and the design plant).
+    import cvip_sim.sim.linearize as lz
+
+    other = "cvip/IsolationFeedforwardRandomised-v1"
+    for t in (RANDOMISED, other):  # build (and calibrate) the tasks before counting
+        gym.make(t, duration=0.01, max_episode_steps=10).close()
+    baselines._linear_memo.cache_clear()
+    baselines._radius_memo.cache_clear()
+    baselines._design.cache_clear()
+    calls = []
+    real = lz.linearize
+
+    def counted(plant, **kw):
+        # Only the baselines' linearisations (the env's construction makes its own).
+        calls.append(sys._getframe(1).f_globals["__name__"])
+        return real(plant, **kw)
+
+    monkeypatch.setattr(lz, "linearize", counted)
+    b = run_leaderboard([RANDOMISED, other], ("zero", "iff"), (0,), duration=0.01, extremes=(0.8,))
+    met = [e for e in b.episodes if e.controller == "iff"]
+    distinct = {tuple(sorted(e.variant.items())) for e in met}
+    assert len(met) == 4 and len(distinct) < len(met)
+    assert calls.count("envs.baselines") == 1 + len(distinct)

@@ -104,6 +104,21 @@ def test_cautious_wiener_loop_is_stable_at_the_corners_of_the_randomisation(
     assert baselines.loop_spectral_radius(plant, policy.controller) < 1.0
 
 
+@pytest.mark.slow
+def test_cautious_wiener_holds_the_cold_plate_range_where_the_command_budget_binds_late():
+    # The cold-plate cautious design commands only ~42 mV RMS, so budgets of 8 .. 0.5 V
+    # all stop at its first design, whose loop has |z| = 1.000111 at payload x1.2 on the
+    # loose table: `cvip-sim env-bench` raised RuntimeError before printing a table when
+    # the budget list ended at 2 V. The 0.25 V budget (RMS 17 mV) holds the whole grid.
+    from envs.randomisation import PlantVariant, build_variant_plant
+
+    env = make("cvip/IsolationColdPlateRandomised-v1")
+    policy = baselines.cautious_wiener(env)
+    for payload in (1.1, 1.15, 1.2):
+        plant = build_variant_plant(env.unwrapped._nominal, PlantVariant(payload, 0.0, "loose"), 9)
+        assert baselines.loop_spectral_radius(plant, policy.controller) < 1.0, payload
+
+
 def test_design_is_for_the_nominal_plant_and_memoised(nominal):
     env, _ = nominal
     randomised = make("cvip/IsolationRandomised-v1")
@@ -168,3 +183,111 @@ def test_design_cache_on_disk_round_trips(tmp_path):
     other = make("cvip/Isolation-v1", duration=0.1, plant=loose)
     baselines.design_for(other, "iff", cache_dir=tmp_path)
     assert len(list(tmp_path.glob("iff-*.npz"))) == 2 and path.exists()
+
+
+def _count_linearize(monkeypatch):
+    """Count calls of cvip_sim.sim.linearize.linearize (looked up at call time)."""
+    import cvip_sim.sim.linearize as lz
+
+    calls = []
+    real = lz.linearize
+
+    def counted(plant, **kw):
+        calls.append(plant)
+        return real(plant, **kw)
+
+    monkeypatch.setattr(lz, "linearize", counted)
+    return calls
+
+
+def test_linear_models_are_memoised_per_plant_content(monkeypatch):
+    from cvip_sim.sim.plant import Plant
+
+    nominal = make("cvip/Isolation-v1", duration=0.1).unwrapped.plant
+    baselines._linear_memo.cache_clear()
+    calls = _count_linearize(monkeypatch)
+    twin = Plant(nominal.params, table=nominal.table, chain=nominal.chain)  # another object
+    first = baselines._linear(nominal)
+    assert baselines._linear(twin) is first and len(calls) == 1
+    loose = Plant(nominal.params, table="loose", chain=nominal.chain)
+    assert baselines._linear(loose) is not first and len(calls) == 2
+    # A Plant.from_model plant (its equilibrium may be given): linearised every time.
+    edited = Plant.from_model(nominal.model, nominal.params, chain=nominal.chain)
+    baselines._linear(edited)
+    baselines._linear(edited)
+    assert len(calls) == 4
+    # The memo's key lets go of the plant once the model is computed.
+    key = baselines._Keyed(loose, baselines._plant_digest(loose))
+    baselines._linear_memo.cache_clear()
+    baselines._linear_memo(key)
+    assert key.obj is None
+
+
+def test_loop_radius_is_memoised_per_plant_and_controller_content(monkeypatch):
+    import control
+
+    import cvip_sim.control.interconnect as ic
+    from envs.randomisation import PlantVariant, build_variant_plant
+
+    nominal = make("cvip/Isolation-v1", duration=0.1).unwrapped.plant
+    baselines._linear_memo.cache_clear()
+    baselines._radius_memo.cache_clear()
+    calls = _count_linearize(monkeypatch)
+    loops = []
+    real = ic.closed_loop_poles
+    monkeypatch.setattr(ic, "closed_loop_poles", lambda g, k: loops.append(k) or real(g, k))
+    variant = PlantVariant(0.9, 0.05, "loose")
+    ports = dict(inputs=[f"piezo_{i}" for i in (1, 2, 3)], outputs=[f"pz_{i}" for i in (1, 2, 3)])
+    k = control.ss([], [], [], -0.1 * np.eye(3), 1e-3, **ports)
+    same_k = control.ss([], [], [], -0.1 * np.eye(3), 1e-3, **ports)
+    other_k = control.ss([], [], [], -0.2 * np.eye(3), 1e-3, **ports)
+    # The same variant built twice (two episodes, two tasks), the same controller twice.
+    a = build_variant_plant(nominal, variant, 9)
+    b = build_variant_plant(nominal, variant, 9)
+    r = baselines.loop_spectral_radius(a, k)
+    assert baselines.loop_spectral_radius(b, same_k) == r
+    assert (len(calls), len(loops)) == (1, 1)
+    # Another controller on the same plant: a new loop, no new linearisation.
+    baselines.loop_spectral_radius(b, other_k)
+    assert (len(calls), len(loops)) == (1, 2)
+    # Another roving mass is another plant (the mass is in the compiled model only).
+    baselines.loop_spectral_radius(
+        build_variant_plant(nominal, PlantVariant(0.9, 0.0, "loose"), 9), k
+    )
+    assert (len(calls), len(loops)) == (2, 3)
+
+
+def test_cautious_budget_search_shares_one_memo_and_checks_a_design_once(monkeypatch):
+    import control
+
+    import cvip_sim.control.design as cd
+    import cvip_sim.control.interconnect as ic
+
+    env = make("cvip/Isolation-v1", duration=0.1)
+    plant = baselines._nominal_plant(env)
+    shaping = env.unwrapped.core.disturbance.shaping(plant.control_rate)
+    key = baselines._DesignKey(plant, tuple(np.asarray(m, float) for m in shaping))
+    ports = dict(inputs=[f"piezo_{i}" for i in (1, 2, 3)], outputs=[f"pz_{i}" for i in (1, 2, 3)])
+    # Budgets 8 and 4 stop at the same design (unstable on the grid), 2 V at another.
+    gains = {8.0: 1.0, 4.0: 1.0, 2.0: 0.5}
+    memos = []
+
+    def fake_design(kind, lin, dist, *, variants, noise_model, command_limit, memo):
+        assert kind == "cautious" and len(variants) == 2
+        memos.append(memo)
+        return control.ss([], [], [], gains[command_limit] * np.eye(3), 1e-3, **ports)
+
+    checks = []
+
+    def fake_poles(g, k):
+        checks.append(k)
+        return np.array([1.01 if k.D[0, 0] == 1.0 else 0.99])
+
+    monkeypatch.setattr(cd, "design_controller", fake_design)
+    monkeypatch.setattr(ic, "closed_loop_poles", fake_poles)
+    monkeypatch.setattr(baselines, "_stability_grid", lambda plant: ["g1", "g2", "g3"])
+    k = baselines._design.__wrapped__("cautious", key)
+    assert k.D[0, 0] == 0.5
+    assert len(memos) == 3 and isinstance(memos[0], dict)
+    assert all(m is memos[0] for m in memos)
+    assert len(checks) == 2 * 3  # two distinct designs on three grid plants, not three
