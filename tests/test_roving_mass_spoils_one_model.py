@@ -1,0 +1,59 @@
+"""The roving triad changes the plant between experiments the way thesis Table 2-2 says.
+
+Table 2-2 (all 13 piezo experiments, one reference-only model) loses reference x/y
+(65-94 %) where the single-experiment fit of Table 2-1 has 99 %: the triad's mass moves
+the "couple of severe shaker table modes near 225 Hz" from one experiment to the next.
+With the same input in every experiment the all-experiment least-squares model tends to
+the mean of the experiments' responses, so the part of each position's piezo -> acc_1
+response outside that mean bounds the VAF the one model can reach (measured: the
+identified Table 2-2 x/y track "single-fit VAF minus this share" within ~1.5 points).
+"""
+
+import numpy as np
+import pytest
+from control import freqresp
+
+from cvip_sim.sim.linearize import linearize
+from cvip_sim.sim.plant import Plant
+
+POSITIONS = tuple(range(2, 15))  # the 13 piezo experiments of Table 2-2
+OUTPUTS = ["acc_1_x", "acc_1_y"]
+FREQS = np.arange(3.0, 500.0, 0.5)
+
+
+def _responses(roving_mass):
+    out = []
+    for p in POSITIONS:
+        lin = linearize(Plant(roving_position=p, roving_mass=roving_mass), outputs=OUTPUTS)
+        h = freqresp(lin[:, 3:6], 2 * np.pi * FREQS).frdata  # pz_1..3 -> acc_1_x/y
+        out.append(h)
+    return np.array(out)  # (positions, outputs, inputs, freqs)
+
+
+def _share_outside_the_mean(h):
+    """Per position and output: ||H_p - mean_p H||^2 / ||H_p||^2 over inputs and band."""
+    dev = h - h.mean(axis=0)
+    return np.sum(np.abs(dev) ** 2, axis=(2, 3)) / np.sum(np.abs(h) ** 2, axis=(2, 3))
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(
+    strict=True,
+    reason="issue 17, Table 2-2: measured 0.8-1.0 % outside the mean at every position "
+    "(the identified all-experiment x/y 98-99 %, thesis 65-94 %). A table-mounted triad "
+    "lowers the 224 Hz pair by 0.7 %, a sixth of its half-power bandwidth at zeta 0.02; "
+    "with zeta 0.004 on the table's x/y the share is 14 % at the table positions (6-14 % "
+    "at the payload ones) and "
+    "Table 2-2's x/y 83-94 %, but IFF then loses to zero action on the shaker task "
+    "(-1344 vs -1161 per s) and the feedforward misses its 0.5 dB reproduction "
+    "(1.22 / 0.88 / 1.41 dB): not the default; open.",
+)
+def test_the_default_triad_moves_the_table_pair_enough_to_spoil_one_model():
+    share = _share_outside_the_mean(_responses(None))
+    assert share.min() > 0.05, share
+
+
+@pytest.mark.slow
+def test_a_massless_triad_leaves_one_model_for_all_experiments():
+    share = _share_outside_the_mean(_responses(0.0))
+    assert share.max() < 1e-3, share
