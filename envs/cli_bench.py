@@ -33,7 +33,7 @@ def default_design_cache() -> Path:
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``env-bench`` subcommand."""
-    from envs.leaderboard import CONTROLLERS, DEFAULT_DURATION, DEFAULT_SEEDS
+    from envs.leaderboard import CONTROLLERS, DEFAULT_DURATION, DEFAULT_SEEDS, DEFAULT_SETTLE
 
     parser = subparsers.add_parser(
         "env-bench",
@@ -69,7 +69,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         type=float,
         default=DEFAULT_DURATION,
         metavar="S",
-        help=f"episode length in s (default {DEFAULT_DURATION:g})",
+        help=f"scored part of each episode in s (default {DEFAULT_DURATION:g})",
+    )
+    parser.add_argument(
+        "--settle",
+        type=float,
+        default=DEFAULT_SETTLE,
+        metavar="S",
+        help="unscored start of each episode in s, the controller acting: the platform "
+        f"rings up from rest under the disturbance (default {DEFAULT_SETTLE:g})",
     )
     parser.add_argument(
         "--json",
@@ -105,6 +113,7 @@ def run(args: argparse.Namespace) -> int:
         args.controllers,
         args.seeds,
         duration=args.duration,
+        settle=args.settle,
         design_cache=cache,
         progress=lambda line: print(line, file=sys.stderr, flush=True),
     )

@@ -8,12 +8,13 @@ between controllers are not seed noise).
 
 Score
 -----
-The episode score is the mean reward per step of the episode (the return over the steps
-taken; reward ``reward_poi + reward_ctrl``, :class:`envs.isolation.IsolationEnv`): ``-1``
-is the uncontrolled platform's stationary weighted POI power (the reward scale), so
-higher is better. A short episode from rest is not stationary, so compare with the
-zero-action column rather than with ``-1`` (measured: -1.15 on the shaker-noise tasks,
--50 on the cold-plate ones, whose reward scale does not match their first half second).
+The episode score is the mean reward per step over the episode's scored part (reward
+``reward_poi + reward_ctrl``, :class:`envs.isolation.IsolationEnv`): ``-1`` is the
+uncontrolled platform's stationary weighted POI power (the reward scale), so higher is
+better. An episode starts from rest under an already stationary disturbance, so its
+first ``settle`` seconds (:data:`DEFAULT_SETTLE`) are run with the controller acting but
+not scored; even so the scored half second is not a stationary average (the cold plate's
+envelope), so compare with the zero-action column rather than with ``-1``.
 The mean, not the return, so that an episode cut short by a runaway does not score
 better for having fewer steps. A table cell is the mean and the sample standard
 deviation over the seeds.
@@ -52,6 +53,7 @@ __all__ = [
     "CONTROLLERS",
     "DEFAULT_DURATION",
     "DEFAULT_SEEDS",
+    "DEFAULT_SETTLE",
     "Cell",
     "EpisodeScore",
     "Leaderboard",
@@ -73,9 +75,18 @@ LABELS: dict[str, str] = {
 DEFAULT_SEEDS: tuple[int, ...] = (0, 1, 2)
 #: Default fixed-payload rows of each randomised task (:func:`run_leaderboard`).
 DEFAULT_EXTREMES: tuple[float, ...] = (0.8, 1.2)
-#: Default episode length, s (500 steps at 1 kHz): the default table (16 rows x 4
-#: controllers x 3 seeds) then runs in under 3 minutes with the designs cached (report).
+#: Default scored part of an episode, s (500 steps at 1 kHz): with :data:`DEFAULT_SETTLE`
+#: the default table (16 rows x 4 controllers x 3 seeds) runs in 100 s from a cold design
+#: cache on this machine (designs 61 s, episodes 34 s).
 DEFAULT_DURATION: float = 0.5
+#: Default unscored start of an episode, s. An episode starts from rest while the
+#: disturbance is already stationary, so the platform rings up first: zero action on
+#: ``cvip/IsolationColdPlate-v1`` (seed 0) gives a mean reward per step of -186 over the
+#: first 0.1 s, -7.1 over 0.1-0.25 s, -3.4 over 0.25-0.5 s, -1.6 over 0.5-2 s and -1.0
+#: over 2-4 s (the cold plate's envelope modulates it); the shaker noise -1.7, -1.1, -1.2,
+#: -1.1/-1.0, -1.0. Scored from the start, the cold-plate rows measured this start-up
+#: (-47 for zero action) rather than isolation.
+DEFAULT_SETTLE: float = 0.5
 
 
 def default_tasks() -> tuple[str, ...]:
@@ -161,11 +172,13 @@ class Leaderboard:
         Row labels (task ids, and the fixed-payload rows ``"<id> x0.8"``) and columns.
     seeds : tuple of int
     duration : float
-        Episode length, s.
+        Scored part of each episode, s.
     episodes : tuple of EpisodeScore
     design_seconds, episode_seconds, radius_seconds : float
         Wall time spent designing the baselines, running the episodes, and linearising
         the episodes' plants for the loop radius (not part of ``episode_seconds``).
+    settle : float
+        Unscored start of each episode, s (:func:`run_leaderboard`).
     """
 
     tasks: tuple[str, ...]
@@ -176,6 +189,7 @@ class Leaderboard:
     design_seconds: float
     episode_seconds: float
     radius_seconds: float = 0.0
+    settle: float = 0.0
 
     def cell(self, task: str, controller: str) -> Cell:
         """The cell of ``task`` x ``controller`` (KeyError naming them if absent)."""
@@ -204,6 +218,7 @@ class Leaderboard:
             "controllers": list(self.controllers),
             "seeds": list(self.seeds),
             "duration": self.duration,
+            "settle": self.settle,
             "design_seconds": self.design_seconds,
             "episode_seconds": self.episode_seconds,
             "radius_seconds": self.radius_seconds,
@@ -212,24 +227,31 @@ class Leaderboard:
         }
 
 
-def _run_episode(env, policy, seed: int, options) -> tuple[float, int, bool, bool]:
-    """Mean reward per step, steps, terminated, diverged (non-finite action)."""
+def _run_episode(
+    env, policy, seed: int, options, settle_steps: int = 0
+) -> tuple[float, int, bool, bool]:
+    """Mean reward per step after the first ``settle_steps``, steps, terminated, diverged
+    (non-finite action). An episode that ends while settling is scored on all its steps."""
     obs, _ = env.reset(seed=seed, options=options)
     if policy is not None:
         policy.reset()
     zero = np.zeros(env.action_space.shape, env.action_space.dtype)
-    total, steps = 0.0, 0
+    rewards: list[float] = []
+
+    def score() -> float:
+        kept = rewards[settle_steps:] or rewards
+        return sum(kept) / max(len(kept), 1)
+
     # A diverging controller overflows before its action goes non-finite: expected here.
     with np.errstate(over="ignore", invalid="ignore"):
         while True:
             a = zero if policy is None else policy(obs)
             if not np.all(np.isfinite(a)):
-                return total / max(steps, 1), steps, False, True
+                return score(), len(rewards), False, True
             obs, r, term, trunc, _ = env.step(a)
-            total += float(r)
-            steps += 1
+            rewards.append(float(r))
             if term or trunc:
-                return total / steps, steps, bool(term), False
+                return score(), len(rewards), bool(term), False
 
 
 def run_leaderboard(
@@ -238,6 +260,7 @@ def run_leaderboard(
     seeds: Sequence[int] = DEFAULT_SEEDS,
     *,
     duration: float = DEFAULT_DURATION,
+    settle: float = DEFAULT_SETTLE,
     extremes: Sequence[float] = DEFAULT_EXTREMES,
     design_cache: str | None = None,
     progress: Callable[[str], None] | None = None,
@@ -253,7 +276,12 @@ def run_leaderboard(
     seeds : sequence of int
         Reset seeds, the same for every controller.
     duration : float
-        Episode length, s (``> 0``; ``round(duration * 1000)`` steps).
+        Scored part of the episode, s (``> 0``; ``round(duration * 1000)`` steps).
+    settle : float
+        Steps run before the scored part, s (``>= 0``): the episode is ``settle +
+        duration`` long, the controller acts throughout, the stability criteria cover
+        all of it, and the score is the mean reward over the last ``duration``
+        (:data:`DEFAULT_SETTLE`).
     extremes : sequence of float
         Payload factors of extra rows for every randomised task: the task with
         ``reset(options={"payload_scale": p, "roving_mass": 0.0, "table": "tightened"})``,
@@ -273,7 +301,8 @@ def run_leaderboard(
     Raises
     ------
     ValueError
-        Unknown controller or task, empty seeds, non-integer seeds, or a bad duration.
+        Unknown controller or task, empty seeds, non-integer seeds, or a bad duration or
+        settle time.
     """
     import gymnasium as gym
 
@@ -293,16 +322,20 @@ def run_leaderboard(
         raise ValueError(f"seeds must be a non-empty sequence of ints >= 0, got {seeds!r}")
     if not (math.isfinite(duration) and duration > 0):
         raise ValueError(f"duration must be finite and > 0 s, got {duration!r}")
+    if not (math.isfinite(settle) and settle >= 0):
+        raise ValueError(f"settle must be finite and >= 0 s, got {settle!r}")
     extremes = tuple(extremes)
     if not all(isinstance(p, (int, float)) and math.isfinite(p) and p > 0 for p in extremes):
         raise ValueError(f"extremes must be payload factors > 0, got {extremes!r}")
     say = progress or (lambda _line: None)
     steps = max(1, round(duration * 1000))
+    settle_steps = round(settle * 1000)
     episodes: list[EpisodeScore] = []
     design_s = episode_s = radius_s = 0.0
     rows: list[str] = []
     for task in tasks:
-        env = gym.make(task, duration=steps / 1000, max_episode_steps=steps)
+        total = settle_steps + steps
+        env = gym.make(task, duration=total / 1000, max_episode_steps=total)
         policies = {}
         for name in controllers:
             if name == "zero":
@@ -324,7 +357,9 @@ def run_leaderboard(
             rows.append(row)
             for name, policy in policies.items():
                 for seed in seeds:
-                    score, n, term, div = _run_episode(env, policy, int(seed), options)
+                    score, n, term, div = _run_episode(
+                        env, policy, int(seed), options, settle_steps
+                    )
                     variant = getattr(env.unwrapped, "variant", None)
                     radius = math.nan
                     if policy is not None:
@@ -364,6 +399,7 @@ def run_leaderboard(
         design_s,
         episode_s,
         radius_s,
+        settle_steps / 1000,
     )
 
 
@@ -386,8 +422,9 @@ def render_text(board: Leaderboard) -> str:
     colw = {c: max(len(LABELS[c]), *(len(text[t, c]) for t in board.tasks)) for c in cols}
     head = "  ".join([f"{'task':<{width}}", *(f"{LABELS[c]:>{colw[c]}}" for c in cols)])
     lines = [
-        f"Mean reward per step over seeds {list(board.seeds)}, {board.duration:g} s episodes "
-        "(higher is better; the zero-action column is the uncontrolled platform)",
+        f"Mean reward per step over seeds {list(board.seeds)}, the last {board.duration:g} s "
+        f"of {board.settle + board.duration:g} s episodes (higher is better; the zero-action "
+        "column is the uncontrolled platform)",
         head,
         "-" * len(head),
     ]

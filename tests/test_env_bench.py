@@ -26,14 +26,16 @@ RANDOMISED = "cvip/IsolationRandomised-v1"
 
 @pytest.fixture(scope="module")
 def board():
-    return run_leaderboard([RANDOMISED], ("zero", "iff"), (0, 1), duration=0.1, extremes=(0.8,))
+    return run_leaderboard(
+        [RANDOMISED], ("zero", "iff"), (0, 1), duration=0.1, settle=0.05, extremes=(0.8,)
+    )
 
 
 def test_every_row_controller_and_seed_is_scored(board):
     assert board.tasks == (RANDOMISED, f"{RANDOMISED} x0.8")
     assert len(board.episodes) == 2 * 2 * 2
     for e in board.episodes:
-        assert e.steps == 100 and not e.terminated and not e.diverged
+        assert e.steps == 150 and not e.terminated and not e.diverged  # settle + scored
         assert np.isfinite(e.score) and e.score < 0  # mean reward per step
     cell = board.cell(RANDOMISED, "iff")
     scores = [e.score for e in board.episodes if e.task == RANDOMISED and e.controller == "iff"]
@@ -90,6 +92,21 @@ def test_a_controller_that_overflows_ends_the_episode_as_diverged():
     assert np.isfinite(score) and score < 0  # mean reward of the steps taken
 
 
+def test_the_score_leaves_out_the_settling_start():
+    # From rest the platform rings up under the disturbance: the cold plate's zero action
+    # scores -186 per step over the first 0.1 s and -1.6 after 0.5 s (DEFAULT_SETTLE).
+    env = gym.make("cvip/IsolationColdPlate-v1", duration=0.05, max_episode_steps=50)
+    env.reset(seed=0)
+    zero = np.zeros(env.action_space.shape, env.action_space.dtype)
+    rewards = [env.step(zero)[1] for _ in range(50)]
+    settled, steps, term, div = leaderboard._run_episode(env, None, 0, None, settle_steps=20)
+    assert (steps, term, div) == (50, False, False)
+    assert settled == pytest.approx(np.mean(rewards[20:]), rel=1e-12)
+    whole = leaderboard._run_episode(env, None, 0, None)[0]
+    assert whole == pytest.approx(np.mean(rewards), rel=1e-12)
+    assert settled > whole  # the start-up transient is what the settling leaves out
+
+
 def test_loop_spectral_radius_sees_a_destabilising_controller():
     env = gym.make("cvip/Isolation-v1", duration=0.05, max_episode_steps=50)
     plant = env.unwrapped.plant
@@ -112,6 +129,8 @@ def test_text_table_and_json(board):
     assert "episodes unstable" in text
     d = json.loads(json.dumps(board.to_dict()))
     assert len(d["episodes"]) == 8 and len(d["cells"]) == 4
+    assert (d["duration"], d["settle"]) == (0.1, 0.05)
+    assert "the last 0.1 s of 0.15 s episodes" in text
     assert {c["controller"] for c in d["cells"]} == {"zero", "iff"}
 
 
@@ -124,6 +143,8 @@ def test_bad_arguments_are_named():
         run_leaderboard([RANDOMISED], ("zero",), ())
     with pytest.raises(ValueError, match="duration"):
         run_leaderboard([RANDOMISED], ("zero",), (0,), duration=0.0)
+    with pytest.raises(ValueError, match="settle"):
+        run_leaderboard([RANDOMISED], ("zero",), (0,), settle=-0.1)
 
 
 def test_command_prints_the_table_and_writes_json_and_the_design_cache(tmp_path, capsys):
@@ -140,6 +161,8 @@ def test_command_prints_the_table_and_writes_json_and_the_design_cache(tmp_path,
         "0",
         "--duration",
         "0.05",
+        "--settle",
+        "0.02",
         "--json",
         str(out),
         "--design-cache",
@@ -150,6 +173,7 @@ def test_command_prints_the_table_and_writes_json_and_the_design_cache(tmp_path,
     assert "cvip/Isolation-v1" in text and "IFF beats zero action on" in text
     d = json.loads(out.read_text())
     assert d["tasks"] == ["cvip/Isolation-v1"] and len(d["episodes"]) == 2
+    assert d["settle"] == 0.02 and all(e["steps"] == 70 for e in d["episodes"])
     files = list(cache.glob("iff-*.npz"))
     assert len(files) == 1
     # A second run loads the design from disk: same episodes, bit for bit.
@@ -192,7 +216,9 @@ def test_each_plant_variant_is_linearised_once_for_every_task_and_controller(mon
         return real(plant, **kw)
 
     monkeypatch.setattr(lz, "linearize", counted)
-    b = run_leaderboard([RANDOMISED, other], ("zero", "iff"), (0,), duration=0.01, extremes=(0.8,))
+    b = run_leaderboard(
+        [RANDOMISED, other], ("zero", "iff"), (0,), duration=0.01, settle=0.0, extremes=(0.8,)
+    )
     met = [e for e in b.episodes if e.controller == "iff"]
     distinct = {tuple(sorted(e.variant.items())) for e in met}
     assert len(met) == 4 and len(distinct) < len(met)
