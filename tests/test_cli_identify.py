@@ -216,6 +216,12 @@ def test_identify_refine_prints_the_before_after_table(tmp_path, capsys, monkeyp
     lowest = text.split("lowest validation VAF ")[1].split(",")[0]
     before, after = (float(v.strip(" %")) for v in lowest.split("->"))
     assert after > before, lowest
+    # The refined model's residual verdicts come with it (issue 16: reported per output),
+    # after the refinement's table; --no-residuals leaves them out.
+    assert "whiteness (Ljung-Box)" in text
+    assert text.index("whiteness (Ljung-Box)") > text.index("validation VAF after refinement")
+    assert main([*argv, "--refine", "--no-residuals"]) == 0
+    assert "whiteness (Ljung-Box)" not in capsys.readouterr().out
 
 
 def _white_noise_campaign(tmp_path):

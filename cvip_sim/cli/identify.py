@@ -165,11 +165,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--residuals",
-        action="store_true",
+        action=argparse.BooleanOptionalAction,
+        default=None,
         help="residual tests of the one-step prediction errors on the validation data "
         "(MATLAB resid: Ljung-Box whiteness and independence of the inputs, per output and "
         "position; the Kalman gains identified from the training data, ident.innovation; "
-        "about a minute for n = 20 and six 60 s experiments)",
+        "about a minute for n = 20 and six 60 s experiments). Default: on with --refine "
+        "(the verdicts on the model it returns, as resid follows pem), off without",
     )
     p.add_argument(
         "--residuals-plot",
@@ -203,6 +205,8 @@ def run(args: argparse.Namespace) -> int:
     from ident import identify_roving
     from ident.data import load_campaign
 
+    if args.residuals is None:
+        args.residuals = bool(args.refine)
     if args.residuals_plot and not args.residuals:
         raise ValueError("--residuals-plot needs --residuals")
     if args.residuals_plot and not Path(args.residuals_plot).is_dir():
