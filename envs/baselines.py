@@ -92,32 +92,6 @@ CAUTIOUS_COMMAND_BUDGETS: tuple[float, ...] = (8.0, 4.0, 2.0, 1.0, 0.5, 0.25, 0.
 STABILITY_PAYLOADS: tuple[float, ...] = tuple(round(0.8 + 0.05 * i, 2) for i in range(9))
 
 
-class _DesignKey:
-    """A hashable handle on (plant, disturbance filter): equal when their contents are.
-
-    ``lru_cache`` keys on it; the objects ride along so the cached function can design.
-    """
-
-    def __init__(self, plant, shaping: tuple[np.ndarray, ...]) -> None:
-        self.plant = plant
-        self.shaping = shaping
-        h = hashlib.sha256()
-        parts = (plant.params, plant.table, plant.roving_position, plant.chain)
-        h.update(repr(parts).encode())
-        h.update(repr(float(plant.control_rate)).encode())
-        for m in shaping:
-            m = np.ascontiguousarray(m, dtype=float)
-            h.update(repr(m.shape).encode())
-            h.update(m.tobytes())
-        self._digest = h.hexdigest()
-
-    def __hash__(self) -> int:
-        return hash(self._digest)
-
-    def __eq__(self, other: object) -> bool:
-        return isinstance(other, _DesignKey) and other._digest == self._digest
-
-
 def _plant_digest(plant) -> str | None:
     """sha256 of what :func:`cvip_sim.sim.linearize.linearize` reads from ``plant``.
 
@@ -138,13 +112,18 @@ def _plant_digest(plant) -> str | None:
     return h.hexdigest()
 
 
-def _system_digest(sys: control.StateSpace) -> str:
-    """sha256 of a state-space system's matrices, ports and sample time."""
-    h = hashlib.sha256(repr((sys.input_labels, sys.output_labels, sys.dt)).encode())
-    for m in (sys.A, sys.B, sys.C, sys.D):
+def _hash_arrays(h, arrays) -> None:
+    """Feed each array's shape and float64 bytes into the hash ``h``."""
+    for m in arrays:
         m = np.ascontiguousarray(m, dtype=float)
         h.update(repr(m.shape).encode())
         h.update(m.tobytes())
+
+
+def _system_digest(sys: control.StateSpace) -> str:
+    """sha256 of a state-space system's matrices, ports and sample time."""
+    h = hashlib.sha256(repr((sys.input_labels, sys.output_labels, sys.dt)).encode())
+    _hash_arrays(h, (sys.A, sys.B, sys.C, sys.D))
     return h.hexdigest()
 
 
@@ -171,12 +150,34 @@ class _Keyed:
         return obj
 
 
-@lru_cache(maxsize=256)
-def _linear_memo(key: _Keyed) -> control.StateSpace:
+class _DesignKey(_Keyed):
+    """A hashable handle on (plant, disturbance filter): equal when their contents are.
+
+    ``lru_cache`` keys on it; the objects ride along (never taken) so the cached function
+    can design. The digest also names the design on disk (:func:`design_for`).
+    """
+
+    def __init__(self, plant, shaping: tuple[np.ndarray, ...]) -> None:
+        h = hashlib.sha256()
+        parts = (plant.params, plant.table, plant.roving_position, plant.chain)
+        h.update(repr(parts).encode())
+        h.update(repr(float(plant.control_rate)).encode())
+        _hash_arrays(h, shaping)
+        super().__init__((plant, shaping), h.hexdigest())
+        self.plant = plant
+        self.shaping = shaping
+
+
+def _linearize(plant) -> control.StateSpace:
     from cvip_sim.control.design import linear_outputs
     from cvip_sim.sim.linearize import linearize
 
-    return linearize(key.take(), outputs=linear_outputs())
+    return linearize(plant, outputs=linear_outputs())
+
+
+@lru_cache(maxsize=256)
+def _linear_memo(key: _Keyed) -> control.StateSpace:
+    return _linearize(key.take())
 
 
 def _linear(plant) -> control.StateSpace:
@@ -185,10 +186,7 @@ def _linear(plant) -> control.StateSpace:
     Callers must not modify the returned system."""
     digest = _plant_digest(plant)
     if digest is None:
-        from cvip_sim.control.design import linear_outputs
-        from cvip_sim.sim.linearize import linearize
-
-        return linearize(plant, outputs=linear_outputs())
+        return _linearize(plant)
     return _linear_memo(_Keyed(plant, digest))
 
 
