@@ -1,4 +1,5 @@
-"""Baseline policies one line away: ``iff(env)``, ``wiener(env)``, ``cautious_wiener(env)``.
+"""Baseline policies one line away: ``iff(env)``, ``wiener(env)``, ``cautious_wiener(env)``
+(and ``nominal_wiener(env)``).
 
 Each returns a :class:`BaselinePolicy`: the recipe of
 :func:`cvip_sim.control.design.design_controller` (``"iff"``, ``"wiener"``,
@@ -27,6 +28,13 @@ the design is repeated with a smaller piezo command budget (a larger control-eff
 weight, :data:`CAUTIOUS_COMMAND_BUDGETS`) until its linear loop is stable on every plant
 of the randomisation's range (payload x0.8 .. x1.2 in steps of 0.05, both tables, no and
 the heaviest roving mass; :func:`_stability_grid`). No budget stable: RuntimeError.
+
+The Wiener filter of a randomised task is verified the same way (:func:`wiener`; its
+budgets :data:`WIENER_COMMAND_BUDGETS` start at the nominal design's own): a baseline
+that diverges is no baseline to beat, and the nominal design diverges at payload x0.8
+and x1.2 on the shaker-noise tasks. The unverified design, the thesis' Wiener filter of
+the nominal plant alone, stays one line away as :func:`nominal_wiener` (``verify=False``)
+and is a column of the leaderboard, which counts its unstable episodes.
 
 Designs are memoised per content (plant parameters, table, chain, disturbance filter)
 for the process (:func:`functools.lru_cache`, 16 entries): a Wiener design takes seconds
@@ -66,11 +74,17 @@ __all__ = [
     "design_for",
     "iff",
     "loop_spectral_radius",
+    "nominal_wiener",
     "wiener",
 ]
 
 #: Baseline name -> :func:`cvip_sim.control.design.design_controller` kind.
-BASELINES: dict[str, str] = {"iff": "iff", "wiener": "wiener", "cautious_wiener": "cautious"}
+BASELINES: dict[str, str] = {
+    "iff": "iff",
+    "wiener": "wiener",
+    "nominal_wiener": "wiener",
+    "cautious_wiener": "cautious",
+}
 #: Payload-mass factors of the cautious design's variants (thesis 3: -20 % .. +20 %).
 CAUTIOUS_PAYLOADS: tuple[float, float] = (0.8, 1.2)
 #: Piezo command budgets (V, ``design_controller(command_limit=...)``) the cautious design
@@ -87,6 +101,14 @@ CAUTIOUS_PAYLOADS: tuple[float, float] = (0.8, 1.2)
 #: went down to 2 V only while the command estimate of ``design_controller`` was wrong
 #: by orders of magnitude on some realisations (fixed with it).
 CAUTIOUS_COMMAND_BUDGETS: tuple[float, ...] = (8.0, 4.0, 2.0, 1.0, 0.5, 0.25, 0.125, 0.0625)
+#: Piezo command budgets the verified Wiener filter (:func:`wiener` on a randomised task)
+#: tries in turn: first ``None``, ``design_controller``'s default (80 % of the stack range,
+#: 40 V: the nominal design itself), then :data:`CAUTIOUS_COMMAND_BUDGETS`. Measured on the
+#: shaker-noise task (the physics of this writing): the 40 V design has loop ``|z|`` up to
+#: 1.363 on the stability grid (33 of its 36 plants unstable, payload x0.8 and x1.2 on the
+#: tightened table among them); 8 V (two effort steps) holds all 36 (largest ``|z|``
+#: 0.99937). The cold-plate task's design is stable at 40 V.
+WIENER_COMMAND_BUDGETS: tuple[float | None, ...] = (None, *CAUTIOUS_COMMAND_BUDGETS)
 #: Payload factors of the stability check of the cautious design (the randomised range
 #: 0.8 .. 1.2 in steps of 0.05).
 STABILITY_PAYLOADS: tuple[float, ...] = tuple(round(0.8 + 0.05 * i, 2) for i in range(9))
@@ -218,9 +240,8 @@ def _disturbance_model(shaping: tuple[np.ndarray, ...], dt: float) -> control.St
 
 
 @lru_cache(maxsize=16)
-def _design(kind: str, key: _DesignKey) -> control.StateSpace:
+def _design(kind: str, key: _DesignKey, verify: bool = True) -> control.StateSpace:
     from cvip_sim.control.design import design_controller, payload_variant, sensor_noise_model
-    from cvip_sim.control.interconnect import closed_loop_poles
     from cvip_sim.sim.plant import Plant
 
     plant = key.plant
@@ -244,15 +265,29 @@ def _design(kind: str, key: _DesignKey) -> control.StateSpace:
             variants.append(_linear(varied))
     disturbance = _disturbance_model(key.shaping, float(lin.dt))
     noise = sensor_noise_model(plant)
-    if kind == "wiener":
-        return design_controller(kind, lin, disturbance, noise_model=noise)
+    if not verify:
+        return design_controller(kind, lin, disturbance, variants=variants, noise_model=noise)
+    if plant.table is None:
+        raise ValueError(
+            f"a verified {kind} design needs a plant built by Plant(...) (the stability grid "
+            "is rebuilt from the parameters), not Plant.from_model"
+        )
+    budgets = CAUTIOUS_COMMAND_BUDGETS if kind == "cautious" else WIENER_COMMAND_BUDGETS
+    return _verified_design(kind, lin, disturbance, variants, noise, budgets, plant)
+
+
+def _verified_design(kind, lin, disturbance, variants, noise, budgets, plant):
+    """The first design of ``budgets`` whose loop is stable on :func:`_stability_grid`."""
+    from cvip_sim.control.design import design_controller
+    from cvip_sim.control.interconnect import closed_loop_poles
+
     radii = []
     grid = _stability_grid(plant)
     # One memo for every budget: the uncertainty factors do not depend on the budget, and
     # a smaller budget walks the same effort steps first (design_controller's memo).
     memo: dict = {}
     checked: dict[str, float] = {}
-    for budget in CAUTIOUS_COMMAND_BUDGETS:
+    for budget in budgets:
         k = design_controller(
             kind,
             lin,
@@ -271,10 +306,10 @@ def _design(kind: str, key: _DesignKey) -> control.StateSpace:
         radii.append(radius)
         if radius < 1.0:
             return k
+    name = "cautious_wiener" if kind == "cautious" else kind
     raise RuntimeError(
-        "cautious_wiener: no command budget in "
-        f"{CAUTIOUS_COMMAND_BUDGETS} V keeps the loop stable on the randomised payloads "
-        f"(largest loop |z| per budget: {[round(r, 5) for r in radii]})"
+        f"{name}: no command budget in {budgets} V keeps the loop stable on the randomised "
+        f"payloads (largest loop |z| per budget: {[round(r, 5) for r in radii]})"
     )
 
 
@@ -348,7 +383,11 @@ def _save(path: Path, k: control.StateSpace) -> None:
 
 
 def design_for(
-    env: Any, kind: str, *, cache_dir: str | os.PathLike[str] | None = None
+    env: Any,
+    kind: str,
+    *,
+    verify: bool | None = None,
+    cache_dir: str | os.PathLike[str] | None = None,
 ) -> control.StateSpace:
     """The discrete controller ``kind`` (``"iff"``, ``"wiener"``, ``"cautious"``) for ``env``.
 
@@ -358,6 +397,13 @@ def design_for(
         ``cvip/Isolation-v0`` or a ``cvip/...-v1`` task (wrapped or not).
     kind : str
         A :func:`cvip_sim.control.design.design_controller` kind.
+    verify : bool, optional
+        Walk the command budgets (:data:`WIENER_COMMAND_BUDGETS`,
+        :data:`CAUTIOUS_COMMAND_BUDGETS`) until the loop is stable on every plant of the
+        randomisation's range (:func:`_stability_grid`; module docstring). Default: always
+        for ``"cautious"``, for ``"wiener"`` when ``env`` randomises its plant (a
+        ``cvip/...Randomised-v1`` task), never for ``"iff"`` (no budget to walk; ``True``
+        is an error). ``False`` is the design of the nominal plant alone (thesis 3).
     cache_dir : path-like, optional
         Directory of an on-disk design cache (module docstring): a design found there is
         loaded instead of designed, a new one is written there (atomically). ``None``:
@@ -367,27 +413,39 @@ def design_for(
     -------
     control.StateSpace
         From ``piezo_1..3`` (V) to ``pz_1..3`` (V) at the env's control period; memoised
-        per plant and disturbance content (module docstring).
+        per plant, disturbance content and ``verify`` (module docstring).
 
     Raises
     ------
     ValueError
-        Unknown ``kind``.
+        Unknown ``kind``, ``verify`` not a bool or None, or ``verify=True`` with ``"iff"``.
     TypeError
         ``env`` is not a cvip isolation env.
+    RuntimeError
+        A verified design with no stable budget.
     """
     if kind not in BASELINES.values():
         raise ValueError(f"kind must be one of {sorted(set(BASELINES.values()))}, got {kind!r}")
+    if verify is not None and not isinstance(verify, bool):
+        raise ValueError(f"verify must be True, False or None, got {verify!r}")
+    if kind == "iff" and verify:
+        raise ValueError("verify applies to the Wiener designs (IFF has no budget to walk)")
     plant = _nominal_plant(env)
+    if verify is None:
+        randomised = getattr(env.unwrapped, "randomisation", None) is not None
+        verify = kind == "cautious" or (kind == "wiener" and randomised)
+    verify = verify and kind != "iff"
     shaping = env.unwrapped.core.disturbance.shaping(plant.control_rate)
     key = _DesignKey(plant, tuple(np.asarray(m, float) for m in shaping))
     if cache_dir is None:
-        return _design(kind, key)
-    digest = hashlib.sha256(f"{kind} {key._digest} {_code_fingerprint()}".encode())
+        return _design(kind, key, verify)
+    # The cautious recipe has always been verified: its digest string is unchanged.
+    tag = kind if verify == (kind == "cautious") else f"{kind} verify={verify}"
+    digest = hashlib.sha256(f"{tag} {key._digest} {_code_fingerprint()}".encode())
     path = Path(cache_dir) / f"{kind}-{digest.hexdigest()[:32]}.npz"
     if path.is_file():
         return _load(path)
-    k = _design(kind, key)
+    k = _design(kind, key, verify)
     _save(path, k)
     return k
 
@@ -437,7 +495,8 @@ class BaselinePolicy(StateSpacePolicy):
     env : gymnasium.Env
         The env it will act in (its scale, period and action space are read once).
     name : str
-        The baseline's name (``"iff"``, ``"wiener"``, ``"cautious_wiener"``).
+        The baseline's name (``"iff"``, ``"wiener"``, ``"nominal_wiener"``,
+        ``"cautious_wiener"``).
     """
 
     def __init__(self, controller: control.StateSpace, env: Any, name: str) -> None:
@@ -467,14 +526,42 @@ def iff(env: Any, *, cache_dir: str | os.PathLike[str] | None = None) -> Baselin
     return BaselinePolicy(design_for(env, "iff", cache_dir=cache_dir), env, "iff")
 
 
-def wiener(env: Any, *, cache_dir: str | os.PathLike[str] | None = None) -> BaselinePolicy:
-    """The nominal Wiener filter (thesis Eqs. 3-3 .. 3-9) for ``env``'s nominal plant and
-    disturbance (a few seconds to design, memoised)."""
-    return BaselinePolicy(design_for(env, "wiener", cache_dir=cache_dir), env, "wiener")
+def wiener(
+    env: Any,
+    *,
+    verify: bool | None = None,
+    cache_dir: str | os.PathLike[str] | None = None,
+) -> BaselinePolicy:
+    """The Wiener filter (thesis Eqs. 3-3 .. 3-9) for ``env``'s nominal plant and disturbance.
+
+    On a randomised task (default ``verify``, :func:`design_for`) its command budget is
+    lowered (a larger control-effort weight, :data:`WIENER_COMMAND_BUDGETS`) until the loop
+    is stable on the randomisation's whole plant range: the nominal design at the default
+    budget diverges at payload x0.8 and x1.2 on the shaker-noise task, and a controller
+    that does so is no baseline. ``verify=False`` (or :func:`nominal_wiener`) is the
+    thesis' design of the nominal plant alone. A few seconds to design, memoised.
+    """
+    k = design_for(env, "wiener", verify=verify, cache_dir=cache_dir)
+    return BaselinePolicy(k, env, "wiener")
+
+
+def nominal_wiener(env: Any, *, cache_dir: str | os.PathLike[str] | None = None) -> BaselinePolicy:
+    """The Wiener filter of ``env``'s nominal plant alone (``wiener(env, verify=False)``).
+
+    What thesis chapter 3 warns about: designed for the nominal payload, it does not know
+    the payload it meets, and on the randomised shaker-noise tasks its loop diverges (the
+    leaderboard counts those episodes). On a task that does not randomise it is
+    :func:`wiener`.
+    """
+    k = design_for(env, "wiener", verify=False, cache_dir=cache_dir)
+    return BaselinePolicy(k, env, "nominal_wiener")
 
 
 def cautious_wiener(
-    env: Any, *, cache_dir: str | os.PathLike[str] | None = None
+    env: Any,
+    *,
+    verify: bool = True,
+    cache_dir: str | os.PathLike[str] | None = None,
 ) -> BaselinePolicy:
     """The cautious Wiener filter (thesis Eq. 3-19, ``rho_pa = 1``) for ``env``'s nominal
     plant, its uncertainty from payload mass x0.8 and x1.2 (:data:`CAUTIOUS_PAYLOADS`),
@@ -482,6 +569,7 @@ def cautious_wiener(
 
     The command budget that made it stable on each task is listed at
     :data:`CAUTIOUS_COMMAND_BUDGETS` (8 V shaker noise, 4 V ideal sensors, 0.25 V cold
-    plate).
+    plate). ``verify=False`` is Eq. 3-19 at the default budget, unchecked.
     """
-    return BaselinePolicy(design_for(env, "cautious", cache_dir=cache_dir), env, "cautious_wiener")
+    k = design_for(env, "cautious", verify=verify, cache_dir=cache_dir)
+    return BaselinePolicy(k, env, "cautious_wiener")

@@ -37,7 +37,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     parser = subparsers.add_parser(
         "env-bench",
-        help="leaderboard of the env tasks: zero action, IFF, Wiener, cautious Wiener",
+        help=(
+            "leaderboard of the env tasks: zero action, IFF, Wiener, nominal Wiener, "
+            "cautious Wiener"
+        ),
         description=(
             "Run every controller on every task of the cvip/...-v1 family for the same "
             "seeds and print the mean reward per step (mean +- sample standard deviation over "

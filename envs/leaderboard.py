@@ -1,7 +1,9 @@
 """The baseline leaderboard of the task family: task x controller, scored over seeds.
 
 Every task of :data:`envs.tasks.TASKS` (default) is run with every controller of
-:data:`CONTROLLERS` (doing nothing, and the three baselines of :mod:`envs.baselines`) for
+:data:`CONTROLLERS` (doing nothing, and the baselines of :mod:`envs.baselines`: IFF, the
+Wiener filter verified on a randomised task's plant range, the nominal Wiener filter that
+is not, and the cautious Wiener filter) for
 the same seeds, so within a task each controller meets the same disturbance record and,
 on a randomised task, the same plant variant (common random numbers: the differences
 between controllers are not seed noise).
@@ -41,6 +43,7 @@ action range and a clipped but bounded episode is scored as it is.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -63,12 +66,13 @@ __all__ = [
 ]
 
 #: Controllers of the table, in column order: ``"zero"`` (action 0) and the baselines.
-CONTROLLERS: tuple[str, ...] = ("zero", "iff", "wiener", "cautious_wiener")
+CONTROLLERS: tuple[str, ...] = ("zero", "iff", "wiener", "nominal_wiener", "cautious_wiener")
 #: Column headings of :func:`render_text`.
 LABELS: dict[str, str] = {
     "zero": "zero action",
     "iff": "IFF",
     "wiener": "Wiener",
+    "nominal_wiener": "nominal Wiener",
     "cautious_wiener": "cautious Wiener",
 }
 #: Default seeds (``cvip-sim env-bench``): three per cell.
@@ -254,6 +258,15 @@ def _run_episode(
                 return score(), len(rewards), bool(term), False
 
 
+def _same(a, b) -> bool:
+    """Whether two baseline policies run the same controller (matrices and sample time)."""
+    ka, kb = a.controller, b.controller
+    if ka is kb:
+        return True
+    mats = ((ka.A, kb.A), (ka.B, kb.B), (ka.C, kb.C), (ka.D, kb.D))
+    return ka.dt == kb.dt and all(np.array_equal(x, y) for x, y in mats)
+
+
 def run_leaderboard(
     tasks: Sequence[str] | None = None,
     controllers: Sequence[str] = CONTROLLERS,
@@ -297,6 +310,10 @@ def run_leaderboard(
     Returns
     -------
     Leaderboard
+        A column whose controller equals an earlier column's on a task (the nominal
+        Wiener filter on a task that does not randomise: the Wiener filter itself) is not
+        run again; its episodes are that column's, relabelled (an episode is a function
+        of the task, the seed, the options and the controller).
 
     Raises
     ------
@@ -346,6 +363,18 @@ def run_leaderboard(
             dt = time.perf_counter() - t0
             design_s += dt
             say(f"{task}: {name} designed in {dt:.1f} s")
+        # A baseline whose design equals an earlier column's (the nominal Wiener where the
+        # task does not randomise, or where the verified one stopped at the nominal
+        # design) meets the same seeds and variants: its episodes are that column's.
+        same: dict[str, str] = {}
+        for name, policy in policies.items():
+            for other in policies:
+                if other == name:
+                    break
+                theirs = policies[other]
+                if policy is not None and theirs is not None and _same(policy, theirs):
+                    same[name] = other
+                    break
         setups: list[tuple[str, dict | None]] = [(task, None)]
         if getattr(env.unwrapped, "randomisation", None) is not None:
             setups += [
@@ -356,6 +385,13 @@ def run_leaderboard(
         for row, options in setups:
             rows.append(row)
             for name, policy in policies.items():
+                if name in same:
+                    episodes += [
+                        dataclasses.replace(e, controller=name)
+                        for e in episodes
+                        if e.task == row and e.controller == same[name]
+                    ]
+                    continue
                 for seed in seeds:
                     score, n, term, div = _run_episode(
                         env, policy, int(seed), options, settle_steps

@@ -7,6 +7,7 @@ scores (those are measured by the command itself, see the report in the module).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import sys
@@ -223,3 +224,31 @@ def test_each_plant_variant_is_linearised_once_for_every_task_and_controller(mon
     distinct = {tuple(sorted(e.variant.items())) for e in met}
     assert len(met) == 4 and len(distinct) < len(met)
     assert calls.count("envs.baselines") == 1 + len(distinct)
+
+
+def test_a_column_with_an_earlier_columns_controller_is_not_run_again(monkeypatch):
+    # The nominal Wiener on a task that does not randomise is the Wiener design itself:
+    # same seeds, same plant, same controller, so its episodes are copied, not re-run.
+    monkeypatch.setattr(
+        baselines, "wiener", lambda env, cache_dir=None: baselines.iff(env, cache_dir=cache_dir)
+    )
+    runs = []
+    real = leaderboard._run_episode
+
+    def counted(env, policy, *args):
+        runs.append(policy)
+        return real(env, policy, *args)
+
+    monkeypatch.setattr(leaderboard, "_run_episode", counted)
+    b = run_leaderboard(
+        [RANDOMISED], ("zero", "iff", "wiener"), (0, 1), duration=0.02, settle=0.0, extremes=(0.8,)
+    )
+    assert len(runs) == 2 * 2 * 2  # zero and IFF on two rows, two seeds each
+    by = {(e.task, e.controller, e.seed): e for e in b.episodes}
+    for row in b.tasks:
+        for seed in (0, 1):
+            copied = by[row, "wiener", seed]
+            assert copied == dataclasses.replace(by[row, "iff", seed], controller="wiener")
+    assert b.cell(RANDOMISED, "wiener") == dataclasses.replace(
+        b.cell(RANDOMISED, "iff"), controller="wiener"
+    )

@@ -119,6 +119,52 @@ def test_cautious_wiener_holds_the_cold_plate_range_where_the_command_budget_bin
         assert baselines.loop_spectral_radius(plant, policy.controller) < 1.0, payload
 
 
+@pytest.fixture(scope="module")
+def wieners(randomised):
+    env, _ = randomised
+    return env, baselines.wiener(env), baselines.nominal_wiener(env)
+
+
+@pytest.mark.parametrize("payload", [0.8, 1.2])
+def test_wiener_of_a_randomised_task_is_verified_and_the_nominal_one_diverges(wieners, payload):
+    # The nominal design (the 40 V default budget) has loop |z| up to 1.363 on the
+    # randomisation's grid, 1.0+ at both payload ends on the tightened table; the verified
+    # one is the 8 V design, stable on all 36 grid plants and better than doing nothing.
+    env, verified, nominal = wieners
+    opts = {"payload_scale": payload, "table": "tightened", "roving_mass": 0.0}
+    zero = episode(env, None, options=opts)[0]
+    total, term, _ = episode(env, verified, options=opts)
+    assert not term and total > zero + 20.0, (total, zero)
+    plant = env.unwrapped.plant  # the episode's variant
+    assert baselines.loop_spectral_radius(plant, verified.controller) < 1.0
+    assert baselines.loop_spectral_radius(plant, nominal.controller) >= 1.0
+    assert (verified.name, nominal.name) == ("wiener", "nominal_wiener")
+
+
+def test_wiener_of_a_fixed_task_is_its_nominal_design(nominal, wieners):
+    env, _ = nominal
+    _, verified, nominal_k = wieners
+    # The same nominal plant and shaker noise: one unverified design, memoised.
+    assert baselines.wiener(env).controller is nominal_k.controller
+    assert baselines.design_for(env, "wiener") is nominal_k.controller
+    assert verified.controller is not nominal_k.controller
+    with pytest.raises(ValueError, match="verify"):
+        baselines.design_for(env, "wiener", verify="yes")
+    with pytest.raises(ValueError, match="verify applies"):
+        baselines.design_for(env, "iff", verify=True)
+
+
+def test_verified_and_nominal_designs_are_two_files_on_disk(wieners, tmp_path):
+    env, verified, nominal_k = wieners
+    a = baselines.design_for(env, "wiener", cache_dir=tmp_path)
+    b = baselines.design_for(env, "wiener", verify=False, cache_dir=tmp_path)
+    assert len(list(tmp_path.glob("wiener-*.npz"))) == 2
+    # Each file is its own design (the memo served both, so they are the same matrices).
+    for got, want in ((a, verified.controller), (b, nominal_k.controller)):
+        np.testing.assert_array_equal(got.A, want.A)
+        np.testing.assert_array_equal(got.D, want.D)
+
+
 def test_design_is_for_the_nominal_plant_and_memoised(nominal):
     env, _ = nominal
     randomised = make("cvip/IsolationRandomised-v1")
