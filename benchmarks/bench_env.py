@@ -32,6 +32,17 @@ speed-up, ``n`` synchronous envs cost ``n (P + O)`` and the batch about ``n P / 
 (``O'`` shared by the copies), so the batch gains at most ``s (1 + O / P)``: with one
 env within 1.6x of raw MuJoCo (``O <= 0.6 P``), 8 copies reach 2.5x only if ``s >=
 1.56``. Every microsecond taken off ``O`` speeds up both contenders.
+
+Single-threaded, 2.5x needs one copy's physics below about 0.66 of a raw ``mj_step``
+(``8 x 1.65 / 2.5`` raw steps for 8 copies). Measured ceilings of the two ways to get
+there (issue 18, scripts not kept, best of 5-7 interleaved rounds on this machine):
+the sensors are 22-25 % of a raw step (11.5 us against 8.6-9.1 us with
+``mjDSBL_SENSOR``), and one ``MjModel`` holding the 8 copies (``MjSpec.attach``, contact
+disabled as in the plant) steps in one ``rollout`` call 1.13-1.22x faster than the 8
+separate models, and not bit-identical to them (1.6e-12 relative in ``qpos`` after 500
+steps). The sensors cannot go (the triads, the stack forces and the truth are
+read from them), and the shared model alone reaches 0.82-0.88: the batch stays on
+per-copy models.
 """
 
 from __future__ import annotations
