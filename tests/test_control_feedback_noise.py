@@ -276,3 +276,46 @@ def test_design_controller_refuses_a_bad_command_limit():
     with pytest.raises(ValueError, match="reduction_rtol"):
         recipes._tightening(0.0)
     assert recipes._tightening(1e-2) == [1e-2, 1e-3, 1e-4, None]
+
+
+def test_a_gramian_lost_to_rounding_is_an_infinite_command_rms(plant, cvc, noise, monkeypatch):
+    # The ideal-sensor Wiener filter under 5-60 Hz coil noise: an IMC controller with
+    # poles at |z| 4.6 made the Stein solve return negative variances (-4230 V^2), and
+    # the square root a NaN effort weight that stopped `cvip-sim env-bench`.
+    import cvip_sim.control.statespace as css
+    from cvip_sim.control.design import _command_rms
+
+    k = nominal_wiener(plant, cvc, options=FeedbackOptions(noise_model=noise), **CVIP)
+    assert np.isfinite(_command_rms(plant, k, cvc, noise))
+    real = css.stein
+    monkeypatch.setattr(css, "stein", lambda a, b, q, **kw: -real(a, b, q, **kw))
+    assert _command_rms(plant, k, cvc, noise) == np.inf
+
+
+def test_an_infinite_command_estimate_takes_a_tenfold_effort_step(monkeypatch):
+    import cvip_sim.control.feedback as fb
+    from cvip_sim.control.disturbances import noise_shaping_filter
+    from cvip_sim.sim.linearize import linearize
+    from cvip_sim.sim.plant import Plant
+    from cvip_sim.sim.signal_chain import SignalChainConfig
+
+    plant = Plant(chain=SignalChainConfig(noise=False, quantisation=False))
+    lin = linearize(plant, outputs=recipes.linear_outputs())
+    coils = noise_shaping_filter(0.05, (5.0, 60.0))
+
+    efforts = []
+    real = fb.nominal_wiener
+
+    def counted(*args, options, **kw):
+        efforts.append(options.effort_weight)
+        return real(*args, options=options, **kw)
+
+    estimates = iter([np.inf, 0.0])
+    monkeypatch.setattr(fb, "nominal_wiener", counted)
+    monkeypatch.setattr(recipes, "_command_rms", lambda *a: next(estimates))
+    k = recipes.design_controller(
+        "wiener", lin, coils, noise_model=recipes.sensor_noise_model(plant)
+    )
+    # (an effort step may try tighter reduction bounds first: several designs per weight)
+    assert list(dict.fromkeys(efforts)) == [recipes.EFFORT_WEIGHT, 10 * recipes.EFFORT_WEIGHT]
+    assert np.all(np.isfinite(k.A))

@@ -35,6 +35,7 @@ Recipes
 
 from __future__ import annotations
 
+import math
 import warnings
 from collections.abc import Sequence
 from dataclasses import replace
@@ -396,7 +397,8 @@ def design_controller(
         ratio = PEAK_FACTOR * rms[rtol, effort] / command_limit
         if ratio <= 1.0:
             break
-        effort *= max(ratio, 3.0)
+        # No usable estimate (_command_rms: inf): a tenfold step.
+        effort *= max(ratio, 3.0) if math.isfinite(ratio) else 10.0
     return control.ss(
         k.A,
         k.B,
@@ -537,6 +539,13 @@ def _command_rms(linear_plant, controller, disturbance_model, noise) -> float:
     B, C = B.reshape(driven.nstates, -1), C.reshape(-1, driven.nstates)
     gram = stein(A, A.T, B @ B.T)
     var = np.einsum("ij,jk,ik->i", C, gram, C) + np.sum(D * D, axis=1)
+    # A variance below zero (or not finite) means the Gramian was lost to rounding: an IMC
+    # loop whose controller is itself far unstable (|z| 4.6, the ideal-sensor Wiener filter
+    # under 5-60 Hz coil noise) is so non-normal that its matrix powers overflow although
+    # its spectral radius is 0.99937, and the Stein solve returned -4230 .. -20783 V^2 in
+    # one process and +1630 .. +3294 in another. Either way the design is over any budget.
+    if not np.all(np.isfinite(var)) or np.min(var) < -1e-12 * np.max(np.abs(var)):
+        return math.inf
     return float(np.sqrt(np.max(var)))
 
 
