@@ -23,12 +23,16 @@ SHORT = {"duration": 1.0, "settle": 0.2}
 
 
 def _assert_same_reference(a, b, spec):
-    # "Identical" up to the ADC: two models that differ only by a massless body round
-    # differently in the last bit, which can flip one quantisation level of a converter
-    # sample; the anti-alias filter spreads that flip at less than one step.
+    # "Identical" up to the ADC: the ideal sensor is a 1e-9 kg body (the compiler refuses
+    # a massless one), which shifts the modes by ~1e-10 and so the readings by ~1e-8 V
+    # against a 2.6e-5 V step, enough to flip one quantisation level of a converter
+    # sample now and then; the anti-alias filter spreads that flip at less than one step.
+    # Measured: no flip with the table's x/y damping 0.02, 1.04e-3 of the samples (50,
+    # all piezo_2) at 0.004, whose lightly damped pair responds 5x more to the shift. A
+    # real mass (the 66.5 g triad) changes nearly every sample.
     lsb = np.array([c.lsb for c in Plant(table=spec.table, chain=chain_config(spec)).channels])
     assert np.all(np.abs(a.y_ref - b.y_ref) <= lsb[:6])
-    assert np.mean(a.y_ref != b.y_ref) < 1e-3
+    assert np.mean(a.y_ref != b.y_ref) < 5e-3
 
 
 def _tree(path):

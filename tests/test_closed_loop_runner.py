@@ -13,7 +13,7 @@ from scipy import signal
 from cvip_sim.control import closed_loop as cl
 from cvip_sim.control.discrete_controller import DiscreteController
 from cvip_sim.control.evaluation import evaluate
-from cvip_sim.control.iff import leaky_iff, tune_leaky_iff
+from cvip_sim.control.iff import ROLLOFF_HZ, leaky_iff, tune_leaky_iff
 from cvip_sim.control.runs_file import load_runs, save_runs
 from cvip_sim.sim.plant import Plant
 
@@ -301,34 +301,57 @@ def test_tuned_iff_lowers_the_exact_16_hz_peak_by_10_db_and_the_30_hz_peak_by_it
     assert np.all(tuning.damping > 3 * tuning.open_loop_damping)
 
 
-def test_iff_tuning_keeps_its_gain_margin_to_the_root_locus_limit(ideal_linear, iff_tuning):
+#: Where the loop of each IFF design goes unstable (Hz) and the band its sensor noise rings
+#: at the edge: without the roll-off a table mode (273.7 Hz behind the Butterworth chain),
+#: with the default 150 Hz roll-off the roll-off's own loop pole (144.4 Hz).
+LIMIT_BANDS = {None: (150.0, 300.0), ROLLOFF_HZ: (100.0, 200.0)}
+
+
+@pytest.fixture(scope="module")
+def iff_tunings(ideal_linear, iff_tuning):
+    return {
+        ROLLOFF_HZ: iff_tuning,
+        None: tune_leaky_iff(ideal_linear[1], n_gains=21, rolloff_hz=None),
+    }
+
+
+@pytest.mark.parametrize("rolloff", [ROLLOFF_HZ, None], ids=["rolloff", "plain"])
+def test_iff_tuning_keeps_its_gain_margin_to_the_root_locus_limit(
+    ideal_linear, iff_tunings, rolloff
+):
     from cvip_sim.control.metrics.loops import feedback_interconnection, stability
 
     _, lin = ideal_linear
-    tuning = iff_tuning
-    assert tuning.gain_margin == 1.5
+    tuning = iff_tunings[rolloff]
+    assert tuning.gain_margin == 1.5 and tuning.rolloff_hz == rolloff
     assert abs(tuning.gain) == pytest.approx(tuning.stability_limit / 1.5, rel=1e-6)
 
-    # The limit is where the loop really goes unstable: a table mode near 230 Hz.
+    # The limit is where the loop really goes unstable (LIMIT_BANDS).
     def radius(g: float) -> float:
-        k = leaky_iff(np.sign(tuning.gain) * g)
+        k = leaky_iff(np.sign(tuning.gain) * g, leak_hz=5.0, rolloff_hz=rolloff)
         return stability(np.linalg.eigvals(feedback_interconnection(lin, k).A), DT)
 
     assert radius(0.995 * tuning.stability_limit).stable
     assert not radius(1.005 * tuning.stability_limit).stable
-    assert 150.0 < tuning.limit_hz < 300.0
+    lo, hi = LIMIT_BANDS[rolloff]
+    assert lo < tuning.limit_hz < hi
     with pytest.raises(ValueError, match="gain_margin"):
         tune_leaky_iff(lin, gain_margin=0.5)
 
 
-def test_the_gain_margin_keeps_sensor_noise_off_the_232_hz_table_pole(ideal_linear, iff_tuning):
+@pytest.mark.parametrize("rolloff", [ROLLOFF_HZ, None], ids=["rolloff", "plain"])
+def test_the_gain_margin_keeps_sensor_noise_off_the_232_hz_table_pole(
+    ideal_linear, iff_tunings, rolloff
+):
     # Sensor noise (the charge amplifier's 1e-5 V/sqrt(Hz)) enters at the piezo readings;
-    # near the stability limit it rings the barely damped closed-loop table pole, which
-    # made IFF worse than passive on the POI RMS with the default chain.
+    # near the stability limit it rings the barely damped closed-loop pole there (a table
+    # mode without the roll-off, the roll-off's loop pole with it), which made IFF worse
+    # than passive on the POI RMS with the default chain.
     from cvip_sim.control.metrics import transmissibility
     from cvip_sim.sim.params import ChargeAmplifierParams
 
     _, lin = ideal_linear
+    tuning = iff_tunings[rolloff]
     density = ChargeAmplifierParams().noise_density
     f = np.arange(1.0, 500.0, 0.1)
     g = transmissibility.frequency_response(
@@ -337,21 +360,25 @@ def test_the_gain_margin_keeps_sensor_noise_off_the_232_hz_table_pole(ideal_line
     gp = transmissibility.frequency_response(
         lin, f, inputs=list(cl.ACTUATOR_NAMES), outputs=LINEAR_Y
     )
+    lo, hi = LIMIT_BANDS[rolloff]
 
     def noise_rms(k):
         kf = transmissibility.frequency_response(k, f)
         t = gp @ np.linalg.solve(np.eye(3) - kf @ g, kf)
         psd = density**2 * np.sum(np.abs(t) ** 2, axis=2)
-        band = (f > 150) & (f < 300)
+        band = (f > lo) & (f < hi)
         return np.sqrt(psd.sum(axis=0) * 0.1), psd[band].sum(axis=0) / psd.sum(axis=0)
 
-    sign = np.sign(iff_tuning.gain)
-    tuned, _ = noise_rms(iff_tuning.controller)
-    edge, share = noise_rms(leaky_iff(sign * 0.99 * iff_tuning.stability_limit, leak_hz=5.0))
+    sign = np.sign(tuning.gain)
+    tuned, _ = noise_rms(tuning.controller)
+    edge, share = noise_rms(
+        leaky_iff(sign * 0.99 * tuning.stability_limit, leak_hz=5.0, rolloff_hz=rolloff)
+    )
     assert np.all(share[:2] > 0.9)
-    # Measured edge / tuned: 4.0, 4.0, 3.6 behind the default Butterworth chain (its loop
-    # goes unstable at a 273 Hz table mode, gain 1.36e5); 9.0, 9.0, 7.7 behind the FIRs
-    # (233 Hz, 1.19e5).
+    # Measured edge / tuned (x/y table damping 0.004): plain 3.2, 4.7, 3.5 behind the
+    # default Butterworth chain (its loop goes unstable at a 273.7 Hz table mode, gain
+    # 1.36e5; 4.0, 4.0, 3.6 at the damping 0.02; 9.0, 9.0, 7.7 behind the FIRs, 233 Hz,
+    # 1.19e5); with the 150 Hz roll-off 5.0, 7.0, 7.4 (144.4 Hz, 2.06e5).
     assert np.all(tuned < edge / 3)
 
 

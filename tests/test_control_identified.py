@@ -210,7 +210,8 @@ def test_iff_designed_on_an_identified_model_keeps_80_percent_of_its_improvement
     ideal_campaign_designs, shared_design
 ):
     # IFF tuned on the identified plant and on the true linearisation, both run in MuJoCo
-    # on one coil-noise disturbance. Measured: 3.84 dB both.
+    # on one coil-noise disturbance. Measured: 3.84 dB both (table x/y damping 0.02);
+    # at 0.004 the true-model design 3.45 dB (the plain IFF without its roll-off 2.85).
     from cvip_sim.control import closed_loop as cl
     from cvip_sim.control.design import design_controller
     from cvip_sim.control.evaluation import evaluate
@@ -397,8 +398,11 @@ def test_a_drift_mode_left_in_the_design_plant_spoils_the_wiener_design(
 @pytest.mark.slow
 def test_the_cli_designs_on_an_identified_model_file(ideal_campaign_designs, tmp_path, capsys):
     # identify --out, then closed-loop --design-model: the Wiener filter designed on the
-    # file's model runs against the cold plate. Measured (6 s, the plant of issue 17):
-    # 10.07 dB (before it, 8 s: 10.05 dB, true model 10.39).
+    # file's model runs against the cold plate. The design keeps the default chain's
+    # sensor noise although the plant has ideal sensors (cvip_sim.cli.closed_loop: with
+    # zero noise the loop on the plant had |z| = 1.0046 once the table's x/y damping
+    # went to 0.004, and 1.0015 behind the elliptic chain of issue 17). Measured (6 s):
+    # 5.32 dB, true model 10.53 dB (zero noise before the light damping: 10.07 dB).
     from cvip_sim.cli import main
 
     campaign_file = ideal_campaign_designs[3]
@@ -410,10 +414,10 @@ def test_the_cli_designs_on_an_identified_model_file(ideal_campaign_designs, tmp
     code = main([*argv, "--ideal-sensors", "--duration", "6", "--design-model", str(model_file)])
     text = capsys.readouterr().out
     assert code == 0, text
-    assert f"designed on {model_file}" in text
+    assert f"designed on {model_file}" in text and "default chain's sensor noise" in text
     assert "linear-model loop: stable" in text
     line = next(ln for ln in text.splitlines() if ln.startswith("weighted J a_poi"))
-    assert float(line.split("reduction")[1].split("dB")[0]) > 6.0
+    assert float(line.split("reduction")[1].split("dB")[0]) > 4.0
 
 
 def _saved(model: RovingModel, path, steps=()):

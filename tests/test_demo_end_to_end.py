@@ -37,11 +37,13 @@ SMALL = DemoConfig(
 LABELS = ("IFF", "Wiener")
 
 #: Lowest weighted POI acceleration reduction [dB] per controller of the reduced demo:
-#: a broken controller gives 0 dB or less. Measured 2.73 and 2.97 dB on the plant of
-#: issue 17 (2 s loops; the 12 s runs of test_control_feedback_mujoco give 3.77 and
-#: 4.96 dB); 4.8 and 7.9 dB on the plant before it, whose payload vibration was mostly
-#: horizontal, where the Wiener filter gained most.
-REDUCTION_FLOORS_DB = {"IFF": 2.0, "Wiener": 2.0}
+#: a broken controller gives 0 dB or less. Measured 1.83 dB for IFF since the table's
+#: x/y damping went to 0.004 (issue 17: the lightly damped 224 Hz pair, which IFF leaves
+#: alone, now carries more of the weighted POI power; 2.73 dB before), 2.97 dB for the
+#: Wiener filter before it (2 s loops; the 12 s runs of test_control_feedback_mujoco
+#: give 3.77 and 4.96 dB); 4.8 and 7.9 dB on the plant before the radial coils, whose
+#: payload vibration was mostly horizontal, where the Wiener filter gained most.
+REDUCTION_FLOORS_DB = {"IFF": 1.2, "Wiener": 2.0}
 
 #: Lowest validation VAF [%] per output of the reduced demo (4 s per position, order 8),
 #: for the outputs the reduced model explains well; measured per position, on two
@@ -53,7 +55,7 @@ VAF_FLOORS = {
     "acc_1_x": 55.0,  # 75, 75 / 71, 70
     "acc_1_y": 40.0,  # 75, 75 / 51, 52
     "acc_1_z": 85.0,  # 95, 95 / 94, 94
-    "roving z": 75.0,  # 92, 95 / 90, 84
+    "roving z": 65.0,  # 92, 95 / 90, 84; 74.8 with the light table x/y damping
 }
 
 #: Every figure of the reduced demo.

@@ -15,6 +15,7 @@ from cvip_sim.sim.model import (
 )
 from cvip_sim.sim.modes import modes
 from cvip_sim.sim.params import PlatformParams
+from cvip_sim.sim.params.shaker import TABLE_DAMPING_RATIO, TIGHTENED_DAMPING_RATIOS
 
 
 @pytest.fixture(scope="module")
@@ -186,13 +187,22 @@ def test_voice_coils_drive_the_cold_plate_in_x_y_z_invertibly_over_5_to_400_hz()
     freqs = np.geomspace(5.0, 400.0, 300)
     h = _frequency_response(a, b, c, d, m.opt.timestep, freqs, rows, [0, 1, 2])
     cond = np.linalg.cond(h)
-    # Measured (radial coils, scatter on): 6.7 at 5 Hz, at most 118 at the 224 Hz table
-    # resonance. Why larger than with the earlier 400 Hz table piston (1.2 and ~20): the
-    # table's z suspension is now above the Nyquist frequency (800 Hz, thesis 2-2-9), so
-    # it is ~(800 / 225)^2 / 2 ~ 6 times stiffer than the horizontal one, and near the
-    # horizontal pair the resonance (Q ~ 22) multiplies that. The lean does not set it
-    # (tangential coils: 6.9 and 131).
-    assert np.max(cond) < 150.0
+    # Measured (radial coils, scatter on, table x/y damping 0.02): 6.7 at 5 Hz, at most
+    # 118 at the 224 Hz table resonance. Why larger than with the earlier 400 Hz table
+    # piston (1.2 and ~20): the table's z suspension is now above the Nyquist frequency
+    # (800 Hz, thesis 2-2-9), so it is ~(800 / 225)^2 / 2 ~ 6 times stiffer than the
+    # horizontal one, and near the horizontal pair the resonance (Q ~ 22) multiplies that.
+    # The lean does not set it (tangential coils: 6.9 and 131). The resonance's Q is
+    # physics, not a defect of the coils: with the default x/y damping 0.004 (issue 17,
+    # thesis Table 2-2) the two large singular values rise to 103 / 94 at 225.9 Hz while
+    # the stiff z one stays 0.27, and the condition number is 387; away from the pair
+    # (outside 215-235 Hz) it is at most 55. So the bound is 150 at the damping 0.02 it
+    # was set for, scaled by the pair's damping (387 * 0.004 / 0.02 = 77).
+    away = (freqs < 215.0) | (freqs > 235.0)
+    assert np.max(cond[away]) < 150.0
+    # At the pair the bound follows its Q: 150 was set at zeta 0.02 (measured 118).
+    zeta_xy = min(TIGHTENED_DAMPING_RATIOS[:2])
+    assert np.max(cond) < 150.0 * TABLE_DAMPING_RATIO / zeta_xy
     assert np.min(np.linalg.svd(h, compute_uv=False)) > 1e-4  # (m/s^2)/A at 5 Hz
 
 

@@ -121,7 +121,7 @@ def test_chain_delays_the_response_by_two_samples():
     (The peak itself comes later, at lag 3 or beyond, because the plant's own impulse
     response is not a spike.)
     """
-    n = 3000
+    n = 12000
     noise = np.random.default_rng(4).standard_normal(n)
     for actuator, amplitude, channels in (
         (0, 0.3, (4, 5)),  # voice coil 1 -> acc_1_y, acc_1_z
@@ -134,9 +134,12 @@ def test_chain_delays_the_response_by_two_samples():
         for channel in channels:
             c = np.abs(_xcorr(chained[:, channel], u[:, actuator], 8))
             c /= c.max()
-            # Lags 0 and 1 hold only the estimate's scatter (<= 0.08 of the peak at
-            # N = 3000). Lag 2 holds 0.38 / 0.43 (coil 1 -> acc_1_y / z) and 0.80 / 0.33 /
-            # 0.33 (piezo actuator 1 -> piezo_1..3) through the default Butterworth chain.
+            # Lags 0 and 1 hold only the estimate's scatter (<= 0.054 of the peak at
+            # N = 12000; at N = 3000 the ringing of the lightly damped 224 Hz pair, table
+            # x/y zeta 0.004 since issue 17, put 0.19 at lag 1 of coil 1 -> acc_1_y, against
+            # <= 0.08 at zeta 0.02). Lag 2 holds 0.32 / 0.42 (coil 1 -> acc_1_y / z) and
+            # 0.80 / 0.32 / 0.32 (piezo actuator 1 -> piezo_1..3) through the default
+            # Butterworth chain.
             assert c[0] < 0.15 and c[1] < 0.15 and c[2] > 0.2, (actuator, channel, c)
             c_ideal = np.abs(_xcorr(ideal[:, channel], u[:, actuator], 8))
             # Lag 1: 0.12 / 0.10 (acc_1_y / z; the triads read the hold's mid-point, half

@@ -68,8 +68,8 @@ def test_readings_converge_in_the_timestep():
     ========================  =====================  ============================
     piezo -> piezo_1..3       3.0 % (FIR 2.5 %)      75 % (FIR 168 %), no hold term
     piezo -> acc_1 x/y/z      2.1 / 2.1 / 0.14 % *   7-13 %, triads at s_n
-    voice coil -> piezo_1..3  2.0-2.1 %
-    voice coil -> acc_1 x/y/z 1.5 / 1.6 / 0.5 % *    7.4 / 7.5 / 11.2 %, triads at s_n
+    voice coil -> piezo_1..3  6.1 / 6.2 / 7.2 % **   2.0-2.1 % at table x/y zeta 0.02
+    voice coil -> acc_1 x/y/z 6.2 / 6.9 / 0.5 % * ** 1.5 / 1.6 %; 7.4-11.2 % at s_n
     ========================  =====================  ============================
 
     The piezo readings converge through the hold term of ``stack_forces``, the triads
@@ -84,7 +84,11 @@ def test_readings_converge_in_the_timestep():
     piezos is 1.5e-5 m/s^2 (4.1e-5 with the piston at 400 Hz): what is left is mostly the
     warp of the lightly damped modes above the band (table z +0.57 % at 803 Hz at 1e-4 s,
     payload tilts +3.2 % at 1.5 kHz, ``cvip-sim modes``), which halving the step cuts by
-    3.9 (4.7 % at 5e-5 s).
+    3.9 (4.7 % at 5e-5 s). ** The voice coils drive the 224 Hz table pair, lightly
+    damped since issue 17 (x/y zeta 0.004, half-power bandwidth 0.8 % of its frequency):
+    the step's frequency warp there (-0.073 % at 1e-4 s, ``cvip-sim modes``) is a tenth
+    of that bandwidth, so the coil readings are 6-7 % off at 1e-4 s and 0.8-0.9 % at
+    5e-5 s: second order in dt, as the bounds below state.
     """
     butter = SignalChainConfig.butterworth()
     pz = timestep_convergence(butter, 1e-4, inputs="pz", per_kind=True)
@@ -95,8 +99,12 @@ def test_readings_converge_in_the_timestep():
     assert np.all(pz[:3] < 0.05), pz
     assert np.all(fir_pz[:3] < 0.05), fir_pz
     assert np.all(pz[3:] < 0.07), pz  # achieved 0.0014-0.021 (0.08-0.13 at s_n)
-    assert np.all(vc[3:] < 0.03), vc  # achieved 0.005-0.016 (0.074-0.112 at s_n)
-    assert np.all(vc[:3] < 0.06), vc  # achieved 0.020-0.021 (0.006 before the radial coils)
+    # Under the coils: within 10 % at 1e-4 s (achieved 0.061-0.072 on the piezos, 0.005-0.069
+    # on the triads; 0.074-0.112 on the triads at s_n), and converging at second order.
+    assert np.all(vc < 0.10), vc
+    vc_half = timestep_convergence(butter, 5e-5, inputs="vc", per_kind=True)
+    assert np.all(vc_half < 0.02), vc_half
+    assert np.all(vc[[0, 1, 2, 3, 4]] / vc_half[[0, 1, 2, 3, 4]] > 3.0), (vc, vc_half)
     # acc_1_z over its own RMS under the piezos still converges, at second order in dt:
     # 0.185 at 1e-4 s, 0.047 at 5e-5 s.
     own_z = [timestep_convergence(butter, dt, inputs="pz")[5] for dt in (1e-4, 5e-5)]

@@ -37,18 +37,12 @@ def _share_outside_the_mean(h):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="issue 17, Table 2-2: measured 0.8-1.0 % outside the mean at every position "
-    "(the identified all-experiment x/y 98-99 %, thesis 65-94 %). A table-mounted triad "
-    "lowers the 224 Hz pair by 0.7 %, a sixth of its half-power bandwidth at zeta 0.02; "
-    "with zeta 0.004 on the table's x/y the share is 14 % at the table positions (6-14 % "
-    "at the payload ones) and "
-    "Table 2-2's x/y 83-94 %, but IFF then loses to zero action on the shaker task "
-    "(-1344 vs -1161 per s) and the feedforward misses its 0.5 dB reproduction "
-    "(1.22 / 0.88 / 1.41 dB): not the default; open.",
-)
 def test_the_default_triad_moves_the_table_pair_enough_to_spoil_one_model():
+    # Measured with the default x/y table damping 0.004 (TIGHTENED_DAMPING_RATIOS):
+    # 0.137-0.139 at the table positions 2-8, 0.061-0.117 at the payload ones (Table 2-2
+    # x/y identified 83-94 %); with 0.02 everywhere it was 0.008-0.010 (98-99 %), with
+    # 0.005 / 0.006 / 0.008 on x/y the smallest share is 0.043 / 0.032 / 0.020. 0.05 is
+    # the thesis' best x/y row (94 %) below the single-experiment 99 %.
     share = _share_outside_the_mean(_responses(None))
     assert share.min() > 0.05, share
 

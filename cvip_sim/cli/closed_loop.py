@@ -204,16 +204,27 @@ def run(args: argparse.Namespace) -> int:
             for scale in (0.8, 1.2):
                 varied = Plant(payload_variant(params, scale), table=args.table, chain=chain)
                 variants.append(linearize(varied, outputs=linear_outputs()))
+        # On an identified model the design keeps the default chain's sensor noise even
+        # for --ideal-sensors: a zero-noise Wiener filter inverts the model exactly, and an
+        # identified model is wrong below its excitation band (12 s ideal campaign: pz ->
+        # piezo 110-210 % off at 1-2 Hz, spurious poles near 3 Hz). Designed with zero
+        # noise there, the controller had a pole at |z| = 3.4 and the loop on the plant
+        # |z| = 1.0046; with the default noise 1.118 and 0.99938, as the Python API
+        # (design_controller's default noise model) designs on identified models.
+        noise = sensor_noise_model(plant) if design_plant is None else sensor_noise_model()
         k = design_controller(
             kind,
             lin if design_plant is None else design_plant,
             dist_model,
             variants=variants,
             rho=args.rho,
-            noise_model=sensor_noise_model(plant),
+            noise_model=noise,
         )
     if design_plant is not None:
-        print(f"designed on {args.design_model} ({design_plant.nstates} states)")
+        print(
+            f"designed on {args.design_model} ({design_plant.nstates} states; the default "
+            "chain's sensor noise, whatever --ideal-sensors says of the plant)"
+        )
     closed = cl.run_closed_loop(plant, k, dist, seed=args.seed + 1, stop_on_divergence=True)
     open_ = cl.run_open_loop(plant, dist, seed=args.seed + 1)
     print(f"disturbance: {dist.description}; {args.duration:g} s, seed {args.seed}")

@@ -47,12 +47,21 @@ reproduces ``|G_n|^2 (sigma^2 / (sigma^2 + |w|^2))^2``.
 * The second-difference term has the plant's own shape: ``epsilon_2 = 3.2e-3`` (0.15 of
   the ``sigma_min`` coefficient, as 8.6e-3 was of the previous plant's 0.057) keeps the
   factorisation away from the cheap-control limit ``R = eps^2 I``; 8.6e-3 on this plant
-  costs 2.3 dB on z at 241 Hz. The DC weight is 1e-5 at ``z = 1``, and behind ``L^2``
+  costs 2.3 dB on z at 241 Hz. The weights are relative to the peak gain, which is the
+  224 Hz pair's resonance: with its x/y damping lowered from 0.02 to 0.004 (issue 17,
+  :data:`cvip_sim.sim.params.shaker.TIGHTENED_DAMPING_RATIOS`) the peak gain doubles
+  (23.2 -> 47.3) while ``sigma_min`` away from it does not, so the default is now
+  ``epsilon_2 = 1.6e-3``, the same absolute weight (3.2e-3 on this plant flattens the
+  pair: the pointwise optimum 0.72 / 0.65 / 1.41 dB, the non-causal filter 1.22 / 0.88 /
+  1.41 dB; with 1.6e-3 0.19 / 0.17 / 0.37 and 0.32 / 0.23 / 0.37 dB; the causal C_vc
+  0.66 / 0.42 / 1.38 dB, 91 / 86 / 86 mA). ``FeedforwardOptions(effort_weight_d2=3.2e-3)``
+  is the previous default. The DC weight is 1e-5 at ``z = 1``, and behind ``L^2``
   with a 0.5 Hz corner it is down to 1e-7 at 5 Hz. Result on the linear model behind the
-  default Butterworth chain: 0.55 / 0.36 / 1.08 dB worst on x / y / z, the non-causal
-  filter 0.18 / 0.14 / 0.36 dB, voice-coil currents 121 / 114 / 113 mA RMS against the
-  2 A range; MuJoCo, 16 s: 1.19 / 1.05 / 1.40 dB. (The previous plant, 8.6e-3: 0.70 /
-  1.32 / 2.31 dB, 64 / 47 / 93 mA, MuJoCo 1.41 / 1.55 / 2.27 dB.)
+  default Butterworth chain, at the x/y damping 0.02 with 3.2e-3: 0.55 / 0.36 / 1.08 dB
+  worst on x / y / z, the non-causal filter 0.18 / 0.14 / 0.36 dB, voice-coil currents
+  121 / 114 / 113 mA RMS against the 2 A range; MuJoCo, 16 s: 1.19 / 1.05 / 1.40 dB.
+  (The previous plant, 8.6e-3: 0.70 / 1.32 / 2.31 dB, 64 / 47 / 93 mA, MuJoCo 1.41 /
+  1.55 / 2.27 dB.)
 * The coils reach the table through about two samples of chain delay (reconstruction and
   anti-alias filters, DA latency) and a pair of transmission zeros outside the unit circle
   (``|z| = 1.46``, near 257 Hz). With ``delay = 0`` the first Markov parameters of ``G_n``
@@ -115,7 +124,7 @@ EFFORT_WEIGHT: float = 1e-5
 #: Corner of the low-pass ``L`` that confines ``epsilon_0`` to below the band, Hz.
 EFFORT_CORNER_HZ: float | None = 0.5
 #: Second-difference effort weight ``epsilon_2``, relative to the plant's peak gain.
-EFFORT_WEIGHT_D2: float = 3.2e-3
+EFFORT_WEIGHT_D2: float = 1.6e-3
 #: Samples of lag the causal filter needs to reproduce ``G_n``'s spectrum (the default
 #: ``delay`` of :func:`shaker_feedforward`; 0 is Eq. 3-2 as written).
 DELAY: int = 16

@@ -48,6 +48,9 @@ from ``_mode_poles`` and follow the locus with ``_follow``. Every controller is 
 ``control.StateSpace`` in the package convention ``u = C y`` (positive feedback; the minus
 sign lives in the controller). Reference: A. Preumont, *Vibration Control of Active
 Structures*, 3rd ed., Springer, 2011, ch. 7.
+
+Length: the two tuners share the locus helpers (``_mode_poles``, ``_follow``), and
+:func:`tune_leaky_iff`'s measured reasons for its margin and roll-off defaults are long.
 """
 
 from __future__ import annotations
@@ -57,7 +60,7 @@ from dataclasses import dataclass
 
 import control
 import numpy as np
-from scipy import linalg, optimize
+from scipy import linalg, optimize, signal
 
 from cvip_sim.control.interconnect import closed_loop_poles
 from cvip_sim.control.metrics.loops import pole_frequency_damping
@@ -70,9 +73,11 @@ from cvip_sim.control.statespace import (
     sampling_time,
     scaled,
     select,
+    series,
 )
 
 __all__ = [
+    "ROLLOFF_HZ",
     "GainTuning",
     "IffTuning",
     "iff_controller",
@@ -82,6 +87,10 @@ __all__ = [
     "tune_iff",
     "tune_leaky_iff",
 ]
+
+#: Corner of :func:`tune_leaky_iff`'s default IFF roll-off, Hz (its docstring: it keeps the
+#: delayed loop off the lightly damped 224 Hz table pair).
+ROLLOFF_HZ: float | None = 150.0
 
 
 def leaky_integrator(
@@ -132,7 +141,9 @@ def iff_controller(
     return scaled(li, sign * gain)
 
 
-def leaky_iff(gain: float, *, leak_hz: float = 1.6, dt: float = 1e-3) -> control.StateSpace:
+def leaky_iff(
+    gain: float, *, leak_hz: float = 1.6, dt: float = 1e-3, rolloff_hz: float | None = None
+) -> control.StateSpace:
     """Decentralised integral force feedback ``u_i = gain * y_i / (s + beta)`` (``u = C y``).
 
     Parameters
@@ -145,11 +156,14 @@ def leaky_iff(gain: float, *, leak_hz: float = 1.6, dt: float = 1e-3) -> control
         (the charge amplifier's high-pass already removes DC).
     dt : float
         Sampling time, s.
+    rolloff_hz : float or None
+        Corner of a second-order Butterworth low-pass in series (``scipy.signal.butter``,
+        digital, unit DC gain; :func:`tune_leaky_iff` explains why); None: none.
 
     Returns
     -------
     control.StateSpace
-        Inputs ``piezo_1..3``, outputs ``pz_1..3``, 3 states.
+        Inputs ``piezo_1..3``, outputs ``pz_1..3``, 3 states (9 with the roll-off).
 
     Notes
     -----
@@ -166,6 +180,12 @@ def leaky_iff(gain: float, *, leak_hz: float = 1.6, dt: float = 1e-3) -> control
     if not (np.isfinite(leak_hz) and 0 < leak_hz < 0.5 / dt):
         raise ValueError(f"leak_hz must be in (0, Nyquist), got {leak_hz!r}")
     li = leaky_integrator(dt, leak_hz, inputs=SENSOR_NAMES, outputs=ACTUATOR_NAMES)
+    if rolloff_hz is not None:
+        if not (np.isfinite(rolloff_hz) and 0 < rolloff_hz < 0.5 / dt):
+            raise ValueError(f"rolloff_hz must be None or in (0, Nyquist), got {rolloff_hz!r}")
+        a, b, c, d = signal.tf2ss(*signal.butter(2, rolloff_hz, fs=1.0 / dt))
+        lp = block_diag(*(make_ss(a, b, c, d, dt, inputs=[n], outputs=[n]) for n in SENSOR_NAMES))
+        li = series(li, lp)
     return scaled(li, gain, name="iff")
 
 
@@ -426,6 +446,8 @@ class IffTuning:
         Frequency of that pole, Hz (nan without a limit).
     gain_margin : float
         The margin asked for: ``|gain| <= stability_limit / gain_margin``.
+    rolloff_hz : float or None
+        The controller's low-pass corner (:func:`leaky_iff`), Hz; None: none.
     """
 
     controller: control.StateSpace
@@ -437,6 +459,7 @@ class IffTuning:
     stability_limit: float = float("inf")
     limit_hz: float = float("nan")
     gain_margin: float = 1.0
+    rolloff_hz: float | None = None
 
 
 def tune_leaky_iff(
@@ -447,6 +470,7 @@ def tune_leaky_iff(
     gain_range: tuple[float, float] = (1e2, 1e7),
     n_gains: int = 41,
     gain_margin: float = 1.5,
+    rolloff_hz: float | None = ROLLOFF_HZ,
 ) -> IffTuning:
     """Pick the IFF gain that maximises the smallest damping of the passive modes.
 
@@ -479,6 +503,23 @@ def tune_leaky_iff(
         default chain's noise had every POI component 14-16 dB worse than passive
         (gain 1.18e5), against +1.7 .. +3.2 dB better on a_x, a_y, a_z at the margin
         1.5 (weighted objective +5.6 dB, +5.7 dB without noise).
+    rolloff_hz : float or None
+        Corner of the second-order low-pass of :func:`leaky_iff` (default
+        :data:`ROLLOFF_HZ`); None: the plain leaky IFF of the earlier default. Why: the
+        piezo loop gain stays near 0.6 from 100 Hz up to Nyquist (the collocated sensor
+        reads the stack force directly), and the two-sample chain delay turns it into
+        positive feedback at the 224 Hz table pair (loop phase +30 deg, ``|L|`` 0.62-0.87,
+        ``|1 - L|`` < 1). With the pair's x/y damping 0.004 (issue 17) the plain IFF
+        amplifies it: on the shaker task of ``cvip/Isolation-v1`` (whose weighted POI
+        power is 99 % the pair, 97 % at the damping 0.02) by 9 % in power (stationary,
+        linear model; IFF -1294 vs zero -1161 over 1 s; at the damping 0.02 it damped it,
+        -9 %), and under 5-60 Hz coil noise (unweighted a_x/y/z, MuJoCo, 8 s) the
+        150-300 Hz power by 15-17 %, so the reduction fell from 3.84 to 2.85 dB. The
+        roll-off at 150 Hz (phase lag 9 / 16 deg at 16 / 30 Hz) leaves the pair alone
+        (0.97-0.98 of its a_x/a_y power), moves the stability limit to the roll-off's own
+        loop pole (2.06e5 at 144 Hz) and lets the margin 1.5 take a higher gain (1.37e5):
+        piston / tilt damping 0.044 / 0.035, 3.45 dB under the coil noise, -1134 on the
+        shaker task (a 100 Hz corner: 3.6 dB, -1133; 200 Hz is closer to the pair).
 
     Returns
     -------
@@ -500,6 +541,8 @@ def tune_leaky_iff(
     limit ``g_lim``, and the objective ``min_i zeta_i`` of the tracked poles is maximised
     over the grid gains up to ``g_lim / gain_margin`` and that bound itself.
 
+    The rest of these notes are for the plain IFF (``rolloff_hz=None``; with the roll-off
+    the limit is its own loop pole near 144 Hz, ``rolloff_hz`` above).
     On the CVIP the passive-mode damping rises monotonically with the gain all the way to
     ``g_lim``: the IFF locus of a stack in series with a soft spring ends in a zero at
     DC, so it has no interior maximum, and the limit is set by a table mode near 230 Hz
@@ -536,7 +579,7 @@ def tune_leaky_iff(
     f_start, zeta_start = pole_frequency_damping(starts, dt)
 
     def poles_at(g: float) -> np.ndarray:
-        return closed_loop_poles(loop, leaky_iff(g, leak_hz=leak_hz, dt=dt))
+        return closed_loop_poles(loop, leaky_iff(g, leak_hz=leak_hz, dt=dt, rolloff_hz=rolloff_hz))
 
     best = None
     for sign in (1.0, -1.0):
@@ -580,7 +623,7 @@ def tune_leaky_iff(
         )
     _, g, zetas, freqs, limit, limit_hz = best
     return IffTuning(
-        controller=leaky_iff(g, leak_hz=leak_hz, dt=dt),
+        controller=leaky_iff(g, leak_hz=leak_hz, dt=dt, rolloff_hz=rolloff_hz),
         gain=float(g),
         modes_hz=f_start,
         open_loop_damping=zeta_start,
@@ -589,4 +632,5 @@ def tune_leaky_iff(
         stability_limit=limit,
         limit_hz=limit_hz,
         gain_margin=float(gain_margin),
+        rolloff_hz=rolloff_hz,
     )

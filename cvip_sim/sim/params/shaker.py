@@ -20,7 +20,9 @@ __all__ = [
     "LOOSE_TARGET_HZ",
     "TABLE_CONFIGS",
     "TABLE_DAMPING_RATIO",
+    "TIGHTENED_DAMPING_RATIOS",
     "TIGHTENED_SUSPENSION",
+    "TIGHTENED_SUSPENSION_UNIFORM",
     "TIGHTENED_TARGET_HZ",
     "VOICE_COIL_LEANS",
     "SuspensionParams",
@@ -49,6 +51,26 @@ LOOSE_TARGET_HZ = (18.0, 18.0, 30.0, 22.0, 22.0, 24.0)
 VOICE_COIL_LEANS: tuple[str, ...] = ("radial", "tangential", "vertical")
 #: Damping ratio of the table suspension modes (assumption: bolted rods / leaf spring).
 TABLE_DAMPING_RATIO = 0.02
+#: Damping ratios (x, y, z, rx, ry, rz) of the tightened table: the horizontal pair
+#: lightly damped, the rest at :data:`TABLE_DAMPING_RATIO`. Calibrated on thesis Table 2-2
+#: (issue 17): the all-experiment reference-only fit of the 13 piezo experiments loses
+#: reference x/y (thesis 65-94 %, against 99 % for the single-experiment fit of Table
+#: 2-1) because the roving triad shifts the "couple of severe shaker table modes near
+#: 225 Hz" between experiments. The piezo stacks reach acc_1_x/y through that pair (0.67
+#: of the band power; the 16-30 Hz CVIP modes carry none), and a table-mounted 66.5 g
+#: triad lowers it by 0.7 % (1.6 Hz) at every rim position. At zeta 0.02 that is a sixth
+#: of the pair's half-power bandwidth and the fit hardly notices (x/y 98-99 %). Measured
+#: (20 s experiments, identified Table 2-2 x / y rows): zeta_xy 0.004 (modal 0.005)
+#: 84.5-94.2 / 83.1-93.4 % (table positions 83-85, payload 87-94), 0.005 88.8-95.5 /
+#: 87.8-95.0, 0.006 91.8-96.3 / 90.9-96.0, 0.008 94.7-97.1 / 94.3-97.1; a massless triad
+#: at 0.004 99.1-99.2 / 99.8 %; the frequencies unchanged. 0.004 is the one that keeps
+#: every x/y row at or below the thesis' best (94 %; the share of each position's
+#: response outside the 13 experiments' mean is 0.061-0.139, tests/
+#: test_roving_mass_spoils_one_model.py; 0.043 at 0.005). The thesis gives no damping
+#: value; "severe" modes, whose shift between experiments is visible in the PSDs,
+#: support a light one. The above-band modes keep 0.02 so that they do not ring through
+#: the anti-alias filters. The earlier uniform 0.02 is :data:`TIGHTENED_SUSPENSION_UNIFORM`.
+TIGHTENED_DAMPING_RATIOS = (0.004, 0.004, 0.02, 0.02, 0.02, 0.02)
 
 
 @dataclass(frozen=True)
@@ -205,7 +227,7 @@ class VoiceCoilParams:
 
 def _suspension(
     target_hz: tuple[float, ...],
-    zeta: float,
+    zeta: float | tuple[float, ...],
     table: TableParams,
     pedestal: PedestalParams,
     ring: RingParams,
@@ -218,7 +240,8 @@ def _suspension(
 
     Notes
     -----
-    k_i = (2 pi f_i)^2 m_i, c_i = 2 zeta sqrt(k_i m_i). For x, y and rz the CVIP 2 is stiff
+    k_i = (2 pi f_i)^2 m_i, c_i = 2 zeta_i sqrt(k_i m_i) (``zeta`` one ratio for all six
+    directions or one per direction, x, y, z, rx, ry, rz). For x, y and rz the CVIP 2 is stiff
     (passive layer guided, stacks stiff laterally), so m_i is the whole set-up: table,
     pedestal, ring and payload (rz: their Izz). For z, rx, ry the passive layer is soft:
     above 16-30 Hz the payload and ring are isolated and do not load the table, so with
@@ -248,7 +271,10 @@ def _suspension(
     m_v, i_v, _ = mass_inertia(bodies[:2]) if isolated else (m_all, i_all, izz_all)
     masses = (m_all, m_all, m_v, i_v, i_v, izz_all)
     k = tuple(_stiffness(f, mi) for f, mi in zip(target_hz, masses, strict=True))
-    c = tuple(_damping(zeta, ki, mi) for ki, mi in zip(k, masses, strict=True))
+    zetas = (float(zeta),) * 6 if isinstance(zeta, (int, float)) else tuple(map(float, zeta))
+    if len(zetas) != 6:
+        raise ValueError(f"zeta must be one ratio or six (x, y, z, rx, ry, rz), got {zeta!r}")
+    c = tuple(_damping(z, ki, mi) for z, ki, mi in zip(zetas, k, masses, strict=True))
     return SuspensionParams(stiffness=k, damping=c, target_hz=tuple(target_hz))
 
 
@@ -260,6 +286,11 @@ _STACK = PiezoStackParams()
 _BODIES = (_TABLE, _PEDESTAL, _RING, _PAYLOAD, _STACK)
 #: Default tightened-nuts suspension (leaf spring plus three stiff rods).
 TIGHTENED_SUSPENSION = _suspension(
+    TIGHTENED_TARGET_HZ, TIGHTENED_DAMPING_RATIOS, *_BODIES, isolated=True
+)
+#: The tightened suspension of the earlier default: :data:`TABLE_DAMPING_RATIO` in every
+#: direction (``replace(PlatformParams(), tightened=TIGHTENED_SUSPENSION_UNIFORM)``).
+TIGHTENED_SUSPENSION_UNIFORM = _suspension(
     TIGHTENED_TARGET_HZ, TABLE_DAMPING_RATIO, *_BODIES, isolated=True
 )
 #: Default loose-nuts suspension (leaf spring only).
