@@ -4,9 +4,9 @@
 Each returns a :class:`BaselinePolicy`: the recipe of
 :func:`cvip_sim.control.design.design_controller` (``"iff"``, ``"wiener"``,
 ``"cautious"``; thesis 3: IFF, the nominal Wiener filter of Eqs. 3-3 .. 3-9 and the cautious
-Wiener filter of Eq. 3-19) designed for the env's plant and disturbance, run in the env loop
-by :class:`envs.policy.StateSpacePolicy` (volts / ``env.unwrapped.core.voltage_scale`` =
-action).
+Wiener filter of Eq. 3-19; IFF at the gain margin :data:`IFF_GAIN_MARGIN`) designed for
+the env's plant and disturbance, run in the env loop by :class:`envs.policy.StateSpacePolicy`
+(volts / ``env.unwrapped.core.voltage_scale`` = action).
 
 Which plant
 -----------
@@ -31,10 +31,10 @@ the heaviest roving mass; :func:`_stability_grid`). No budget stable: RuntimeErr
 
 The Wiener filter of a randomised task is verified the same way (:func:`wiener`; its
 budgets :data:`WIENER_COMMAND_BUDGETS` start at the nominal design's own): a baseline
-that diverges is no baseline to beat, and the nominal design diverges at payload x0.8
-and x1.2 on the shaker-noise tasks. The unverified design, the thesis' Wiener filter of
-the nominal plant alone, stays one line away as :func:`nominal_wiener` (``verify=False``)
-and is a column of the leaderboard, which counts its unstable episodes.
+that diverges is no baseline to beat, and the nominal design diverges on the loose table
+and at the payload ends on the shaker-noise tasks. The unverified design, the thesis'
+Wiener filter of the nominal plant alone, stays one line away as :func:`nominal_wiener`
+(``verify=False``) and is a column of the leaderboard, which counts its unstable episodes.
 
 Designs are memoised per content (plant parameters, table, chain, disturbance filter)
 for the process (:func:`functools.lru_cache`, 16 entries): a Wiener design takes seconds
@@ -69,6 +69,7 @@ from envs.policy import StateSpacePolicy
 
 __all__ = [
     "BASELINES",
+    "IFF_GAIN_MARGIN",
     "BaselinePolicy",
     "cautious_wiener",
     "design_for",
@@ -85,6 +86,15 @@ BASELINES: dict[str, str] = {
     "nominal_wiener": "wiener",
     "cautious_wiener": "cautious",
 }
+#: Gain margin of the IFF baseline (:func:`cvip_sim.control.iff.tune_leaky_iff`, whose own
+#: default, 1.5, the ``design_controller("iff")`` recipe keeps). The env tasks score the
+#: POI power down to the cold plate's small vibration, where the IFF loop's sensor noise
+#: (ringing its lightly damped 144 Hz roll-off pole at the margin 1.5) sets a floor: at
+#: 1.5 the baseline lost to zero action on ``cvip/IsolationColdPlateRandomised-v1``
+#: (-0.802 against -0.756, seeds 0-2, the leaderboard's 0.5 s; -0.716 against -0.707 at
+#: 2 s). Measured at 2.0: -0.667 there, -0.837 / -0.710 at payload x0.8 / x1.0 (1.5:
+#: -0.955 / -0.834), and on the shaker noise -0.469 against 1.5's -0.429 (zero -1.109).
+IFF_GAIN_MARGIN: float = 2.0
 #: Payload-mass factors of the cautious design's variants (thesis 3: -20 % .. +20 %).
 CAUTIOUS_PAYLOADS: tuple[float, float] = (0.8, 1.2)
 #: Piezo command budgets (V, ``design_controller(command_limit=...)``) the cautious design
@@ -94,20 +104,23 @@ CAUTIOUS_PAYLOADS: tuple[float, float] = (0.8, 1.2)
 #: where the model is uncertain: the small-gain condition of thesis Eq. 3-17. Halving
 #: from 8 V down to 1/16 V: the cautious commands are small (RMS 42 mV on the cold-plate
 #: task), so only the budgets below a few hundred mV bind there. Measured (seed-free,
-#: the physics of this writing): shaker noise stable at 8 V (command RMS 0.45 V after
-#: two effort steps); ideal sensors at 4 V (RMS 0.12 V); cold plate at 0.25 V (8 .. 0.5 V
-#: all stop at the first design, RMS 42 mV, |z| 1.000111 at payload x1.2 on the loose
-#: table; 0.25 V: RMS 17 mV). The list
+#: issue 17's table damping and 5-60 Hz coil noise): shaker noise stable at 4 V, ideal
+#: sensors at 2 V, cold plate at 0.25 V. (Before them: shaker noise at 8 V, command RMS
+#: 0.45 V after two effort steps; ideal sensors at 4 V, RMS 0.12 V; cold plate at 0.25 V,
+#: 8 .. 0.5 V all stopping at the first design, RMS 42 mV, |z| 1.000111 at payload x1.2
+#: on the loose table; 0.25 V: RMS 17 mV.) The list
 #: went down to 2 V only while the command estimate of ``design_controller`` was wrong
 #: by orders of magnitude on some realisations (fixed with it).
 CAUTIOUS_COMMAND_BUDGETS: tuple[float, ...] = (8.0, 4.0, 2.0, 1.0, 0.5, 0.25, 0.125, 0.0625)
 #: Piezo command budgets the verified Wiener filter (:func:`wiener` on a randomised task)
 #: tries in turn: first ``None``, ``design_controller``'s default (80 % of the stack range,
 #: 40 V: the nominal design itself), then :data:`CAUTIOUS_COMMAND_BUDGETS`. Measured on the
-#: shaker-noise task (the physics of this writing): the 40 V design has loop ``|z|`` up to
-#: 1.363 on the stability grid (33 of its 36 plants unstable, payload x0.8 and x1.2 on the
-#: tightened table among them); 8 V (two effort steps) holds all 36 (largest ``|z|``
-#: 0.99937). The cold-plate task's design is stable at 40 V.
+#: shaker-noise task (5-60 Hz coil noise, issue 17's table damping): the 40 V design has
+#: loop ``|z|`` up to 1.0106 on the stability grid (18 of its 36 plants unstable: the
+#: loose table at every payload, and x1.2 on the tightened one with the heaviest roving
+#: mass); 8 V still one (1.0059); 4 V holds all 36 (largest ``|z|`` 0.99937). The
+#: cold-plate task's design is stable at 40 V. (Before issue 17's physics and noise band:
+#: 33 of 36 unstable at 40 V, up to 1.363; 8 V held.)
 WIENER_COMMAND_BUDGETS: tuple[float | None, ...] = (None, *CAUTIOUS_COMMAND_BUDGETS)
 #: Payload factors of the stability check of the cautious design (the randomised range
 #: 0.8 .. 1.2 in steps of 0.05).
@@ -247,7 +260,9 @@ def _design(kind: str, key: _DesignKey, verify: bool = True) -> control.StateSpa
     plant = key.plant
     lin = _linear(plant)
     if kind == "iff":
-        return design_controller("iff", lin)
+        from cvip_sim.control.iff import tune_leaky_iff
+
+        return tune_leaky_iff(lin, gain_margin=IFF_GAIN_MARGIN).controller
     variants = []
     if kind == "cautious":
         if plant.table is None:
@@ -519,7 +534,8 @@ class BaselinePolicy(StateSpacePolicy):
 
 
 def iff(env: Any, *, cache_dir: str | os.PathLike[str] | None = None) -> BaselinePolicy:
-    """Integral force feedback designed for ``env``'s nominal plant (thesis 3-2, leaky IFF).
+    """Integral force feedback designed for ``env``'s nominal plant (thesis 3-2, leaky IFF),
+    at the gain margin :data:`IFF_GAIN_MARGIN`.
 
     See :func:`design_for` and the module docstring for the plant it is designed on.
     """
@@ -537,9 +553,10 @@ def wiener(
     On a randomised task (default ``verify``, :func:`design_for`) its command budget is
     lowered (a larger control-effort weight, :data:`WIENER_COMMAND_BUDGETS`) until the loop
     is stable on the randomisation's whole plant range: the nominal design at the default
-    budget diverges at payload x0.8 and x1.2 on the shaker-noise task, and a controller
-    that does so is no baseline. ``verify=False`` (or :func:`nominal_wiener`) is the
-    thesis' design of the nominal plant alone. A few seconds to design, memoised.
+    budget diverges on half of that range on the shaker-noise task (the loose table, the
+    payload ends), and a controller that does so is no baseline. ``verify=False`` (or
+    :func:`nominal_wiener`) is the thesis' design of the nominal plant alone. A few seconds
+    to design, memoised.
     """
     k = design_for(env, "wiener", verify=verify, cache_dir=cache_dir)
     return BaselinePolicy(k, env, "wiener")
@@ -568,7 +585,7 @@ def cautious_wiener(
     verified stable on the randomised plant range (module docstring).
 
     The command budget that made it stable on each task is listed at
-    :data:`CAUTIOUS_COMMAND_BUDGETS` (8 V shaker noise, 4 V ideal sensors, 0.25 V cold
+    :data:`CAUTIOUS_COMMAND_BUDGETS` (4 V shaker noise, 2 V ideal sensors, 0.25 V cold
     plate). ``verify=False`` is Eq. 3-19 at the default budget, unchecked.
     """
     k = design_for(env, "cautious", verify=verify, cache_dir=cache_dir)

@@ -48,11 +48,19 @@ class VoiceCoilNoise:
         Standard deviation of each coil's current, A (default 0.2 A, a tenth of the 2 A
         range, so the clip below is never reached in practice).
     band : tuple of 2 float
-        Pass band of the Butterworth band-pass shaping white noise, Hz. The default 5-200 Hz
-        covers the passive modes (piston near 16 Hz, tilts near 30 Hz) and the table's
-        horizontal modes near 225 Hz only in their skirt.
+        Pass band of the Butterworth band-pass shaping white noise, Hz. The default 5-60 Hz
+        covers the passive modes (piston near 16 Hz, tilts near 30 Hz), the CVIP's job,
+        and with the default order leaves the shaker table's horizontal pair near 224 Hz
+        alone. The earlier 5-200 Hz at order 2 (``VoiceCoilNoise(band=(5.0, 200.0),
+        order=2)``) passes 0.62 of the coil current at 224 Hz, and the pair, lightly
+        damped (issue 17), then carried 99.3 % of the weighted POI power of the
+        shaker-noise task (0.2 % below 60 Hz): the task scored the shaker table's mode,
+        which the isolator's collocated IFF cannot damp through the chain's two-sample
+        delay, rather than isolation (IFF lost to zero action on 4 of 16 leaderboard
+        rows). At 5-60 Hz, order 4: 0.5 % in the pair, 97 % below 60 Hz (linear model,
+        band weighting of :mod:`cvip_sim.control.weighting`).
     order : int
-        Butterworth order (per band edge).
+        Butterworth order (per band edge); default 4.
     correlation : float
         Correlation of the three coils' currents, in [0, 1): 0 drives them independently,
         values near 1 drive mostly the table's piston mode.
@@ -69,8 +77,8 @@ class VoiceCoilNoise:
     """
 
     rms: float = 0.2
-    band: tuple[float, float] = (5.0, 200.0)
-    order: int = 2
+    band: tuple[float, float] = (5.0, 60.0)
+    order: int = 4
     correlation: float = 0.0
     limit: float = math.inf
 
@@ -127,10 +135,32 @@ class VoiceCoilNoise:
     def shaping(self, sample_rate: float) -> tuple[np.ndarray, ...]:
         """``(A, B, C, D)`` from unit white noise (4 channels) to the currents (3), unclipped."""
         sos, scale, mix = self._design(sample_rate)
-        b, a = signal.sos2tf(sos)
-        a1, b1, c1, d1 = signal.tf2ss(b * scale, a)
+        a1, b1, c1, d1 = _cascade(sos)
+        c1, d1 = c1 * scale, d1 * scale
         eye = np.eye(3)
         return np.kron(eye, a1), np.kron(eye, b1) @ mix, np.kron(eye, c1), np.kron(eye, d1) @ mix
+
+
+def _cascade(sos: np.ndarray) -> tuple[np.ndarray, ...]:
+    """``(A, B, C, D)`` of second-order sections in series (``sosfilt``'s filter).
+
+    Section by section rather than through ``sos2tf``: the 4th-order band-pass's
+    polynomial of degree 8, with poles near 5 Hz at 1 kHz, loses 7e-4 of the response to
+    rounding in ``tf2ss`` (the sections: 2e-14 of the largest current).
+    """
+    a = np.zeros((0, 0))
+    b = np.zeros((0, 1))
+    c = np.zeros((1, 0))
+    d = np.ones((1, 1))
+    for section in sos:
+        ai, bi, ci, di = signal.tf2ss(section[:3], section[3:])
+        n, m = a.shape[0], ai.shape[0]
+        # The new section is fed by the cascade's output so far, y = c x + d u.
+        a = np.block([[a, np.zeros((n, m))], [bi @ c, ai]])
+        b = np.vstack([b, bi @ d])
+        c = np.hstack([di @ c, ci])
+        d = di @ d
+    return a, b, c, d
 
 
 class ShakerFeedforward:

@@ -164,7 +164,8 @@ class IsolationEnv(CoreObservations, gym.Env):
 
     ``disturbance`` is ``callable(rng, n, rate) -> (n, 3)`` currents (A) of ``vc_1..3``,
     drawn once per episode; None is :class:`envs.disturbances.VoiceCoilNoise` (0.2 A rms,
-    5-200 Hz). The cold-plate replication of thesis 3-1 is
+    5-60 Hz, 4th order; 5-200 Hz, 2nd order before issue 17's table damping). The
+    cold-plate replication of thesis 3-1 is
     :class:`envs.disturbances.ShakerFeedforward`: white noise (with the pulse-tube envelope)
     through a feedforward ``C_vc`` you synthesise (``disturbance=ShakerFeedforward(C_vc,
     limit=...)``); the reward scale is then again the exact stationary value.

@@ -80,8 +80,9 @@ DEFAULT_SEEDS: tuple[int, ...] = (0, 1, 2)
 #: Default fixed-payload rows of each randomised task (:func:`run_leaderboard`).
 DEFAULT_EXTREMES: tuple[float, ...] = (0.8, 1.2)
 #: Default scored part of an episode, s (500 steps at 1 kHz): with :data:`DEFAULT_SETTLE`
-#: the default table (16 rows x 4 controllers x 3 seeds) runs in 100 s from a cold design
-#: cache on this machine (designs 61 s, episodes 34 s).
+#: the default table (16 rows x 5 controllers x 3 seeds, the nominal Wiener's episodes
+#: copied where it is the Wiener design) runs in 131 s from a cold design cache on this
+#: machine (designs 82 s, episodes 44 s).
 DEFAULT_DURATION: float = 0.5
 #: Default unscored start of an episode, s. An episode starts from rest while the
 #: disturbance is already stationary, so the platform rings up first: zero action on

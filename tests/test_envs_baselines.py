@@ -61,7 +61,8 @@ def test_baseline_acts_in_the_action_space_as_float32(nominal, name):
 def test_iff_and_wiener_beat_zero_action(nominal, name):
     env, zero = nominal
     total, term, _ = episode(env, getattr(baselines, name)(env))
-    # Measured (1 s, seed 0): zero -1315, IFF -1266, Wiener -1125.
+    # Measured (1 s, seed 0): zero -1315, IFF -1266, Wiener -1125 at the table x/y damping
+    # 0.02; at 0.004 zero -1161, IFF -1134 (plain IFF without its roll-off: -1294).
     assert not term
     assert total > zero + 20.0
 
@@ -125,13 +126,18 @@ def wieners(randomised):
     return env, baselines.wiener(env), baselines.nominal_wiener(env)
 
 
-@pytest.mark.parametrize("payload", [0.8, 1.2])
-def test_wiener_of_a_randomised_task_is_verified_and_the_nominal_one_diverges(wieners, payload):
-    # The nominal design (the 40 V default budget) has loop |z| up to 1.363 on the
-    # randomisation's grid, 1.0+ at both payload ends on the tightened table; the verified
-    # one is the 8 V design, stable on all 36 grid plants and better than doing nothing.
+@pytest.mark.parametrize(
+    "payload, roving_mass, table", [(1.0, 0.0, "loose"), (1.2, 0.133, "loose")]
+)
+def test_wiener_of_a_randomised_task_is_verified_and_the_nominal_one_diverges(
+    wieners, payload, roving_mass, table
+):
+    # The nominal design (the 40 V default budget) has loop |z| up to 1.0106 on the
+    # randomisation's grid (18 of 36 plants, the loose table's among them: 1.0044 at x1.0
+    # without roving mass, 1.0106 at x1.2 with the heaviest); the verified one is the 4 V
+    # design, stable on all 36 and better than doing nothing there.
     env, verified, nominal = wieners
-    opts = {"payload_scale": payload, "table": "tightened", "roving_mass": 0.0}
+    opts = {"payload_scale": payload, "table": table, "roving_mass": roving_mass}
     zero = episode(env, None, options=opts)[0]
     total, term, _ = episode(env, verified, options=opts)
     assert not term and total > zero + 20.0, (total, zero)

@@ -141,10 +141,14 @@ def test_zero_action_reproduces_open_loop_plant_run(plant):
     # stiffer): a_z 3.2e-4 m/s^2 = 6.7e-4 of a_x 0.48 (1.4e-3 with the 400 Hz piston). The
     # radially leaning coils do not twist the table, only the scatter does: alpha_z
     # 4.7e-3 rad/s^2 = 4.1e-4 of the tilts' 11.5 (8e-6 with ScatterParams.off(); 4.4 before,
-    # with the tangential lean). The tilts and the horizontal pair reach 0.94-1.
+    # with the tangential lean). The tilts and the horizontal pair reach 0.94-1. Those were
+    # the 5-200 Hz coil noise's figures; the default 5-60 Hz noise (issue 17) drives the
+    # table less and the passive modes ring up over seconds, so in these 0.15 s: a_x/a_y
+    # 0.23/0.25 m/s^2, a_z 8.0e-5 (3.2e-4 of them), tilts 8.7e-3 / 7.9e-3 rad/s^2,
+    # alpha_z 4.7e-4.
     rms = np.sqrt(np.mean(poi**2, axis=0))
     kind = np.repeat([rms[:3].max(), rms[3:].max()], 3)
-    assert np.all(rms > 1e-4 * kind) and np.all(kind > 1e-2), (rms, kind)
+    assert np.all(rms > 1e-4 * kind) and np.all(kind > 1e-3), (rms, kind)
 
 
 def test_info_terms(plant):
@@ -270,9 +274,12 @@ def test_render_rgb_array_magnifies_motion(plant, opengl):
 
 @pytest.mark.slow
 def test_uncontrolled_platform_scores_about_minus_one(plant):
-    env = IsolationEnv(plant=plant, duration=4.0)
-    _, rewards, _ = rollout(env, 0, 4000)
-    mean = float(np.mean(rewards[500:]))
+    # The reward scale is the exact stationary power, so the mean tends to -1; the 5-60 Hz
+    # coil noise rings the passive modes (time constant ~1 s), so one short episode's
+    # mean scatters (3.5 s: -0.78 .. -1.64 over seeds 0-5): four seeds of 7 s are averaged
+    # (measured -1.09; seeds 0-5: -1.04).
+    env = IsolationEnv(plant=plant, duration=8.0)
+    mean = float(np.mean([np.mean(rollout(env, seed, 8000)[1][1000:]) for seed in range(4)]))
     assert -1.35 < mean < -0.7, mean
 
 
