@@ -148,19 +148,12 @@ def _cascade(sos: np.ndarray) -> tuple[np.ndarray, ...]:
     polynomial of degree 8, with poles near 5 Hz at 1 kHz, loses 7e-4 of the response to
     rounding in ``tf2ss`` (the sections: 2e-14 of the largest current).
     """
-    a = np.zeros((0, 0))
-    b = np.zeros((0, 1))
-    c = np.zeros((1, 0))
-    d = np.ones((1, 1))
-    for section in sos:
-        ai, bi, ci, di = signal.tf2ss(section[:3], section[3:])
-        n, m = a.shape[0], ai.shape[0]
-        # The new section is fed by the cascade's output so far, y = c x + d u.
-        a = np.block([[a, np.zeros((n, m))], [bi @ c, ai]])
-        b = np.vstack([b, bi @ d])
-        c = np.hstack([di @ c, ci])
-        d = di @ d
-    return a, b, c, d
+    import control
+
+    # dt=True: a discrete system whose period the caller knows (the sections share it).
+    sections = [control.ss(*signal.tf2ss(s[:3], s[3:]), True) for s in sos]
+    cascade = control.series(*sections)
+    return tuple(np.asarray(m, dtype=float) for m in (cascade.A, cascade.B, cascade.C, cascade.D))
 
 
 class ShakerFeedforward:
