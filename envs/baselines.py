@@ -449,7 +449,6 @@ def design_for(
     if verify is None:
         randomised = getattr(env.unwrapped, "randomisation", None) is not None
         verify = kind == "cautious" or (kind == "wiener" and randomised)
-    verify = verify and kind != "iff"
     shaping = env.unwrapped.core.disturbance.shaping(plant.control_rate)
     key = _DesignKey(plant, tuple(np.asarray(m, float) for m in shaping))
     if cache_dir is None:
