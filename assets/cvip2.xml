@@ -44,14 +44,22 @@
       <site name="vc_1"/>
       <site name="vc_2"/>
       <site name="vc_3"/>
-      <!-- Accelerometer mounts 1..7, frames of thesis Eqs. 2-78/2-79 (set by the builder). -->
+      <!-- Accelerometer mounts 1..7, frames of thesis Eqs. 2-78/2-79, and the measuring axes
+           of the triad on each (set by the builder). -->
       <site name="mount_1"/>
+      <site name="triad_1"/>
       <site name="mount_2"/>
+      <site name="triad_2"/>
       <site name="mount_3"/>
+      <site name="triad_3"/>
       <site name="mount_4"/>
+      <site name="triad_4"/>
       <site name="mount_5"/>
+      <site name="triad_5"/>
       <site name="mount_6"/>
+      <site name="triad_6"/>
       <site name="mount_7"/>
+      <site name="triad_7"/>
       <body name="pedestal">
         <inertial pos="0 0 0" mass="1" diaginertia="1 1 1"/>
         <geom name="pedestal" type="cylinder" size="0.06 0.05" rgba="0.45 0.45 0.5 1"/>
@@ -84,12 +92,19 @@
             <site name="stack_top_3"/>
             <!-- Accelerometer mounts 8..14 on the top dummy mass. -->
             <site name="mount_8"/>
+            <site name="triad_8"/>
             <site name="mount_9"/>
+            <site name="triad_9"/>
             <site name="mount_10"/>
+            <site name="triad_10"/>
             <site name="mount_11"/>
+            <site name="triad_11"/>
             <site name="mount_12"/>
+            <site name="triad_12"/>
             <site name="mount_13"/>
+            <site name="triad_13"/>
             <site name="mount_14"/>
+            <site name="triad_14"/>
             <site name="poi"/>
           </body>
         </body>

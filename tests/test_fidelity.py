@@ -12,7 +12,7 @@ import pytest
 
 from cvip_sim.sim.model import build_model, equilibrium_state
 from cvip_sim.sim.modes import modes
-from cvip_sim.sim.params import PlatformParams, ScatterParams, VoiceCoilParams
+from cvip_sim.sim.params import AccelerometerParams, PlatformParams, ScatterParams, VoiceCoilParams
 
 OFF = PlatformParams(scatter=ScatterParams.off())
 
@@ -182,3 +182,59 @@ def test_scatter_makes_the_table_twist_weakly_visible_at_the_centre():
 
     assert twist_share_at_centre(OFF) < 1e-12
     assert 1e-8 < twist_share_at_centre(PlatformParams()) < 0.05
+
+
+# --- 5. the triads' transverse sensitivity ----------------------------------------------
+
+
+def _piezo_snr_at_the_reference_z(params: PlatformParams) -> float:
+    """Variance of acc_1_z under the default piezo excitation over its noise variance.
+
+    Position 8 (Table 2-1's experiment), 12 V RMS per stack with correlation 0.5
+    (:class:`~cvip_sim.experiments.excitation.WhiteNoiseExcitation`), the sensor's white
+    noise over the 500 Hz band; from the linear model, no simulation."""
+    from control import frequency_response
+
+    from cvip_sim.experiments.excitation import WhiteNoiseExcitation
+    from cvip_sim.sim.linearize import linearize
+    from cvip_sim.sim.plant import Plant
+
+    exc = WhiteNoiseExcitation()
+    freqs = np.arange(0.25, 500.0, 0.5)
+    lin = linearize(Plant(params, roving_position=8), outputs=["acc_1_z"])
+    h = frequency_response(lin[:, 3:6], 2 * np.pi * freqs).frdata[0]  # (3 stacks, f)
+    rho = exc.correlation
+    psd = exc.rms_piezo**2 / 500.0 * (rho * np.ones((3, 3)) + (1 - rho) * np.eye(3))
+    variance = float(np.real(np.einsum("if,ij,jf->", h.conj(), psd, h))) * 0.5
+    return variance / (params.accelerometer.noise_density**2 * 500.0)
+
+
+def test_misaligned_triads_put_the_table_pair_into_the_reference_z_reading():
+    """Thesis Table 2-1 identifies the reference z at 91 % from the piezo experiment. The
+    stacks move the table centre 200 times less in z than in x, y, so aligned axes leave
+    that reading at the sensor noise (VAF bound SNR / (1 + SNR) = 54 %; identified 48 %);
+    the default 2 % transverse sensitivity gives SNR 18.5 (bound 95 %, identified 94 %)."""
+    default = _piezo_snr_at_the_reference_z(PlatformParams())
+    aligned = _piezo_snr_at_the_reference_z(
+        replace(PlatformParams(), accelerometer=AccelerometerParams().aligned())
+    )
+    assert default > 10.0, default  # 91 %, the rig's value, needs about 10
+    assert aligned < 2.0, aligned
+
+
+def test_misalignment_is_validated_and_two_units_differ():
+    acc = AccelerometerParams()
+    tilt = [
+        math.hypot(*np.radians(v[:2])) for v in (acc.misalignment_deg, acc.roving_misalignment_deg)
+    ]
+    np.testing.assert_allclose(tilt, 0.02, rtol=0.01)  # 2 % on each unit's z element
+    assert acc.misalignment_of(1) == acc.misalignment_deg
+    assert all(acc.misalignment_of(j) == acc.roving_misalignment_deg for j in range(2, 15))
+    assert acc.aligned().misalignment_of(5) == (0.0, 0.0, 0.0)
+    for bad in [(0.0, 1.0), (0.0, float("nan"), 0.0), (0.0, 20.0, 0.0), "abc"]:
+        with pytest.raises(ValueError, match=r"AccelerometerParams\.misalignment_deg"):
+            AccelerometerParams(misalignment_deg=bad)
+    # A list (as a JSON record gives back) becomes the same hashable tuple of floats.
+    listed = AccelerometerParams(roving_misalignment_deg=[1, 0.5, 0])
+    assert listed.roving_misalignment_deg == (1.0, 0.5, 0.0)
+    assert hash(listed) == hash(AccelerometerParams(roving_misalignment_deg=(1.0, 0.5, 0.0)))

@@ -10,7 +10,16 @@ import numpy as np
 import pytest
 
 from cvip_sim.sim.model import build_model, equilibrium_state, sensor_slices
-from cvip_sim.sim.params import STANDARD_GRAVITY, PlatformParams, ScatterParams
+from cvip_sim.sim.params import (
+    STANDARD_GRAVITY,
+    AccelerometerParams,
+    PlatformParams,
+    ScatterParams,
+)
+
+#: The exact geometry: no scatter (the scattered table tilts by ~4e-8 rad at rest) and
+#: triads whose axes are their mount frames (the default ones are turned by ~1 deg).
+EXACT = PlatformParams(scatter=ScatterParams.off(), accelerometer=AccelerometerParams().aligned())
 
 
 def eq_2_91(readings: np.ndarray, radius: float) -> np.ndarray:
@@ -52,8 +61,7 @@ def _grid(sensordata, slices, first):
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_table_triads_reconstruct_an_arbitrary_table_motion(seed):
-    # Scatter off: the exact geometry (the scattered table tilts by ~4e-8 rad at rest).
-    p = PlatformParams(scatter=ScatterParams.off())
+    p = EXACT
     m = build_model(p)
     d = equilibrium_state(m)
     sl = sensor_slices(m)
@@ -82,8 +90,7 @@ def test_table_triads_reconstruct_an_arbitrary_table_motion(seed):
 def test_payload_triads_reconstruct_the_payload_motion():
     """Mounts 8..14 follow the same pattern: Eq. 2-91 with the payload grid radius gives
     the 6-DOF (proper) acceleration of the mount_8 frame, as MuJoCo computes it."""
-    # Scatter off: the exact geometry (the scattered table tilts by ~4e-8 rad at rest).
-    p = PlatformParams(scatter=ScatterParams.off())
+    p = EXACT
     m = build_model(p)
     d = equilibrium_state(m)
     sl = sensor_slices(m)
@@ -99,8 +106,7 @@ def test_payload_triads_reconstruct_the_payload_motion():
 
 def test_wrong_radius_breaks_the_reconstruction():
     """The check can fail: a wrong r_s scales the angular accelerations."""
-    # Scatter off: the exact geometry (the scattered table tilts by ~4e-8 rad at rest).
-    p = PlatformParams(scatter=ScatterParams.off())
+    p = EXACT
     m = build_model(p)
     d = equilibrium_state(m)
     sl = sensor_slices(m)
@@ -119,7 +125,7 @@ def test_ident_rigid_body_agrees_with_the_model_geometry_and_ground_truth():
     from cvip_sim.sim.model import mount_geometry_of
     from ident.rigid_body import mount_frames, triads_to_rigid_body
 
-    p = PlatformParams(scatter=ScatterParams.off())
+    p = EXACT
     geo = mount_geometry_of(p)
     for grid, radius, first in (
         ("table", p.table.mount_radius, 1),

@@ -8,20 +8,27 @@ import shutil
 import subprocess
 import sys
 import tomllib
+from dataclasses import replace
 from pathlib import Path
 
 import mujoco
 import numpy as np
 import pytest
 
-from cvip_sim.sim.geometry import mount_geometry, mount_local_frame
+from cvip_sim.sim.geometry import mount_geometry, mount_local_frame, triad_rotation
 from cvip_sim.sim.model import build_model, equilibrium_state, sensor_slices, stack_forces
-from cvip_sim.sim.params import STANDARD_GRAVITY, PlatformParams, ScatterParams
+from cvip_sim.sim.params import (
+    STANDARD_GRAVITY,
+    AccelerometerParams,
+    PlatformParams,
+    ScatterParams,
+)
 
 G = STANDARD_GRAVITY
 #: The exactly symmetric rig: the statics below are exact only without scatter (the
-#: scattered rig tilts by ~1e-7 rad at rest and its stacks share the load unequally).
-EXACT = PlatformParams(scatter=ScatterParams.off())
+#: scattered rig tilts by ~1e-7 rad at rest and its stacks share the load unequally) and
+#: with aligned triads (the default ones read in frames turned by ~1 deg).
+EXACT = PlatformParams(scatter=ScatterParams.off(), accelerometer=AccelerometerParams().aligned())
 
 
 def _qpos(model, data, joint):
@@ -61,11 +68,38 @@ def test_off_centre_roving_mass_tilts_the_payload_and_the_reading_follows():
     d = equilibrium_state(m)
     sl = sensor_slices(m)
     for j in (1, 8, 11, 14):
-        sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"mount_{j}")
+        sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"triad_{j}")
         rot = d.site_xmat[sid].reshape(3, 3)
         np.testing.assert_allclose(d.sensordata[sl[f"acc_{j}"]], rot.T @ [0, 0, G], atol=1e-9)
-    tilt = d.sensordata[sl["acc_8"]][:2]
+    aligned = build_model(
+        replace(PlatformParams(), accelerometer=AccelerometerParams().aligned()),
+        roving_position=11,
+    )
+    da = equilibrium_state(aligned)
+    tilt = da.sensordata[sensor_slices(aligned)["acc_8"]][:2]
     assert np.linalg.norm(tilt) > 1e-7  # the off-centre 67 g really tilts the payload
+
+
+def test_default_triads_read_in_their_misaligned_frames():
+    """Each triad reads ``R^T a_mount``, R the unit's misalignment: at rest its x and y
+    elements see ``-phi_y g`` and ``phi_x g`` (2 % of g), the mount frames stay nominal."""
+    p = replace(PlatformParams(), scatter=ScatterParams.off())
+    m = build_model(p)  # no roving mass: it would tilt the payload by 3e-8 rad
+    d = equilibrium_state(m)
+    sl = sensor_slices(m)
+    geo = mount_geometry(p.table.mount_radius, p.payload.mount_radius, p.heights["payload_mounts"])
+    for j in (1, 2, 9, 14):
+        mount = d.site_xmat[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"mount_{j}")]
+        np.testing.assert_allclose(mount.reshape(3, 3), geo.rotations[j - 1], atol=1e-12)
+        r = triad_rotation(p.accelerometer.misalignment_of(j))
+        expected = r.T @ geo.rotations[j - 1].T @ [0.0, 0.0, G]
+        np.testing.assert_allclose(d.sensordata[sl[f"acc_{j}"]], expected, atol=1e-9)
+        phi = np.radians(p.accelerometer.misalignment_of(j))
+        local = geo.rotations[j - 1].T @ [0.0, 0.0, G]  # (0, 0, g): mounts turn about z
+        np.testing.assert_allclose(local, [0.0, 0.0, G], atol=1e-12)
+        np.testing.assert_allclose(expected[:2], [-phi[1] * G, phi[0] * G], rtol=1e-3)
+    assert p.accelerometer.misalignment_of(1) != p.accelerometer.misalignment_of(2)
+    assert p.accelerometer.misalignment_of(2) == p.accelerometer.misalignment_of(14)
 
 
 def test_rim_mount_frames_follow_eq_2_79():

@@ -10,7 +10,7 @@ import pytest
 
 from cvip_sim.sim.chain_stages import ReconstructionStage
 from cvip_sim.sim.linearize import linearize
-from cvip_sim.sim.params import PlatformParams, SimulationParams
+from cvip_sim.sim.params import AccelerometerParams, PlatformParams, SimulationParams
 from cvip_sim.sim.plant import INPUT_NAMES, TRUTH_COMPONENTS, Plant
 from cvip_sim.sim.signal_chain import SignalChainConfig
 
@@ -81,7 +81,8 @@ def test_record_names_units_and_readonly(plant):
 
 def test_at_rest_readings_gravity_and_blocked_preload():
     cfg = SignalChainConfig(noise=False, quantisation=False)
-    rec = Plant(roving_position=8, chain=cfg).run(np.zeros((20, 6)))
+    aligned = PlatformParams(accelerometer=AccelerometerParams().aligned())
+    rec = Plant(aligned, roving_position=8, chain=cfg).run(np.zeros((20, 6)))
     np.testing.assert_allclose(rec.y_ref[:, 5], 9.80665, rtol=1e-6)  # acc_1_z reads +g
     np.testing.assert_allclose(rec.y_rov[:, 2], 9.80665, rtol=1e-6)
     np.testing.assert_allclose(rec.y_ref[:, :3], 0.0, atol=1e-9)  # charge amp blocks DC
@@ -198,7 +199,8 @@ def test_table_and_roving_mass_reach_the_model():
     assert loose.table == "loose"
     assert not np.allclose(loose.run(u).y_ref, Plant(chain=quiet).run(u).y_ref)
     rigid = Plant(table="rigid", chain=quiet).run(u)
-    np.testing.assert_allclose(rigid.y_ref[:, 3:5], 0.0, atol=1e-9)  # table top held
+    # Table top held: its triad's x, y stay at the gravity its ~1 deg misalignment sees.
+    np.testing.assert_allclose(rigid.y_ref[:, 3:5] - rigid.y_ref[:1, 3:5], 0.0, atol=1e-9)
 
 
 def test_accelerations_read_alike_on_every_path():

@@ -16,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from cvip_sim.sim.params import AccelerometerParams, PlatformParams
 from cvip_sim.sim.plant import INPUT_NAMES, TRUTH_COMPONENTS, Plant
 from cvip_sim.sim.signal_chain import SignalChainConfig
 
@@ -34,7 +35,9 @@ def _amplitude(t: np.ndarray, x: np.ndarray, f: float) -> float:
 
 def _triad_over_truth(chain: SignalChainConfig, f: float, component: str = "z") -> float:
     """acc_1_<c> amplitude over the cold plate's true a_<c> amplitude under a coil-1 sine."""
-    plant = Plant(chain=chain)
+    # Aligned triads: the check is of the chain, and a misaligned z element would read
+    # 2 % of the coil's horizontal drive besides a_z.
+    plant = Plant(PlatformParams(accelerometer=AccelerometerParams().aligned()), chain=chain)
     n = round(SECONDS * plant.control_rate)
     t = np.arange(n) / plant.control_rate
     u = np.zeros((n, len(INPUT_NAMES)))

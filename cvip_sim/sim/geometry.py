@@ -19,7 +19,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["MOUNT_POSITIONS", "MountGeometry", "mount_geometry", "mount_local_frame"]
+__all__ = [
+    "MOUNT_POSITIONS",
+    "MountGeometry",
+    "mount_geometry",
+    "mount_local_frame",
+    "triad_rotation",
+]
 
 #: Valid mount positions.
 MOUNT_POSITIONS: tuple[int, ...] = tuple(range(1, 15))
@@ -143,3 +149,14 @@ def mount_geometry(
         payload_radius=float(payload_radius),
         payload_height=float(payload_height),
     )
+
+
+def triad_rotation(rotvec_deg) -> np.ndarray:
+    """Rotation of a triad's measuring axes in its mount frame, from a rotation vector in deg.
+
+    A misaligned triad reads ``R^T a_mount``; to first order in the angles its z element
+    reads ``a_z + phi_y a_x - phi_x a_y`` (see ``AccelerometerParams.misalignment_deg``).
+    """
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_rotvec(np.radians(np.asarray(rotvec_deg, dtype=float))).as_matrix()

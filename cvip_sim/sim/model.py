@@ -11,8 +11,10 @@ Names in the compiled model (a contract with the plant, see ``CONTRACT_MODEL.md`
   :mod:`cvip_sim.sim.geometry`), ``cold_plate`` (pedestal bottom centre), ``poi``;
 - actuators in this order: ``vc_1 .. vc_3`` (ctrl = coil current, A), ``pz_1 .. pz_3``
   (ctrl = piezo voltage deviation from the bias, V);
-- sensors ``acc_1`` .. ``acc_14`` (3 each, proper acceleration in the mount frame: an
-  upright triad at rest reads (0, 0, +9.81) m/s^2), ``cold_plate_linacc`` and
+- sites ``triad_1`` .. ``triad_14``: the measuring axes of the triad at each mount, the
+  mount frame turned by ``AccelerometerParams.misalignment_of(j)`` (about 1 deg);
+- sensors ``acc_1`` .. ``acc_14`` (3 each, proper acceleration in the triad frame: an
+  aligned upright triad at rest reads (0, 0, +9.81) m/s^2), ``cold_plate_linacc`` and
   ``poi_linacc`` (proper linear acceleration a - g of the site in WORLD axes: reads
   (0, 0, +9.81) at rest, i.e. gravity included exactly as an accelerometer would; subtract
   (0, 0, g) for the kinematic acceleration), ``cold_plate_angacc`` and ``poi_angacc``
@@ -32,7 +34,7 @@ import mujoco
 import numpy as np
 from numpy.typing import ArrayLike
 
-from cvip_sim.sim.geometry import MOUNT_POSITIONS, MountGeometry, mount_geometry
+from cvip_sim.sim.geometry import MOUNT_POSITIONS, MountGeometry, mount_geometry, triad_rotation
 from cvip_sim.sim.params import STANDARD_GRAVITY, TABLE_CONFIGS, PlatformParams
 from cvip_sim.sim.resources import asset_path
 
@@ -196,6 +198,12 @@ def build_spec(
         body_z = 0.0 if j <= 7 else h["payload_frame"]
         site.pos = [pos[0], pos[1], pos[2] - body_z]
         site.quat = _rot_to_quat(rot)
+        # The triad's measuring axes sit slightly off its mount frame (transverse
+        # sensitivity, AccelerometerParams.misalignment_deg); the mount keeps the nominal
+        # frame that the rigid-body conversion uses.
+        triad = spec.site(f"triad_{j}")
+        triad.pos = [pos[0], pos[1], pos[2] - body_z]
+        triad.quat = _rot_to_quat(rot @ triad_rotation(p.accelerometer.misalignment_of(j)))
 
     # --- pedestal: frame at its bottom centre = the cold-plate point
     pd = p.pedestal

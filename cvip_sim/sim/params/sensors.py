@@ -6,7 +6,8 @@ feed (gains, noise, ranges) is built in :func:`cvip_sim.sim.plant_setup.sensor_c
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, replace
 
 from cvip_sim.sim.params.base import STANDARD_GRAVITY, _check_nonnegative, _check_positive
 
@@ -39,6 +40,38 @@ class AccelerometerParams:
     noise_density : float
         3e-5 (m/s^2)/sqrt(Hz), i.e. about 3 ug/sqrt(Hz), white (assumption for a 1 V/g
         IEPE accelerometer above 10 Hz).
+    misalignment_deg : tuple of 3 float
+        (-0.7, 0.9, 0.0) deg: rotation vector of the reference unit's (SN2155905, mount 1)
+        measuring axes from its mount frame. A triad reads ``R(phi)^T a_mount``, so to
+        first order its z element reads ``a_z + phi_y a_x - phi_x a_y``: a transverse
+        sensitivity of ``sqrt(phi_x^2 + phi_y^2)`` = 1.99 % (1.14 deg), and the x, y
+        elements pick up the same fraction of ``a_z``. Assumption, calibrated on thesis
+        Table 2-1 (issue 17): IEPE datasheets of this class quote a transverse
+        sensitivity of up to 5 %, and seating a triad on its mount adds a fraction of a
+        degree; the 8688A5 datasheet could not be consulted here. Why it matters: the
+        piezo stacks move the table centre in z about 200 times less than in x and y (the
+        table's z mode is at 803 Hz, its horizontal pair at 224 Hz), so with aligned axes
+        the reference z reading is at the sensor noise (signal-to-noise variance 1.2) and
+        the single-experiment fit of Table 2-1 reaches 48 % on it, where the rig gave
+        91 %. Two percent of the horizontal motion puts the 224 Hz pair into that
+        reading, as the rig's triad must have had it. Measured (plain ``cvip-sim
+        calibrate --tables 2-1,2-2``, 60 s experiments): aligned axes give the reference
+        z 47 % and a mean |difference| of 7.8 / 8.6 points on Tables 2-1 / 2-2; 2 % gives
+        94 % and 1.1 / 5.7 points, the Table 2-2 z row 55-62 % on the table positions
+        (thesis 42-65 %) and 80-88 % on the payload (thesis 24-79 %), all below the
+        single fit; with a massless triad the z row equals the single fit (93.6-94.0 %,
+        20 s). 1.5 % gives 89.5 % and 6.5 points. A third of the noise density instead
+        (1e-5) gives 79 % and leaves the z row at 0-45 % on positions 4-7.
+    roving_misalignment_deg : tuple of 3 float
+        (0.9, 0.7, 0.0) deg: the same for the roving unit (SN4973067), in the frame of
+        whichever mount 2..14 holds it (one unit moved around: the same rotation in every
+        mount frame). Also 1.99 %.
+
+    Notes
+    -----
+    The misalignment is the sensor's, not the mount's: the rigid-body conversion of the
+    readings (thesis Eq. 2-102, :func:`cvip_sim.sim.model.mount_geometry_of`) uses the
+    nominal mount frames, as the thesis' processing did. :meth:`aligned` gives ideal axes.
     """
 
     sensitivity: float = 1.0 / STANDARD_GRAVITY
@@ -46,10 +79,35 @@ class AccelerometerParams:
     highpass_hz: float = 0.5
     bandwidth_hz: float = 5000.0
     noise_density: float = 3.0e-5
+    misalignment_deg: tuple[float, float, float] = (-0.7, 0.9, 0.0)
+    roving_misalignment_deg: tuple[float, float, float] = (0.9, 0.7, 0.0)
 
     def __post_init__(self) -> None:
         _check_positive(self, "sensitivity", "range_g", "highpass_hz", "bandwidth_hz")
         _check_nonnegative(self, "noise_density")
+        for name in ("misalignment_deg", "roving_misalignment_deg"):
+            value = getattr(self, name)
+            try:
+                ok = len(value) == 3 and all(math.isfinite(float(v)) for v in value)
+            except (TypeError, ValueError):
+                ok = False
+            if not ok or max(abs(float(v)) for v in value) > 10.0:
+                raise ValueError(
+                    f"AccelerometerParams.{name} must be 3 finite angles in deg, each within "
+                    f"+-10 (a small misalignment), got {value!r}"
+                )
+            # Hashable and exact whatever sequence was passed (a list from a JSON record).
+            object.__setattr__(self, name, tuple(float(v) for v in value))
+
+    def aligned(self) -> AccelerometerParams:
+        """The same sensors with ideal axes (both units read exactly in the mount frame)."""
+        return replace(
+            self, misalignment_deg=(0.0, 0.0, 0.0), roving_misalignment_deg=(0.0, 0.0, 0.0)
+        )
+
+    def misalignment_of(self, position: int) -> tuple[float, float, float]:
+        """Rotation vector (deg) of the unit at mount ``position`` (1: the reference unit)."""
+        return self.misalignment_deg if position == 1 else self.roving_misalignment_deg
 
     @property
     def range(self) -> float:
