@@ -104,8 +104,9 @@ CAUTIOUS_PAYLOADS: tuple[float, float] = (0.8, 1.2)
 #: where the model is uncertain: the small-gain condition of thesis Eq. 3-17. Halving
 #: from 8 V down to 1/16 V: the cautious commands are small (RMS 42 mV on the cold-plate
 #: task), so only the budgets below a few hundred mV bind there. Measured (seed-free,
-#: issue 17's table damping and 5-60 Hz coil noise): shaker noise stable at 4 V, ideal
-#: sensors at 2 V, cold plate at 0.25 V. (Before them: shaker noise at 8 V, command RMS
+#: issue 17's table, 900 Hz rocking, and 5-60 Hz coil noise): shaker noise stable at 4 V,
+#: ideal sensors at 4 V (2 V with the 700 Hz rocking), cold plate at 0.25 V. (Before
+#: issue 17's table damping and coil noise: shaker noise at 8 V, command RMS
 #: 0.45 V after two effort steps; ideal sensors at 4 V, RMS 0.12 V; cold plate at 0.25 V,
 #: 8 .. 0.5 V all stopping at the first design, RMS 42 mV, |z| 1.000111 at payload x1.2
 #: on the loose table; 0.25 V: RMS 17 mV.) The list
@@ -115,12 +116,12 @@ CAUTIOUS_COMMAND_BUDGETS: tuple[float, ...] = (8.0, 4.0, 2.0, 1.0, 0.5, 0.25, 0.
 #: Piezo command budgets the verified Wiener filter (:func:`wiener` on a randomised task)
 #: tries in turn: first ``None``, ``design_controller``'s default (80 % of the stack range,
 #: 40 V: the nominal design itself), then :data:`CAUTIOUS_COMMAND_BUDGETS`. Measured on the
-#: shaker-noise task (5-60 Hz coil noise, issue 17's table damping): the 40 V design has
-#: loop ``|z|`` up to 1.0106 on the stability grid (18 of its 36 plants unstable: the
-#: loose table at every payload, and x1.2 on the tightened one with the heaviest roving
-#: mass); 8 V still one (1.0059); 4 V holds all 36 (largest ``|z|`` 0.99937). The
-#: cold-plate task's design is stable at 40 V. (Before issue 17's physics and noise band:
-#: 33 of 36 unstable at 40 V, up to 1.363; 8 V held.)
+#: shaker-noise task (5-60 Hz coil noise, issue 17's table with its 900 Hz rocking): the
+#: 40 V design has loop ``|z|`` up to 1.0163 on the stability grid (21 of its 36 plants
+#: unstable, on both tables); 8 V holds all 36 (largest ``|z|`` 0.99937), as on the
+#: ideal-sensor task. (With the 700 Hz rocking: 18 unstable at 40 V, up to 1.0106, one at
+#: 8 V, 1.0059, and 4 V held.) The cold-plate task's design is stable at 40 V. (Before
+#: issue 17's physics and noise band: 33 of 36 unstable at 40 V, up to 1.363; 8 V held.)
 WIENER_COMMAND_BUDGETS: tuple[float | None, ...] = (None, *CAUTIOUS_COMMAND_BUDGETS)
 #: Payload factors of the stability check of the cautious design (the randomised range
 #: 0.8 .. 1.2 in steps of 0.05).
@@ -552,10 +553,10 @@ def wiener(
     On a randomised task (default ``verify``, :func:`design_for`) its command budget is
     lowered (a larger control-effort weight, :data:`WIENER_COMMAND_BUDGETS`) until the loop
     is stable on the randomisation's whole plant range: the nominal design at the default
-    budget diverges on half of that range on the shaker-noise task (the loose table, the
-    payload ends), and a controller that does so is no baseline. ``verify=False`` (or
-    :func:`nominal_wiener`) is the thesis' design of the nominal plant alone. A few seconds
-    to design, memoised.
+    budget diverges on 21 of the 36 plants of that range on the shaker-noise task (the
+    loose table, the payload ends), and a controller that does so is no baseline.
+    ``verify=False`` (or :func:`nominal_wiener`) is the thesis' design of the nominal plant
+    alone. A few seconds to design, memoised.
     """
     k = design_for(env, "wiener", verify=verify, cache_dir=cache_dir)
     return BaselinePolicy(k, env, "wiener")
@@ -584,7 +585,7 @@ def cautious_wiener(
     verified stable on the randomised plant range (module docstring).
 
     The command budget that made it stable on each task is listed at
-    :data:`CAUTIOUS_COMMAND_BUDGETS` (4 V shaker noise, 2 V ideal sensors, 0.25 V cold
+    :data:`CAUTIOUS_COMMAND_BUDGETS` (4 V shaker noise, 4 V ideal sensors, 0.25 V cold
     plate). ``verify=False`` is Eq. 3-19 at the default budget, unchecked.
     """
     k = design_for(env, "cautious", verify=verify, cache_dir=cache_dir)

@@ -213,3 +213,21 @@ def test_parallel_identifications_give_the_serial_tables():
     assert {(c.row, c.column): c.simulator for c in t210.cells} == one[1][0]
     with pytest.raises(KeyError, match="records lack the experiments"):
         calibration.identify_calibration(records, "2-1")
+
+
+@pytest.mark.slow
+def test_the_proof_of_concept_has_the_thesis_pattern():
+    """Thesis 2-2-10, Table 2-6 (n = 11, s = 75): x/y about 97 % everywhere, the reference
+    z "almost perfect" and the roving z the worst, 84-92 %. Measured on 20 s records:
+    roving z 74-90 %, reference z 99.5 %, roving x/y 97.6-99.8 %. With the table's earlier
+    700 Hz rocking (651 Hz coupled) the rim triads' z held a stiffness line the n = 11
+    model cannot, and roving z was 23-36 % (``TIGHTENED_TARGET_HZ``)."""
+    report = calibration.calibrate("2-6", duration=20.0, workers=1)
+    (table,) = report.tables
+    got = {(c.row, c.column): c.simulator for c in table.cells}
+    cols = table.table.columns
+    rov_z = np.array([got["Roving accelerometer z", c] for c in cols])
+    ref_z = np.array([got["Reference accelerometer z", c] for c in cols])
+    for axis in "xy":
+        assert all(got[f"Roving accelerometer {axis}", c] >= 95.0 for c in cols), got
+    assert np.all(rov_z >= 60.0) and np.all(ref_z > rov_z + 5.0), (rov_z, ref_z)

@@ -183,7 +183,7 @@ def ideal_campaign_designs(tmp_path_factory, ideal_linear):
     camp = load_campaign(run_campaign(spec, path, workers=1))
     exps = preprocess(camp.experiments("all"), [("detrend", {"type": "constant"})]).experiments
     # With the radially leaning coils (issue 17) the table's rotation modes sit above the
-    # 500 Hz Nyquist frequency (rz 641 Hz, rx/ry 651 Hz coupled) and the anti-alias filter
+    # 500 Hz Nyquist frequency (rz 641 Hz, rx/ry 823-825 Hz coupled) and the anti-alias filter
     # removes them, so the reference pool (centre triad and piezos) observes every mode the
     # rim triads see: ``on_unobservable="raise"`` makes a position with unexplained roving
     # data an error here (measured: unexplained shares 0-0.0016 against the tolerance

@@ -71,7 +71,7 @@ def test_impulse_response_starts_two_samples_late():
     # The stacks see coil 1 only through the 224.5 Hz horizontal pair's rocking, which
     # builds up over 4 samples (ideally sampled: 0.15 / 0.16 / 0.49 / 1 of its peak at lags
     # 1-4; with the 300-400 Hz table modes of before it peaked at lag 2): the table's twist,
-    # rocking and piston now sit at 642-803 Hz, above Nyquist, and the anti-alias filters
+    # rocking and piston now sit at 642-825 Hz, above Nyquist, and the anti-alias filters
     # remove them. So lag 2 holds 0.07 of the peak, still 100x lag 1: the response starts
     # there, it has not yet grown.
     for channel in (0, 2):  # piezo_1, piezo_3

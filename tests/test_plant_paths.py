@@ -117,7 +117,7 @@ def test_chain_delays_the_response_by_two_samples():
     pair's rocking, whose in-band response builds up over 4 samples (ideal sampling:
     0.15 / 0.16 / 0.49 / 1 of its peak at lags 1-4; with the 300-400 Hz table modes of
     before it peaked at lag 2) since the table's twist, rocking and piston now sit above
-    Nyquist (642-803 Hz) and the anti-alias filters remove them; lag 2 then holds 0.07 of
+    Nyquist (642-825 Hz) and the anti-alias filters remove them; lag 2 then holds 0.07 of
     the peak, below what N = 3000 resolves.
     (The peak itself comes later, at lag 3 or beyond, because the plant's own impulse
     response is not a spike.)
@@ -181,10 +181,23 @@ def test_physics_finer_than_the_converters():
     # The 1 kHz linear model follows the same timing, the truth's two periods of L = R S
     # = 20 steps included.
     truth = [f"{b}_{c}" for b in ("cold_plate", "poi") for c in TRUTH_COMPONENTS]
-    sys = linearize(fine, outputs=list(fine.ref_names + fine.rov_names) + truth)
-    dev = _readings(rec) - _readings(fine.run(np.zeros((1, 6))))[0]
-    lin = control.forced_response(sys, U=u.T).outputs.T
-    assert (np.abs(lin - dev).max(axis=0) / np.abs(dev).max(axis=0)).max() < 1e-4
+    names = list(fine.ref_names + fine.rov_names) + truth
+    sys = linearize(fine, outputs=names)
+    rest = _readings(fine.run(np.zeros((1, 6))))[0]
+
+    def misfit(scale: float) -> np.ndarray:
+        dev = _readings(fine.run(scale * u)) - rest
+        lin = control.forced_response(sys, U=scale * u.T).outputs.T
+        return np.abs(lin - dev).max(axis=0) / np.abs(dev).max(axis=0)
+
+    full, half = misfit(1.0), misfit(0.5)
+    twist = np.array([n.endswith("alpha_z") for n in names])
+    assert full[~twist].max() < 1e-4, full
+    # The twist rates, which the symmetric inputs hardly drive, carry the rotation's
+    # second-order kinematics (the rocking's angles), which no linear model holds: their
+    # misfit halves with the amplitude (measured 3.3e-4 / 6.2e-5 at full amplitude, 1.6e-4
+    # / 3.2e-5 at half), where a timing error would stay put.
+    assert full[twist].max() < 1e-3 and np.all(half[twist] < 0.6 * full[twist]), (full, half)
 
 
 def test_table_and_roving_mass_reach_the_model():

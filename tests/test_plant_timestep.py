@@ -67,28 +67,26 @@ def test_readings_converge_in_the_timestep():
     path                      now                    before
     ========================  =====================  ============================
     piezo -> piezo_1..3       3.0 % (FIR 2.5 %)      75 % (FIR 168 %), no hold term
-    piezo -> acc_1 x/y/z      2.1 / 2.1 / 0.14 % *   7-13 %, triads at s_n
-    voice coil -> piezo_1..3  6.1 / 6.2 / 7.2 % **   2.0-2.1 % at table x/y zeta 0.02
-    voice coil -> acc_1 x/y/z 6.2 / 6.9 / 0.5 % * ** 1.5 / 1.6 %; 7.4-11.2 % at s_n
+    piezo -> acc_1 x/y/z      5.9 / 7.3 / 0.25 % **  2.1 / 2.1 % at table x/y zeta 0.02;
+                                                     7-13 %, triads at s_n
+    voice coil -> piezo_1..3  6.2 / 6.3 / 7.6 % **   2.0-2.1 % at table x/y zeta 0.02
+    voice coil -> acc_1 x/y/z 6.2 / 7.1 / 0.25 % **  1.5 / 1.6 %; 7.4-11.2 % at s_n
     ========================  =====================  ============================
 
     The piezo readings converge through the hold term of ``stack_forces``, the triads
     through the plant's read at the hold's mid-point, ``(s_n + s_{n-1}) / 2`` over the
-    physics steps. * The triad errors are over the RMS of the triad's largest axis: the
-    centre triad's z reads only the table's piston, which both inputs now barely drive.
+    physics steps. The triad errors are over the RMS of the triad's largest axis: the
+    centre triad's z reads only the table's piston, which both inputs barely drive.
     The piston sits at 803 Hz, above Nyquist (the 4x stiffer z of the tightened table),
-    and the rocking (651 Hz) leaves the centre's z alone, so acc_1_z's RMS is 7.9e-5
-    m/s^2 under the piezos (acc_1_x 1.0e-2; with the piston at 400 Hz it was 8.5e-4) and
-    0.027 under the coils (acc_1_x/y 0.25, the coils lean radially). Over its own RMS
-    acc_1_z is 18.5 % (piezo) and 4.8 % (coil) off, although its absolute error under the
-    piezos is 1.5e-5 m/s^2 (4.1e-5 with the piston at 400 Hz): what is left is mostly the
-    warp of the lightly damped modes above the band (table z +0.57 % at 803 Hz at 1e-4 s,
-    payload tilts +3.2 % at 1.5 kHz, ``cvip-sim modes``), which halving the step cuts by
-    3.9 (4.7 % at 5e-5 s). ** The voice coils drive the 224 Hz table pair, lightly
+    and the rocking (823 / 825 Hz) leaves the centre's z alone, so acc_1_z's RMS is
+    small against acc_1_x/y. Over its own RMS acc_1_z converges at second order (below):
+    what is left is mostly the warp of the lightly damped modes above the band (table z
+    +0.57 % at 803 Hz at 1e-4 s, payload tilts +3.2 % at 1.5 kHz, ``cvip-sim modes``).
+    ** Both inputs drive the 224 Hz table pair (the stacks through its rocking), lightly
     damped since issue 17 (x/y zeta 0.004, half-power bandwidth 0.8 % of its frequency):
     the step's frequency warp there (-0.073 % at 1e-4 s, ``cvip-sim modes``) is a tenth
-    of that bandwidth, so the coil readings are 6-7 % off at 1e-4 s and 0.8-0.9 % at
-    5e-5 s: second order in dt, as the bounds below state.
+    of that bandwidth, so the readings the pair dominates are 6-8 % off at 1e-4 s and
+    0.8-1.0 % at 5e-5 s: second order in dt, as the bounds below state.
     """
     butter = SignalChainConfig.butterworth()
     pz = timestep_convergence(butter, 1e-4, inputs="pz", per_kind=True)
@@ -98,15 +96,19 @@ def test_readings_converge_in_the_timestep():
     # and 0.025; without it 0.74-0.75 and 1.68-1.70 (the half-step hold lead).
     assert np.all(pz[:3] < 0.05), pz
     assert np.all(fir_pz[:3] < 0.05), fir_pz
-    assert np.all(pz[3:] < 0.07), pz  # achieved 0.0014-0.021 (0.08-0.13 at s_n)
-    # Under the coils: within 10 % at 1e-4 s (achieved 0.061-0.072 on the piezos, 0.005-0.069
+    # Triads under the piezos: within 10 % at 1e-4 s (achieved 0.059 / 0.073 / 0.0025;
+    # 0.08-0.13 at s_n), and converging at second order (0.0080 / 0.0096 at 5e-5 s).
+    assert np.all(pz[3:] < 0.10), pz
+    pz_half = timestep_convergence(butter, 5e-5, inputs="pz", per_kind=True)
+    assert np.all(pz_half[3:5] < 0.02) and np.all(pz[3:5] / pz_half[3:5] > 3.0), (pz, pz_half)
+    # Under the coils: within 10 % at 1e-4 s (achieved 0.062-0.076 on the piezos, 0.003-0.071
     # on the triads; 0.074-0.112 on the triads at s_n), and converging at second order.
     assert np.all(vc < 0.10), vc
     vc_half = timestep_convergence(butter, 5e-5, inputs="vc", per_kind=True)
     assert np.all(vc_half < 0.02), vc_half
     assert np.all(vc[[0, 1, 2, 3, 4]] / vc_half[[0, 1, 2, 3, 4]] > 3.0), (vc, vc_half)
     # acc_1_z over its own RMS under the piezos still converges, at second order in dt:
-    # 0.185 at 1e-4 s, 0.047 at 5e-5 s.
+    # 0.117 at 1e-4 s, 0.018 at 5e-5 s (0.185 and 0.047 with the 651 Hz rocking).
     own_z = [timestep_convergence(butter, dt, inputs="pz")[5] for dt in (1e-4, 5e-5)]
     assert own_z[1] < 0.07 and own_z[0] / own_z[1] > 3.0, own_z
 

@@ -37,11 +37,22 @@ TABLE_CONFIGS: tuple[str, ...] = ("tightened", "loose", "rigid")
 #: had to suppress "all resonant modes above the new Nyquist frequency": so the pair is
 #: the only table modes below 500 Hz. The horizontal suspension couples with the table's
 #: rocking (the supported mass sits above the elastic centre), which raises the coupled
-#: horizontal pair from the uncoupled 200 Hz to 224.5 Hz (checked by the modal tests).
-#: The others are assumptions above the 500 Hz Nyquist frequency: 800 Hz piston, 700 Hz
-#: rocking (651 Hz coupled), 650 Hz twist (641 Hz coupled), inside the 5 kHz the thesis
-#: saw at 20 kHz and below the 3.2 kHz stability limit of the 1e-4 s integrator.
-TIGHTENED_TARGET_HZ = (200.0, 200.0, 800.0, 700.0, 700.0, 650.0)
+#: horizontal pair from the uncoupled 198.7 Hz to 224.6 Hz (checked by the modal tests).
+#: The others lie above the 500 Hz Nyquist frequency, inside the 5 kHz the thesis saw at
+#: 20 kHz and below the 3.2 kHz stability limit of the 1e-4 s integrator: 800 Hz piston
+#: and 650 Hz twist (641 Hz coupled) are assumptions; the 900 Hz rocking (823 / 825 Hz
+#: coupled, 21 Hz above the piston) is calibrated on thesis Tables 2-2 and 2-6 (issue
+#: 17). The rocking's stiffness line is what an n = 11 model of the voice-coil proof of
+#: concept misses on the rim triads' z, and a rim-mounted roving mass couples rocking
+#: and piston, so the reference z of the all-experiment fit depends on the position when
+#: the two lie close. Measured (plain ``cvip-sim calibrate``, 60 s; thesis in brackets):
+#: Table 2-6 roving z 74-94 % [84-92], Table 2-2 reference z on positions 2-7 34-64 %
+#: [42-65]; with the earlier 700 Hz rocking (651 Hz coupled) 31-74 % and 55-62 %, with
+#: 1000 Hz 97-98 % and 73-77 %, with 850 Hz 61-73 % and 3-55 % (20 s). Scatter seeds 1
+#: and 2 and campaign seed 1 give 70-97 % and 28-64 %. Mean |difference| per table
+#: (2-1 .. 2-10) went from 1.1, 5.7, 5.6, 28.7, 30.7, 5.9, 5.9, 9.1, 5.8, 9.0 to 1.1,
+#: 6.5, 6.5, 25.7, 23.9, 2.7, 2.6, 6.8, 2.5, 6.4 points.
+TIGHTENED_TARGET_HZ = (198.7, 198.7, 800.0, 900.0, 900.0, 650.0)
 #: Loose table (leaf spring only), uncoupled targets (x, y, z, rx, ry, rz), Hz: "in the same
 #: frequency band as those of the CVIP 2" (2-2-1); assumption inside 15-40 Hz. The table
 #: and CVIP modes then couple strongly and the coupled modes spread over 14-55 Hz (the
