@@ -64,7 +64,9 @@ def test_default_chain_is_the_butterworth_one():
     "the true a_z (27x / 7.4x before); the default 4th-order chain leaves acc_1_z at "
     "1.26 / 1.20 of the truth (1.018 / 1.025 before). An 8th-order or 6th-order filter "
     "meets 5 % but delays 2.6-2.8 samples (the thesis' 2); a 550 Hz piston meets it but "
-    "its mode then aliases into the band nearly unfiltered. Open in issue 17.",
+    "its mode then aliases into the band nearly unfiltered. A known limit of the default "
+    "chain on this plant (the elliptic chain below meets it); 1.262 / 1.198 with the "
+    "900 Hz rocking.",
 )
 def test_default_triad_reads_the_true_cold_plate_acceleration(f):
     """Measured: 1.261 at 16 Hz, 1.197 at 60 Hz on the 803 Hz piston (1.018 and 1.025 on
