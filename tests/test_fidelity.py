@@ -231,7 +231,7 @@ def test_misalignment_is_validated_and_two_units_differ():
     assert acc.misalignment_of(1) == acc.misalignment_deg
     assert all(acc.misalignment_of(j) == acc.roving_misalignment_deg for j in range(2, 15))
     assert acc.aligned().misalignment_of(5) == (0.0, 0.0, 0.0)
-    for bad in [(0.0, 1.0), (0.0, float("nan"), 0.0), (0.0, 20.0, 0.0), "abc"]:
+    for bad in [(0.0, 1.0), (0.0, float("nan"), 0.0), (0.0, 20.0, 0.0), "abc", "123", 1.0]:
         with pytest.raises(ValueError, match=r"AccelerometerParams\.misalignment_deg"):
             AccelerometerParams(misalignment_deg=bad)
     # A list (as a JSON record gives back) becomes the same hashable tuple of floats.

@@ -91,12 +91,11 @@ def test_default_triads_read_in_their_misaligned_frames():
     for j in (1, 2, 9, 14):
         mount = d.site_xmat[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"mount_{j}")]
         np.testing.assert_allclose(mount.reshape(3, 3), geo.rotations[j - 1], atol=1e-12)
-        r = triad_rotation(p.accelerometer.misalignment_of(j))
-        expected = r.T @ geo.rotations[j - 1].T @ [0.0, 0.0, G]
-        np.testing.assert_allclose(d.sensordata[sl[f"acc_{j}"]], expected, atol=1e-9)
-        phi = np.radians(p.accelerometer.misalignment_of(j))
         local = geo.rotations[j - 1].T @ [0.0, 0.0, G]  # (0, 0, g): mounts turn about z
         np.testing.assert_allclose(local, [0.0, 0.0, G], atol=1e-12)
+        expected = triad_rotation(p.accelerometer.misalignment_of(j)).T @ local
+        np.testing.assert_allclose(d.sensordata[sl[f"acc_{j}"]], expected, atol=1e-9)
+        phi = np.radians(p.accelerometer.misalignment_of(j))
         np.testing.assert_allclose(expected[:2], [-phi[1] * G, phi[0] * G], rtol=1e-3)
     assert p.accelerometer.misalignment_of(1) != p.accelerometer.misalignment_of(2)
     assert p.accelerometer.misalignment_of(2) == p.accelerometer.misalignment_of(14)

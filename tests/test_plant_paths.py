@@ -185,12 +185,12 @@ def test_physics_finer_than_the_converters():
     sys = linearize(fine, outputs=names)
     rest = _readings(fine.run(np.zeros((1, 6))))[0]
 
-    def misfit(scale: float) -> np.ndarray:
-        dev = _readings(fine.run(scale * u)) - rest
-        lin = control.forced_response(sys, U=scale * u.T).outputs.T
+    def misfit(record, inputs: np.ndarray) -> np.ndarray:
+        dev = _readings(record) - rest
+        lin = control.forced_response(sys, U=inputs.T).outputs.T
         return np.abs(lin - dev).max(axis=0) / np.abs(dev).max(axis=0)
 
-    full, half = misfit(1.0), misfit(0.5)
+    full, half = misfit(rec, u), misfit(fine.run(0.5 * u), 0.5 * u)
     twist = np.array([n.endswith("alpha_z") for n in names])
     assert full[~twist].max() < 1e-4, full
     # The twist rates, which the symmetric inputs hardly drive, carry the rotation's

@@ -196,13 +196,14 @@ def build_spec(
         pos, rot = geo.frame(j)
         site = spec.site(f"mount_{j}")
         body_z = 0.0 if j <= 7 else h["payload_frame"]
-        site.pos = [pos[0], pos[1], pos[2] - body_z]
+        local = [pos[0], pos[1], pos[2] - body_z]
+        site.pos = local
         site.quat = _rot_to_quat(rot)
         # The triad's measuring axes sit slightly off its mount frame (transverse
         # sensitivity, AccelerometerParams.misalignment_deg); the mount keeps the nominal
         # frame that the rigid-body conversion uses.
         triad = spec.site(f"triad_{j}")
-        triad.pos = [pos[0], pos[1], pos[2] - body_z]
+        triad.pos = local
         triad.quat = _rot_to_quat(rot @ triad_rotation(p.accelerometer.misalignment_of(j)))
 
     # --- pedestal: frame at its bottom centre = the cold-plate point

@@ -52,7 +52,7 @@ class AccelerometerParams:
         piezo stacks move the table centre in z about 200 times less than in x and y (the
         table's z mode is at 803 Hz, its horizontal pair at 224 Hz), so with aligned axes
         the reference z reading is at the sensor noise (signal-to-noise variance 1.2) and
-        the single-experiment fit of Table 2-1 reaches 48 % on it, where the rig gave
+        the single-experiment fit of Table 2-1 reaches 47 % on it, where the rig gave
         91 %. Two percent of the horizontal motion puts the 224 Hz pair into that
         reading, as the rig's triad must have had it. Measured (plain ``cvip-sim
         calibrate --tables 2-1,2-2``, 60 s experiments): aligned axes give the reference
@@ -88,16 +88,17 @@ class AccelerometerParams:
         for name in ("misalignment_deg", "roving_misalignment_deg"):
             value = getattr(self, name)
             try:
-                ok = len(value) == 3 and all(math.isfinite(float(v)) for v in value)
+                # A string is a sequence of characters, not of angles ("123" is no vector).
+                angles = () if isinstance(value, str) else tuple(float(v) for v in value)
             except (TypeError, ValueError):
-                ok = False
-            if not ok or max(abs(float(v)) for v in value) > 10.0:
+                angles = ()
+            if len(angles) != 3 or not all(math.isfinite(a) and abs(a) <= 10.0 for a in angles):
                 raise ValueError(
                     f"AccelerometerParams.{name} must be 3 finite angles in deg, each within "
                     f"+-10 (a small misalignment), got {value!r}"
                 )
             # Hashable and exact whatever sequence was passed (a list from a JSON record).
-            object.__setattr__(self, name, tuple(float(v) for v in value))
+            object.__setattr__(self, name, angles)
 
     def aligned(self) -> AccelerometerParams:
         """The same sensors with ideal axes (both units read exactly in the mount frame)."""

@@ -71,7 +71,8 @@ TABLE_DAMPING_RATIO = 0.02
 #: of the band power; the 16-30 Hz CVIP modes carry none), and a table-mounted 66.5 g
 #: triad lowers it by 0.7 % (1.6 Hz) at every rim position. At zeta 0.02 that is a sixth
 #: of the pair's half-power bandwidth and the fit hardly notices (x/y 98-99 %). Measured
-#: (20 s experiments, identified Table 2-2 x / y rows): zeta_xy 0.004 (modal 0.005)
+#: (20 s experiments, identified Table 2-2 x / y rows, with the 700 Hz rocking of
+#: the time; 83-93 / 83-91 % at 60 s with the 900 Hz one): zeta_xy 0.004 (modal 0.005)
 #: 84.5-94.2 / 83.1-93.4 % (table positions 83-85, payload 87-94), 0.005 88.8-95.5 /
 #: 87.8-95.0, 0.006 91.8-96.3 / 90.9-96.0, 0.008 94.7-97.1 / 94.3-97.1; a massless triad
 #: at 0.004 99.1-99.2 / 99.8 %; the frequencies unchanged. 0.004 is the one that keeps
@@ -299,8 +300,8 @@ _BODIES = (_TABLE, _PEDESTAL, _RING, _PAYLOAD, _STACK)
 TIGHTENED_SUSPENSION = _suspension(
     TIGHTENED_TARGET_HZ, TIGHTENED_DAMPING_RATIOS, *_BODIES, isolated=True
 )
-#: The tightened suspension of the earlier default: :data:`TABLE_DAMPING_RATIO` in every
-#: direction (``replace(PlatformParams(), tightened=TIGHTENED_SUSPENSION_UNIFORM)``).
+#: The default's targets with the earlier default damping, :data:`TABLE_DAMPING_RATIO` in
+#: every direction (``replace(PlatformParams(), tightened=TIGHTENED_SUSPENSION_UNIFORM)``).
 TIGHTENED_SUSPENSION_UNIFORM = _suspension(
     TIGHTENED_TARGET_HZ, TABLE_DAMPING_RATIO, *_BODIES, isolated=True
 )
